@@ -151,3 +151,35 @@ def test_cli_bad_options_give_one_line(box_model_path, tmp_path, args, fragment)
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and fragment in err and "Traceback" not in err
     assert not (tmp_path / "o" / "metrics.json").exists()
+
+
+def test_hand_box_error_while_carried_scores_only_the_lifted_frames(box_model, mesh_run):
+    from dataclasses import replace
+
+    from motionmesh.tools.experiments import hand_box_error_while_carried
+
+    names = list(box_model.point_names)
+    hands = [names.index("l_hand"), names.index("r_hand")]
+    height = box_model.object_trajectory[:, :, 2].mean(axis=1)
+    lifted = height > height[0] + 0.01
+    assert 0 < lifted.sum() < len(lifted)  # the box is carried for part of the task
+    base = hand_box_error_while_carried(box_model, mesh_run)
+    assert 0 < base < 0.1
+    moved_free = mesh_run.points.copy()
+    moved_free[np.ix_(~lifted, hands)] += 0.5  # hands far off while the box stands: not scored
+    assert hand_box_error_while_carried(box_model, replace(mesh_run, points=moved_free)) == pytest.approx(base)
+    moved_carried = mesh_run.points.copy()
+    moved_carried[np.ix_(lifted, hands)] += 0.5
+    assert hand_box_error_while_carried(box_model, replace(mesh_run, points=moved_carried)) > base + 0.1
+
+
+def test_hand_edges_kept_counts_edges_at_hands_and_wrists(box_model):
+    from motionmesh.tools.experiments import hand_edges_kept
+
+    names = list(box_model.point_names)
+    arm = [names.index(n) for n in ("l_hand", "r_hand", "l_wrist", "r_wrist")]
+    at_arm = np.isin(box_model.edges, arm).any(axis=1)
+    everything = np.ones(box_model.n_edges, dtype=bool)
+    assert hand_edges_kept(box_model, everything) == at_arm.sum() > 0
+    assert hand_edges_kept(box_model, ~at_arm) == 0
+    assert hand_edges_kept(box_model, at_arm) == at_arm.sum()

@@ -19,7 +19,7 @@ import numpy as np
 
 from motionmesh.atomic_file import write_atomic
 from motionmesh.model_artifact import MeshModel
-from motionmesh.tools.reproduce import ReproductionSettings, Recording, metrics, reproduce
+from motionmesh.tools.reproduce import ReproductionSettings, Recording, controller_weights, metrics, reproduce
 
 #: Box shifts of Fig. 5 (m): as demonstrated, 10 cm along the table, 5 cm closer.
 BOX_OFFSETS = {"as demonstrated": (0.0, 0.0, 0.0), "10 cm along the table": (0.0, 0.10, 0.0),
@@ -39,6 +39,7 @@ class Run:
     settings: ReproductionSettings
     recording: Recording
     metrics: dict
+    kept: np.ndarray | None = None  # (E,) bool: the edges the controller used (sec. II-E)
 
 
 class Experiments:
@@ -55,7 +56,8 @@ class Experiments:
         s = ReproductionSettings(**settings)
         mean_points = reference.recording.points.mean(axis=0) if reference is not None else None
         rec = reproduce(model, s, mean_points=mean_points)
-        run = Run(name, model, s, rec, metrics(model, rec, reference.recording if reference else None))
+        kept = controller_weights(model, s, mean_points).sum(axis=0) > 0
+        run = Run(name, model, s, rec, metrics(model, rec, reference.recording if reference else None), kept)
         self.runs.append(run)
         return run
 
@@ -85,6 +87,28 @@ def lap_distance(model: MeshModel, rec: Recording) -> float:
     half = len(proto_score) // 2
     phase = np.flatnonzero(proto_score[:half] <= proto_score[:half].min() + 0.03)
     return float(rec_score[phase].mean())
+
+
+def hand_box_error_while_carried(model: MeshModel, rec: Recording, lift_m: float = 0.01) -> float:
+    """Mean |d - d^| of the hand-box edges (m) over the frames where the planned box is lifted
+    more than ``lift_m`` above its start: the phase where the hands hold it. The approach and
+    release phases add the human-robot modelling error of free hands (sec. III)."""
+    from controller.metrics import hand_object_error_mean, hand_object_prototype
+
+    names = list(model.point_names)
+    objects = [i for i, k in enumerate(model.point_kinds) if k == "object"]
+    height = model.object_trajectory[:, :, 2].mean(axis=1)
+    carried = np.flatnonzero(height > height[0] + lift_m)
+    hands = rec.points[:, [names.index("l_hand"), names.index("r_hand")]]
+    return hand_object_error_mean(hands[carried], rec.points[carried][:, objects],
+                                  hand_object_prototype(model)[carried])
+
+
+def hand_edges_kept(model: MeshModel, kept: np.ndarray) -> int:
+    """How many kept edges end at a hand or wrist point (Fig. 7: what the selection leaves the arms)."""
+    names = list(model.point_names)
+    arm = {names.index(n) for n in ("l_hand", "r_hand", "l_wrist", "r_wrist") if n in names}
+    return int(sum(1 for e, (a, b) in enumerate(model.edges) if kept[e] and (int(a) in arm or int(b) in arm)))
 
 
 def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], None] | None = None) -> dict:
@@ -153,9 +177,12 @@ def _findings(fig4, laps, fig5, fig6, fig7, runs) -> dict:
     mesh_err = [fig5[(label, "mesh")].metrics["hand_object_error_mean"] for label in BOX_OFFSETS]
     joint_err = [fig5[(label, "joint")].metrics["hand_object_error_mean"] for label in BOX_OFFSETS]
     moved = list(BOX_OFFSETS)[1:]
+    carried = [hand_box_error_while_carried(fig5[(label, "mesh")].model, fig5[(label, "mesh")].recording)
+               for label in BOX_OFFSETS]
     f["box moved: mesh hand-box error stays <= 3 cm"] = (
         all(fig5[(label, "mesh")].metrics["hand_object_error_mean"] <= HAND_BOX_TOLERANCE_M for label in moved),
-        ", ".join(f"{label}: {e * 100:.1f} cm" for label, e in zip(BOX_OFFSETS, mesh_err)))
+        ", ".join(f"{label}: {e * 100:.1f} cm" for label, e in zip(BOX_OFFSETS, mesh_err))
+        + " (while the box is carried: " + ", ".join(f"{e * 100:.1f}" for e in carried) + " cm)")
     f["box moved: joint baseline's hand-box error grows with the shift"] = (
         all(e > joint_err[0] for e in joint_err[1:]),
         ", ".join(f"{label}: {e * 100:.1f} cm" for label, e in zip(BOX_OFFSETS, joint_err)))
@@ -357,6 +384,11 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
               "(a deviation from the paper's left plot: no reproduction here may self-collide).", "",
               f"![Fig. 6]({figures['fig6']})", "",
               "## Fig. 7: point error against the full mesh", "", f"![Fig. 7]({figures['fig7']})", "",
+              "Edges each selection keeps at the hands and wrists (the paper: with few elements the limbs "
+              "left out of c_cf move in the null space):", "",
+              "| run | edges kept | of them at a hand or wrist |", "|---|---|---|",
+              *[f"| {r.name} | {int(r.kept.sum())} | {hand_edges_kept(r.model, r.kept)} |"
+                for r in runs if r.kept is not None and r.settings.edges_fraction < 1.0], "",
               "## All runs", "",
               "| run | c_cf mean | joint error (rad) | hand-box error (cm) | peak joint speed (rad/s) | point error (cm) "
               "| COM margin min (cm) | fell | limit violations | self-collisions |",
