@@ -302,7 +302,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--selection", choices=("simple", "spring"), default="spring", help="edge selection method")
     rep.add_argument("--manipulability", choices=("on", "off"), default="off", help="W = D_man S^-1 (eq. 21)")
     rep.add_argument("--constraints", choices=("on", "off"), default="on",
-                     help="primary task: balance, feet, self-collision (eq. 13-17)")
+                     help="balance and feet tasks (eq. 15-16); off holds the base (Fig. 6, left). "
+                          "Self-collision avoidance (eq. 17) always stays on")
     rep.add_argument("--physics", choices=("on", "off"), default="off", help="run in PyBullet")
     rep.add_argument("--robot", choices=ROBOTS, default=None, help="check the model's robot (default: the model's)")
     rep.add_argument("--out", required=True, metavar="DIR", help="output folder")
