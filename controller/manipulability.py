@@ -26,7 +26,9 @@ Choices the paper leaves open (one line each):
   (eq. 19: "the direction the i-th element of d_t accounts for").
 * J_i J_i^T is damped, A_i = J_i J_i^T + damping I (damping in m^2 per (rad/s)^2), so a singular
   J_i gives the small finite value sqrt(damping) (1e-3 m/s per rad/s by default) instead of 0/NaN;
-  it matters only where u_i is (nearly) outside the range of J_i.
+  it matters only where u_i is (nearly) outside the range of J_i. eq. 19 is evaluated through a
+  Cholesky factor of A_i (not adj(A)/det(A)), which keeps a rank-deficient J_i (an edge across
+  one or two joints) accurate to ~eps |A| / damping.
 * A zero-length edge (no direction) uses the isotropic value 1 / sqrt(trace(A_i^-1) / 3).
 
 Manipulability along u_i (eq. 18-20): the ellipsoid r^T (J_i J_i^T)^-1 r = 1 meets the ray
@@ -86,31 +88,44 @@ def directional_manipulability(jacobians: np.ndarray, directions: np.ndarray, da
 def _from_gram(a: np.ndarray, u: np.ndarray, damping: float, out: np.ndarray, cof: np.ndarray) -> np.ndarray:
     """eq. 19 from the (symmetric) Gram matrices A = J J^T (E, 3, 3); modifies ``a`` in place.
 
-    Closed-form adjugate of the damped symmetric 3x3 A: u^T A^-1 u = u^T adj(A) u / det(A).
+    Closed-form 3x3 Cholesky of the damped A = L L^T: u^T A^-1 u = |L^-1 u|^2 (and trace(A^-1)
+    = |L^-1|_F^2 for a zero direction). Cholesky is backward stable (L L^T = A + O(eps |A|)), so
+    the result stays accurate to ~eps |A| / damping even for a rank-deficient J; the adjugate
+    form adj(A) / det(A) used before lost the small eigenvalue to cancellation (57 % error for a
+    rank-1 J with |J|^2 ~ 4 at damping 1e-6, NaN below ~1e-10). ``cof`` is an (E, 6) workspace.
     """
     if not damping > 0:
         raise MotionMeshError(f"damping must be positive, got {damping!r}")
+    tiny = np.finfo(float).tiny
     a[:, 0, 0] += damping
     a[:, 1, 1] += damping
     a[:, 2, 2] += damping
-    a00, a01, a02 = a[:, 0, 0], a[:, 0, 1], a[:, 0, 2]
-    a11, a12, a22 = a[:, 1, 1], a[:, 1, 2], a[:, 2, 2]
-    # cofactors of a symmetric matrix: c00 c11 c22 c01 c02 c12
-    c00, c11, c22, c01, c02, c12 = (cof[:, k] for k in range(6))
-    np.multiply(a11, a22, out=c00); c00 -= a12 * a12
-    np.multiply(a00, a22, out=c11); c11 -= a02 * a02
-    np.multiply(a00, a11, out=c22); c22 -= a01 * a01
-    np.multiply(a02, a12, out=c01); c01 -= a01 * a22
-    np.multiply(a01, a12, out=c02); c02 -= a02 * a11
-    np.multiply(a01, a02, out=c12); c12 -= a00 * a12
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    ux, uy, uz = u[:, 0], u[:, 1], u[:, 2]
-    quad = c00 * ux * ux + c11 * uy * uy + c22 * uz * uz + 2.0 * (c01 * ux * uy + c02 * ux * uz + c12 * uy * uz)
-    no_dir = (ux * ux + uy * uy + uz * uz) < 0.5
+    l00, l10, l20, l11, l21, l22 = (cof[:, k] for k in range(6))
+    # Every pivot of A >= damping I is >= damping (a Schur complement of A >= its smallest
+    # eigenvalue), so clamping the pivots there only removes rounding and keeps L^-1 bounded.
+    np.sqrt(np.maximum(a[:, 0, 0], damping), out=l00)
+    np.divide(a[:, 0, 1], l00, out=l10)
+    np.divide(a[:, 0, 2], l00, out=l20)
+    np.sqrt(np.maximum(a[:, 1, 1] - l10 * l10, damping), out=l11)
+    np.divide(a[:, 1, 2] - l20 * l10, l11, out=l21)
+    np.sqrt(np.maximum(a[:, 2, 2] - l20 * l20 - l21 * l21, damping), out=l22)
+    # y = L^-1 u (forward substitution)
+    y0 = u[:, 0] / l00
+    y1 = (u[:, 1] - l10 * y0) / l11
+    y2 = (u[:, 2] - l20 * y0 - l21 * y1) / l22
+    quad = y0 * y0 + y1 * y1 + y2 * y2
+    no_dir = (u[:, 0] ** 2 + u[:, 1] ** 2 + u[:, 2] ** 2) < 0.5
     if no_dir.any():
-        quad[no_dir] = (c00[no_dir] + c11[no_dir] + c22[no_dir]) / 3.0
-    # A is SPD (damped), so det > 0 and quad > 0; the guard only catches rounding.
-    np.divide(det, np.maximum(quad, np.finfo(float).tiny), out=out)
+        # trace(A^-1) / 3 = |L^-1|_F^2 / 3, L^-1 lower triangular
+        i00, i11, i22 = 1.0 / l00[no_dir], 1.0 / l11[no_dir], 1.0 / l22[no_dir]
+        i10 = -l10[no_dir] * i00 * i11
+        i21 = -l21[no_dir] * i11 * i22
+        i20 = -(l20[no_dir] * i00 + l21[no_dir] * i10) * i22
+        quad[no_dir] = (i00 ** 2 + i11 ** 2 + i22 ** 2 + i10 ** 2 + i20 ** 2 + i21 ** 2) / 3.0
+    # A >= damping I, so u^T A^-1 u <= 1 / damping: the value is >= sqrt(damping) exactly; the
+    # clamp only catches rounding (quad > 0: y0 = u_0 / l00 etc. with |u| = 1).
+    np.divide(1.0, np.maximum(quad, tiny), out=out)
+    np.maximum(out, damping, out=out)
     np.sqrt(out, out=out)
     return out
 
@@ -308,7 +323,12 @@ def apply(weights_t: np.ndarray, d_man: np.ndarray, normalise: bool = True) -> n
     With ``normalise`` D_man is divided by its median over the active edges (weight > 0), so the
     typical edge keeps its weight and the gain K_cf (eq. 12) keeps its meaning whether or not the
     manipulability weighting is switched on (D_man itself is in m/s per rad/s). Zero-weight edges
-    (left out or not selected) stay zero.
+    (left out or not selected) stay zero. Only the distribution of D_man is the method: both
+    mesh forms are invariant to a global weight scale except through the LM damping
+    (``IKSettings.lm_damping_mesh*``), so ``normalise=False`` (median D_man ~0.18 on HRP-4's box
+    mesh) mostly acts as ~5x lower weights, i.e. a lower gain: on the box run it lowered the
+    peak joint speed (2.95 -> 2.18 rad/s, constraints off) but scaling the unweighted W_t by
+    the same median lowered it more (2.06), so that is not D_man's effect.
 
     Args:
         weights_t: (E,) (or (T, E)) weights W_t >= 0, dimensionless.

@@ -261,3 +261,43 @@ def test_apply_normalises_over_active_edges_and_keeps_zeros():
     np.testing.assert_allclose(apply(np.zeros(5), d_man), 0.0)
     with pytest.raises(MotionMeshError):
         apply(weights, d_man[:3])
+
+
+# -- eq. 19 numerics --------------------------------------------------------------------------
+def _svd_reference(jac, u, damping):
+    """u^T (J J^T + damping I)^-1 u through J's SVD (no cancellation), then eq. 19."""
+    left, sv, _ = np.linalg.svd(jac, full_matrices=True)
+    s2 = np.zeros(3)
+    s2[:len(sv)] = sv[:3] ** 2
+    return 1.0 / np.sqrt(np.sum((left.T @ u) ** 2 / (s2 + damping)))
+
+
+@pytest.mark.parametrize("rank", [1, 2])
+def test_rank_deficient_jacobian_is_accurate(rank):
+    """An edge across one or two joints has a rank-1/2 J_i: the small (damped) eigenvalue of
+    J J^T must survive (the former adjugate form lost it: 57 % error at the default damping,
+    NaN at 1e-10)."""
+    rng = np.random.default_rng(rank)
+    jacs, dirs = [], []
+    for _ in range(300):
+        jacs.append(rng.normal(size=(3, rank)) @ rng.normal(size=(rank, 8)) * rng.uniform(0.05, 2.0))
+        u = rng.normal(size=3)
+        dirs.append(u / np.linalg.norm(u))
+    jacs, dirs = np.array(jacs), np.array(dirs)
+    for damping, rtol in ((1e-6, 1e-6), (1e-10, 1e-2)):
+        with np.errstate(all="raise"):
+            got = directional_manipulability(jacs, dirs, damping)
+        expected = np.array([_svd_reference(j, u, damping) for j, u in zip(jacs, dirs)])
+        np.testing.assert_allclose(got, expected, rtol=rtol)
+    # tiny damping: finite and >= sqrt(damping) (A >= damping I), never NaN
+    with np.errstate(all="raise"):
+        got = directional_manipulability(jacs, dirs, 1e-14)
+    assert np.all(np.isfinite(got)) and np.all(got >= 1e-7 * (1 - 1e-12))
+
+
+def test_isotropic_value_for_a_zero_direction():
+    rng = np.random.default_rng(4)
+    jac = rng.normal(size=(5, 3, 6))
+    got = directional_manipulability(jac, np.zeros((5, 3)), 1e-6)
+    gram = jac @ jac.transpose(0, 2, 1) + 1e-6 * np.eye(3)
+    np.testing.assert_allclose(got, 1 / np.sqrt(np.trace(np.linalg.inv(gram), axis1=1, axis2=2) / 3), rtol=1e-10)
