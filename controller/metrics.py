@@ -16,6 +16,9 @@ What each metric measures, and which figure it stands for:
   polygon the COM's ground projection stays.
 * :func:`feet_drift_max` — how far the soles slid.
 * :func:`self_collisions` with :func:`capsule_distance` — frames with penetrating capsules.
+* :func:`urdf_self_collisions` — frames in which the URDF's real collision shapes (boxes,
+  cylinders) interpenetrate: the referee for the capsules, which may touch where a task asks.
+* :func:`hand_thigh_gap` — how far each palm is from its thigh's surface (hands on the lap).
 * :func:`limit_violations` — samples beyond joint position or velocity limits.
 * :func:`fell` — did the base drop below a height.
 """
@@ -317,3 +320,134 @@ def self_collisions(segments, radii, pairs, margin: float = 0.0) -> int:
     i, k = pairs[:, 0], pairs[:, 1]
     dist = capsule_distance(seg[:, i, 0], seg[:, i, 1], radii[i], seg[:, k, 0], seg[:, k, 1], radii[k])
     return int(np.count_nonzero((dist < -margin).any(axis=1)))
+
+
+# -- the URDF's real collision shapes (exact distances via coal) ------------------------------------
+#: Pairs of URDF shapes at most this many joints apart on the kinematic tree are not checked
+#: (they meet at the joints between them by construction): PyBullet's rule, so the metric
+#: judges what the physics simulation would.
+URDF_MIN_JOINTS_APART = 4
+#: Pairs closer than this (m) at half-sitting are not checked (built overlapping), like PyBullet.
+URDF_TOUCHING_AT_HALF_SITTING = 1e-3
+
+
+def _tree_joints_apart(model, joint_a: int, joint_b: int) -> int:
+    def chain(j):
+        out = set()
+        while j > 1:  # joint 1 is the free flyer
+            out.add(j)
+            j = model.parents[j]
+        return out
+
+    return len(chain(joint_a) ^ chain(joint_b))
+
+
+class UrdfShapes:
+    """The robot's URDF collision shapes (pinocchio GeometryModel, coal) and exact signed
+    distances between them (m, negative = penetration depth).
+
+    ``pairs`` (names of links with a URDF collision shape) default to every pair at least
+    :data:`URDF_MIN_JOINTS_APART` joints apart that does not touch at half-sitting.
+    """
+
+    def __init__(self, robot, pairs: Sequence[tuple[str, str]] | None = None):
+        import pinocchio as pin
+
+        from motionmesh.robots.registry import build_pinocchio_model, half_sitting_configuration
+
+        self.model = build_pinocchio_model(robot)
+        self.data = self.model.createData()
+        self.geometry = pin.buildGeomFromUrdf(self.model, str(robot.urdf_path), pin.GeometryType.COLLISION)
+        objects = list(self.geometry.geometryObjects)
+        #: link name of each geometry object
+        self.links = [self.model.frames[g.parentFrame].name for g in objects]
+        if pairs is None:
+            candidates = [(a, b) for a in range(len(objects)) for b in range(a + 1, len(objects))
+                          if _tree_joints_apart(self.model, objects[a].parentJoint, objects[b].parentJoint)
+                          >= URDF_MIN_JOINTS_APART]
+            self._set_pairs(candidates)
+            d0 = self.distances(half_sitting_configuration(robot, self.model))
+            candidates = [c for c, d in zip(candidates, d0) if d >= URDF_TOUCHING_AT_HALF_SITTING]
+        else:
+            candidates = []
+            for la, lb in pairs:
+                ia = [k for k, n in enumerate(self.links) if n == la]
+                ib = [k for k, n in enumerate(self.links) if n == lb]
+                if not ia or not ib:
+                    raise ValueError(f"{robot.name}: no URDF collision shape on {la if not ia else lb!r}")
+                candidates += [(a, b) for a in ia for b in ib]
+        self._set_pairs(candidates)
+
+    def _set_pairs(self, index_pairs) -> None:
+        import pinocchio as pin
+
+        self.geometry.removeAllCollisionPairs()
+        for a, b in index_pairs:
+            self.geometry.addCollisionPair(pin.CollisionPair(int(a), int(b)))
+        self.geom_data = pin.GeometryData(self.geometry)
+        #: (P, 2) link names of the checked pairs
+        self.pair_links = [(self.links[a], self.links[b]) for a, b in index_pairs]
+
+    def distances(self, q) -> np.ndarray:
+        """(P,) signed surface distance of every checked pair at pinocchio configuration q, m."""
+        import pinocchio as pin
+
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        pin.updateGeometryPlacements(self.model, self.data, self.geometry, self.geom_data)
+        pin.computeDistances(self.geometry, self.geom_data)
+        return np.array([r.min_distance for r in self.geom_data.distanceResults])
+
+    def trajectory(self, q, stride: int = 1) -> np.ndarray:
+        """(ceil(T / stride), P) distances at every ``stride``-th configuration of q (T, nq)."""
+        q = _as(q, 2, "q")
+        return np.array([self.distances(x) for x in q[::stride]]).reshape(-1, len(self.pair_links))
+
+
+def urdf_self_collisions(robot, q, stride: int = 1, tolerance: float = 0.0) -> int:
+    """Number of checked frames in which any two of the URDF's collision shapes interpenetrate.
+
+    Exact (coal's GJK/EPA on the URDF's boxes and cylinders), so unlike :func:`self_collisions`
+    on the enclosing capsules it does not count a palm resting on a thigh, but does count any
+    real interpenetration. Pairs: :class:`UrdfShapes`' default (the ones PyBullet checks).
+
+    Args:
+        robot: a :class:`motionmesh.robots.registry.RobotDescription` with primitive
+            collision shapes (HRP-4).
+        q: (T, nq) pinocchio configurations (``Recording.q``).
+        stride: check every ``stride``-th frame (1 = all; ~60 us per HRP-4 frame).
+        tolerance: a pair counts when its signed distance is < -tolerance (m); 0 = any
+            penetration.
+    """
+    d = UrdfShapes(robot).trajectory(q, stride)
+    return int(np.count_nonzero((d < -tolerance).any(axis=1))) if d.size else 0
+
+
+def hand_thigh_gap(robot, q) -> np.ndarray:
+    """(T, 2) exact gap (m) between each hand and its own thigh, [left, right]; < 0 penetrating.
+
+    The hand is the URDF collision shapes of the link carrying the ``{l,r}_hand`` mesh point
+    and of the links below it (HRP-4: palm box, gripper and thumb boxes); the thigh is the
+    shape of the ``{l,r}_hip`` point's link (HRP-4: the HIP_P cylinder). A palm resting on the
+    thigh has gap ~0 (the demonstrations put the palm on the thigh's front: gap 0 within the
+    ~6 mm noise of the generator), so this measures "hands on the lap" directly, unlike a
+    score of keypoint distances, whose value on contact depends on the thigh's radius and
+    where along it the hand rests.
+    """
+    shapes_by_side = []
+    base = UrdfShapes(robot, pairs=[])
+    model = base.model
+    for side in ("l", "r"):
+        hand_link = robot.points[f"{side}_hand"][0]
+        thigh_link = robot.points[f"{side}_hip"][0]
+        hand_joint = model.frames[model.getFrameId(hand_link)].parentJoint
+        below = {hand_joint}
+        for j in range(hand_joint + 1, model.njoints):
+            if model.parents[j] in below:
+                below.add(j)
+        hand_links = sorted({base.links[k] for k, g in enumerate(base.geometry.geometryObjects)
+                             if g.parentJoint in below})
+        shapes_by_side.append([(h, thigh_link) for h in hand_links])
+    shapes = UrdfShapes(robot, pairs=[p for side in shapes_by_side for p in side])
+    n_left = sum(1 for a, b in shapes.pair_links if (a, b) in set(shapes_by_side[0]))
+    d = shapes.trajectory(q)
+    return np.stack([d[:, :n_left].min(axis=1), d[:, n_left:].min(axis=1)], axis=1)

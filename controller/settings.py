@@ -50,6 +50,10 @@ class IKSettings:
         d_min: collision threshold d^min of eq. 17, m beyond the cylinders' radii; 3 cm is ~9
             ticks of a forearm at its top speed (2.7 rad/s x 0.25 m x 5 ms = 3.4 mm per tick),
             while K_ca halves a violation per tick.
+        d_min_contact: d^min (m) of the ``robot.contact_pairs`` (hand on its thigh, palm on
+            palm), whose contact the demonstration asks for: 5 mm lets a palm rest on the lap
+            (with HRP-4's tight hand capsules the real shapes stay 5-8 mm apart) while keeping
+            a margin for the linearisation error of one tick; the damper still forbids contact.
         collision_influence: pairs closer than this (m, surface distance) get the hard
             velocity-damper inequality J_i dq >= -xi d_i in both stages (how inequalities enter
             eq. 10: as hard rows, since eq. 17 alone only acts once a pair is inside d_min and a
@@ -83,6 +87,7 @@ class IKSettings:
     mesh_form: str = "residual"
     lm_damping_mesh_residual: float = 10.0
     d_min: float = 0.03
+    d_min_contact: float = 0.005
     collision_influence: float = 0.10
     collision_damper_gain: float = 0.2
     rank_tolerance: float = 1e-6
@@ -110,3 +115,5 @@ class IKSettings:
             raise ValueError(f"IKSettings.mesh_form must be 'residual' or 'gradient', got {self.mesh_form!r}")
         if not self.d_min >= 0:
             raise ValueError(f"IKSettings.d_min must be >= 0, got {self.d_min}")
+        if not 0 <= self.d_min_contact <= self.d_min:
+            raise ValueError(f"IKSettings.d_min_contact must be in [0, d_min], got {self.d_min_contact}")

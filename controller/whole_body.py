@@ -61,7 +61,7 @@ class StepInfo:
         com_margin_m: signed distance of the COM projection to the support polygon's
             boundary, m (positive inside; NaN when sitting).
         feet_error_m: largest feet sampling-point error, m (NaN when sitting).
-        active_pairs: indices into ``robot.collision_pairs`` closer than d_min.
+        active_pairs: rows of ``collision.body_pairs`` (checked body pairs) closer than their d^min.
         min_distance_m: smallest surface distance over the checked cylinder pairs, m.
         joint_error_rad: RMS of theta^_t - theta over the variables' joints, rad (NaN without
             a joint baseline).
@@ -133,7 +133,8 @@ class _PrioritizedController:
         mu = settings.lm_damping_primary
         self.collision = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, settings.k_ca, settings.d_min,
                                            lm_damping=mu, influence=settings.collision_influence,
-                                           damper_gain=settings.collision_damper_gain)
+                                           damper_gain=settings.collision_damper_gain,
+                                           contact_pairs=robot.contact_pairs, d_min_contact=settings.d_min_contact)
         if posture == "standing":
             self.com = ComTask(kin, settings.k_com, lm_damping=mu)
             self.feet = FeetTask(kin, settings.k_feet, lm_damping=mu)

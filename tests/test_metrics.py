@@ -159,3 +159,66 @@ def test_capsule_segments_of_hrp4_half_sitting_do_not_collide():
     clapped = seg.copy()
     clapped[ri] = clapped[li]
     assert m.self_collisions(clapped[None], radii, robot.collision_pairs) == 1
+
+
+# -- the URDF's real collision shapes (coal) -----------------------------------------------------
+def _zero_pose(robot, kin, **degrees):
+    """q at zero joint angles (arms hanging straight, legs straight), base 0.8 m up."""
+    angles = np.zeros(len(robot.joint_names))
+    for name, value in degrees.items():
+        angles[robot.joint_names.index(name)] = np.radians(value)
+    return kin.configuration([0.0, 0.0, 0.8], [0.0, 0.0, 0.0, 1.0], angles)
+
+
+def test_hand_thigh_gap_is_the_palm_to_thigh_surface_distance():
+    # At zero joint angles every HRP-4 frame is world-aligned: the palm box (70 x 40 x 100 mm,
+    # faces at y = +-20 mm of the hand) hangs beside the thigh cylinder (r = 55 mm, axis at the
+    # HIP_P link's origin), so the gap is y_hand - 20 mm - y_thigh - 55 mm (7 mm).
+    robot = load_robot("hrp4")
+    kin = RobotKinematics(robot, ["l_hand"])
+    q = _zero_pose(robot, kin)
+    kin.update(q, jacobians=False)
+    y = {link: kin.data.oMf[kin.model.getFrameId(link)].translation[1]
+         for link in ("L_WRIST_R_LINK", "L_HIP_P_LINK", "R_WRIST_R_LINK", "R_HIP_P_LINK")}
+    expected_l = y["L_WRIST_R_LINK"] - 0.02 - y["L_HIP_P_LINK"] - 0.055
+    expected_r = y["R_HIP_P_LINK"] - 0.055 - (y["R_WRIST_R_LINK"] + 0.02)
+    gap = m.hand_thigh_gap(robot, q[None])
+    assert gap.shape == (1, 2)
+    np.testing.assert_allclose(gap[0], [expected_l, expected_r], atol=1e-6)
+    assert 0.0 < gap[0, 0] < 0.01
+    # Rolling the left arm 3 deg inward (within its limits) pushes the palm into the thigh.
+    pressed = _zero_pose(robot, kin, L_SHOULDER_R=-3.0)
+    gap = m.hand_thigh_gap(robot, np.stack([q, pressed]))
+    assert gap[1, 0] < -0.01 and gap[1, 1] == pytest.approx(gap[0, 1])
+
+
+def test_urdf_self_collisions_count_real_interpenetration_only():
+    robot = load_robot("hrp4")
+    kin = RobotKinematics(robot, ["l_hand"])
+    half = half_sitting_configuration(robot, kin.model)
+    beside = _zero_pose(robot, kin)  # palms 7 mm beside the thighs: no collision
+    pressed = _zero_pose(robot, kin, L_SHOULDER_R=-3.0)  # left palm ~2.6 cm into its thigh
+    traj = np.stack([half, beside, pressed, pressed, beside])
+    assert m.urdf_self_collisions(robot, traj) == 2
+    assert m.urdf_self_collisions(robot, traj, stride=2) == 1  # frames 0, 2, 4
+    assert m.urdf_self_collisions(robot, traj, tolerance=0.05) == 0
+    assert m.urdf_self_collisions(robot, traj[:2]) == 0
+    shapes = m.UrdfShapes(robot)
+    d = shapes.distances(pressed)
+    worst = shapes.pair_links[int(np.argmin(d))]
+    assert set(worst) == {"L_WRIST_R_LINK", "L_HIP_P_LINK"} and d.min() < -0.01
+    # The checked pairs are PyBullet's: >= URDF_MIN_JOINTS_APART joints apart, not touching
+    # at half-sitting; they include every controller pair of links with a URDF shape.
+    assert ("L_WRIST_R_LINK", "L_HIP_P_LINK") in shapes.pair_links
+    assert ("L_WRIST_R_LINK", "R_WRIST_R_LINK") in shapes.pair_links
+    assert not any({"L_ELBOW_P_LINK", "L_WRIST_R_LINK"} == set(p) for p in shapes.pair_links)  # 3 joints
+    assert np.all(shapes.distances(half) > m.URDF_TOUCHING_AT_HALF_SITTING)
+    # The tight hand capsules agree on the hand-thigh pair in both frames (they enclose the
+    # boxes, bulging <= 3.2 mm). (Elsewhere capsules stay conservative: at zero angles the
+    # hanging arms are inside the waist's r = 16 cm capsule though 5 mm from its real box.)
+    seg = np.array([m.capsule_segments(robot, kin, x) for x in (beside, pressed)])
+    radii = [c.radius for c in robot.cylinders]
+    lap = [(i, k) for i, k in robot.collision_pairs
+           if {robot.cylinders[i].body, robot.cylinders[k].body} == {"L_HAND", "L_HIP_P_LINK"}]
+    assert len(lap) == 6
+    assert m.self_collisions(seg[:1], radii, lap) == 0 and m.self_collisions(seg[1:], radii, lap) == 1

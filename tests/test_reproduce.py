@@ -17,7 +17,7 @@ from motionmesh.robots.registry import load_robot
 from motionmesh.tools.reproduce import ReproductionSettings, metrics, reproduce, run_with_reference
 
 METRIC_KEYS = {"c_cf_mean", "joint_error_cumulative", "hand_object_error_mean", "peak_joint_speed",
-               "point_error_mean", "com_margin_min", "feet_drift_max", "self_collisions", "limit_violations",
+               "point_error_mean", "com_margin_min", "feet_drift_max", "self_collisions", "self_collisions_urdf", "limit_violations",
                "fell", "settings"}
 
 
@@ -100,7 +100,7 @@ def test_variants_of_fig6_run_clean(box_model, variant):
     rec = reproduce(box_model, ReproductionSettings(**variant))
     result = metrics(box_model, rec)
     assert rec.solver_failures == 0
-    assert result["limit_violations"] == 0 and result["self_collisions"] == 0
+    assert result["limit_violations"] == 0 and result["self_collisions"] == 0 == result["self_collisions_urdf"]
     assert result["hand_object_error_mean"] < 0.06
     if not variant.get("constraints", True):
         assert np.ptp(rec.q[:, :7], axis=0).max() < 1e-12  # the base is held

@@ -274,9 +274,70 @@ def test_collision_cylinders(name):
         assert joints_apart(model, a.link, b.link) > 2, (a.link, b.link)
         gap = segment_distance(*world[i], *world[k]) - a.radius - b.radius
         assert gap > 0, (a.link, b.link, gap)
-    pairs = {(robot.cylinders[i].link, robot.cylinders[k].link) for i, k in robot.collision_pairs}
-    hands = [c.link for c in robot.cylinders if "WRIST" in c.link]
-    assert tuple(hands) in pairs  # the clap: left hand vs right hand
+    pairs = {(robot.cylinders[i].body, robot.cylinders[k].body) for i, k in robot.collision_pairs}
+    hands = tuple(next(c.body for c in robot.cylinders if c.link == robot.points[f"{s}_hand"][0]) for s in "lr")
+    assert hands in pairs or hands[::-1] in pairs  # the clap: left hand vs right hand
+    # Every pair of two bodies' capsules is checked, or none.
+    members = {}
+    for k, c in enumerate(robot.cylinders):
+        members.setdefault(c.body, []).append(k)
+    checked = set(robot.collision_pairs)
+    for a, b in pairs:
+        assert all((min(i, k), max(i, k)) in checked for i in members[a] for k in members[b]), (a, b)
+    assert set(robot.contact_pairs) <= checked
+
+
+def _urdf_shape_points(shape) -> np.ndarray:
+    """Points (in the shape's frame) whose hull is a URDF box or cylinder: corners, edge and
+    face midpoints; a cylinder's rims sampled every 5 deg."""
+    import coal
+
+    if isinstance(shape, coal.Box):
+        half = np.asarray(shape.halfSide)
+        grid = np.array(list(itertools.product((-1.0, 0.0, 1.0), repeat=3)))
+        return grid * half
+    assert isinstance(shape, coal.Cylinder), type(shape)
+    phi = np.radians(np.arange(0, 360, 5))
+    rim = np.stack([shape.radius * np.cos(phi), shape.radius * np.sin(phi)], axis=1)
+    return np.vstack([np.column_stack([rim, np.full(len(phi), z)]) for z in (-shape.halfLength, shape.halfLength)])
+
+
+def test_hrp4_capsules_enclose_the_urdf_collision_shapes(hrp4):
+    # The controller keeps capsules apart, the metrics judge the URDF's shapes: every URDF
+    # collision shape must lie inside the union of the capsules on its link (at any joint
+    # angle, since both move with the link), or the controller could let real shapes meet.
+    model = build_pinocchio_model(hrp4)
+    geometry = pin.buildGeomFromUrdf(model, str(hrp4.urdf_path), pin.GeometryType.COLLISION)
+    capsules = {}
+    for c in hrp4.cylinders:
+        capsules.setdefault(c.link, []).append(c)
+    covered = set()
+    for g in geometry.geometryObjects:
+        frame = model.frames[g.parentFrame]
+        if frame.name not in capsules:
+            continue
+        covered.add(frame.name)
+        link_from_shape = frame.placement.inverse() * g.placement
+        points = np.array([link_from_shape.act(x) for x in _urdf_shape_points(g.geometry)])
+        inside = np.zeros(len(points), dtype=bool)
+        for c in capsules[frame.name]:
+            d = segment_distance(np.asarray(c.p0)[None], np.asarray(c.p1)[None], points, points)
+            inside |= d <= c.radius + 1e-9
+        assert inside.all(), (frame.name, points[~inside])
+    assert covered == set(capsules)
+    # The hand is tight: its capsules reach at most 3.5 mm beyond the palm box's flat faces
+    # (a single enclosing capsule reached 35 mm, holding a resting palm 3.5 cm off a thigh).
+    palm = [c for c in capsules["L_WRIST_R_LINK"]]
+    assert len(palm) == 3 and max(c.radius for c in palm) - 0.02 <= 0.0035
+    assert {c.body for c in palm} | {c.body for c in capsules["L_HAND_J1_LINK"]} == {"L_HAND"}
+
+
+def test_hrp4_contact_pairs():
+    robot = load_robot("hrp4")
+    contact = {tuple(sorted((robot.cylinders[i].body, robot.cylinders[k].body))) for i, k in robot.contact_pairs}
+    assert contact == {("L_HAND", "L_HIP_P_LINK"), ("R_HAND", "R_HIP_P_LINK"), ("L_HAND", "R_HAND")}
+    n_hand = sum(c.body == "L_HAND" for c in robot.cylinders)
+    assert n_hand == 6 and len(robot.contact_pairs) == 2 * n_hand + n_hand**2
 
 
 @pytest.mark.parametrize("name", KNOWN_ROBOTS)

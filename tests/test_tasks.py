@@ -141,25 +141,47 @@ def test_segment_closest_points_against_brute_force():
     np.testing.assert_allclose(d, brute, atol=5e-3)  # grid resolution ~ |segment| / 800
 
 
+def _body_rows(robot):
+    """{(body, body): [capsule pairs]} of robot.collision_pairs."""
+    rows = {}
+    for a, b in robot.collision_pairs:
+        key = tuple(sorted((robot.cylinders[a].body, robot.cylinders[b].body)))
+        rows.setdefault(key, []).append((a, b))
+    return rows
+
+
 def test_collision_distances_against_brute_force(robot, kin):
+    # One row per body pair, at the distance of its closest capsule pair (HRP-4's hands are
+    # six capsules each, so e.g. the hand-hand row takes the min over 36 capsule pairs).
     task = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, gain=0.5, d_min=0.03)
-    assert task.dim == len(robot.collision_pairs)
+    rows = _body_rows(robot)
+    assert task.dim == len(rows) < len(robot.collision_pairs)
+    assert len(rows[("L_HAND", "R_HAND")]) == 36
     q = _random_q(kin, 5)
     kin.update(q)
     d = task.compute_distances(kin)
-    for i, (a, b) in enumerate(robot.collision_pairs):
-        ends = []
-        for c in (robot.cylinders[a], robot.cylinders[b]):
-            placement = kin.frame_placement(kin.model.getFrameId(c.link))
-            ends += [placement.rotation @ p + placement.translation for p in (c.p0, c.p1)]
-        brute = _brute_force_segment_distance(*ends) - robot.cylinders[a].radius - robot.cylinders[b].radius
+    from controller.metrics import capsule_distance
+
+    def ends(c):
+        placement = kin.frame_placement(kin.model.getFrameId(c.link))
+        return [placement.rotation @ p + placement.translation for p in (c.p0, c.p1)]
+
+    for i, key in enumerate(task.body_pairs):
+        candidates = rows[tuple(sorted(key))]
+        each = [capsule_distance(*ends(robot.cylinders[a]), robot.cylinders[a].radius,
+                                 *ends(robot.cylinders[b]), robot.cylinders[b].radius) for a, b in candidates]
+        assert d[i] == pytest.approx(min(each), abs=1e-12)
+        a, b = task.pairs[i]  # the row's closest capsule pair, of the row's two bodies
+        assert (min(a, b), max(a, b)) in candidates
+        brute = _brute_force_segment_distance(*ends(robot.cylinders[a]), *ends(robot.cylinders[b]))
+        brute -= robot.cylinders[a].radius + robot.cylinders[b].radius
         assert d[i] <= brute + 1e-12
         assert d[i] == pytest.approx(brute, abs=1e-3)
 
 
 def test_collision_jacobian_matches_finite_differences(robot, kin):
     # d_min large: every pair is active, so every row is the Jacobian of its distance
-    task = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, gain=0.5, d_min=10.0)
+    task = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, gain=0.5, d_min=10.0, d_min_contact=10.0)
     q = _random_q(kin, 6)
     kin.update(q)
     command, jac = task.compute(kin, q)
@@ -176,13 +198,43 @@ def test_inactive_collision_pairs_are_zero_rows(robot, kin):
     q = half_sitting_configuration(robot, kin.model)
     kin.update(q)
     command, jac = task.compute(kin, q)
-    assert jac.shape == (len(robot.collision_pairs), kin.nv)
-    inactive = task.distances >= 0.03
+    assert jac.shape == (task.dim, kin.nv)
+    inactive = task.distances >= task.d_min_pair
     assert inactive.any()
     assert np.all(jac[inactive] == 0) and np.all(command[inactive] == 0)
     active = task.active_pairs
-    np.testing.assert_allclose(command[active], 0.5 * (0.03 - task.distances[active]))
+    np.testing.assert_allclose(command[active], 0.5 * (task.d_min_pair[active] - task.distances[active]))
     assert np.all(command[active] > 0)  # push the pair apart
+
+
+def test_contact_pairs_get_their_own_margin(robot, kin):
+    # Palm on its thigh and palm on palm (robot.toml contact_pairs) are kept d_min_contact
+    # apart, every other pair d_min: with d_min = 10 m and d_min_contact = 0 at half-sitting
+    # (nothing touches) exactly the non-contact rows are active.
+    names = {tuple(sorted(k)) for k in (("L_HAND", "L_HIP_P_LINK"), ("R_HAND", "R_HIP_P_LINK"), ("L_HAND", "R_HAND"))}
+    task = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, gain=0.5, d_min=10.0, d_min_contact=0.0)
+    assert {tuple(sorted(task.body_pairs[i])) for i in np.flatnonzero(task.contact)} == names
+    q = half_sitting_configuration(robot, kin.model)
+    kin.update(q)
+    command, jac = task.compute(kin, q)
+    assert np.all(task.distances > 0)
+    np.testing.assert_array_equal(task.active, ~task.contact)
+    assert np.all(command[task.contact] == 0) and np.all(jac[task.contact] == 0)
+    # The damper still guards the contact rows once near (J dq >= -xi d).
+    G, h = task.compute_inequality()
+    near = task.contact & (task.distances < task.influence)
+    np.testing.assert_allclose(h[near], -task.damper_gain * task.distances[near])
+    # Defaults: contact pairs from the robot, d_min_contact from IKSettings (capped at d_min).
+    from controller.settings import IKSettings
+
+    default = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, gain=0.5, d_min=0.03)
+    np.testing.assert_array_equal(default.contact, task.contact)
+    assert default.d_min_contact == IKSettings().d_min_contact < 0.03
+    np.testing.assert_allclose(default.d_min_pair, np.where(task.contact, IKSettings().d_min_contact, 0.03))
+    capped = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, gain=0.5, d_min=0.001)
+    assert capped.d_min_contact == 0.001
+    with pytest.raises(ValueError, match="d_min_contact"):
+        IKSettings(d_min_contact=0.05)
 
 
 # -- mesh (eq. 11-12) and posture (eq. 29) ------------------------------------------------------

@@ -1,8 +1,12 @@
 """Self-collision avoidance between enclosing cylinders (eq. 17).
 
 Each cylinder is treated as a capsule: the segment p0-p1 (in its link's frame) swept by its
-radius, which encloses the cylinder (conservative). For a checked pair (a, b) with closest
-points c_a, c_b on the two axes (world, m) and unit normal n = (c_a - c_b) / |c_a - c_b|:
+radius, which encloses the cylinder (conservative). Capsules are grouped into bodies
+(``Cylinder.body``; HRP-4's hand is six capsules on three links) and the task has one row per
+checked body pair: the distance between two unions of capsules is the smallest of their
+capsule-pair distances, so each row follows the closest capsule pair (a, b) at this tick.
+For it, with closest points c_a, c_b on the two axes (world, m) and unit normal
+n = (c_a - c_b) / |c_a - c_b|:
 
     d_i    = |c_a - c_b| - r_a - r_b                      (m, surface distance)
     e_i    = d^min - d_i     if d_i < d^min, else 0       (m)
@@ -11,8 +15,14 @@ points c_a, c_b on the two axes (world, m) and unit normal n = (c_a - c_b) / |c_
 
 where J_x(c) = J_v(link x) - [c - o_x]_x J_w(link x) is the translational Jacobian of the
 point c rigidly attached to link x (origin o_x); since c_a, c_b minimise the distance, the
-distance's derivative is the one of the fixed points (envelope theorem). Inactive pairs are
-zero rows, so the task has a fixed size (one row per pair) for the fixed QP sparsity.
+distance's derivative is the one of the fixed points (envelope theorem; where two capsule
+pairs tie, the min switches between their gradients, as any non-convex body's distance does).
+Inactive pairs are zero rows, so the task has a fixed size (one row per body pair) for the
+fixed QP sparsity, and multi-capsule bodies add no QP rows.
+
+d^min is per pair: ``d_min`` for most, the smaller ``d_min_contact`` for the robot's
+``contact_pairs`` (a palm on its thigh, palm on palm), whose contact the demonstration shows.
+Deviation from the paper (one d^min): with one margin a hand could never rest on the lap.
 
 As in the paper the task only acts below d^min. Below the influence distance d^inf every pair
 also gives a hard inequality for the IK (a velocity damper, Faverjon & Tournassoud 1987):
@@ -35,32 +45,67 @@ _EPS = 1e-12
 
 
 class SelfCollisionTask:
-    """Eq. 17 for every checked cylinder pair (one row per pair).
+    """Eq. 17 for every checked body pair (one row per pair of capsule bodies).
 
     Args:
         kin: the robot's kinematics.
-        cylinders: ``robot.cylinders`` (link, p0, p1 in the link frame, radius).
-        pairs: ``robot.collision_pairs`` (index pairs into ``cylinders``).
+        cylinders: ``robot.cylinders`` (link, p0, p1 in the link frame, radius, body).
+        pairs: ``robot.collision_pairs`` (index pairs into ``cylinders``); grouped into rows
+            by the bodies of their two capsules (``body_pairs``, in first-seen order).
         gain: K_ca (per tick).
         d_min: d^min, m (beyond the radii).
+        contact_pairs: the pairs (index pairs, a subset of ``pairs``) that get
+            ``d_min_contact`` instead; None = ``kin.robot.contact_pairs``.
+        d_min_contact: their d^min, m; None = ``IKSettings().d_min_contact`` (capped at d_min).
         lm_damping: mu, m/rad^2: adds mu |r_ca| to its stage's damping (``solve_ik``).
     """
 
     def __init__(self, kin, cylinders: Sequence, pairs: Sequence[tuple[int, int]], gain: float, d_min: float,
-                 lm_damping: float = 0.0, influence: float = 0.1, damper_gain: float = 0.2):
+                 lm_damping: float = 0.0, influence: float = 0.1, damper_gain: float = 0.2,
+                 contact_pairs: Sequence[tuple[int, int]] | None = None, d_min_contact: float | None = None):
         self.gain = float(gain)
         self.influence = max(float(influence), float(d_min))
         self.damper_gain = float(damper_gain)
         self.lm_damping = float(lm_damping)
         self.d_min = float(d_min)
         self.cylinders = tuple(cylinders)
-        self.pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-        self.dim = len(self.pairs)
+        capsule_pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        body = [getattr(c, "body", "") or c.link for c in self.cylinders]
+        rows: dict[tuple[str, str], int] = {}
+        row_of = np.empty(len(capsule_pairs), dtype=np.int64)
+        for k, (a, b) in enumerate(capsule_pairs.tolist()):
+            key = (body[a], body[b]) if body[a] <= body[b] else (body[b], body[a])
+            row_of[k] = rows.setdefault(key, len(rows))
+        #: (R,) the (body, body) name pair of each row
+        self.body_pairs = tuple(rows)
+        #: (C, 2) every checked capsule pair, and the row it belongs to
+        self.capsule_pairs = capsule_pairs
+        self._row_of = row_of
+        self.dim = len(rows)
+        if contact_pairs is None:
+            contact_pairs = getattr(getattr(kin, "robot", None), "contact_pairs", ())
+        if d_min_contact is None:
+            from controller.settings import IKSettings
+
+            d_min_contact = IKSettings().d_min_contact
+        self.d_min_contact = min(float(d_min_contact), self.d_min)
+        contact = {(min(int(a), int(b)), max(int(a), int(b))) for a, b in contact_pairs}
+        is_contact = np.array([(min(a, b), max(a, b)) in contact for a, b in capsule_pairs.tolist()], dtype=bool)
+        #: (R,) True for rows of contact pairs (all their capsule pairs are), which get d_min_contact
+        self.contact = np.zeros(self.dim, dtype=bool)
+        np.logical_or.at(self.contact, row_of, is_contact)
+        #: (R,) d^min per row, m
+        self.d_min_pair = np.where(self.contact, self.d_min_contact, self.d_min)
+        # where each row's capsule pairs start once sorted by row
+        self._starts = np.searchsorted(np.sort(row_of), np.arange(self.dim))
+        #: (R, 2) per row, the capsule pair (indices into ``cylinders``) closest at the last
+        #: evaluation (before one: the row's first)
+        self.pairs = capsule_pairs[np.argsort(row_of, kind="stable")[self._starts]].copy()
         self.frame_ids = np.array([kin.model.getFrameId(c.link) for c in self.cylinders])
         self._p0 = np.array([c.p0 for c in self.cylinders], dtype=float)
         self._p1 = np.array([c.p1 for c in self.cylinders], dtype=float)
         self._radius = np.array([c.radius for c in self.cylinders], dtype=float)
-        self._radius_sum = self._radius[self.pairs[:, 0]] + self._radius[self.pairs[:, 1]]
+        self._radius_sum = self._radius[capsule_pairs[:, 0]] + self._radius[capsule_pairs[:, 1]]
         n_cyl = len(self.cylinders)
         self._w0 = np.zeros((n_cyl, 3))
         self._w1 = np.zeros((n_cyl, 3))
@@ -77,30 +122,37 @@ class SelfCollisionTask:
         self._lower = np.zeros(self.dim)
 
     def compute_distances(self, kin) -> np.ndarray:
-        """d_i (P,), m, at kin's current state; also sets closest points and ``active``."""
+        """d_i (R,), m, at kin's current state (per row: its closest capsule pair, whose indices
+        go to ``pairs``); also sets closest points and ``active``."""
         for k, fid in enumerate(self.frame_ids):
             placement = kin.frame_placement(int(fid))
             self._origin[k] = placement.translation
             self._w0[k] = placement.rotation @ self._p0[k] + placement.translation
             self._w1[k] = placement.rotation @ self._p1[k] + placement.translation
-        ia, ib = self.pairs[:, 0], self.pairs[:, 1]
+        ia, ib = self.capsule_pairs[:, 0], self.capsule_pairs[:, 1]
         ca, cb, _, _ = segment_closest_points(self._w0[ia], self._w1[ia], self._w0[ib], self._w1[ib])
-        self.closest_a[:] = ca
-        self.closest_b[:] = cb
-        np.subtract(np.linalg.norm(ca - cb, axis=1), self._radius_sum, out=self.distances)
-        np.less(self.distances, self.d_min, out=self.active)
+        d = np.linalg.norm(ca - cb, axis=1) - self._radius_sum
+        if len(d) == self.dim:  # one capsule pair per row (row k = capsule pair k)
+            pick = np.arange(self.dim)
+        else:  # per row, its closest capsule pair: sort by row, then by distance
+            pick = np.lexsort((d, self._row_of))[self._starts]
+        self.pairs[:] = self.capsule_pairs[pick]
+        self.closest_a[:] = ca[pick]
+        self.closest_b[:] = cb[pick]
+        self.distances[:] = d[pick]
+        np.less(self.distances, self.d_min_pair, out=self.active)
         np.less(self.distances, self.influence, out=self.near)
         return self.distances
 
     @property
     def active_pairs(self) -> np.ndarray:
-        """Indices (into ``pairs``) of the pairs closer than d^min at the last evaluation."""
+        """Rows (indices into ``body_pairs``) closer than their d^min at the last evaluation."""
         return np.flatnonzero(self.active)
 
     def compute_error(self, kin, q: np.ndarray) -> np.ndarray:
         """e = d^min - d for active pairs, 0 otherwise (P,), m."""
         d = self.compute_distances(kin)
-        np.subtract(self.d_min, d, out=self._error)
+        np.subtract(self.d_min_pair, d, out=self._error)
         self._error[~self.active] = 0.0
         return self._error
 

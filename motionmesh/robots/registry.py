@@ -37,13 +37,20 @@ class Cylinder:
     """An enclosing cylinder for self-collision avoidance (paper eq. 17).
 
     ``p0`` and ``p1`` are the end points of its axis in ``link``'s frame (m); ``radius`` in m.
-    Treating it as a capsule (segment + radius) is conservative.
+    Treating it as a capsule (segment + radius) is conservative. ``body`` is the collision
+    body it belongs to (``robot.toml`` pairs name bodies; default: its link): a body may have
+    several capsules (HRP-4's flat hand: three on the palm box, three on the grippers).
     """
 
     link: str
     p0: np.ndarray
     p1: np.ndarray
     radius: float
+    body: str = ""
+
+    def __post_init__(self):
+        if not self.body:
+            object.__setattr__(self, "body", self.link)
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,8 +71,12 @@ class RobotDescription:
             the sole's centre on its contact surface.
         sole_size: (length along x, width along y) of a sole rectangle, m.
         points: canonical keypoint -> (link name, offset in that link's frame, m).
-        cylinders: self-collision cylinders.
-        collision_pairs: pairs of indices into ``cylinders`` to check.
+        cylinders: self-collision cylinders (capsules), grouped into bodies by ``body``.
+        collision_pairs: pairs of indices into ``cylinders`` to check: every capsule of one
+            body against every capsule of the other, for each body pair ``robot.toml`` lists.
+        contact_pairs: the subset of ``collision_pairs`` whose contact is part of a task
+            (HRP-4: hand on its thigh, hand on hand); the controller keeps them apart by the
+            smaller ``IKSettings.d_min_contact`` instead of ``d_min``.
         mass: total mass, kg.
         passive_joints: joints in the URDF that are not actuated (held at 0; JVRC-1's fingers).
     """
@@ -84,6 +95,7 @@ class RobotDescription:
     collision_pairs: tuple[tuple[int, int], ...]
     mass: float
     passive_joints: tuple[str, ...] = ()
+    contact_pairs: tuple[tuple[int, int], ...] = ()
 
 
 def _ro(x) -> np.ndarray:
@@ -194,15 +206,24 @@ def load_robot(name: str) -> RobotDescription:
         radius = float(spec["radius"])
         if not radius > 0:
             raise ConfigError(f"{where}: collision.cylinders[{k}]: radius must be > 0")
-        cylinders.append(Cylinder(spec["link"], _vec3(spec["p0"], where), _vec3(spec["p1"], where), radius))
-    index = {c.link: k for k, c in enumerate(cylinders)}
-    if len(index) != len(cylinders):
-        raise ConfigError(f"{where}: one collision cylinder per link (pairs name them by link)")
-    pairs = []
-    for a, b in coll.get("pairs", ()):
-        if a not in index or b not in index or a == b:
-            raise ConfigError(f"{where}: collision pair ({a!r}, {b!r}) does not name two cylinders")
-        pairs.append((min(index[a], index[b]), max(index[a], index[b])))
+        cylinders.append(Cylinder(spec["link"], _vec3(spec["p0"], where), _vec3(spec["p1"], where), radius,
+                                  str(spec.get("body", ""))))
+    members: dict[str, list[int]] = {}
+    for k, c in enumerate(cylinders):
+        members.setdefault(c.body, []).append(k)
+
+    def expand(key: str) -> list[tuple[int, int]]:
+        out = []
+        for a, b in coll.get(key, ()):
+            if a not in members or b not in members or a == b:
+                raise ConfigError(f"{where}: collision.{key} ({a!r}, {b!r}) does not name two collision bodies")
+            out += [(min(i, k), max(i, k)) for i in members[a] for k in members[b]]
+        return out
+
+    pairs = sorted(set(expand("pairs")))
+    contact = sorted(set(expand("contact_pairs")))
+    if not set(contact) <= set(pairs):
+        raise ConfigError(f"{where}: collision.contact_pairs must also be listed in collision.pairs")
 
     return RobotDescription(
         name=name,
@@ -216,7 +237,8 @@ def load_robot(name: str) -> RobotDescription:
         sole_size=(float(soles_cfg["size"][0]), float(soles_cfg["size"][1])),
         points=points,
         cylinders=tuple(cylinders),
-        collision_pairs=tuple(sorted(set(pairs))),
+        collision_pairs=tuple(pairs),
+        contact_pairs=tuple(contact),
         mass=float(sum(inertia.mass for inertia in model.inertias)),
         passive_joints=passive,
     )

@@ -62,31 +62,36 @@ class Experiments:
         return run
 
 
-def lap_distance(model: MeshModel, rec: Recording) -> float:
-    """Mean distance of the hands from the lap (m) while the demonstrations had them there.
+#: A hand whose real shapes are closer than this to its thigh's rests on the lap, m (the
+#: demonstrations put the palm on the thigh: gap 0 within the generator's ~6 mm noise).
+ON_LAP_M = 0.01
 
-    Per hand the lap score is d(hand, hip) + d(hand, knee) - d(hip, knee): zero with the hand
-    on the thigh segment. The lap phase is the first half's frames where the prototype's
-    score (the demonstrated one) is within 3 cm of its minimum.
-    """
+
+def lap_phase(model: MeshModel) -> np.ndarray:
+    """Frames where the demonstrations had the hands on the lap: in the first half, where the
+    prototype's hand-thigh score d(hand, hip) + d(hand, knee) - d(hip, knee) (zero on the thigh's
+    axis) is within 3 cm of its minimum."""
     names = list(model.point_names)
-    scores_rec, scores_proto = [], []
     edge_index = {tuple(sorted((int(i), int(j)))): e for e, (i, j) in enumerate(model.edges)}
 
     def proto(a, b):
         return model.prototype[:, edge_index[tuple(sorted((names.index(a), names.index(b))))]]
 
-    for side in ("l", "r"):
-        hand, hip, knee = (names.index(f"{side}_{p}") for p in ("hand", "hip", "knee"))
-        pts = rec.points
-        d = lambda a, b: np.linalg.norm(pts[:, a] - pts[:, b], axis=1)  # noqa: E731
-        scores_rec.append(d(hand, hip) + d(hand, knee) - d(hip, knee))
-        scores_proto.append(proto(f"{side}_hand", f"{side}_hip") + proto(f"{side}_hand", f"{side}_knee")
-                            - proto(f"{side}_hip", f"{side}_knee"))
-    rec_score, proto_score = np.mean(scores_rec, axis=0), np.mean(scores_proto, axis=0)
-    half = len(proto_score) // 2
-    phase = np.flatnonzero(proto_score[:half] <= proto_score[:half].min() + 0.03)
-    return float(rec_score[phase].mean())
+    score = np.mean([proto(f"{s}_hand", f"{s}_hip") + proto(f"{s}_hand", f"{s}_knee") - proto(f"{s}_hip", f"{s}_knee")
+                     for s in ("l", "r")], axis=0)
+    half = len(score) // 2
+    return np.flatnonzero(score[:half] <= score[:half].min() + 0.03)
+
+
+def lap_distance(model: MeshModel, rec: Recording) -> float:
+    """Mean gap between the hands and their thighs (m) while the demonstrations had them on the
+    lap: the exact distance between the URDF's hand shapes (palm, gripper, thumb) and thigh
+    cylinder (:func:`controller.metrics.hand_thigh_gap`), over :func:`lap_phase`."""
+    from controller.metrics import hand_thigh_gap
+    from motionmesh.robots.registry import load_robot
+
+    phase = lap_phase(model)
+    return float(hand_thigh_gap(load_robot(model.robot), rec.q[phase]).mean())
 
 
 def hand_box_error_while_carried(model: MeshModel, rec: Recording, lift_m: float = 0.01) -> float:
@@ -172,8 +177,9 @@ def _findings(fig4, laps, fig5, fig6, fig7, runs) -> dict:
             f"{mesh['joint_error_cumulative']:.0f} vs {joint['joint_error_cumulative']:.0f} rad")
     lap_mesh, lap_joint = laps[("sitting", "mesh")], laps[("sitting", "joint")]
     f["clap sitting: only mesh puts the hands on the lap"] = (
-        lap_mesh < 0.05 <= lap_joint,
-        f"hand-lap distance mesh {lap_mesh * 100:.1f} cm vs joint {lap_joint * 100:.1f} cm (on the lap: < 5 cm)")
+        lap_mesh < ON_LAP_M <= lap_joint,
+        f"hand-thigh gap mesh {lap_mesh * 100:.1f} cm vs joint {lap_joint * 100:.1f} cm "
+        f"(on the lap: < {ON_LAP_M * 100:g} cm)")
     mesh_err = [fig5[(label, "mesh")].metrics["hand_object_error_mean"] for label in BOX_OFFSETS]
     joint_err = [fig5[(label, "joint")].metrics["hand_object_error_mean"] for label in BOX_OFFSETS]
     moved = list(BOX_OFFSETS)[1:]
@@ -200,7 +206,8 @@ def _findings(fig4, laps, fig5, fig6, fig7, runs) -> dict:
         f[f"{scenario}: spring at least as good as simple at 10 % and 5 %"] = (
             all(sp <= si + 1e-4 for _, sp, si in low),
             ", ".join(f"{int(fr * 100)}%: spring {sp * 100:.1f} vs simple {si * 100:.1f} cm" for fr, sp, si in low))
-    bad = [r.name for r in runs if r.metrics["fell"] or r.metrics["limit_violations"] or r.metrics["self_collisions"]]
+    bad = [r.name for r in runs if r.metrics["fell"] or r.metrics["limit_violations"] or r.metrics["self_collisions"]
+           or r.metrics["self_collisions_urdf"]]
     f["no reproduction falls, violates a limit or self-collides"] = (not bad, "all clean" if not bad else ", ".join(bad))
     return f
 
@@ -376,7 +383,8 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
     for claim, (holds, numbers) in findings.items():
         lines.append(f"| {claim} | {'yes' if holds else '**no**'} | {numbers} |")
     lines += ["", "## Fig. 4: clap, standing and sitting", "", f"![Fig. 4]({figures['fig4']})", "",
-              "Hand-lap distance while the demonstrations had the hands on the lap: "
+              "Gap between the hands' and the thighs' real shapes while the demonstrations had the hands on "
+              "the lap: "
               + ", ".join(f"{posture} {method} {d * 100:.1f} cm" for (posture, method), d in laps.items()), "",
               "## Fig. 5: box at three positions", "", f"![Fig. 5]({figures['fig5']})", "",
               "## Fig. 6: fastest joint, with and without manipulability weighting", "",
@@ -391,7 +399,7 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
                 for r in runs if r.kept is not None and r.settings.edges_fraction < 1.0], "",
               "## All runs", "",
               "| run | c_cf mean | joint error (rad) | hand-box error (cm) | peak joint speed (rad/s) | point error (cm) "
-              "| COM margin min (cm) | fell | limit violations | self-collisions |",
+              "| COM margin min (cm) | fell | limit violations | self-collisions (capsules / real shapes) |",
               "|---|---|---|---|---|---|---|---|---|---|"]
     for run in runs:
         m = run.metrics
@@ -399,5 +407,5 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
         com = "" if m["com_margin_min"] is None else f"{m['com_margin_min'] * 100:.1f}"
         lines.append(f"| {run.name} | {m['c_cf_mean']:.3g} | {m['joint_error_cumulative']:.0f} | {hand} | "
                      f"{m['peak_joint_speed']:.2f} | {m['point_error_mean'] * 100:.2f} | {com} | {m['fell']} | "
-                     f"{m['limit_violations']} | {m['self_collisions']} |")
+                     f"{m['limit_violations']} | {m['self_collisions']} / {m['self_collisions_urdf']} |")
     return "\n".join(lines) + "\n"

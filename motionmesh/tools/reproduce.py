@@ -32,6 +32,7 @@ from controller.metrics import (
     peak_joint_speed,
     point_error_mean,
     self_collisions,
+    urdf_self_collisions,
 )
 from controller.settings import IKSettings
 from controller.whole_body import JointIKController, MeshIKController
@@ -255,7 +256,9 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     L1 joint error against the baseline prototype), hand_object_error_mean (m),
     peak_joint_speed (rad/s), point_error_mean (m, against ``reference``: the full-mesh run;
     0 when this is the full mesh), com_margin_min (m, positive inside), feet_drift_max (m),
-    self_collisions (frames), limit_violations (samples), fell, and the settings.
+    self_collisions (frames with two enclosing capsules of a checked pair interpenetrating),
+    self_collisions_urdf (frames with two of the URDF's real collision shapes interpenetrating),
+    limit_violations (samples), fell, and the settings.
     """
     robot = load_robot(model.robot)
     dt = 1.0 / model.rate_hz
@@ -284,6 +287,7 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     radii = np.array([c.radius for c in robot.cylinders])
     segments = np.array([capsule_segments(robot, kin, q) for q in rec.q])
     out["self_collisions"] = self_collisions(segments, radii, np.array(robot.collision_pairs))
+    out["self_collisions_urdf"] = urdf_self_collisions(robot, rec.q)
     out["limit_violations"] = limit_violations(rec.joint_angles, robot.lower, robot.upper,
                                                robot.velocity_limit, dt)
     out["fell"] = bool(fell(rec.base_height, FALL_HEIGHT_FRACTION * rec.base_height[0]))

@@ -142,19 +142,26 @@ def suggest_collision_pairs(robot, samples: int = 20000, reach: float = 0.05, se
         ends.append(cylinder_segments(robot, model, data, q))
     p0 = np.array([e[0] for e in ends])
     p1 = np.array([e[1] for e in ends])
-    links = [c.link for c in robot.cylinders]
+    # Pairs are of capsule bodies (a body is one or more capsules, e.g. HRP-4's hand): a body
+    # pair's gap is the smallest over its capsule pairs, its joint distance the smallest too.
+    bodies: dict[str, list[int]] = {}
+    for k, c in enumerate(robot.cylinders):
+        bodies.setdefault(getattr(c, "body", "") or c.link, []).append(k)
     verdict = {}
-    for i, k in combinations(range(len(links)), 2):
-        gap = segment_distance(p0[:, i], p1[:, i], p0[:, k], p1[:, k])
-        gap -= robot.cylinders[i].radius + robot.cylinders[k].radius
-        if joints_apart(model, links[i], links[k]) <= 2:
-            verdict[links[i], links[k]] = "adjacent"
+    for a, b in combinations(bodies, 2):
+        gap = np.min([segment_distance(p0[:, i], p1[:, i], p0[:, k], p1[:, k])
+                      - robot.cylinders[i].radius - robot.cylinders[k].radius
+                      for i in bodies[a] for k in bodies[b]], axis=0)
+        apart = min(joints_apart(model, robot.cylinders[i].link, robot.cylinders[k].link)
+                    for i in bodies[a] for k in bodies[b])
+        if apart <= 2:
+            verdict[a, b] = "adjacent"
         elif gap[0] <= 0:
-            verdict[links[i], links[k]] = "overlap at half-sitting"
+            verdict[a, b] = "overlap at half-sitting"
         elif gap[1:].min() > reach:
-            verdict[links[i], links[k]] = "out of reach"
+            verdict[a, b] = "out of reach"
         else:
-            verdict[links[i], links[k]] = "check"
+            verdict[a, b] = "check"
 
     def mirror(name):
         return {"L_": "R_", "R_": "L_"}.get(name[:2], name[:2]) + name[2:]
