@@ -183,3 +183,43 @@ def test_hand_edges_kept_counts_edges_at_hands_and_wrists(box_model):
     assert hand_edges_kept(box_model, everything) == at_arm.sum() > 0
     assert hand_edges_kept(box_model, ~at_arm) == 0
     assert hand_edges_kept(box_model, at_arm) == at_arm.sum()
+
+
+def test_findings_say_yes_and_no_from_the_numbers(box_model, mesh_run):
+    """The report's verdicts follow the metrics (fabricated here), never the other way round."""
+    from motionmesh.tools.experiments import BOX_OFFSETS, FRACTIONS, Run, _findings
+
+    clean = dict(fell=False, limit_violations=0, self_collisions=0, self_collisions_urdf=0)
+
+    def run(name, **m):
+        return Run(name, box_model, mesh_run.settings, mesh_run, {**clean, **m})
+
+    fig4 = {("standing", "mesh"): run("a", c_cf_mean=1.0, joint_error_cumulative=900.0),
+            ("standing", "joint"): run("b", c_cf_mean=2.0, joint_error_cumulative=400.0),
+            ("sitting", "mesh"): run("c", c_cf_mean=9.0, joint_error_cumulative=900.0),  # worse c_cf: "no"
+            ("sitting", "joint"): run("d", c_cf_mean=8.0, joint_error_cumulative=400.0)}
+    laps = {("standing", "mesh"): 0.07, ("standing", "joint"): 0.08, ("sitting", "mesh"): 0.005,
+            ("sitting", "joint"): 0.06}
+    fig5 = {}
+    for k, label in enumerate(BOX_OFFSETS):
+        fig5[(label, "mesh")] = run(f"m{k}", hand_object_error_mean=0.02 + 0.001 * k)
+        fig5[(label, "joint")] = run(f"j{k}", hand_object_error_mean=0.05 + 0.01 * k)
+    fig6 = {(c, m): run(f"f{c}{m}", peak_joint_speed=3.0 - m) for c in (False, True) for m in (False, True)}
+    fig7 = {(s, fr, sel): run(f"{s}{fr}{sel}", point_error_mean=(0.005 / fr if sel == "spring" else 0.1 + fr))
+            for s in ("clap", "box") for fr in FRACTIONS for sel in ("simple", "spring")}
+    runs = [*fig4.values(), *fig5.values(), *fig6.values(), *fig7.values()]
+    f = _findings(fig4, laps, fig5, fig6, fig7, runs)
+    verdict = {k: v[0] for k, v in f.items()}
+    assert verdict["clap standing: mesh has lower c_cf than joint"]
+    assert not verdict["clap sitting: mesh has lower c_cf than joint"]
+    assert verdict["clap sitting: only mesh puts the hands on the lap"]
+    assert verdict["box moved: mesh hand-box error stays <= 3 cm"]
+    assert verdict["box moved: joint baseline's hand-box error grows with the shift"]
+    assert verdict["constraints off: manipulability lowers the joint-speed peak"]
+    assert verdict["clap, spring: point error falls as the fraction grows"]
+    assert not verdict["clap, simple: point error falls as the fraction grows"]  # 0.1 + fr rises with fr
+    assert verdict["box: spring at least as good as simple at 10 % and 5 %"]
+    assert verdict["no reproduction falls, violates a limit or self-collides"]
+    fig7[("box", 0.05, "spring")].metrics["self_collisions_urdf"] = 1
+    f = _findings(fig4, laps, fig5, fig6, fig7, runs)
+    assert f["no reproduction falls, violates a limit or self-collides"] == (False, "box0.05spring")

@@ -198,10 +198,10 @@ def _findings(fig4, laps, fig5, fig6, fig7, runs) -> dict:
         off_m < off, f"peak {off:.2f} -> {off_m:.2f} rad/s (constraints on: {on:.2f} -> {on_m:.2f})")
     for scenario in ("clap", "box"):
         errs = {s: [fig7[(scenario, fr, s)].metrics["point_error_mean"] for fr in FRACTIONS] for s in ("simple", "spring")}
-        falls = all(np.all(np.diff(errs[s][::-1]) <= 1e-4) for s in errs)  # fractions descend: error rises
-        f[f"{scenario}: point error falls as the fraction grows"] = (
-            falls, "; ".join(f"{s}: " + ", ".join(f"{int(fr * 100)}% {e * 100:.1f} cm" for fr, e in zip(FRACTIONS, v))
-                             for s, v in errs.items()))
+        for method, v in errs.items():
+            f[f"{scenario}, {method}: point error falls as the fraction grows"] = (
+                bool(np.all(np.diff(v[::-1]) <= 1e-4)),  # FRACTIONS descend: reversed, the error must not rise
+                ", ".join(f"{int(fr * 100)}% {e * 100:.1f} cm" for fr, e in zip(FRACTIONS, v)))
         low = [(fr, errs["spring"][FRACTIONS.index(fr)], errs["simple"][FRACTIONS.index(fr)]) for fr in (0.1, 0.05)]
         f[f"{scenario}: spring at least as good as simple at 10 % and 5 %"] = (
             all(sp <= si + 1e-4 for _, sp, si in low),
