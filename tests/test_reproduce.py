@@ -223,3 +223,18 @@ def test_findings_say_yes_and_no_from_the_numbers(box_model, mesh_run):
     fig7[("box", 0.05, "spring")].metrics["self_collisions_urdf"] = 1
     f = _findings(fig4, laps, fig5, fig6, fig7, runs)
     assert f["no reproduction falls, violates a limit or self-collides"] == (False, "box0.05spring")
+
+
+def test_fastest_joint_row_names_the_peak(box_model, mesh_run):
+    from dataclasses import replace
+
+    from motionmesh.tools.experiments import Run, _fastest_joint_row
+
+    angles = mesh_run.joint_angles.copy()
+    k = list(load_robot("hrp4").joint_names).index("R_ELBOW_P")
+    angles[100:, k] += 0.05  # a 0.05 rad jump in one 5 ms tick: 10 rad/s at t[100]
+    run = Run("box constraints off manipulability off", box_model, mesh_run.settings,
+              replace(mesh_run, joint_angles=angles), {})
+    cells = [c.strip() for c in _fastest_joint_row(run).strip("|").split("|")]
+    assert cells[2] == "R_ELBOW_P" and float(cells[3]) == pytest.approx(mesh_run.times_s[100], abs=0.006)
+    assert float(cells[1]) > 9.0

@@ -369,6 +369,17 @@ class _Renderer:
 
 
 # -- report ---------------------------------------------------------------------------------------
+def _fastest_joint_row(run: Run) -> str:
+    """A Fig. 6 table row: which joint peaks, when, and the typical fastest-joint speed."""
+    from motionmesh.robots.registry import load_robot
+
+    names = load_robot(run.model.robot).joint_names
+    speeds = np.abs(np.diff(run.recording.joint_angles, axis=0)) * run.model.rate_hz
+    t, j = np.unravel_index(int(np.argmax(speeds)), speeds.shape)
+    return (f"| {run.name} | {speeds[t, j]:.2f} | {names[j]} | {run.recording.times_s[t + 1]:.2f} | "
+            f"{np.median(speeds.max(axis=1)):.2f} |")
+
+
 def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: int, seed: int) -> str:
     from controller.settings import IKSettings
 
@@ -391,6 +402,9 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
               "Constraints off = no balance (COM) and feet tasks, base held; self-collision avoidance stays on "
               "(a deviation from the paper's left plot: no reproduction here may self-collide).", "",
               f"![Fig. 6]({figures['fig6']})", "",
+              "| run | peak (rad/s) | joint | at (s) | median of the fastest joint's speed (rad/s) |",
+              "|---|---|---|---|---|",
+              *[_fastest_joint_row(r) for r in runs if r.name.startswith("box constraints")], "",
               "## Fig. 7: point error against the full mesh", "", f"![Fig. 7]({figures['fig7']})", "",
               "Edges each selection keeps at the hands and wrists (the paper: with few elements the limbs "
               "left out of c_cf move in the null space):", "",
