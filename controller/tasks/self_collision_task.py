@@ -102,6 +102,13 @@ class SelfCollisionTask:
         #: evaluation (before one: the row's first)
         self.pairs = capsule_pairs[np.argsort(row_of, kind="stable")[self._starts]].copy()
         self.frame_ids = np.array([kin.model.getFrameId(c.link) for c in self.cylinders])
+        # the distinct links carrying capsules, and which one each capsule rides on
+        self._frames, self._frame_of = (lambda u: ([int(f) for f in u[0]], u[1]))(
+            np.unique(self.frame_ids, return_inverse=True))
+        n_frames = len(self._frames)
+        self._frame_rot = np.zeros((n_frames, 3, 3))
+        self._frame_pos = np.zeros((n_frames, 3))
+        self._frame_jac = np.zeros((n_frames, 6, kin.nv))
         self._p0 = np.array([c.p0 for c in self.cylinders], dtype=float)
         self._p1 = np.array([c.p1 for c in self.cylinders], dtype=float)
         self._radius = np.array([c.radius for c in self.cylinders], dtype=float)
@@ -124,11 +131,16 @@ class SelfCollisionTask:
     def compute_distances(self, kin) -> np.ndarray:
         """d_i (R,), m, at kin's current state (per row: its closest capsule pair, whose indices
         go to ``pairs``); also sets closest points and ``active``."""
-        for k, fid in enumerate(self.frame_ids):
-            placement = kin.frame_placement(int(fid))
-            self._origin[k] = placement.translation
-            self._w0[k] = placement.rotation @ self._p0[k] + placement.translation
-            self._w1[k] = placement.rotation @ self._p1[k] + placement.translation
+        for f, fid in enumerate(self._frames):
+            placement = kin.frame_placement(fid)
+            self._frame_rot[f] = placement.rotation
+            self._frame_pos[f] = placement.translation
+        rot, pos = self._frame_rot[self._frame_of], self._frame_pos[self._frame_of]
+        self._origin[:] = pos
+        np.einsum("cij,cj->ci", rot, self._p0, out=self._w0)
+        self._w0 += pos
+        np.einsum("cij,cj->ci", rot, self._p1, out=self._w1)
+        self._w1 += pos
         ia, ib = self.capsule_pairs[:, 0], self.capsule_pairs[:, 1]
         ca, cb, _, _ = segment_closest_points(self._w0[ia], self._w1[ia], self._w0[ib], self._w1[ib])
         d = np.linalg.norm(ca - cb, axis=1) - self._radius_sum
@@ -165,24 +177,24 @@ class SelfCollisionTask:
         """dd_i/dv for the pairs within the influence distance (zero rows otherwise); the task's
         Jacobian keeps only the active (d < d^min) rows of it."""
         self._near_jacobian[:] = 0.0
-        frame_jac = {}
-        for i in np.flatnonzero(self.near):
-            a, b = self.pairs[i]
-            diff = self.closest_a[i] - self.closest_b[i]
-            dist = np.linalg.norm(diff)
-            if dist < _EPS:  # axes intersect: no defined normal; leave the row zero
-                continue
-            normal = diff / dist
-            for link, point, sign in ((a, self.closest_a[i], 1.0), (b, self.closest_b[i], -1.0)):
-                if link not in frame_jac:
-                    frame_jac[link] = kin.frame_jacobian(int(self.frame_ids[link])).copy()
-                jac = frame_jac[link]
-                lever = point - self._origin[link]
+        rows = np.flatnonzero(self.near)
+        if len(rows):
+            a, b = self.pairs[rows, 0], self.pairs[rows, 1]
+            diff = self.closest_a[rows] - self.closest_b[rows]
+            dist = np.linalg.norm(diff, axis=1)
+            ok = dist >= _EPS  # axes intersect: no defined normal; leave the row zero
+            rows, a, b = rows[ok], a[ok], b[ok]
+            normal = diff[ok] / dist[ok, None]
+            frames = self._frame_of[np.concatenate([a, b])]
+            for f in np.unique(frames):  # each link's Jacobian once per tick
+                self._frame_jac[f] = kin.frame_jacobian(self._frames[f])
+            row = np.zeros((len(rows), self._near_jacobian.shape[1]))
+            for cyl, point, sign in ((a, self.closest_a[rows], 1.0), (b, self.closest_b[rows], -1.0)):
+                jac = self._frame_jac[self._frame_of[cyl]]  # (k, 6, nv)
+                moment = np.cross(point - self._origin[cyl], normal)  # lever x n
                 # n^T (J_v - [lever]_x J_w) = n^T J_v + (lever x n)^T J_w
-                moment = np.array([lever[1] * normal[2] - lever[2] * normal[1],
-                                   lever[2] * normal[0] - lever[0] * normal[2],
-                                   lever[0] * normal[1] - lever[1] * normal[0]])  # lever x n
-                self._near_jacobian[i] += sign * (normal @ jac[:3] + moment @ jac[3:])
+                row += sign * (np.einsum("kj,kjv->kv", normal, jac[:, :3]) + np.einsum("kj,kjv->kv", moment, jac[:, 3:]))
+            self._near_jacobian[rows] = row
         np.multiply(self._near_jacobian, self.active[:, None], out=self._jacobian)
         return self._jacobian
 
