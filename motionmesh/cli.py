@@ -313,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("experiments", help="run the paper's experiments (Fig. 4-7) and write a report",
                          description="Generate clap and box demonstrations, learn both models for HRP-4, run "
                                      "every reproduction of the paper's Fig. 4-7 and write DIR/report.md with "
-                                     "PNG figures and DIR/metrics.json (about 2 minutes on 2 cores).")
+                                     "PNG figures and DIR/metrics.json (about 4 minutes on 2 cores).")
     exp.add_argument("--out", required=True, metavar="DIR", help="output folder")
     exp.add_argument("--count", type=int, default=5, help="demonstrations per task (default 5)")
     exp.add_argument("--seed", type=int, default=0, help="seed of the generated demonstrations")
