@@ -54,6 +54,14 @@ class IKSettings:
             palm), whose contact the demonstration asks for: 5 mm lets a palm rest on the lap
             (with HRP-4's tight hand capsules the real shapes stay 5-8 mm apart) while keeping
             a margin for the linearisation error of one tick; the damper still forbids contact.
+        d_min_environment: d^min (m) of the environment-collision task (hands and forearms vs
+            static boxes such as a table; only with obstacles, an extension beyond the paper;
+            None = ``d_min``). 1 cm: the box task works at the table (the hands hold the box's
+            base, the box overhangs the near edge by 3 cm), and an active eq.-17 row is an
+            equality of the primary that takes the hand's motion along the normal from the mesh;
+            with 3 cm it activated at the grasp and flipped the box's release in the physics run
+            with the box 5 cm closer (511 limit violations, feet slid 6.5 cm), with 1 cm or 5 mm
+            all five measured offsets ran without violations. The damper still forbids contact.
         collision_influence: pairs closer than this (m, surface distance) get the hard
             velocity-damper inequality J_i dq >= -xi d_i in both stages (how inequalities enter
             eq. 10: as hard rows, since eq. 17 alone only acts once a pair is inside d_min and a
@@ -88,6 +96,7 @@ class IKSettings:
     lm_damping_mesh_residual: float = 10.0
     d_min: float = 0.03
     d_min_contact: float = 0.005
+    d_min_environment: float | None = 0.01
     collision_influence: float = 0.10
     collision_damper_gain: float = 0.2
     rank_tolerance: float = 1e-6
@@ -115,5 +124,8 @@ class IKSettings:
             raise ValueError(f"IKSettings.mesh_form must be 'residual' or 'gradient', got {self.mesh_form!r}")
         if not self.d_min >= 0:
             raise ValueError(f"IKSettings.d_min must be >= 0, got {self.d_min}")
+        if self.d_min_environment is not None and not 0 <= self.d_min_environment <= self.collision_influence:
+            raise ValueError(f"IKSettings.d_min_environment must be in [0, collision_influence], "
+                             f"got {self.d_min_environment}")
         if not 0 <= self.d_min_contact <= self.d_min:
             raise ValueError(f"IKSettings.d_min_contact must be in [0, d_min], got {self.d_min_contact}")

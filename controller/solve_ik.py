@@ -125,8 +125,11 @@ class PrioritizedIK:
         bounded: (nb,) indices of the variables with bounds (the joints).
         settings: damping, tolerances.
 
-    The buffers ``J1`` (m1, n), ``r1``, ``J2`` (m2, n), ``r2`` may be filled in place and
-    passed to :meth:`solve` (what :func:`solve_ik` does).
+        n_inequalities: k, the rows of all hard inequalities together (fixed; several sources,
+            e.g. self- and environment collision, are stacked row after row by :func:`solve_ik`).
+
+    The buffers ``J1`` (m1, n), ``r1``, ``J2`` (m2, n), ``r2``, ``G`` (k, n), ``h`` (k,) may be
+    filled in place and passed to :meth:`solve` (what :func:`solve_ik` does).
 
     Both QPs carry one extra decoupled variable z (cost z^2/2 - z, constraint z = 0) whose
     constraint is always active: OSQP 1.x prints "Polishing not needed - no active set
@@ -146,6 +149,9 @@ class PrioritizedIK:
         self.r1 = np.zeros(m1)
         self.J2 = np.zeros((m2, n))
         self.r2 = np.zeros(m2)
+        #: the stacked inequalities G dq >= h of every source (``solve_ik``), (k, n) and (k,)
+        self.G = np.zeros((k, n))
+        self.h = np.full(k, -np.inf)
 
         p_rows, p_indptr, self._p_flat = _dense_triu_csc(size)
         p_cols = np.concatenate([np.full(j + 1, j) for j in range(size)])
@@ -331,6 +337,25 @@ def stack_tasks(kin, q: np.ndarray, tasks: Sequence, columns: np.ndarray | None,
     return damping
 
 
+def stack_inequalities(sources: Sequence, columns: np.ndarray | None, G_out: np.ndarray,
+                       h_out: np.ndarray) -> None:
+    """Write the sources' velocity-damper rows ``compute_inequality() -> (G, h)`` (restricted to
+    ``columns`` of v) row after row into the fixed-size G_out, h_out (the QP keeps its sparsity:
+    inactive rows are zero with h = -inf)."""
+    row = 0
+    for source in sources:
+        G, h = source.compute_inequality()
+        dim = len(h)
+        h_out[row:row + dim] = h
+        if columns is None:
+            G_out[row:row + dim] = G
+        else:
+            np.take(G, columns, axis=1, out=G_out[row:row + dim])
+        row += dim
+    if row != len(h_out):
+        raise ValueError(f"inequality sources have {row} rows, the solver expects {len(h_out)}")
+
+
 def solve_ik(kin, q: np.ndarray, primary: Sequence, secondary: Sequence, limits, solver: PrioritizedIK,
              columns: np.ndarray | None = None, inequality=None) -> IKResult:
     """Assemble the stacked primary/secondary tasks and the bounds at q, and solve.
@@ -348,8 +373,9 @@ def solve_ik(kin, q: np.ndarray, primary: Sequence, secondary: Sequence, limits,
         limits: :class:`controller.limits.JointLimits` for the same ``columns``.
         solver: the :class:`PrioritizedIK` sized for these tasks.
         columns: indices into v of the variables (None: all of v).
-        inequality: a task with ``compute_inequality() -> (G, h)`` (the self-collision
-            velocity damper), evaluated after the primary tasks at this tick.
+        inequality: one task with ``compute_inequality() -> (G, h)`` (the self-collision
+            velocity damper) or a sequence of them (self- and environment collision), stacked
+            in order into ``solver.n_ineq`` rows; evaluated after the primary tasks at this tick.
 
     Returns:
         The step in the variables; scatter it into v (zeros elsewhere) and integrate.
@@ -360,8 +386,9 @@ def solve_ik(kin, q: np.ndarray, primary: Sequence, secondary: Sequence, limits,
     s = solver.settings
     G = h = None
     if inequality is not None and solver.n_ineq:
-        G_full, h = inequality.compute_inequality()
-        G = G_full if columns is None else np.take(G_full, columns, axis=1)
+        sources = inequality if isinstance(inequality, (list, tuple)) else (inequality,)
+        stack_inequalities(sources, columns, solver.G, solver.h)
+        G, h = solver.G, solver.h
     return solver.solve(solver.J1, solver.r1, solver.J2, solver.r2, lb, ub,
                         s.damping_primary + mu1, s.damping_secondary + mu2, G, h)
 

@@ -19,6 +19,11 @@ Posture modes (the paper's two experiments):
   = self-collision only (nothing to balance). Implemented by keeping only the active columns
   of v in every Jacobian.
 
+Environment collision (an extension beyond the paper, whose robot model has no table): given
+``obstacles`` (static boxes, world frame), the primary also keeps the hands and forearms off
+them (:class:`~controller.tasks.environment_collision_task.EnvironmentCollisionTask`, eq. 17's
+form plus a velocity damper, like self-collision). Without obstacles nothing changes.
+
 On a solver failure ``step`` returns q unchanged with ``info.ok = False`` (the caller holds).
 """
 
@@ -34,6 +39,7 @@ from controller.settings import IKSettings
 from controller.solve_ik import PrioritizedIK, solve_ik
 from controller.tasks import (
     ComTask,
+    EnvironmentCollisionTask,
     FeetTask,
     MeshResidualTask,
     MeshTask,
@@ -68,6 +74,10 @@ class StepInfo:
         solve_time_s: time in the two QPs, s.
         step_time_s: time of the whole ``step``, s.
         iterations: OSQP iterations (stage 1, stage 2).
+        obstacle_active_pairs: rows of ``environment.body_obstacle_pairs`` closer than d^min
+            (empty without obstacles).
+        min_obstacle_distance_m: smallest capsule-obstacle surface distance within the
+            influence distance, m (inf without obstacles or when none is that close).
     """
 
     frame: int
@@ -83,14 +93,21 @@ class StepInfo:
     solve_time_s: float
     step_time_s: float
     iterations: tuple[int, int]
+    obstacle_active_pairs: tuple[int, ...] = ()
+    min_obstacle_distance_m: float = float("inf")
 
 
 class _PrioritizedController:
-    """The shared cycle of both controllers; subclasses choose the secondary task."""
+    """The shared cycle of both controllers; subclasses choose the secondary task.
+
+    ``obstacles``: static boxes of the environment (world frame; ``BoxObstacle`` or (centre,
+    half extents[, rotation]) tuples, m) the hands and forearms keep off; None or empty = no
+    environment-collision task (the paper's setting).
+    """
 
     def __init__(self, robot: RobotDescription, model: MeshModel, settings: IKSettings = IKSettings(),
                  posture: str = "standing", weights_override: np.ndarray | None = None,
-                 constraints: bool = True):
+                 constraints: bool = True, obstacles=None):
         if posture not in POSTURES:
             raise ValueError(f"posture must be one of {POSTURES}, got {posture!r}")
         if model.robot != robot.name:
@@ -146,6 +163,15 @@ class _PrioritizedController:
             # Balance and feet off (the paper's Fig. 6, left); self-collision avoidance stays:
             # a motion that drives the robot into itself is not one to run on hardware.
             self.primary = [self.collision]
+        self.environment = None
+        self.inequalities = [self.collision]
+        if obstacles is not None and len(obstacles):
+            self.environment = EnvironmentCollisionTask(
+                kin, robot.cylinders, obstacles, settings.k_ca,
+                settings.d_min if settings.d_min_environment is None else settings.d_min_environment, lm_damping=mu,
+                influence=settings.collision_influence, damper_gain=settings.collision_damper_gain)
+            self.primary.append(self.environment)
+            self.inequalities.append(self.environment)
         if settings.mesh_form == "residual":
             self.mesh = MeshResidualTask(kin, model.edges, self.n_object_points, settings.k_cf,
                                          lm_damping=settings.lm_damping_mesh_residual)
@@ -157,7 +183,7 @@ class _PrioritizedController:
         m1 = sum(t.dim for t in self.primary)
         m2 = sum(t.dim for t in self.secondary)
         self.solver = PrioritizedIK(len(self.columns), m1, m2, self.limits.variable_index, settings,
-                                    n_inequalities=self.collision.dim)
+                                    n_inequalities=sum(t.dim for t in self.inequalities))
 
         self._baseline = None
         if model.joint_baseline is not None:
@@ -224,7 +250,8 @@ class _PrioritizedController:
 
         self.kin.update(q)
         result = solve_ik(self.kin, q, self.primary, self.secondary, self.limits, self.solver,
-                          None if self._all_columns else self.columns, inequality=self.collision)
+                          None if self._all_columns else self.columns,
+                          inequality=self.inequalities if self.environment is not None else self.collision)
         if self.mesh not in self.secondary:
             self.mesh.compute_error(self.kin, q)  # c_cf for the record
         if result.ok:
@@ -260,6 +287,9 @@ class _PrioritizedController:
             step_time_s=time.perf_counter() - start,
             iterations=result.iterations,
         )
+        if self.environment is not None:
+            info.obstacle_active_pairs = tuple(int(i) for i in self.environment.active_pairs)
+            info.min_obstacle_distance_m = float(np.min(self.environment.distances, initial=np.inf))
         return q_next, info
 
 

@@ -185,6 +185,12 @@ class PyBulletBackend(RobotBackend):
         """(8, 3) box corners from the box's current pose, ``box_c{k}`` order, m."""
         return self.scene_instance.object_corner_positions()
 
+    def static_obstacles(self) -> list:
+        """The scene's static boxes (centre, half extents, rotation; world frame, m) for the
+        controller's environment-collision task
+        (:meth:`robot_bridge.scene.SceneInstance.static_obstacles`)."""
+        return self.scene_instance.static_obstacles()
+
     def controller_object_points(self, planned=None) -> np.ndarray:
         """Object points for the controller: the measured box corners until the robot first
         touches the box, then the ``planned`` ones carried along from there

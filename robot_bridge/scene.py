@@ -621,6 +621,15 @@ class SceneInstance:
             return np.zeros((0, 3))
         return box_corners(*poses["box"])
 
+    def static_obstacles(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """[(centre (3,), half extents (3,), rotation (3, 3)), ...] of the scene's static boxes
+        a controller should keep the robot's hands off, world frame, m: the table slabs (none
+        in the other scenes; the seat is left out, the robot sits on it on purpose)."""
+        if self.scene.kind != "box":
+            return []
+        return [(np.array(centre, dtype=float), np.array(half, dtype=float), np.eye(3))
+                for centre, half in self.scene.table_slabs()]
+
     def robot_touches_box(self) -> bool:
         """The robot is in contact with the box or holds it (after the last step)."""
         if self.box_body is None:

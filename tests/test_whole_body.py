@@ -179,3 +179,58 @@ def test_weights_override_and_arguments(robot, box_model):
         fresh.step(q0, 0, np.zeros((3, 3)))  # the box has 8 corners
     _, info = fresh.step(q0, 10**6)  # frames past the end stay on the last one
     assert info.frame == box_model.n_frames - 1
+
+
+def _obstacle_distance(robot, obstacle, qs, bodies=("R_HAND", "R_ELBOW_P_LINK")):
+    """Per configuration, the smallest surface distance of the bodies' capsules to the box, m
+    (an independent kinematics and task instance; its distances are checked against a
+    brute-force sampling in tests/test_environment_collision.py)."""
+    from controller.tasks import EnvironmentCollisionTask
+
+    kin = RobotKinematics(robot, [])
+    task = EnvironmentCollisionTask(kin, robot.cylinders, [obstacle], 0.5, 0.03, bodies=bodies, influence=10.0)
+    out = []
+    for q in qs:
+        kin.update(q, jacobians=False)
+        out.append(float(task.compute_distances(kin).min()))
+    return np.array(out)
+
+
+def test_a_box_obstacle_stops_the_hand_at_the_margin(robot, box_model, standing_mesh_run):
+    """The mesh pulls the right hand forward and up through a box obstacle placed on its path;
+    with the obstacle known the hand stops in the d_min band and never enters it, while
+    balance, feet and limits hold. Without obstacles the run is exactly the plain one."""
+    from controller.tasks import BoxObstacle
+
+    _, (free_qs, _) = standing_mesh_run
+    kin = RobotKinematics(robot, [])
+    wrist = kin.model.getFrameId("R_WRIST_R_LINK")
+    path = []
+    for q in free_qs:
+        kin.update(q, jacobians=False)
+        path.append(kin.frame_placement(wrist).translation.copy())
+    path = np.array(path)
+    assert np.linalg.norm(path[-1] - path[0]) > 0.15  # the hand does travel
+    obstacle = BoxObstacle(path[-30], np.array([0.04, 0.05, 0.04]))
+    free = _obstacle_distance(robot, obstacle, free_qs)
+    assert free[0] > 0.1 and free.min() < -0.02  # unaware of it, the hand goes 2 cm+ into the box
+
+    settings = IKSettings()
+    ctl = MeshIKController(robot, box_model, settings, obstacles=[obstacle])
+    assert ctl.environment is not None and ctl.solver.n_ineq == ctl.collision.dim + ctl.environment.dim
+    qs, infos = _run(ctl, free_qs[0], TICKS)
+    assert all(info.ok for info in infos), {info.status for info in infos}
+    d = _obstacle_distance(robot, obstacle, qs)
+    assert d.min() > 0.0  # never touches the box
+    assert d.min() < settings.d_min_environment  # pulled into the margin band: the obstacle stops it
+    assert any(info.obstacle_active_pairs for info in infos)
+    feet0 = _feet_points(kin, qs[0])
+    assert max(np.linalg.norm(_feet_points(kin, q) - feet0, axis=1).max() for q in qs) < 1e-3
+    _check_limits(robot, kin, qs, settings.dt)
+
+    # no obstacles (None or empty) = the plain controller, to the bit
+    ctl_none = MeshIKController(robot, box_model, settings, obstacles=[])
+    assert ctl_none.environment is None
+    qs_none, infos_none = _run(ctl_none, free_qs[0], 50)
+    np.testing.assert_array_equal(qs_none, free_qs[:51])
+    assert all(info.obstacle_active_pairs == () and info.min_obstacle_distance_m == np.inf for info in infos_none)

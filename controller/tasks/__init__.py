@@ -20,6 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from controller.tasks.com_task import ComTask, point_in_polygon, support_polygon
+from controller.tasks.environment_collision_task import BoxObstacle, EnvironmentCollisionTask
 from controller.tasks.feet_task import FeetTask
 from controller.tasks.mesh_task import MeshResidualTask, MeshTask
 from controller.tasks.posture_task import PostureTask
@@ -43,6 +44,8 @@ class Task(Protocol):
 __all__ = [
     "Task",
     "ComTask",
+    "BoxObstacle",
+    "EnvironmentCollisionTask",
     "FeetTask",
     "MeshTask",
     "MeshResidualTask",

@@ -149,8 +149,12 @@ def reproduce(
     ik = ik_settings or IKSettings()
     weights = controller_weights(model, settings, mean_points)
     cls = MeshIKController if settings.method == "mesh" else JointIKController
-    controller = cls(robot, model, ik, posture=settings.posture, weights_override=weights,
-                     constraints=settings.constraints)
+
+    def make_controller(obstacles=None):
+        return cls(robot, model, ik, posture=settings.posture, weights_override=weights,
+                   constraints=settings.constraints, obstacles=obstacles)
+
+    controller = make_controller()
     kin = controller.kin
     n_robot = len(kin.point_names)
     offset = np.asarray(settings.object_offset, dtype=float)
@@ -165,6 +169,13 @@ def reproduce(
         if backend_factory is None:
             raise MotionMeshError("a physics run needs a robot backend")
         backend = backend_factory(robot, model, settings, q)
+        # The environment's static geometry as the backend knows it (the table slabs): the
+        # controller keeps the hands off it (an extension beyond the paper, whose runs are
+        # kinematic without a table). Kinematic runs have no obstacles.
+        obstacles = backend.static_obstacles() if hasattr(backend, "static_obstacles") else []
+        if len(obstacles):
+            controller = make_controller(obstacles)
+            kin = controller.kin
         q = _measured_q(kin, backend.read())
     controller.reset(q)
     manip = None

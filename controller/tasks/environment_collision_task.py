@@ -1,0 +1,272 @@
+"""Collision avoidance between robot capsules and static boxes of the environment (cf. eq. 17).
+
+Deviation from the paper (an extension): the paper's primary task only avoids self-collisions;
+its experiments have no table in the robot's model. Run against a real table (physics), the
+distance mesh has no table points and HRP-4's hands, which hang below the demonstrated table
+top, sink into it, so the controller also keeps given robot bodies off known static boxes
+(mc_rtc's robot-environment collision constraints: the controller knows the static geometry,
+the robot's bridge/scene provides it).
+
+A robot body is a union of capsules (``robot.cylinders`` with that ``body``: the segment
+p0-p1 in its link's frame swept by its radius, enclosing the cylinder) and an obstacle is a
+box (centre c, half extents a, rotation R, world frame; static). The task has one row per
+(body, obstacle) pair, following at each tick the body's capsule closest to the box. For it,
+with the closest points p on the capsule and b on the box (world, m; exact, from ``coal``'s
+capsule-box GJK/EPA, negative = penetration depth) and the unit normal n pointing from the
+box to the robot (n = (p - b) / |p - b| when apart):
+
+    d_i    = signed surface distance capsule-box          (m)
+    e_i    = d^min - d_i     if d_i < d^min, else 0       (m)
+    r_i    = K_ca e_i                                     (eq. 17's form; m per tick)
+    J_i    = n^T J_x(p)      if active, else 0            (1 x nv; the box does not move)
+
+with J_x(p) = J_v(link x) - [p - o_x]_x J_w(link x) the translational Jacobian of p rigidly
+attached to the capsule's link x (origin o_x); since p, b minimise the distance its derivative
+is the one of the fixed points (envelope theorem), and p on the capsule's surface or on its
+axis gives the same row (they differ by r n, and (r n) x n = 0). As in
+:class:`~controller.tasks.self_collision_task.SelfCollisionTask`, inactive rows are zero so
+the task has a fixed size for the QP's fixed sparsity.
+
+Below the influence distance d^inf every row also gives a hard inequality (velocity damper,
+Faverjon & Tournassoud 1987):
+
+    J_i dq >= -xi (d_i - d^safe)      (xi per tick; h = 0 once d_i <= d^safe)
+
+so no secondary motion drives a hand through the table within a tick; eq. 17's row pushes it
+back out of the d^min band.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import coal
+import numpy as np
+
+#: Bodies checked by default: the hands and forearms are what reaches tables and shelves in
+#: front of the robot (the feet stand on the ground, the trunk stays behind the hands).
+DEFAULT_BODIES = ("L_HAND", "R_HAND", "L_ELBOW_P_LINK", "R_ELBOW_P_LINK")
+
+_EPS = 1e-12
+
+
+class BoxObstacle(NamedTuple):
+    """A static box: centre (3,) m, half extents (3,) m, rotation (3, 3) box-to-world (world frame)."""
+
+    centre: np.ndarray
+    half_extents: np.ndarray
+    rotation: np.ndarray = np.eye(3)
+
+
+def as_box(obstacle) -> BoxObstacle:
+    """A :class:`BoxObstacle` from one, or from a plain (centre, half extents[, rotation]) tuple."""
+    centre, half, *rest = obstacle
+    rotation = np.asarray(rest[0], dtype=float) if rest else np.eye(3)
+    centre, half = np.asarray(centre, dtype=float).reshape(3), np.asarray(half, dtype=float).reshape(3)
+    if rotation.shape != (3, 3) or not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6):
+        raise ValueError("an obstacle's rotation must be a (3, 3) rotation matrix")
+    if not np.all(half > 0) or not np.all(np.isfinite(centre)):
+        raise ValueError("an obstacle needs a finite centre and positive half extents")
+    return BoxObstacle(centre, half, rotation)
+
+
+def _z_to(axis: np.ndarray) -> np.ndarray:
+    """A rotation taking +z onto the unit vector ``axis`` (coal's capsules lie along z)."""
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, axis)
+    s, c = np.linalg.norm(v), float(z @ axis)
+    if s < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    k = v / s
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * kx + (1 - c) * kx @ kx
+
+
+class EnvironmentCollisionTask:
+    """Eq. 17's form for every (robot body, static box) pair (one row per pair).
+
+    Args:
+        kin: the robot's kinematics.
+        cylinders: ``robot.cylinders`` (link, p0, p1 in the link frame, radius, body).
+        obstacles: static boxes (:class:`BoxObstacle` or (centre, half extents[, rotation])
+            tuples, world frame, m).
+        gain: K_ca (per tick).
+        d_min: d^min, m (beyond the capsules' radii).
+        bodies: the ``Cylinder.body`` names to check (default :data:`DEFAULT_BODIES`; names
+            the robot lacks are ignored).
+        lm_damping: mu, m/rad^2: adds mu |r| to its stage's damping (``solve_ik``).
+        influence: d^inf, m: rows closer than this get the velocity damper.
+        damper_gain: xi (per tick).
+        d_safe: d^safe of the damper, m (0: the damper forbids contact, as self-collision's).
+    """
+
+    def __init__(self, kin, cylinders: Sequence, obstacles: Sequence, gain: float, d_min: float,
+                 bodies: Sequence[str] = DEFAULT_BODIES, lm_damping: float = 0.0, influence: float = 0.1,
+                 damper_gain: float = 0.2, d_safe: float = 0.0):
+        self.gain = float(gain)
+        self.d_min = float(d_min)
+        self.influence = max(float(influence), self.d_min)
+        self.damper_gain = float(damper_gain)
+        self.d_safe = float(d_safe)
+        self.lm_damping = float(lm_damping)
+        self.obstacles = tuple(as_box(o) for o in obstacles)
+        body_of = [getattr(c, "body", "") or c.link for c in cylinders]
+        self.bodies = tuple(b for b in dict.fromkeys(bodies) if b in body_of)
+        self.cylinders = tuple(c for c, b in zip(cylinders, body_of) if b in self.bodies)
+        cyl_body = np.array([self.bodies.index(b) for b, c in zip(body_of, cylinders) if b in self.bodies],
+                            dtype=np.int64)
+        n_cyl, n_obs = len(self.cylinders), len(self.obstacles)
+        #: (R,) (body name, obstacle index) of each row, body-major
+        self.body_obstacle_pairs = tuple((b, o) for b in self.bodies for o in range(n_obs))
+        self.dim = len(self.body_obstacle_pairs)
+        # capsule-obstacle pairs, and the row each belongs to
+        self._pair_cyl = np.repeat(np.arange(n_cyl), n_obs)
+        self._pair_obs = np.tile(np.arange(n_obs), n_cyl)
+        self._row_of = cyl_body[self._pair_cyl] * n_obs + self._pair_obs
+
+        # links and capsule shapes (coal: a capsule of half length l/2 along its local z)
+        links = list(dict.fromkeys(c.link for c in self.cylinders))
+        self._link_of = np.array([links.index(c.link) for c in self.cylinders], dtype=np.int64)
+        self.frame_ids = np.array([kin.model.getFrameId(name) for name in links], dtype=np.int64)
+        self._link_rot = np.zeros((len(links), 3, 3))
+        self._link_pos = np.zeros((len(links), 3))
+        self._radius = np.array([c.radius for c in self.cylinders], dtype=float)
+        self._centre_local = np.zeros((n_cyl, 3))
+        self._rot_local = np.zeros((n_cyl, 3, 3))
+        self._reach = np.zeros(n_cyl)  # half length + radius: the capsule's bounding sphere
+        self._shapes = []
+        for k, c in enumerate(self.cylinders):
+            p0, p1 = np.asarray(c.p0, dtype=float), np.asarray(c.p1, dtype=float)
+            length = float(np.linalg.norm(p1 - p0))
+            self._centre_local[k] = (p0 + p1) / 2
+            self._rot_local[k] = _z_to((p1 - p0) / length) if length > _EPS else np.eye(3)
+            self._reach[k] = length / 2 + c.radius
+            self._shapes.append(coal.Capsule(float(c.radius), length))
+        self._box_tf = []
+        self._box_reach = np.zeros(n_obs)  # the box's circumradius
+        self._box_centre = np.zeros((n_obs, 3))
+        for k, o in enumerate(self.obstacles):
+            tf = coal.Transform3s()
+            tf.setRotation(o.rotation)
+            tf.setTranslation(o.centre)
+            self._box_tf.append(tf)
+            self._box_reach[k] = float(np.linalg.norm(o.half_extents))
+            self._box_centre[k] = o.centre
+        # the functors keep raw pointers to the shapes: hold both lists for the task's lifetime
+        self._box_shapes = [coal.Box(*(2 * o.half_extents)) for o in self.obstacles]
+        self._distance = [[coal.ComputeDistance(shape, box) for box in self._box_shapes] for shape in self._shapes]
+        self._cap_tf = [coal.Transform3s() for _ in self._shapes]
+        self._request = coal.DistanceRequest()  # nearest points always; signed (EPA) depth inside
+        self._request.enable_signed_distance = True
+        self._result = coal.DistanceResult()
+        self._cap_centre = np.zeros((n_cyl, 3))
+        self._pair_d = np.zeros(len(self._pair_cyl))
+
+        #: (R,) the capsule (index into ``cylinders``) closest to its obstacle at the last evaluation
+        self.closest_capsule = np.zeros(self.dim, dtype=np.int64)
+        self.distances = np.full(self.dim, np.inf)
+        self.closest_robot = np.zeros((self.dim, 3))
+        self.closest_obstacle = np.zeros((self.dim, 3))
+        self.normals = np.zeros((self.dim, 3))  # box -> robot
+        self.active = np.zeros(self.dim, dtype=bool)
+        self.near = np.zeros(self.dim, dtype=bool)
+        self._error = np.zeros(self.dim)
+        self._command = np.zeros(self.dim)
+        self._jacobian = np.zeros((self.dim, kin.nv))
+        self._near_jacobian = np.zeros((self.dim, kin.nv))
+        self._lower = np.zeros(self.dim)
+
+    def compute_distances(self, kin) -> np.ndarray:
+        """d_i (R,), m, at kin's current state (inf for rows whose capsules are all farther than
+        the influence distance by a bounding-sphere test); also sets closest points, normals,
+        ``active`` and ``near``."""
+        self.distances[:] = np.inf
+        if not self.dim:
+            return self.distances
+        for k, fid in enumerate(self.frame_ids):
+            placement = kin.frame_placement(int(fid))
+            self._link_rot[k] = placement.rotation
+            self._link_pos[k] = placement.translation
+        rot = self._link_rot[self._link_of]
+        np.add(np.einsum("kij,kj->ki", rot, self._centre_local), self._link_pos[self._link_of], out=self._cap_centre)
+        # lower bound on each capsule-box distance: centre distance minus both bounding spheres
+        gap = (np.linalg.norm(self._cap_centre[self._pair_cyl] - self._box_centre[self._pair_obs], axis=1)
+               - self._reach[self._pair_cyl] - self._box_reach[self._pair_obs])
+        self._pair_d[:] = np.inf
+        placed = set()
+        result = self._result
+        for k in np.flatnonzero(gap < self.influence):
+            c, o = int(self._pair_cyl[k]), int(self._pair_obs[k])
+            tf = self._cap_tf[c]
+            if c not in placed:
+                tf.setRotation(rot[c] @ self._rot_local[c])
+                tf.setTranslation(self._cap_centre[c])
+                placed.add(c)
+            result.clear()
+            d = float(self._distance[c][o](tf, self._box_tf[o], self._request, result))
+            self._pair_d[k] = d
+            row = int(self._row_of[k])
+            if d < self.distances[row]:
+                self.distances[row] = d
+                self.closest_capsule[row] = c
+                self.closest_robot[row] = result.getNearestPoint1()
+                self.closest_obstacle[row] = result.getNearestPoint2()
+                self.normals[row] = -np.asarray(result.normal)  # coal: from the capsule to the box
+        np.less(self.distances, self.d_min, out=self.active)
+        np.less(self.distances, self.influence, out=self.near)
+        return self.distances
+
+    @property
+    def active_pairs(self) -> np.ndarray:
+        """Rows (indices into ``body_obstacle_pairs``) closer than d^min at the last evaluation."""
+        return np.flatnonzero(self.active)
+
+    def compute_error(self, kin, q: np.ndarray) -> np.ndarray:
+        """e = d^min - d for active rows, 0 otherwise (R,), m."""
+        d = self.compute_distances(kin)
+        self._error[:] = 0.0
+        np.subtract(self.d_min, d, out=self._error, where=self.active)
+        return self._error
+
+    def compute_jacobian(self, kin, q: np.ndarray) -> np.ndarray:
+        """(R, nv): dd_i/dv for active rows, zero rows otherwise."""
+        self.compute_distances(kin)
+        return self._fill_jacobian(kin)
+
+    def _fill_jacobian(self, kin) -> np.ndarray:
+        """dd_i/dv for the rows within the influence distance (zero rows otherwise); the task's
+        Jacobian keeps only the active (d < d^min) rows of it."""
+        self._near_jacobian[:] = 0.0
+        frame_jac = {}
+        for i in np.flatnonzero(self.near):
+            normal = self.normals[i]
+            if not normal @ normal > 0.5:  # no defined normal; leave the row zero
+                continue
+            link = int(self._link_of[self.closest_capsule[i]])
+            if link not in frame_jac:
+                frame_jac[link] = kin.frame_jacobian(int(self.frame_ids[link]))
+            jac = frame_jac[link]
+            lever = self.closest_robot[i] - self._link_pos[link]
+            # n^T (J_v - [lever]_x J_w) = n^T J_v + (lever x n)^T J_w
+            moment = np.array([lever[1] * normal[2] - lever[2] * normal[1],
+                               lever[2] * normal[0] - lever[0] * normal[2],
+                               lever[0] * normal[1] - lever[1] * normal[0]])
+            self._near_jacobian[i] = normal @ jac[:3] + moment @ jac[3:]
+        np.multiply(self._near_jacobian, self.active[:, None], out=self._jacobian)
+        return self._jacobian
+
+    def compute_inequality(self) -> tuple[np.ndarray, np.ndarray]:
+        """(G, h) of the velocity damper G dq >= h, after :meth:`compute` at this tick.
+
+        Rows beyond the influence distance get a zero row and h = -inf (no constraint); a row
+        at or inside d^safe gets h = 0 (it may not get any closer; eq. 17 pushes it out).
+        """
+        np.multiply(-self.damper_gain, np.maximum(self.distances - self.d_safe, 0.0), out=self._lower)
+        self._lower[~self.near] = -np.inf
+        return self._near_jacobian, self._lower
+
+    def compute(self, kin, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        self.compute_error(kin, q)
+        np.multiply(self.gain, self._error, out=self._command)
+        return self._command, self._fill_jacobian(kin)
