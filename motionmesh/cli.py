@@ -150,7 +150,8 @@ def _cmd_reproduce(args) -> int:
     settings = ReproductionSettings(
         method=args.method, posture=args.posture, object_offset=_parse_offset(args.object_offset),
         edges_fraction=args.edges_fraction, selection=args.selection,
-        manipulability=args.manipulability == "on", constraints=args.constraints == "on",
+        manipulability=args.manipulability == "on", manipulability_scaling=args.manipulability_scaling,
+        constraints=args.constraints == "on",
         physics=args.physics == "on")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -301,6 +302,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="fraction of mesh edges kept (sec. II-E), default 1")
     rep.add_argument("--selection", choices=("simple", "spring"), default="spring", help="edge selection method")
     rep.add_argument("--manipulability", choices=("on", "off"), default="off", help="W = D_man S^-1 (eq. 21)")
+    rep.add_argument("--manipulability-scaling", choices=("median", "none", "scale-only"), default="median",
+                     help="with --manipulability on: D_man over its median (default), D_man as eq. 21 "
+                          "writes it (also scales the whole cost), or the control that applies only "
+                          "the median's global scale")
     rep.add_argument("--constraints", choices=("on", "off"), default="on",
                      help="balance and feet tasks (eq. 15-16); off holds the base (Fig. 6, left). "
                           "Self-collision avoidance (eq. 17) always stays on")

@@ -238,3 +238,16 @@ def test_fastest_joint_row_names_the_peak(box_model, mesh_run):
     cells = [c.strip() for c in _fastest_joint_row(run).strip("|").split("|")]
     assert cells[2] == "R_ELBOW_P" and float(cells[3]) == pytest.approx(mesh_run.times_s[100], abs=0.006)
     assert float(cells[1]) > 9.0
+
+
+def test_manipulability_scalings():
+    from motionmesh.errors import MotionMeshError
+    from motionmesh.tools.reproduce import _manipulability_weights
+
+    w = np.array([1.0, 2.0, 0.0, 4.0])  # edge 2 left out
+    d = np.array([0.1, 0.2, 9.0, 0.4])
+    np.testing.assert_allclose(_manipulability_weights(w, d, "none"), w * d)
+    np.testing.assert_allclose(_manipulability_weights(w, d, "median"), w * d / 0.2)  # median over active edges
+    np.testing.assert_allclose(_manipulability_weights(w, d, "scale-only"), w * 0.2)  # same scale, no per-edge D_man
+    with pytest.raises(MotionMeshError):
+        ReproductionSettings(manipulability=True, manipulability_scaling="max")

@@ -142,6 +142,13 @@ def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], 
                                          f"{'on' if manip else 'off'}", "box", constraints=constraints,
                                          manipulability=manip)
             for constraints in (False, True) for manip in (False, True)}
+    # D_man as eq. 21 writes it, and the control that applies only its global scale (see
+    # ReproductionSettings.manipulability_scaling): the table under Fig. 6 shows both.
+    for constraints in (False, True):
+        for scaling, label in (("none", "D_man unnormalised (eq. 21 as written)"),
+                               ("scale-only", "control: W x median D_man")):
+            ex.run(f"box constraints {'on' if constraints else 'off'} manipulability on, {label}", "box",
+                   constraints=constraints, manipulability=True, manipulability_scaling=scaling)
     fig7 = {}
     for scenario in ("clap", "box"):
         reference = fig4[("standing", "mesh")] if scenario == "clap" else fig5[("as demonstrated", "mesh")]
@@ -402,6 +409,10 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
               "Constraints off = no balance (COM) and feet tasks, base held; self-collision avoidance stays on "
               "(a deviation from the paper's left plot: no reproduction here may self-collide).", "",
               f"![Fig. 6]({figures['fig6']})", "",
+              "D_man is divided by its median over the active edges by default, so the typical edge keeps "
+              "its weight. Unnormalised, D_man (~0.1-0.2 m/s per rad/s on HRP-4) also shrinks the whole cost, "
+              "which acts like a lower gain; the control run applies only that global scale, with no "
+              "edge weighted by its own manipulability.", "",
               "| run | peak (rad/s) | joint | at (s) | median of the fastest joint's speed (rad/s) |",
               "|---|---|---|---|---|",
               *[_fastest_joint_row(r) for r in runs if r.name.startswith("box constraints")], "",

@@ -44,6 +44,7 @@ from motionmesh.robots.registry import half_sitting_configuration, load_robot
 
 METHODS = ("mesh", "joint")
 SELECTIONS = ("simple", "spring")
+MANIPULABILITY_SCALINGS = ("median", "none", "scale-only")
 #: A base below this fraction of its starting height has fallen (a fallen humanoid's waist
 #: is near the ground; a deep squat keeps it above ~0.7 of its half-sitting height).
 FALL_HEIGHT_FRACTION = 0.6
@@ -60,6 +61,12 @@ class ReproductionSettings:
         edges_fraction: fraction of the distance-mesh edges kept (sec. II-E), 1 = all.
         selection: ``simple`` (largest weights) or ``spring`` (eq. 23-28).
         manipulability: W_t = D_man S^-1 (eq. 21) instead of f(S^-1).
+        manipulability_scaling: how D_man enters: ``median`` (default: D_man over its median on
+            the active edges, so the typical edge keeps its weight and K_cf its meaning),
+            ``none`` (D_man in m/s per rad/s as eq. 21 writes it: it also scales the whole cost,
+            by ~0.1-0.2 on HRP-4, which acts like a lower gain), or ``scale-only`` (a control,
+            not the method: every weight times the median D_man, so only that global scale
+            changes and no edge is weighted by its own manipulability).
         constraints: the primary task (COM, feet, self-collision); off for Fig. 6's left side.
         physics: run in PyBullet (box a real body) instead of kinematically.
         settle_s: time to move from the start posture onto the first frame, s (not scored).
@@ -71,6 +78,7 @@ class ReproductionSettings:
     edges_fraction: float = 1.0
     selection: str = "spring"
     manipulability: bool = False
+    manipulability_scaling: str = "median"
     constraints: bool = True
     physics: bool = False
     settle_s: float = 1.0
@@ -82,6 +90,9 @@ class ReproductionSettings:
             raise MotionMeshError(f"posture must be standing or sitting, not {self.posture!r}")
         if self.selection not in SELECTIONS:
             raise MotionMeshError(f"selection must be one of {SELECTIONS}, not {self.selection!r}")
+        if self.manipulability_scaling not in MANIPULABILITY_SCALINGS:
+            raise MotionMeshError(f"manipulability scaling must be one of {MANIPULABILITY_SCALINGS}, "
+                                  f"not {self.manipulability_scaling!r}")
         if not 0 < self.edges_fraction <= 1:
             raise MotionMeshError(f"edges fraction must be in (0, 1], got {self.edges_fraction}")
         if len(self.object_offset) != 3 or not np.all(np.isfinite(self.object_offset)):
@@ -195,7 +206,8 @@ def reproduce(
         objects = _objects(backend, objects_script, frame)
         if manip is not None:
             kin.update(q)
-            controller.weights[frame] = apply_manipulability(weights[frame], manip(kin, objects if len(objects) else None))
+            controller.weights[frame] = _manipulability_weights(weights[frame], manip(kin, objects if len(objects) else None),
+                                                                settings.manipulability_scaling)
         q_next, info = controller.step(q, frame, objects)
         failures += not info.ok
         q = q_next
@@ -240,6 +252,14 @@ def reproduce(
         step_time_s=np.array(rec["step_time"]),
         settings=settings,
     )
+
+
+def _manipulability_weights(weights_t: np.ndarray, d_man: np.ndarray, scaling: str) -> np.ndarray:
+    """This tick's W_t from f(S_t^-1) and D_man (eq. 21) under ``ReproductionSettings.manipulability_scaling``."""
+    if scaling == "scale-only":
+        active = weights_t > 0
+        return weights_t * (np.median(d_man[active]) if active.any() else 1.0)
+    return apply_manipulability(weights_t, d_man, normalise=scaling == "median")
 
 
 def _objects(backend, script, frame) -> np.ndarray:
