@@ -44,6 +44,8 @@ from typing import NamedTuple
 import coal
 import numpy as np
 
+from controller.tasks.distance_rows import DistanceRowsTask, normal_rows
+
 #: Bodies checked by default: the hands and forearms are what reaches tables and shelves in
 #: front of the robot (the feet stand on the ground, the trunk stays behind the hands).
 DEFAULT_BODIES = ("L_HAND", "R_HAND", "L_ELBOW_P_LINK", "R_ELBOW_P_LINK")
@@ -83,7 +85,7 @@ def _z_to(axis: np.ndarray) -> np.ndarray:
     return np.eye(3) + s * kx + (1 - c) * kx @ kx
 
 
-class EnvironmentCollisionTask:
+class EnvironmentCollisionTask(DistanceRowsTask):
     """Eq. 17's form for every (robot body, static box) pair (one row per pair).
 
     Args:
@@ -119,7 +121,7 @@ class EnvironmentCollisionTask:
         n_cyl, n_obs = len(self.cylinders), len(self.obstacles)
         #: (R,) (body name, obstacle index) of each row, body-major
         self.body_obstacle_pairs = tuple((b, o) for b in self.bodies for o in range(n_obs))
-        self.dim = len(self.body_obstacle_pairs)
+        n_rows = len(self.body_obstacle_pairs)
         # capsule-obstacle pairs, and the row each belongs to
         self._pair_cyl = np.repeat(np.arange(n_cyl), n_obs)
         self._pair_obs = np.tile(np.arange(n_obs), n_cyl)
@@ -131,6 +133,7 @@ class EnvironmentCollisionTask:
         self.frame_ids = np.array([kin.model.getFrameId(name) for name in links], dtype=np.int64)
         self._link_rot = np.zeros((len(links), 3, 3))
         self._link_pos = np.zeros((len(links), 3))
+        self._link_jac = np.zeros((len(links), 6, kin.nv))
         self._radius = np.array([c.radius for c in self.cylinders], dtype=float)
         self._centre_local = np.zeros((n_cyl, 3))
         self._rot_local = np.zeros((n_cyl, 3, 3))
@@ -164,26 +167,18 @@ class EnvironmentCollisionTask:
         self._pair_d = np.zeros(len(self._pair_cyl))
 
         #: (R,) the capsule (index into ``cylinders``) closest to its obstacle at the last evaluation
-        self.closest_capsule = np.zeros(self.dim, dtype=np.int64)
-        self.distances = np.full(self.dim, np.inf)
-        self.closest_robot = np.zeros((self.dim, 3))
-        self.closest_obstacle = np.zeros((self.dim, 3))
-        self.normals = np.zeros((self.dim, 3))  # box -> robot
-        self.active = np.zeros(self.dim, dtype=bool)
-        self.near = np.zeros(self.dim, dtype=bool)
-        self._error = np.zeros(self.dim)
-        self._command = np.zeros(self.dim)
-        self._jacobian = np.zeros((self.dim, kin.nv))
-        self._near_jacobian = np.zeros((self.dim, kin.nv))
-        self._lower = np.zeros(self.dim)
+        self.closest_capsule = np.zeros(n_rows, dtype=np.int64)
+        self.closest_robot = np.zeros((n_rows, 3))
+        self.closest_obstacle = np.zeros((n_rows, 3))
+        self.normals = np.zeros((n_rows, 3))  # box -> robot
+        self._init_rows(n_rows, kin.nv, self.d_min)
 
-    def compute_distances(self, kin) -> np.ndarray:
-        """d_i (R,), m, at kin's current state (inf for rows whose capsules are all farther than
-        the influence distance by a bounding-sphere test); also sets closest points, normals,
-        ``active`` and ``near``."""
+    def _measure(self, kin) -> None:
+        """d_i (R,), m (inf for rows whose capsules are all farther than the influence distance
+        by a bounding-sphere test), closest points and normals."""
         self.distances[:] = np.inf
         if not self.dim:
-            return self.distances
+            return
         for k, fid in enumerate(self.frame_ids):
             placement = kin.frame_placement(int(fid))
             self._link_rot[k] = placement.rotation
@@ -213,60 +208,11 @@ class EnvironmentCollisionTask:
                 self.closest_robot[row] = result.getNearestPoint1()
                 self.closest_obstacle[row] = result.getNearestPoint2()
                 self.normals[row] = -np.asarray(result.normal)  # coal: from the capsule to the box
-        np.less(self.distances, self.d_min, out=self.active)
-        np.less(self.distances, self.influence, out=self.near)
-        return self.distances
 
-    @property
-    def active_pairs(self) -> np.ndarray:
-        """Rows (indices into ``body_obstacle_pairs``) closer than d^min at the last evaluation."""
-        return np.flatnonzero(self.active)
-
-    def compute_error(self, kin, q: np.ndarray) -> np.ndarray:
-        """e = d^min - d for active rows, 0 otherwise (R,), m."""
-        d = self.compute_distances(kin)
-        self._error[:] = 0.0
-        np.subtract(self.d_min, d, out=self._error, where=self.active)
-        return self._error
-
-    def compute_jacobian(self, kin, q: np.ndarray) -> np.ndarray:
-        """(R, nv): dd_i/dv for active rows, zero rows otherwise."""
-        self.compute_distances(kin)
-        return self._fill_jacobian(kin)
-
-    def _fill_jacobian(self, kin) -> np.ndarray:
-        """dd_i/dv for the rows within the influence distance (zero rows otherwise); the task's
-        Jacobian keeps only the active (d < d^min) rows of it."""
-        self._near_jacobian[:] = 0.0
-        frame_jac = {}
-        for i in np.flatnonzero(self.near):
-            normal = self.normals[i]
-            if not normal @ normal > 0.5:  # no defined normal; leave the row zero
-                continue
-            link = int(self._link_of[self.closest_capsule[i]])
-            if link not in frame_jac:
-                frame_jac[link] = kin.frame_jacobian(int(self.frame_ids[link]))
-            jac = frame_jac[link]
-            lever = self.closest_robot[i] - self._link_pos[link]
-            # n^T (J_v - [lever]_x J_w) = n^T J_v + (lever x n)^T J_w
-            moment = np.array([lever[1] * normal[2] - lever[2] * normal[1],
-                               lever[2] * normal[0] - lever[0] * normal[2],
-                               lever[0] * normal[1] - lever[1] * normal[0]])
-            self._near_jacobian[i] = normal @ jac[:3] + moment @ jac[3:]
-        np.multiply(self._near_jacobian, self.active[:, None], out=self._jacobian)
-        return self._jacobian
-
-    def compute_inequality(self) -> tuple[np.ndarray, np.ndarray]:
-        """(G, h) of the velocity damper G dq >= h, after :meth:`compute` at this tick.
-
-        Rows beyond the influence distance get a zero row and h = -inf (no constraint); a row
-        at or inside d^safe gets h = 0 (it may not get any closer; eq. 17 pushes it out).
-        """
-        np.multiply(-self.damper_gain, np.maximum(self.distances - self.d_safe, 0.0), out=self._lower)
-        self._lower[~self.near] = -np.inf
-        return self._near_jacobian, self._lower
-
-    def compute(self, kin, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self.compute_error(kin, q)
-        np.multiply(self.gain, self._error, out=self._command)
-        return self._command, self._fill_jacobian(kin)
+    def _fill_near_rows(self, kin, rows: np.ndarray) -> None:
+        """n^T J_x(p) for the given rows (within the influence distance; the box does not move)."""
+        normal = self.normals[rows]
+        ok = np.einsum("kj,kj->k", normal, normal) > 0.5  # no defined normal; leave the row zero
+        rows = rows[ok]
+        self._near_jacobian[rows] = normal_rows(kin, self.frame_ids, self._link_of[self.closest_capsule[rows]],
+                                                self._link_pos, self.closest_robot[rows], normal[ok], self._link_jac)

@@ -39,12 +39,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from controller.tasks.distance_rows import DistanceRowsTask, normal_rows
 from motionmesh.geometry import segment_closest_points  # noqa: F401  (re-exported)
 
 _EPS = 1e-12
 
 
-class SelfCollisionTask:
+class SelfCollisionTask(DistanceRowsTask):
     """Eq. 17 for every checked body pair (one row per pair of capsule bodies).
 
     Args:
@@ -81,7 +82,7 @@ class SelfCollisionTask:
         #: (C, 2) every checked capsule pair, and the row it belongs to
         self.capsule_pairs = capsule_pairs
         self._row_of = row_of
-        self.dim = len(rows)
+        n_rows = len(rows)
         if contact_pairs is None:
             contact_pairs = getattr(getattr(kin, "robot", None), "contact_pairs", ())
         if d_min_contact is None:
@@ -92,12 +93,10 @@ class SelfCollisionTask:
         contact = {(min(int(a), int(b)), max(int(a), int(b))) for a, b in contact_pairs}
         is_contact = np.array([(min(a, b), max(a, b)) in contact for a, b in capsule_pairs.tolist()], dtype=bool)
         #: (R,) True for rows of contact pairs (all their capsule pairs are), which get d_min_contact
-        self.contact = np.zeros(self.dim, dtype=bool)
+        self.contact = np.zeros(n_rows, dtype=bool)
         np.logical_or.at(self.contact, row_of, is_contact)
-        #: (R,) d^min per row, m
-        self.d_min_pair = np.where(self.contact, self.d_min_contact, self.d_min)
         # where each row's capsule pairs start once sorted by row
-        self._starts = np.searchsorted(np.sort(row_of), np.arange(self.dim))
+        self._starts = np.searchsorted(np.sort(row_of), np.arange(n_rows))
         #: (R, 2) per row, the capsule pair (indices into ``cylinders``) closest at the last
         #: evaluation (before one: the row's first)
         self.pairs = capsule_pairs[np.argsort(row_of, kind="stable")[self._starts]].copy()
@@ -117,20 +116,17 @@ class SelfCollisionTask:
         self._w0 = np.zeros((n_cyl, 3))
         self._w1 = np.zeros((n_cyl, 3))
         self._origin = np.zeros((n_cyl, 3))
-        self.distances = np.zeros(self.dim)
-        self.closest_a = np.zeros((self.dim, 3))
-        self.closest_b = np.zeros((self.dim, 3))
-        self.active = np.zeros(self.dim, dtype=bool)
-        self._error = np.zeros(self.dim)
-        self._command = np.zeros(self.dim)
-        self._jacobian = np.zeros((self.dim, kin.nv))
-        self.near = np.zeros(self.dim, dtype=bool)
-        self._near_jacobian = np.zeros((self.dim, kin.nv))
-        self._lower = np.zeros(self.dim)
+        self.closest_a = np.zeros((n_rows, 3))
+        self.closest_b = np.zeros((n_rows, 3))
+        self._init_rows(n_rows, kin.nv, np.where(self.contact, self.d_min_contact, self.d_min))
 
-    def compute_distances(self, kin) -> np.ndarray:
-        """d_i (R,), m, at kin's current state (per row: its closest capsule pair, whose indices
-        go to ``pairs``); also sets closest points and ``active``."""
+    @property
+    def d_min_pair(self) -> np.ndarray:
+        """(R,) d^min per row, m (``d_min_contact`` for the contact pairs)."""
+        return self.d_min_rows
+
+    def _measure(self, kin) -> None:
+        """d_i (R,), m, per row from its closest capsule pair (whose indices go to ``pairs``)."""
         for f, fid in enumerate(self._frames):
             placement = kin.frame_placement(fid)
             self._frame_rot[f] = placement.rotation
@@ -152,63 +148,17 @@ class SelfCollisionTask:
         self.closest_a[:] = ca[pick]
         self.closest_b[:] = cb[pick]
         self.distances[:] = d[pick]
-        np.less(self.distances, self.d_min_pair, out=self.active)
-        np.less(self.distances, self.influence, out=self.near)
-        return self.distances
 
-    @property
-    def active_pairs(self) -> np.ndarray:
-        """Rows (indices into ``body_pairs``) closer than their d^min at the last evaluation."""
-        return np.flatnonzero(self.active)
-
-    def compute_error(self, kin, q: np.ndarray) -> np.ndarray:
-        """e = d^min - d for active pairs, 0 otherwise (P,), m."""
-        d = self.compute_distances(kin)
-        np.subtract(self.d_min_pair, d, out=self._error)
-        self._error[~self.active] = 0.0
-        return self._error
-
-    def compute_jacobian(self, kin, q: np.ndarray) -> np.ndarray:
-        """(P, nv): dd_i/dv for active pairs, zero rows otherwise."""
-        self.compute_distances(kin)
-        return self._fill_jacobian(kin)
-
-    def _fill_jacobian(self, kin) -> np.ndarray:
-        """dd_i/dv for the pairs within the influence distance (zero rows otherwise); the task's
-        Jacobian keeps only the active (d < d^min) rows of it."""
-        self._near_jacobian[:] = 0.0
-        rows = np.flatnonzero(self.near)
-        if len(rows):
-            a, b = self.pairs[rows, 0], self.pairs[rows, 1]
-            diff = self.closest_a[rows] - self.closest_b[rows]
-            dist = np.linalg.norm(diff, axis=1)
-            ok = dist >= _EPS  # axes intersect: no defined normal; leave the row zero
-            rows, a, b = rows[ok], a[ok], b[ok]
-            normal = diff[ok] / dist[ok, None]
-            frames = self._frame_of[np.concatenate([a, b])]
-            for f in np.unique(frames):  # each link's Jacobian once per tick
-                self._frame_jac[f] = kin.frame_jacobian(self._frames[f])
-            row = np.zeros((len(rows), self._near_jacobian.shape[1]))
-            for cyl, point, sign in ((a, self.closest_a[rows], 1.0), (b, self.closest_b[rows], -1.0)):
-                jac = self._frame_jac[self._frame_of[cyl]]  # (k, 6, nv)
-                moment = np.cross(point - self._origin[cyl], normal)  # lever x n
-                # n^T (J_v - [lever]_x J_w) = n^T J_v + (lever x n)^T J_w
-                row += sign * (np.einsum("kj,kjv->kv", normal, jac[:, :3]) + np.einsum("kj,kjv->kv", moment, jac[:, 3:]))
-            self._near_jacobian[rows] = row
-        np.multiply(self._near_jacobian, self.active[:, None], out=self._jacobian)
-        return self._jacobian
-
-    def compute_inequality(self) -> tuple[np.ndarray, np.ndarray]:
-        """(G, h) of the velocity damper G dq >= h, after :meth:`compute` at this tick.
-
-        Pairs beyond the influence distance get a zero row and h = -inf (no constraint). For a
-        pair already in contact (d <= 0) h = 0: it may not get any closer, eq. 17 separates it.
-        """
-        np.multiply(-self.damper_gain, np.maximum(self.distances, 0.0), out=self._lower)
-        self._lower[~self.near] = -np.inf
-        return self._near_jacobian, self._lower
-
-    def compute(self, kin, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self.compute_error(kin, q)
-        np.multiply(self.gain, self._error, out=self._command)
-        return self._command, self._fill_jacobian(kin)
+    def _fill_near_rows(self, kin, rows: np.ndarray) -> None:
+        """n^T (J_a(c_a) - J_b(c_b)) for the given rows (within the influence distance)."""
+        a, b = self.pairs[rows, 0], self.pairs[rows, 1]
+        diff = self.closest_a[rows] - self.closest_b[rows]
+        dist = np.linalg.norm(diff, axis=1)
+        ok = dist >= _EPS  # axes intersect: no defined normal; leave the row zero
+        rows, a, b = rows[ok], a[ok], b[ok]
+        normal = diff[ok] / dist[ok, None]
+        self._near_jacobian[rows] = (
+            normal_rows(kin, self._frames, self._frame_of[a], self._frame_pos, self.closest_a[rows], normal,
+                        self._frame_jac)
+            - normal_rows(kin, self._frames, self._frame_of[b], self._frame_pos, self.closest_b[rows], normal,
+                          self._frame_jac))
