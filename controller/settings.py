@@ -61,7 +61,16 @@ class IKSettings:
             equality of the primary that takes the hand's motion along the normal from the mesh;
             with 3 cm it activated at the grasp and flipped the box's release in the physics run
             with the box 5 cm closer (511 limit violations, feet slid 6.5 cm), with 1 cm or 5 mm
-            all five measured offsets ran without violations. The damper still forbids contact.
+            all five measured offsets ran without violations (measured with ``collision_form=
+            "equality"``; with the default inequality form 1 cm keeps all five clean too).
+        collision_form: how eq. 17 enters eq. 10 (:mod:`controller.tasks.distance_rows`):
+            ``inequality`` (default): one hard bound continuous in the distance, J_i dq >= K_ca
+            (d^min - d_i) inside d^min and >= -xi (d_i - d^min) within the influence distance;
+            ``equality``: the paper's eq. 17 rows in the primary task plus a damper that only
+            forbids contact. Equality rows switching on and off at d^min chattered: on the clap
+            the arms' joints reversed at > 1 rad/s 172 times, 99th-percentile acceleration 1105
+            rad/s^2, peak 5.5 rad/s; the inequality form 0 times, 166 rad/s^2, 2.9 rad/s, at the
+            same c_cf (1.14 vs 1.13) and with no self-collision.
         collision_influence: pairs closer than this (m, surface distance) get the hard
             velocity-damper inequality J_i dq >= -xi d_i in both stages (how inequalities enter
             eq. 10: as hard rows, since eq. 17 alone only acts once a pair is inside d_min and a
@@ -97,6 +106,7 @@ class IKSettings:
     d_min: float = 0.03
     d_min_contact: float = 0.005
     d_min_environment: float | None = 0.01
+    collision_form: str = "inequality"
     collision_influence: float = 0.10
     collision_damper_gain: float = 0.2
     rank_tolerance: float = 1e-6
@@ -120,6 +130,8 @@ class IKSettings:
         if not 0 < self.collision_damper_gain <= 1:
             raise ValueError(f"IKSettings.collision_damper_gain is a per-tick fraction in (0, 1], "
                              f"got {self.collision_damper_gain}")
+        if self.collision_form not in ("inequality", "equality"):
+            raise ValueError(f"IKSettings.collision_form must be 'inequality' or 'equality', got {self.collision_form!r}")
         if self.mesh_form not in ("residual", "gradient"):
             raise ValueError(f"IKSettings.mesh_form must be 'residual' or 'gradient', got {self.mesh_form!r}")
         if not self.d_min >= 0:

@@ -151,7 +151,8 @@ class _PrioritizedController:
         self.collision = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, settings.k_ca, settings.d_min,
                                            lm_damping=mu, influence=settings.collision_influence,
                                            damper_gain=settings.collision_damper_gain,
-                                           contact_pairs=robot.contact_pairs, d_min_contact=settings.d_min_contact)
+                                           contact_pairs=robot.contact_pairs, d_min_contact=settings.d_min_contact,
+                                           form=settings.collision_form)
         if posture == "standing":
             self.com = ComTask(kin, settings.k_com, lm_damping=mu)
             self.feet = FeetTask(kin, settings.k_feet, lm_damping=mu)
@@ -169,7 +170,8 @@ class _PrioritizedController:
             self.environment = EnvironmentCollisionTask(
                 kin, robot.cylinders, obstacles, settings.k_ca,
                 settings.d_min if settings.d_min_environment is None else settings.d_min_environment, lm_damping=mu,
-                influence=settings.collision_influence, damper_gain=settings.collision_damper_gain)
+                influence=settings.collision_influence, damper_gain=settings.collision_damper_gain,
+                form=settings.collision_form)
             self.primary.append(self.environment)
             self.inequalities.append(self.environment)
         if settings.mesh_form == "residual":

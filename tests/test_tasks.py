@@ -237,6 +237,31 @@ def test_contact_pairs_get_their_own_margin(robot, kin):
         IKSettings(d_min_contact=0.05)
 
 
+def test_inequality_form_bounds_the_normal_speed_continuously(robot, kin):
+    """Inequality form: no equality rows; J dq >= K_ca (d_min - d) inside d_min and
+    >= -xi (d - d_min) outside, the same Jacobian rows as the equality form's damper."""
+    q = half_sitting_configuration(robot, kin.model)
+    kin.update(q)
+    args = (kin, robot.cylinders, robot.collision_pairs)
+    eq = SelfCollisionTask(*args, gain=0.5, d_min=0.03, influence=0.1, damper_gain=0.2)
+    ineq = SelfCollisionTask(*args, gain=0.5, d_min=0.03, influence=0.1, damper_gain=0.2, form="inequality")
+    c_eq, j_eq = eq.compute(kin, q)
+    c_in, j_in = ineq.compute(kin, q)
+    assert ineq.active.any() and np.abs(c_eq).max() > 0  # pairs inside d_min at half-sitting
+    assert np.all(c_in == 0) and np.all(j_in == 0)
+    G_eq, _ = eq.compute_inequality()
+    G_in, h = ineq.compute_inequality()
+    np.testing.assert_array_equal(G_in, G_eq)
+    d, dmin = ineq.distances, ineq.d_min_pair
+    inside, outside = ineq.active, ineq.near & ~ineq.active
+    assert inside.any() and outside.any()
+    np.testing.assert_allclose(h[inside], 0.5 * (dmin[inside] - d[inside]))
+    np.testing.assert_allclose(h[outside], -0.2 * (d[outside] - dmin[outside]))
+    assert np.all(np.isneginf(h[~ineq.near]))
+    with pytest.raises(ValueError, match="form"):
+        SelfCollisionTask(*args, gain=0.5, d_min=0.03, form="soft")
+
+
 # -- mesh (eq. 11-12) and posture (eq. 29) ------------------------------------------------------
 def test_mesh_task_is_the_cost_gradient_step(kin):
     n_robot = len(kin.point_names)

@@ -157,16 +157,23 @@ def test_solver_failure_holds(robot, box_model):
 
 def test_weights_override_and_arguments(robot, box_model):
     zero = np.zeros_like(box_model.weights)
-    ctl = MeshIKController(robot, box_model, IKSettings(), weights_override=zero)
-    q0 = half_sitting_configuration(robot, ctl.kin.model)
-    ctl.reset(q0)
-    results = []
-    solve = ctl.solver.solve
-    ctl.solver.solve = lambda *a, **k: results.append(solve(*a, **k)) or results[-1]
-    q1, info = ctl.step(q0, 10)
-    assert info.ok and info.c_cf == 0.0
-    # nothing to imitate: the step is the primary's (collision pairs within d_min at half-sitting)
-    np.testing.assert_allclose(results[0].dq, results[0].dq_primary, atol=1e-12)
+    for form in ("equality", "inequality"):
+        ctl = MeshIKController(robot, box_model, IKSettings(collision_form=form), weights_override=zero)
+        q0 = half_sitting_configuration(robot, ctl.kin.model)
+        ctl.reset(q0)
+        results = []
+        solve = ctl.solver.solve
+        ctl.solver.solve = lambda *a, **k: results.append(solve(*a, **k)) or results[-1]
+        q1, info = ctl.step(q0, 10)
+        assert info.ok and info.c_cf == 0.0
+        assert len(info.active_pairs)  # collision pairs within d_min at half-sitting
+        if form == "equality":  # nothing to imitate: the step is the primary's
+            np.testing.assert_allclose(results[0].dq, results[0].dq_primary, atol=1e-12)
+        else:  # stage 2 keeps the primary (COM, feet) and the collision bounds hold
+            J1 = ctl.solver.J1
+            np.testing.assert_allclose(J1 @ results[0].dq, J1 @ results[0].dq_primary, atol=1e-7)
+            G, h = ctl.solver.G, ctl.solver.h
+            assert np.all(G @ results[0].dq >= h - 1e-7)
     with pytest.raises(ValueError):
         MeshIKController(robot, box_model, IKSettings(), weights_override=zero[:, :5])
     with pytest.raises(ValueError):

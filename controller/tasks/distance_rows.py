@@ -9,9 +9,20 @@ closest points and the unit normal n_i between them. From these:
     J_i = dd_i/dv           if active, else 0               (1 x nv)
 
 and, for every pair closer than the influence distance d^inf, a hard velocity damper
-(Faverjon & Tournassoud 1987) for the IK:
+(Faverjon & Tournassoud 1987) for the IK. How eq. 17 enters eq. 10 is the ``form``:
 
-    J_i dq >= -xi max(d_i - d^safe, 0)                      (xi per tick)
+* ``"equality"`` (the paper): the rows above are equalities of the primary task, and the
+  damper only forbids contact:  J_i dq >= -xi max(d_i - d^safe, 0).
+* ``"inequality"``: eq. 17 becomes the inequality's lower bound inside d^min, and the damper
+  approaches d^min instead of contact, one bound continuous in d_i:
+
+      J_i dq >= K_ca (d^min_i - d_i)   if d_i < d^min_i    (eq. 17: move out at least that fast)
+      J_i dq >= -xi (d_i - d^min_i)    if d_i < d^inf      (approach d^min geometrically)
+
+  and the task's equality rows stay zero. Equality rows that switch on and off at d^min take
+  the direction away from the secondary one tick and give it back the next: on the clap the
+  arms' joints reversed at more than 1 rad/s 172 times (99th-percentile acceleration 1105
+  rad/s^2); with the inequality not once (166 rad/s^2), at the same c_cf.
 
 Inactive rows are zero (and h = -inf), so a task has a fixed size for the QP's fixed sparsity.
 
@@ -22,6 +33,9 @@ its closest points held fixed on their links (envelope theorem), n^T J(p) for ea
 from __future__ import annotations
 
 import numpy as np
+
+#: How eq. 17 enters the prioritized IK (module docstring).
+FORMS = ("equality", "inequality")
 
 
 def normal_rows(kin, frame_ids, link, link_pos: np.ndarray, points: np.ndarray, normals: np.ndarray,
@@ -65,7 +79,10 @@ class DistanceRowsTask:
     influence: float
     d_safe: float = 0.0
 
-    def _init_rows(self, dim: int, nv: int, d_min) -> None:
+    def _init_rows(self, dim: int, nv: int, d_min, form: str = "equality") -> None:
+        if form not in FORMS:
+            raise ValueError(f"form must be one of {FORMS}, got {form!r}")
+        self.form = form
         self.dim = int(dim)
         #: (R,) d^min per row, m
         self.d_min_rows = np.broadcast_to(np.asarray(d_min, dtype=float), (self.dim,)).copy()
@@ -76,6 +93,7 @@ class DistanceRowsTask:
         self._command = np.zeros(self.dim)
         self._jacobian = np.zeros((self.dim, nv))
         self._near_jacobian = np.zeros((self.dim, nv))
+        self._no_rows = np.zeros((self.dim, nv))  # the equality rows of the inequality form
         self._lower = np.zeros(self.dim)
 
     def compute_distances(self, kin) -> np.ndarray:
@@ -115,14 +133,27 @@ class DistanceRowsTask:
     def compute_inequality(self) -> tuple[np.ndarray, np.ndarray]:
         """(G, h) of the velocity damper G dq >= h, after :meth:`compute` at this tick.
 
-        Rows beyond the influence distance get a zero row and h = -inf (no constraint); a row
-        at or inside d^safe gets h = 0 (it may not get any closer; eq. 17 pushes it out).
+        Rows beyond the influence distance get a zero row and h = -inf (no constraint). Equality
+        form: a row at or inside d^safe gets h = 0 (it may not get any closer; eq. 17 pushes it
+        out). Inequality form: h = K_ca (d^min - d) inside d^min, -xi (d - d^min) outside.
         """
-        np.multiply(-self.damper_gain, np.maximum(self.distances - self.d_safe, 0.0), out=self._lower)
+        if self.form == "inequality":
+            gap = self.distances - self.d_min_rows
+            np.multiply(-self.damper_gain, gap, out=self._lower)
+            inside = gap < 0
+            self._lower[inside] = -self.gain * gap[inside]
+        else:
+            np.multiply(-self.damper_gain, np.maximum(self.distances - self.d_safe, 0.0), out=self._lower)
         self._lower[~self.near] = -np.inf
         return self._near_jacobian, self._lower
 
     def compute(self, kin, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(r, J) of the task's equality rows (eq. 17); in the inequality form they are zero and
+        only the distances and the damper's rows are updated."""
         self.compute_error(kin, q)
+        jacobian = self._fill_jacobian(kin)
+        if self.form == "inequality":
+            self._command[:] = 0.0
+            return self._command, self._no_rows
         np.multiply(self.gain, self._error, out=self._command)
-        return self._command, self._fill_jacobian(kin)
+        return self._command, jacobian

@@ -100,12 +100,15 @@ class EnvironmentCollisionTask(DistanceRowsTask):
         lm_damping: mu, m/rad^2: adds mu |r| to its stage's damping (``solve_ik``).
         influence: d^inf, m: rows closer than this get the velocity damper.
         damper_gain: xi (per tick).
-        d_safe: d^safe of the damper, m (0: the damper forbids contact, as self-collision's).
+        d_safe: d^safe of the damper, m (0: the damper forbids contact, as self-collision's;
+            equality form only).
+        form: how eq. 17 enters the IK, ``"equality"`` or ``"inequality"``
+            (:mod:`controller.tasks.distance_rows`).
     """
 
     def __init__(self, kin, cylinders: Sequence, obstacles: Sequence, gain: float, d_min: float,
                  bodies: Sequence[str] = DEFAULT_BODIES, lm_damping: float = 0.0, influence: float = 0.1,
-                 damper_gain: float = 0.2, d_safe: float = 0.0):
+                 damper_gain: float = 0.2, d_safe: float = 0.0, form: str = "equality"):
         self.gain = float(gain)
         self.d_min = float(d_min)
         self.influence = max(float(influence), self.d_min)
@@ -171,7 +174,7 @@ class EnvironmentCollisionTask(DistanceRowsTask):
         self.closest_robot = np.zeros((n_rows, 3))
         self.closest_obstacle = np.zeros((n_rows, 3))
         self.normals = np.zeros((n_rows, 3))  # box -> robot
-        self._init_rows(n_rows, kin.nv, self.d_min)
+        self._init_rows(n_rows, kin.nv, self.d_min, form)
 
     def _measure(self, kin) -> None:
         """d_i (R,), m (inf for rows whose capsules are all farther than the influence distance

@@ -59,11 +59,14 @@ class SelfCollisionTask(DistanceRowsTask):
             ``d_min_contact`` instead; None = ``kin.robot.contact_pairs``.
         d_min_contact: their d^min, m; None = ``IKSettings().d_min_contact`` (capped at d_min).
         lm_damping: mu, m/rad^2: adds mu |r_ca| to its stage's damping (``solve_ik``).
+        form: how eq. 17 enters the IK, ``"equality"`` or ``"inequality"``
+            (:mod:`controller.tasks.distance_rows`).
     """
 
     def __init__(self, kin, cylinders: Sequence, pairs: Sequence[tuple[int, int]], gain: float, d_min: float,
                  lm_damping: float = 0.0, influence: float = 0.1, damper_gain: float = 0.2,
-                 contact_pairs: Sequence[tuple[int, int]] | None = None, d_min_contact: float | None = None):
+                 contact_pairs: Sequence[tuple[int, int]] | None = None, d_min_contact: float | None = None,
+                 form: str = "equality"):
         self.gain = float(gain)
         self.influence = max(float(influence), float(d_min))
         self.damper_gain = float(damper_gain)
@@ -118,7 +121,7 @@ class SelfCollisionTask(DistanceRowsTask):
         self._origin = np.zeros((n_cyl, 3))
         self.closest_a = np.zeros((n_rows, 3))
         self.closest_b = np.zeros((n_rows, 3))
-        self._init_rows(n_rows, kin.nv, np.where(self.contact, self.d_min_contact, self.d_min))
+        self._init_rows(n_rows, kin.nv, np.where(self.contact, self.d_min_contact, self.d_min), form)
 
     @property
     def d_min_pair(self) -> np.ndarray:
