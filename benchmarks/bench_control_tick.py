@@ -3,13 +3,18 @@
     python benchmarks/bench_control_tick.py [--ticks 600]
 
 Learns a box model from 3 generated demonstrations, then times ``step`` of the distance-mesh
-controller (496 edges, two OSQP stages, self-collision inequalities) and of the joint
-baseline, side by side in one run; prints medians and the 95th percentile. The budget is 5 ms.
+controller (496 edges, two OSQP stages, self-collision bounds) and of the joint baseline, with
+collision avoidance in both forms of :mod:`controller.tasks.distance_rows` (the default
+inequality, the paper's equality rows), side by side in one run. Prints the median, 95th
+percentile and worst tick, and the OSQP iterations of stage 2 (95th percentile, worst), with
+Python's garbage collector on (as a plain loop runs) and the worst tick with it frozen (as a
+real-time loop should run). The budget is 5 ms.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +29,28 @@ from learning.settings import load_learn_settings
 from motionmesh.robots.registry import half_sitting_configuration, load_robot
 
 
+def _run(cls, robot, model, settings: IKSettings, ticks: int, gc_frozen: bool) -> tuple[np.ndarray, np.ndarray]:
+    controller = cls(robot, model, settings)
+    q = half_sitting_configuration(robot, controller.kin.model)
+    controller.reset(q)
+    times, iterations = [], []
+    if gc_frozen:
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+    try:
+        for tick in range(ticks):
+            started = time.perf_counter()
+            q, info = controller.step(q, min(tick, model.n_frames - 1))
+            times.append(time.perf_counter() - started)
+            iterations.append(info.iterations[1])
+    finally:
+        if gc_frozen:
+            gc.enable()
+            gc.unfreeze()
+    return np.array(times[20:]) * 1e3, np.array(iterations[20:])  # the first ticks warm OSQP up
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ticks", type=int, default=600)
@@ -32,21 +59,19 @@ def main(argv: list[str] | None = None) -> int:
         demos = generate_demonstrations("box", Path(tmp), count=3, seed=0)
         model = learn(demos, "box", "hrp4", load_learn_settings(n_states=10))
     robot = load_robot("hrp4")
-    results = {}
-    for name, cls in (("mesh", MeshIKController), ("joint", JointIKController)):
-        controller = cls(robot, model, IKSettings())
-        q = half_sitting_configuration(robot, controller.kin.model)
-        controller.reset(q)
-        times = []
-        for tick in range(args.ticks):
-            started = time.perf_counter()
-            q, _ = controller.step(q, min(tick, model.n_frames - 1))
-            times.append(time.perf_counter() - started)
-        results[name] = np.array(times[20:]) * 1e3  # the first ticks warm OSQP up
     print(f"control tick on {model.n_edges} edges, {args.ticks} ticks (budget 5 ms):")
-    for name, t in results.items():
-        print(f"  {name:<5} median {np.median(t):.2f} ms  p95 {np.percentile(t, 95):.2f} ms")
-    print(f"  mesh / joint median ratio {np.median(results['mesh']) / np.median(results['joint']):.2f}")
+    medians = {}
+    for form in ("inequality", "equality"):
+        for name, cls in (("mesh", MeshIKController), ("joint", JointIKController)):
+            settings = IKSettings(collision_form=form)
+            t, it = _run(cls, robot, model, settings, args.ticks, gc_frozen=False)
+            t_frozen, _ = _run(cls, robot, model, settings, args.ticks, gc_frozen=True)
+            medians[form, name] = np.median(t)
+            print(f"  {form:<10} {name:<5} median {np.median(t):.2f} ms  p95 {np.percentile(t, 95):.2f} ms  "
+                  f"worst {t.max():.2f} ms (gc frozen: {t_frozen.max():.2f} ms)  stage-2 iterations "
+                  f"p95 {np.percentile(it, 95):.0f}, worst {it.max()}")
+    print(f"  mesh / joint median ratio (inequality form) "
+          f"{medians['inequality', 'mesh'] / medians['inequality', 'joint']:.2f}")
     return 0
 
 
