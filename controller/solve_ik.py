@@ -223,7 +223,9 @@ class PrioritizedIK:
             lb, ub: bounds on dq[bounded].
             damping1, damping2: eps_1, eps_2 (default: the settings' floors).
             G, h: hard inequalities G dq >= h, (k, n) and (k,) (h = -inf: inactive), held in
-                both stages; dq = 0 must satisfy them (h <= 0), so stage 1 is always feasible.
+                both stages. With h <= 0 (velocity dampers) dq = 0 satisfies them and stage 1 is
+                always feasible; h > 0 (eq. 17's push-out in the inequality form) asks for a
+                motion, and if the bounds forbid it stage 1 fails and the controller holds.
         """
         s = self.settings
         n = self.n
