@@ -243,3 +243,20 @@ def test_hard_inequalities_hold_against_a_secondary_that_pushes_through_them():
         # and without the inequality rows the same request would cross them
         free = PrioritizedIK(n, m1, m2, np.arange(2, n), IKSettings()).solve(J1, r1, J2, r2, lb, ub)
         assert np.any(G[1:] @ free.dq < h[1:] - 1e-4)
+
+
+def test_a_push_out_bound_is_met_or_reported():
+    """h > 0 (eq. 17's push-out in the inequality form): met when the bounds allow it, a clear
+    failure (the caller holds) when they do not."""
+    n, m1, m2 = 4, 1, 2
+    solver = PrioritizedIK(n, m1, m2, np.arange(n), IKSettings(), n_inequalities=1)
+    J1, r1 = np.array([[0.0, 0.0, 0.0, 1.0]]), np.array([0.0])
+    J2, r2 = np.eye(n)[:2], np.array([-0.05, 0.0])  # the secondary pulls dq[0] the wrong way
+    G, h = np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([0.02])  # dq[0] >= 0.02
+    lb, ub = -0.1 * np.ones(n), 0.1 * np.ones(n)
+    result = solver.solve(J1, r1, J2, r2, lb, ub, G=G, h=h)
+    assert result.ok, result.status
+    assert result.dq[0] >= 0.02 - 1e-6
+    blocked = solver.solve(J1, r1, J2, r2, lb, np.array([0.01, 0.1, 0.1, 0.1]), G=G, h=h)  # dq[0] <= 0.01
+    assert not blocked.ok and blocked.status.startswith("stage 1")
+    np.testing.assert_array_equal(blocked.dq, 0.0)
