@@ -85,7 +85,12 @@ class IKSettings:
         osqp_eps: OSQP's absolute and relative tolerances. Polishing returns the exact
             active-set solution (equal to the pinv reference to ~1e-12), so ADMM only needs to
             find the active set: 1e-6 does within ~100 iterations where 1e-9 sometimes needs
-            thousands (hitting ``osqp_max_iter``).
+            thousands (hitting ``osqp_max_iter``). Collision bounds sitting at their margin
+            (the inequality form) are degenerate and needed up to ~1000 at 1e-6; 1e-5, with the
+            inequalities tightened by 2 x eps for the QP (``solve_ik.TIGHTENING``), measured side
+            by side over 600 box ticks: joint baseline p95 3.7 vs 5.5 ms, worst 4.4 vs 11.8 ms,
+            mesh p95 2.8 vs 3.3 ms; over five reproductions no solver failure and c_cf within
+            0.005 of 1e-6's.
         osqp_max_iter: ADMM iterations before a stage is reported failed (warm started,
             a tick typically needs tens).
         osqp_time_limit_s: wall-time limit per stage, s (0 = none); a 200 Hz tick has 5 ms.
@@ -110,7 +115,7 @@ class IKSettings:
     collision_influence: float = 0.10
     collision_damper_gain: float = 0.2
     rank_tolerance: float = 1e-6
-    osqp_eps: float = 1e-6
+    osqp_eps: float = 1e-5
     osqp_max_iter: int = 4000
     osqp_time_limit_s: float = 0.0
 

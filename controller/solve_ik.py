@@ -59,8 +59,15 @@ OSQP_INFINITY = 1e30
 #: OSQP's proximal regularisation (default 1e-6): it must stay well below the smallest
 #: damping, else polishing stops short of the exact solution (errors of a few % at eps = 1e-6).
 OSQP_SIGMA = 1e-8
-#: Bounds may be exceeded by the solver by this much before the result is rejected, rad.
+#: Bounds may be exceeded by the solver by this much (or by TIGHTENING x osqp_eps, if larger:
+#: an ADMM iterate's accuracy) before the result is rejected, rad; the step is then clipped
+#: onto them, so the bounds always hold exactly.
 BOUND_TOLERANCE = 1e-6
+#: The QPs see the inequalities G dq >= h tightened by this many times OSQP's tolerance (m or rad
+#: per tick), so that an ADMM iterate within the tolerance still meets the true h (checked after
+#: stage 2) when polishing cannot pin the active set (dampers sitting at their margin are
+#: degenerate: ADMM needed up to ~1000 iterations for 1e-6 there).
+TIGHTENING = 2.0
 
 
 @dataclass
@@ -143,6 +150,7 @@ class PrioritizedIK:
         self.n_ineq = k = int(n_inequalities)
         self.bounded = np.asarray(bounded, dtype=np.int64)
         self.settings = settings
+        self._tighten = TIGHTENING * settings.osqp_eps
         n, nb = self.n, len(self.bounded)
         size = n + 1  # + the anchor variable z
         self.J1 = np.zeros((m1, n))
@@ -237,7 +245,7 @@ class PrioritizedIK:
         if k:
             self._a1_work[:k, :n] = G
             np.take(self._a1_work, self._a1_flat, out=self._a1x)
-            self._lb[:k] = h
+            np.add(h, self._tighten, out=self._lb[:k])
         self._lb[k:k + nb] = lb
         self._ub[k:k + nb] = ub
 
@@ -271,7 +279,7 @@ class PrioritizedIK:
         if k:
             np.matmul(G, basis, out=self._a2_work[:k, :n])
             # dq_1* meets G dq >= h up to ADMM accuracy; w = 0 must stay feasible
-            self._lb[:k] = np.minimum(h - G @ dq1, 0.0)
+            self._lb[:k] = np.minimum(h + self._tighten - G @ dq1, 0.0)
         np.take(self._a2_work, self._a2_flat, out=self._a2x)
         self._lb[k:k + nb] = lb - dq1[self.bounded]
         self._ub[k:k + nb] = ub - dq1[self.bounded]
@@ -287,7 +295,7 @@ class PrioritizedIK:
         dq = dq1 + basis @ res2.x[:n]
         step = dq[self.bounded]
         excess = max(float(np.max(lb - step, initial=0.0)), float(np.max(step - ub, initial=0.0)))
-        if excess > BOUND_TOLERANCE:
+        if excess > max(BOUND_TOLERANCE, self._tighten):
             return IKResult(zeros, dq1, False, f"stage 2: {res2.info.status}, bounds exceeded by {excess:.1e}",
                             elapsed, (it1, it2))
         dq[self.bounded] = np.clip(dq[self.bounded], lb, ub)
