@@ -378,6 +378,14 @@ class UrdfShapes:
                 candidates += [(a, b) for a in ia for b in ib]
         self._set_pairs(candidates)
 
+    @property
+    def has_meshes(self) -> bool:
+        """Some collision shape is a triangle mesh (JVRC-1: ~60 ms per configuration, against
+        ~60 us for HRP-4's boxes and cylinders)."""
+        import coal
+
+        return any(isinstance(g.geometry, coal.BVHModelBase) for g in self.geometry.geometryObjects)
+
     def _set_pairs(self, index_pairs) -> None:
         import pinocchio as pin
 
@@ -403,7 +411,12 @@ class UrdfShapes:
         return np.array([self.distances(x) for x in q[::stride]]).reshape(-1, len(self.pair_links))
 
 
-def urdf_self_collisions(robot, q, stride: int = 1, tolerance: float = 0.0) -> int:
+#: Frames between exact self-collision checks on a robot with mesh collision shapes (every 20th
+#: frame = every 0.1 s at 200 Hz: ~4 s for a 6 s JVRC-1 run instead of ~70 s).
+MESH_CHECK_STRIDE = 20
+
+
+def urdf_self_collisions(robot, q, stride: int | None = None, tolerance: float = 0.0) -> int:
     """Number of checked frames in which any two of the URDF's collision shapes interpenetrate.
 
     Exact (coal's GJK/EPA on the URDF's boxes and cylinders), so unlike :func:`self_collisions`
@@ -414,11 +427,15 @@ def urdf_self_collisions(robot, q, stride: int = 1, tolerance: float = 0.0) -> i
         robot: a :class:`motionmesh.robots.registry.RobotDescription` with primitive
             collision shapes (HRP-4).
         q: (T, nq) pinocchio configurations (``Recording.q``).
-        stride: check every ``stride``-th frame (1 = all; ~60 us per HRP-4 frame).
+        stride: check every ``stride``-th frame (1 = all; ~60 us per HRP-4 frame); None = every
+            frame for primitive shapes, every :data:`MESH_CHECK_STRIDE`-th for mesh shapes.
         tolerance: a pair counts when its signed distance is < -tolerance (m); 0 = any
             penetration.
     """
-    d = UrdfShapes(robot).trajectory(q, stride)
+    shapes = UrdfShapes(robot)
+    if stride is None:
+        stride = MESH_CHECK_STRIDE if shapes.has_meshes else 1
+    d = shapes.trajectory(q, stride)
     return int(np.count_nonzero((d < -tolerance).any(axis=1))) if d.size else 0
 
 

@@ -222,3 +222,12 @@ def test_urdf_self_collisions_count_real_interpenetration_only():
            if {robot.cylinders[i].body, robot.cylinders[k].body} == {"L_HAND", "L_HIP_P_LINK"}]
     assert len(lap) == 6
     assert m.self_collisions(seg[:1], radii, lap) == 0 and m.self_collisions(seg[1:], radii, lap) == 1
+
+
+def test_urdf_check_strides_over_mesh_robots_only():
+    from controller.metrics import MESH_CHECK_STRIDE, UrdfShapes
+    from motionmesh.robots.registry import load_robot
+
+    assert not UrdfShapes(load_robot("hrp4"), pairs=[]).has_meshes  # boxes and cylinders: every frame
+    assert UrdfShapes(load_robot("jvrc1"), pairs=[]).has_meshes  # triangle meshes: every 20th
+    assert MESH_CHECK_STRIDE > 1

@@ -251,3 +251,12 @@ def test_manipulability_scalings():
     np.testing.assert_allclose(_manipulability_weights(w, d, "scale-only"), w * 0.2)  # same scale, no per-edge D_man
     with pytest.raises(MotionMeshError):
         ReproductionSettings(manipulability=True, manipulability_scaling="max")
+
+
+def test_hand_box_row_compares_the_two_robots(box_model, mesh_run):
+    from motionmesh.tools.experiments import Run, _hand_box_row
+
+    runs = [Run(name, box_model, mesh_run.settings, mesh_run, {"hand_object_error_mean": e})
+            for name, e in (("box as demonstrated mesh", 0.031), ("box as demonstrated joint", 0.055),
+                            ("JVRC-1 box as demonstrated mesh", 0.017))]
+    assert _hand_box_row(runs, "as demonstrated") == "| as demonstrated | 3.1 | 5.5 | 1.7 |  |"

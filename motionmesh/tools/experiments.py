@@ -132,12 +132,21 @@ def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], 
         path = out / f"{scenario}.mmm"
         learn_to_file(path, demos, scenario, "hrp4", load_learn_settings())
         models[scenario] = load_model(path)
+        if scenario == "box":
+            # The same demonstrations on JVRC-1, a robot nearer the demonstrator's size: how much
+            # of the hand-box error is the human-robot modelling error (sec. III).
+            say("model: box on JVRC-1")
+            learn_to_file(out / "box_jvrc1.mmm", demos, scenario, "jvrc1", load_learn_settings())
+            models["box on JVRC-1"] = load_model(out / "box_jvrc1.mmm")
     ex = Experiments(models, say)
 
     fig4 = {(posture, method): ex.run(f"clap {posture} {method}", "clap", method=method, posture=posture)
             for posture in ("standing", "sitting") for method in ("mesh", "joint")}
     fig5 = {(label, method): ex.run(f"box {label} {method}", "box", method=method, object_offset=offset)
             for label, offset in BOX_OFFSETS.items() for method in ("mesh", "joint")}
+    for label, offset in BOX_OFFSETS.items():
+        for method in ("mesh", "joint"):
+            ex.run(f"JVRC-1 box {label} {method}", "box on JVRC-1", method=method, object_offset=offset)
     fig6 = {(constraints, manip): ex.run(f"box constraints {'on' if constraints else 'off'} manipulability "
                                          f"{'on' if manip else 'off'}", "box", constraints=constraints,
                                          manipulability=manip)
@@ -376,6 +385,13 @@ class _Renderer:
 
 
 # -- report ---------------------------------------------------------------------------------------
+def _hand_box_row(runs: list[Run], label: str) -> str:
+    """A row of the HRP-4 / JVRC-1 hand-box comparison under Fig. 5 (blank where a run is missing)."""
+    by_name = {r.name: r.metrics["hand_object_error_mean"] for r in runs}
+    cells = [by_name.get(name) for name in (f"box {label} mesh", f"box {label} joint",
+                                            f"JVRC-1 box {label} mesh", f"JVRC-1 box {label} joint")]
+    return f"| {label} | " + " | ".join("" if c is None else f"{c * 100:.1f}" for c in cells) + " |"
+
 def _fastest_joint_row(run: Run) -> str:
     """A Fig. 6 table row: which joint peaks, when, and the typical fastest-joint speed."""
     from motionmesh.robots.registry import load_robot
@@ -405,6 +421,11 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
               "the lap: "
               + ", ".join(f"{posture} {method} {d * 100:.1f} cm" for (posture, method), d in laps.items()), "",
               "## Fig. 5: box at three positions", "", f"![Fig. 5]({figures['fig5']})", "",
+              "The same box demonstrations learned for JVRC-1 (taller than HRP-4, nearer the 1.75 m "
+              "demonstrator) instead of HRP-4, hand-box error (cm); the link-object distances are the "
+              "human's on both robots:", "",
+              "| box | HRP-4 mesh | HRP-4 joint | JVRC-1 mesh | JVRC-1 joint |", "|---|---|---|---|---|",
+              *[_hand_box_row(runs, label) for label in BOX_OFFSETS], "",
               "## Fig. 6: fastest joint, with and without manipulability weighting", "",
               "Constraints off = no balance (COM) and feet tasks, base held; self-collision avoidance stays on "
               "(a deviation from the paper's left plot: no reproduction here may self-collide).", "",

@@ -288,7 +288,8 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     peak_joint_speed (rad/s), point_error_mean (m, against ``reference``: the full-mesh run;
     0 when this is the full mesh), com_margin_min (m, positive inside), feet_drift_max (m),
     self_collisions (frames with two enclosing capsules of a checked pair interpenetrating),
-    self_collisions_urdf (frames with two of the URDF's real collision shapes interpenetrating),
+    self_collisions_urdf (checked frames with two of the URDF's real collision shapes interpenetrating:
+    every frame on HRP-4, every 20th on a mesh-shaped robot such as JVRC-1),
     limit_violations (samples), fell, and the settings.
     """
     robot = load_robot(model.robot)
