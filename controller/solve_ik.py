@@ -321,6 +321,14 @@ class PrioritizedIK:
         return self._basis
 
 
+def _put_columns(matrix: np.ndarray, columns: np.ndarray | None, out: np.ndarray) -> None:
+    """out[:] = matrix restricted to ``columns`` of v (all of them if None)."""
+    if columns is None:
+        out[:] = matrix
+    else:
+        np.take(matrix, columns, axis=1, out=out)
+
+
 def stack_tasks(kin, q: np.ndarray, tasks: Sequence, columns: np.ndarray | None,
                 jacobian_out: np.ndarray, command_out: np.ndarray) -> float:
     """Write the tasks' commands and Jacobians (restricted to ``columns`` of v) row after row.
@@ -334,10 +342,7 @@ def stack_tasks(kin, q: np.ndarray, tasks: Sequence, columns: np.ndarray | None,
         command, jac = task.compute(kin, q)
         dim = len(command)
         command_out[row:row + dim] = command
-        if columns is None:
-            jacobian_out[row:row + dim] = jac
-        else:
-            np.take(jac, columns, axis=1, out=jacobian_out[row:row + dim])
+        _put_columns(jac, columns, jacobian_out[row:row + dim])
         mu = getattr(task, "lm_damping", 0.0)
         if mu:
             damping += mu * float(np.sqrt(command @ command))
@@ -357,10 +362,7 @@ def stack_inequalities(sources: Sequence, columns: np.ndarray | None, G_out: np.
         G, h = source.compute_inequality()
         dim = len(h)
         h_out[row:row + dim] = h
-        if columns is None:
-            G_out[row:row + dim] = G
-        else:
-            np.take(G, columns, axis=1, out=G_out[row:row + dim])
+        _put_columns(G, columns, G_out[row:row + dim])
         row += dim
     if row != len(h_out):
         raise ValueError(f"inequality sources have {row} rows, the solver expects {len(h_out)}")
