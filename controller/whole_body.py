@@ -100,6 +100,10 @@ class StepInfo:
 class _PrioritizedController:
     """The shared cycle of both controllers; subclasses choose the secondary task.
 
+    ``weighting``: ``(kin, W_t, object_points) -> W_t``, called every tick after forward
+    kinematics at the measured q (e.g. the manipulability weighting of eq. 21, which depends on
+    the configuration); None = the weights as given.
+
     ``obstacles``: static boxes of the environment (world frame; ``BoxObstacle`` or (centre,
     half extents[, rotation]) tuples, m) the hands and forearms keep off; None or empty = no
     environment-collision task (the paper's setting).
@@ -107,7 +111,7 @@ class _PrioritizedController:
 
     def __init__(self, robot: RobotDescription, model: MeshModel, settings: IKSettings = IKSettings(),
                  posture: str = "standing", weights_override: np.ndarray | None = None,
-                 constraints: bool = True, obstacles=None):
+                 constraints: bool = True, obstacles=None, weighting=None):
         if posture not in POSTURES:
             raise ValueError(f"posture must be one of {POSTURES}, got {posture!r}")
         if model.robot != robot.name:
@@ -131,6 +135,7 @@ class _PrioritizedController:
             if not (np.all(np.isfinite(weights_override)) and np.all(weights_override >= 0)):
                 raise ValueError("weights_override must be finite and >= 0")
         self.weights = model.weights if weights_override is None else weights_override
+        self.weighting = weighting
 
         self.constraints = bool(constraints)
         if posture == "standing" and not constraints:
@@ -247,13 +252,15 @@ class _PrioritizedController:
         object_points = np.asarray(object_points, dtype=float).reshape(-1, 3)
         if len(object_points) != self.n_object_points:
             raise ValueError(f"expected {self.n_object_points} object points, got {len(object_points)}")
-        self.mesh.set_target(self.model.prototype[frame], self.weights[frame], object_points)
+        self.kin.update(q)
+        weights = self.weights[frame]
+        if self.weighting is not None:
+            weights = self.weighting(self.kin, weights, object_points)
+        self.mesh.set_target(self.model.prototype[frame], weights, object_points)
         self._set_secondary_targets(frame)
 
-        self.kin.update(q)
         result = solve_ik(self.kin, q, self.primary, self.secondary, self.limits, self.solver,
-                          None if self._all_columns else self.columns,
-                          inequality=self.inequalities if self.environment is not None else self.collision)
+                          None if self._all_columns else self.columns, inequality=self.inequalities)
         if self.mesh not in self.secondary:
             self.mesh.compute_error(self.kin, q)  # c_cf for the record
         if result.ok:

@@ -162,12 +162,18 @@ def reproduce(
     cls = MeshIKController if settings.method == "mesh" else JointIKController
 
     def make_controller(obstacles=None):
-        return cls(robot, model, ik, posture=settings.posture, weights_override=weights,
-                   constraints=settings.constraints, obstacles=obstacles)
+        controller = cls(robot, model, ik, posture=settings.posture, weights_override=weights,
+                         constraints=settings.constraints, obstacles=obstacles)
+        if settings.manipulability and settings.method == "mesh":
+            # W_t = D_man S_t^-1 (eq. 21): D_man depends on the configuration, so the controller
+            # reweights every tick, after its forward kinematics.
+            d_man = ManipulabilityWeighting(controller.kin, model.edges, len(controller.kin.point_names))
+            controller.weighting = lambda kin, w, objects: _manipulability_weights(
+                w, d_man(kin, objects if len(objects) else None), settings.manipulability_scaling)
+        return controller
 
     controller = make_controller()
     kin = controller.kin
-    n_robot = len(kin.point_names)
     offset = np.asarray(settings.object_offset, dtype=float)
     objects_script = (model.object_trajectory + offset) if model.object_trajectory is not None else None
 
@@ -189,12 +195,6 @@ def reproduce(
             kin = controller.kin
         q = _measured_q(kin, backend.read())
     controller.reset(q)
-    manip = None
-    if settings.manipulability and settings.method == "mesh":
-        # W_t = D_man S_t^-1 (eq. 21): D_man depends on the current configuration, so the
-        # controller's weight rows are rewritten every tick from the unweighted ones.
-        manip = ManipulabilityWeighting(kin, model.edges, n_robot)
-        controller.weights = weights.copy()
 
     cost = DistanceMeshCost(model.edges, kin.nv)
     n_frames = model.n_frames
@@ -204,10 +204,6 @@ def reproduce(
     for tick in range(settle + n_frames):
         frame = max(0, tick - settle)
         objects = _objects(backend, objects_script, frame)
-        if manip is not None:
-            kin.update(q)
-            controller.weights[frame] = _manipulability_weights(weights[frame], manip(kin, objects if len(objects) else None),
-                                                                settings.manipulability_scaling)
         q_next, info = controller.step(q, frame, objects)
         failures += not info.ok
         q = q_next
