@@ -18,6 +18,12 @@ robot. This module does the first part, per frame:
 4. Damped least squares IK over the floating base and all joints, warm-started from the previous
    frame, joints clamped inside their limits after every step (so no limit is ever exceeded),
    with a light pull toward half-sitting that resolves redundancy (e.g. the free wrist yaw).
+5. Hands on objects (an extension beyond the paper, after its ref. [10]'s spatial constraints):
+   where the human's hand is near an object, its robot target moves onto the human's own hand
+   position (the object is where the human's was), blended in smoothly by the hand's distance
+   to the object's convex hull. Scaled arms alone put HRP-4's palms 0.21 m apart on a 0.30 m
+   box whose link-object distances are the human's; the mesh then holds two inconsistent
+   demands, the "inevitable modeling errors" of sec. III.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.spatial import ConvexHull, QhullError
 
 from learning.demonstration import Demonstration
 from motionmesh.kinematics import RobotKinematics
@@ -61,6 +68,13 @@ class RetargetSettings:
         feet_weight: weight of the sole tasks relative to the point targets; feet dominate.
         posture_weight: pull toward half-sitting (per rad), small: it only settles redundancy.
         limit_margin_rad: joints are kept this far inside their limits.
+        object_relative_hands: put the robot's hands where the human's are while they are near
+            an object (module docstring, step 5); on, so that the link-link distances learned
+            from the robot agree with the link-object distances measured on the human.
+        hand_contact_m, hand_free_m: human hand-object distances (m, to the object's convex
+            hull) at and below which the hand target is the human's hand, and at and above which
+            it is the scaled arm's; smoothstep in between. 5 cm covers a palm on a face (its
+            centre 2-3 cm off it); 20 cm starts the blend during the reach, not at the touch.
     """
 
     iterations_first_frame: int = 60
@@ -69,6 +83,13 @@ class RetargetSettings:
     feet_weight: float = 1000.0
     posture_weight: float = 0.03
     limit_margin_rad: float = 1e-3
+    object_relative_hands: bool = True
+    hand_contact_m: float = 0.05
+    hand_free_m: float = 0.20
+
+    def __post_init__(self):
+        if not 0 <= self.hand_contact_m < self.hand_free_m:
+            raise ValueError("retarget settings: need 0 <= hand_contact_m < hand_free_m")
 
 
 @dataclass(frozen=True)
@@ -125,8 +146,12 @@ class Retargeter:
         parent = KEYPOINT_PARENT[child]
         return float(np.linalg.norm(self._home_points[child] - self._home_points[parent]))
 
-    def targets(self, human: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    def targets(self, human: np.ndarray, names: tuple[str, ...],
+                objects: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Robot-scaled targets (T, 3) per keypoint from human keypoints (T, K, 3).
+
+        ``objects`` (T, O, 3), the object points in the same frame, pull the hands onto the
+        human's hand positions near the object (:meth:`hand_object_blend`).
 
         The torso keeps the robot's own shape: the pelvis group (spine, hips) and the chest
         group (chest, neck, shoulders) are the robot's half-sitting offsets turned by the
@@ -156,7 +181,31 @@ class Retargeter:
                 seg = h[name] - h[parent]
                 unit = seg / np.maximum(np.linalg.norm(seg, axis=1, keepdims=True), 1e-9)
                 out[name] = out[parent] + self._robot_length(name) * unit
+        if objects is not None and self.settings.object_relative_hands:
+            for side in ("l", "r"):
+                hand = f"{side}_hand"
+                if hand not in h or hand not in out:
+                    continue
+                blend = self.hand_object_blend(h[hand], objects)
+                shift = blend[:, None] * (h[hand] - out[hand])
+                # The hand's neighbours move with it so the hand keeps its scaled orientation;
+                # the elbow half as far, leaving the IK room to bend the arm.
+                for name, share in ((hand, 1.0), (f"{side}_wrist", 1.0), (f"{side}_thumb", 1.0),
+                                    (f"{side}_elbow", 0.5)):
+                    if name in out:
+                        out[name] = out[name] + share * shift
         return out
+
+    def hand_object_blend(self, hand: np.ndarray, objects: np.ndarray) -> np.ndarray:
+        """(T,) in [0, 1]: 1 where the human's hand (T, 3) is within ``hand_contact_m`` of the
+        objects' convex hull (T, O, 3), 0 beyond ``hand_free_m``, a smoothstep between.
+
+        Objects of fewer than four non-coplanar points use the nearest point's distance.
+        """
+        st = self.settings
+        dist = np.array([_hull_distance(p, pts) for p, pts in zip(hand, objects)])
+        s = np.clip((st.hand_free_m - dist) / (st.hand_free_m - st.hand_contact_m), 0.0, 1.0)
+        return s * s * (3.0 - 2.0 * s)
 
     def sole_targets(self, human: np.ndarray, names: tuple[str, ...]) -> list[np.ndarray]:
         """Per foot, (T, 4) [x, y, z, yaw]: flat soles that follow the human's feet."""
@@ -183,7 +232,7 @@ class Retargeter:
         """Per-frame IK of the whole demonstration (see the module docstring)."""
         human, objects = normalise_heading(demo)
         names = demo.keypoint_names
-        targets = self.targets(human, names)
+        targets = self.targets(human, names, objects if objects.shape[1] else None)
         soles = self.sole_targets(human, names)
         kin, st = self.kin, self.settings
         active = [n for n in targets if n in self._index]
@@ -245,6 +294,21 @@ class Retargeter:
             point_names=self.point_names,
             target_error_rms_m=float(np.sqrt(sq_err / n_frames)),
         )
+
+
+def _hull_distance(point: np.ndarray, points: np.ndarray) -> float:
+    """Distance (m) from ``point`` to the convex hull of ``points`` (O, 3); <= 0 inside.
+
+    The largest facet-plane distance: exact off a face, a slight underestimate off an edge or
+    corner, which only starts a hand's blend a little early.
+    """
+    if len(points) >= 4:
+        try:
+            planes = ConvexHull(points).equations  # unit outward normals n, offsets b: n.x + b
+            return float(np.max(planes[:, :3] @ point + planes[:, 3]))
+        except QhullError:
+            pass
+    return float(np.min(np.linalg.norm(points - point, axis=1)))
 
 
 def _frames(lateral: np.ndarray, up: np.ndarray) -> np.ndarray:

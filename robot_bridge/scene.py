@@ -45,7 +45,7 @@ BOX_CORNER_OFFSETS = np.array(
 )
 BOX_CORNER_OFFSETS.flags.writeable = False
 #: The simulated box of :meth:`Scene.reproduction_box` (x depth, y between the palms, z), m.
-REPRODUCTION_BOX_SIZE_M = (0.16, 0.20, 0.20)
+REPRODUCTION_BOX_SIZE_M = (0.16, 0.30, 0.20)
 #: The gap between the right and the left table of :meth:`Scene.reproduction_box`, m.
 REPRODUCTION_TABLE_GAP_M = 0.18
 GRASP_MODES = ("weld", "sponge")
@@ -186,37 +186,35 @@ class Scene:
 
         The box is placed as :meth:`box_from_corners`; ``kw`` overrides the choices below.
         The learned motion is the human's: its link-object distances are measured on the
-        human ("inevitable modeling errors due to the different figure of robot and
-        human"), its link-link distances on the retargeted HRP-4, whose shorter arms bring
-        the hands 0.21 m apart while carrying (prototype l_hand-r_hand) where the human's
-        were 0.32 m (the 0.30 m box and the hands). The mesh's compromise puts the robot's
-        hands 3-10 cm inside the 0.30 m box's side faces while carrying (they do not stop
-        short, they overshoot), the right hand reaches the box 0.1-0.6 s before the left, and
-        its fingers first touch the box's front face. The paper did the same on the real
-        robot: "a smaller box has been used for movement reproduction and compliant elements
-        (sponges) have been attached to each side of the box". So, by default:
+        human, its link-link distances on the retargeted robot, whose hands the retargeting
+        puts where the human's were while they are on the box
+        (:class:`learning.retarget.RetargetSettings`), so both agree on a box of the
+        demonstrated width. The paper's real robot used "a smaller box ... and compliant
+        elements (sponges) ... attached to each side of the box". So, by default:
 
-        * ``box_size_m`` = :data:`REPRODUCTION_BOX_SIZE_M`: 0.20 m between the palms (the
-          hands then press up to 5-7 cm into its sides while carrying and come off them by
-          2 cm at most), 0.16 m deep, 0.20 m high. The object points stay the demonstrated
-          box's corners around it.
+        * ``box_size_m`` = :data:`REPRODUCTION_BOX_SIZE_M`: the demonstrated 0.30 m between
+          the palms and 0.20 m high, but 0.16 m deep instead of 0.20: the robot's palms sit
+          ~2 cm ahead of the human's, and with the full depth the box moved 10 cm farther
+          away was pushed off by the fingers and never grasped (hand-object error 16.8 cm,
+          against 5.8 cm at 0.16 m). As demonstrated, 10 cm along the table, 5 cm closer and
+          8 cm the other way it was carried at either depth, the last with 8 joint-limit
+          samples at 0.20 m and none at 0.16 m.
         * ``grasp_mode="sponge"`` (30 N, 2 N m per palm): each palm holds the box through the
-          pad's spring once both touch it; a rigid weld would fight the arms' servos, which
-          press the palms centimetres into the box.
-        * ``table_clearance_m`` = -0.03 and ``table_gap_m`` =
-          :data:`REPRODUCTION_TABLE_GAP_M`: the box overhangs the table's near edge by 3 cm
-          (its centre of mass 5 cm over the table), and a right and a left table stand 0.18 m
-          apart. HRP-4's hands hang at ~0.65 m, below the demonstrated 0.75 m table top:
-          reaching for the box they rise in front of the table's near edge, and letting go
-          they sink below the table top in front of it and between the two places (the mesh
-          has no table points). Replaying five learned motions against the tables: into the
-          default table (its edge 5 cm in front of the demonstrated box) the hands go 6-7 cm
-          for ~1 s, into one table behind the overhang 2.5-4 cm for ~0.4 s, past these two
-          tables they brush 1 cm or less for at most 0.06 s. The gap narrows (to none) where
-          the box, at its start or at ``end_corners`` (the task's last box corners, e.g.
-          ``model.object_trajectory[-1]``; both moved by ``object_offset``), would stand
-          less than 8 cm beside it: the box is put down a few centimetres short of its
-          planned place.
+          pad's spring once both touch it; a rigid weld would fight the arms' position servos
+          wherever the commanded palms are a little closer than the box is wide.
+        * ``table_clearance_m`` = 0 and ``table_gap_m`` = :data:`REPRODUCTION_TABLE_GAP_M`:
+          the box's near face is flush with the table's near edge, and a right and a left
+          table stand 0.18 m apart. HRP-4's hands hang at ~0.65 m, below the demonstrated
+          0.75 m table top: reaching for the box they rise in front of the table's near edge,
+          and letting go they sink below the table top in front of it and between the two
+          places (the mesh has no table points; the controller keeps the hands off the slabs,
+          :class:`controller.tasks.environment_collision_task.EnvironmentCollisionTask`). With
+          the box overhanging the edge by 3 cm instead, the box moved 10 cm along the table
+          was put down on the edge and tipped off it (it ended 2.7 cm low). The gap narrows
+          (to none) where the box, at its start or at ``end_corners`` (the task's last box
+          corners, e.g. ``model.object_trajectory[-1]``; both moved by ``object_offset``),
+          would stand less than 8 cm beside it: the box is put down a few centimetres short
+          of its planned place.
         """
         if "table_gap_m" not in kw:
             ys = [box_pose_from_corners(c, level=True)[0][1] + object_offset[1]
@@ -225,7 +223,7 @@ class Scene:
             gap = min(REPRODUCTION_TABLE_GAP_M, 2 * (min(map(abs, ys)) - 0.08))
             kw["table_gap_m"] = max(0.0, gap) if opposite else 0.0
         defaults = dict(box_size_m=REPRODUCTION_BOX_SIZE_M, grasp_mode="sponge", grasp_max_force_n=30.0,
-                        grasp_max_torque_nm=2.0, table_clearance_m=-0.03)
+                        grasp_max_torque_nm=2.0, table_clearance_m=0.0)
         return cls.box_from_corners(corners, object_offset, **{**defaults, **kw})
 
     @classmethod
@@ -300,7 +298,8 @@ class GraspAssist:
       centre-of-mass frames, which is how the relative pose is expressed.
     * ``"sponge"``: the compliant pads of the paper's real box, squeezed between the palms.
       At the grasp each palm (the first link of each hand) marks a pad point on the box (its
-      centre of mass then) and the box's orientation relative to it. Per palm, a spring
+      centre of mass then, both moved along the line between them until the box's centre is
+      midway: the two squeezed pads push back equally) and the box's orientation relative to it. Per palm, a spring
       pulls the pad point towards the palm (``stiffness * stretch + damping * relative
       velocity``, at most ``max_force_n``) and a torsion spring turns the box towards its
       grasp orientation relative to the palm (at most ``max_torque_nm``); beyond those limits
@@ -452,6 +451,16 @@ class GraspAssist:
                 for body, link in hand:
                     p.setCollisionFilterPair(self.box_body, body, -1, link, 0, physicsClientId=cid)
                     self._no_collision.add((body, link))
+            # Two squeezed pads push back equally: the box settles midway between the palms along
+            # the line joining them, however deep the first palm had pushed in. Rest points at
+            # the palms' own penetrations would hold a one-sided grip, which the far palm loses
+            # after opening by only a couple of centimetres (a box dropped from 8 cm).
+            (pad_a, rot_a), (pad_b, rot_b) = self._rest
+            axis = pad_b - pad_a
+            if np.linalg.norm(axis) > 1e-6:
+                axis /= np.linalg.norm(axis)
+                shift = axis * (axis @ (pad_a + pad_b) / 2)
+                self._rest = [(pad_a - shift, rot_a), (pad_b - shift, rot_b)]
         self._holding = True
         self.engagements += 1
 

@@ -1,7 +1,7 @@
 """The box task reproduced in PyBullet (paper sec. III): the robot itself carries the box.
 
-One end-to-end run: 3 generated box demonstrations, a model learned with 8 HMM states, the
-reproduction with physics on (``Scene.reproduction_box``: the smaller, sponge-padded box of the
+End-to-end runs: 3 generated box demonstrations, a model learned with 8 HMM states, the
+reproduction with physics on, the box as demonstrated and moved 10 cm along the table (``Scene.reproduction_box``: the smaller, sponge-padded box of the
 paper's real experiment). The box is a real body: it must leave the table only while the
 grasp assist holds it (both palms touching), be lifted, and end on the table's other side;
 the robot must stay up and inside its joint limits.
@@ -26,8 +26,8 @@ def box_model(tmp_path_factory):
     return load_model(out)
 
 
-@pytest.fixture(scope="module")
-def physics_run(box_model):
+@pytest.fixture(scope="module", params=[(0.0, 0.0, 0.0), (0.0, 0.10, 0.0)], ids=["as-demonstrated", "moved-10cm"])
+def physics_run(box_model, request):
     """(metrics, per-tick trace of the simulated box and the grasp) of one physics run."""
     trace = []
 
@@ -45,7 +45,7 @@ def physics_run(box_model):
         backend.step = traced_step
         return backend
 
-    settings = rp.ReproductionSettings(physics=True)
+    settings = rp.ReproductionSettings(physics=True, object_offset=request.param)
     rec, reference = rp.run_with_reference(box_model, settings, backend_factory=factory)
     return rp.metrics(box_model, rec, reference), rec, trace
 
@@ -81,7 +81,7 @@ def test_the_robot_stays_up_and_inside_its_limits(physics_run):
     assert result["limit_violations"] == 0
     assert result["self_collisions"] == 0
     assert result["feet_drift_max"] < 0.02
-    assert result["hand_object_error_mean"] < 0.15
+    assert result["hand_object_error_mean"] < 0.07
 
 
 def test_sponge_grasp_needs_both_palms_carries_and_lets_go():

@@ -79,3 +79,49 @@ def test_sole_orientation_error_is_used_not_ignored(box_demo):
     retargeter.kin.update(result.q[0], jacobians=False)
     for fid in retargeter.kin.sole_frame_ids:
         assert retargeter.kin.frame_placement(fid).rotation[2, 2] > np.cos(np.radians(1.0))
+
+
+def test_hull_distance_of_a_box():
+    from learning.retarget import _hull_distance
+
+    corners = np.array([[x, y, z] for x in (-0.1, 0.1) for y in (-0.15, 0.15) for z in (-0.1, 0.1)])
+    assert _hull_distance(np.array([0.0, 0.20, 0.0]), corners) == pytest.approx(0.05)  # off the +y face
+    assert _hull_distance(np.array([0.0, 0.0, 0.0]), corners) == pytest.approx(-0.1)  # inside: to the x and z faces
+    # A flat (coplanar) object falls back to the nearest point.
+    flat = corners[corners[:, 2] < 0]
+    assert _hull_distance(np.array([0.0, 0.0, 1.0]), flat) == pytest.approx(np.linalg.norm([0.1, 0.15, 1.1]))
+
+
+def test_hand_object_blend_is_one_on_the_object_zero_far_away_and_monotone():
+    retargeter = Retargeter(load_robot("hrp4"))
+    corners = np.array([[x, y, z] for x in (-0.1, 0.1) for y in (-0.15, 0.15) for z in (-0.1, 0.1)])
+    gaps = np.linspace(0.0, 0.4, 81)
+    hands = np.column_stack([np.zeros_like(gaps), 0.15 + gaps, np.zeros_like(gaps)])
+    blend = retargeter.hand_object_blend(hands, np.repeat(corners[None], len(gaps), axis=0))
+    st = retargeter.settings
+    np.testing.assert_allclose(blend[gaps <= st.hand_contact_m - 1e-9], 1.0, atol=1e-12)
+    np.testing.assert_allclose(blend[gaps >= st.hand_free_m + 1e-9], 0.0, atol=1e-12)
+    assert 0.0 < blend[np.argmin(abs(gaps - 0.125))] < 1.0
+    assert np.all(np.diff(blend) <= 0)
+
+
+@pytest.mark.parametrize("robot_name", ["hrp4", "jvrc1"])
+def test_hands_on_the_box_are_where_the_human_puts_them(box_demo, robot_name):
+    """With object-relative hands the robot's palms hold the demonstrated box's width while the
+    human's hands are on it (scaled arms alone leave HRP-4's 0.11 m closer together)."""
+    from learning.retarget import RetargetSettings, _hull_distance
+
+    robot = load_robot(robot_name)
+    res = Retargeter(robot, RetargetSettings(object_relative_hands=True)).retarget(box_demo)
+    li, ri = res.point_names.index("l_hand"), res.point_names.index("r_hand")
+    on_box = np.array([[_hull_distance(res.human_points[t, i], res.object_points[t]) < 0.05 for i in (li, ri)]
+                       for t in range(len(res.q))]).all(axis=1)
+    assert on_box.sum() > 200
+
+    robot_apart = np.linalg.norm(res.robot_points[on_box, li] - res.robot_points[on_box, ri], axis=1).mean()
+    human_apart = np.linalg.norm(res.human_points[on_box, li] - res.human_points[on_box, ri], axis=1).mean()
+    assert abs(robot_apart - human_apart) < 0.02
+    hand_error = np.linalg.norm(res.robot_points[on_box][:, [li, ri]] - res.human_points[on_box][:, [li, ri]], axis=2)
+    assert hand_error.mean() < 0.04
+    # Joint limits still hold (checked on every frame by the retargeting's clamp).
+    assert np.all(res.joint_angles >= robot.lower) and np.all(res.joint_angles <= robot.upper)
