@@ -96,8 +96,9 @@ def lap_distance(model: MeshModel, rec: Recording) -> float:
 
 def hand_box_error_while_carried(model: MeshModel, rec: Recording, lift_m: float = 0.01) -> float:
     """Mean |d - d^| of the hand-box edges (m) over the frames where the planned box is lifted
-    more than ``lift_m`` above its start: the phase where the hands hold it. The approach and
-    release phases add the human-robot modelling error of free hands (sec. III)."""
+    more than ``lift_m`` above its start: the phase where the hands hold it. In the approach and
+    release phases the hands are free, retargeted by the robot's own proportions, and carry the
+    human-robot modelling error of sec. III."""
     from controller.metrics import hand_object_error_mean, hand_object_prototype
 
     names = list(model.point_names)
@@ -133,8 +134,8 @@ def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], 
         learn_to_file(path, demos, scenario, "hrp4", load_learn_settings())
         models[scenario] = load_model(path)
         if scenario == "box":
-            # The same demonstrations on JVRC-1, a robot nearer the demonstrator's size: how much
-            # of the hand-box error is the human-robot modelling error (sec. III).
+            # The same demonstrations on JVRC-1, a robot nearer the demonstrator's size: what is
+            # left of the human-robot modelling error (sec. III) on a robot of another figure.
             say("model: box on JVRC-1")
             learn_to_file(out / "box_jvrc1.mmm", demos, scenario, "jvrc1", load_learn_settings())
             models["box on JVRC-1"] = load_model(out / "box_jvrc1.mmm")
@@ -422,8 +423,9 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
               + ", ".join(f"{posture} {method} {d * 100:.1f} cm" for (posture, method), d in laps.items()), "",
               "## Fig. 5: box at three positions", "", f"![Fig. 5]({figures['fig5']})", "",
               "The same box demonstrations learned for JVRC-1 (taller than HRP-4, nearer the 1.75 m "
-              "demonstrator) instead of HRP-4, hand-box error (cm); the link-object distances are the "
-              "human's on both robots:", "",
+              "demonstrator) instead of HRP-4, hand-box error (cm). The link-object distances are the "
+              "human's on both robots; the retargeting puts each robot's hands where the human's were "
+              "while they are on the box, so its link-link distances agree with them there:", "",
               "| box | HRP-4 mesh | HRP-4 joint | JVRC-1 mesh | JVRC-1 joint |", "|---|---|---|---|---|",
               *[_hand_box_row(runs, label) for label in BOX_OFFSETS], "",
               "## Fig. 6: fastest joint, with and without manipulability weighting", "",
