@@ -57,12 +57,17 @@ class IKSettings:
         d_min_environment: d^min (m) of the environment-collision task (hands and forearms vs
             static boxes such as a table; only with obstacles, an extension beyond the paper;
             None = ``d_min``). 1 cm: the box task works at the table (the hands hold the box's
-            base, the box overhangs the near edge by 3 cm), and an active eq.-17 row is an
+            base), and an active eq.-17 row is an
             equality of the primary that takes the hand's motion along the normal from the mesh;
             with 3 cm it activated at the grasp and flipped the box's release in the physics run
             with the box 5 cm closer (511 limit violations, feet slid 6.5 cm), with 1 cm or 5 mm
             all five measured offsets ran without violations (measured with ``collision_form=
             "equality"``; with the default inequality form 1 cm keeps all five clean too).
+        d_min_object: d^min (m) between the hands and the object before it is held (physics
+            runs: the object guard, an extension beyond the paper; see
+            ``MeshIKController(guard_object=True)``). 0: the palms may touch the box, which is
+            how the grasp starts, but not push it; the hand arriving first used to shove the
+            box 4-11 cm back and turn it 17-21 degrees before the other hand got there.
         collision_form: how eq. 17 enters eq. 10 (:mod:`controller.tasks.distance_rows`):
             ``inequality`` (default): one hard bound continuous in the distance, J_i dq >= K_ca
             (d^min - d_i) inside d^min and >= -xi (d_i - d^min) within the influence distance;
@@ -111,6 +116,7 @@ class IKSettings:
     d_min: float = 0.03
     d_min_contact: float = 0.005
     d_min_environment: float | None = 0.01
+    d_min_object: float = 0.0
     collision_form: str = "inequality"
     collision_influence: float = 0.10
     collision_damper_gain: float = 0.2
@@ -144,5 +150,7 @@ class IKSettings:
         if self.d_min_environment is not None and not 0 <= self.d_min_environment <= self.collision_influence:
             raise ValueError(f"IKSettings.d_min_environment must be in [0, collision_influence], "
                              f"got {self.d_min_environment}")
+        if not 0 <= self.d_min_object <= self.collision_influence:
+            raise ValueError(f"IKSettings.d_min_object must be in [0, collision_influence], got {self.d_min_object}")
         if not 0 <= self.d_min_contact <= self.d_min:
             raise ValueError(f"IKSettings.d_min_contact must be in [0, d_min], got {self.d_min_contact}")

@@ -51,9 +51,12 @@ from controller.tasks import (
 from motionmesh.kinematics import RobotKinematics
 from motionmesh.postures import leg_joint_names, sitting_configuration
 from motionmesh.model_artifact import MeshModel
+from controller.tasks.environment_collision_task import box_from_corners
 from motionmesh.robots.registry import RobotDescription
 
 POSTURES = ("standing", "sitting")
+#: Bodies the object guard keeps off a not-yet-held object: the hands (palms and fingers).
+OBJECT_GUARD_BODIES = ("L_HAND", "R_HAND")
 @dataclass
 class StepInfo:
     """What one tick did (all at the measured q, before the step).
@@ -107,11 +110,16 @@ class _PrioritizedController:
     ``obstacles``: static boxes of the environment (world frame; ``BoxObstacle`` or (centre,
     half extents[, rotation]) tuples, m) the hands and forearms keep off; None or empty = no
     environment-collision task (the paper's setting).
+
+    ``guard_object``: for a model whose object is a box (8 corners, ``box_c{k}`` order), the
+    hands keep ``IKSettings.d_min_object`` off it while ``step(..., object_free=True)``: they
+    may touch the box but not push it before it is held (one more environment-collision task
+    whose box follows the object points; an extension beyond the paper, for physics runs).
     """
 
     def __init__(self, robot: RobotDescription, model: MeshModel, settings: IKSettings = IKSettings(),
                  posture: str = "standing", weights_override: np.ndarray | None = None,
-                 constraints: bool = True, obstacles=None, weighting=None):
+                 constraints: bool = True, obstacles=None, weighting=None, guard_object: bool = False):
         if posture not in POSTURES:
             raise ValueError(f"posture must be one of {POSTURES}, got {posture!r}")
         if model.robot != robot.name:
@@ -179,6 +187,16 @@ class _PrioritizedController:
                 form=settings.collision_form)
             self.primary.append(self.environment)
             self.inequalities.append(self.environment)
+        self.object_guard = None
+        if guard_object and self.n_object_points == 8 and model.object_trajectory is not None:
+            self.object_guard = EnvironmentCollisionTask(
+                kin, robot.cylinders, [box_from_corners(model.object_trajectory[0])], settings.k_ca,
+                settings.d_min_object, bodies=OBJECT_GUARD_BODIES, lm_damping=mu,
+                influence=settings.collision_influence, damper_gain=settings.collision_damper_gain,
+                form=settings.collision_form)
+            self.object_guard.enabled = False
+            self.primary.append(self.object_guard)
+            self.inequalities.append(self.object_guard)
         if settings.mesh_form == "residual":
             self.mesh = MeshResidualTask(kin, model.edges, self.n_object_points, settings.k_cf,
                                          lm_damping=settings.lm_damping_mesh_residual)
@@ -225,7 +243,8 @@ class _PrioritizedController:
     def frame_index(self, frame: int) -> int:
         return int(np.clip(frame, 0, self.model.n_frames - 1))
 
-    def step(self, q: np.ndarray, frame: int, object_points: np.ndarray | None = None) -> tuple[np.ndarray, StepInfo]:
+    def step(self, q: np.ndarray, frame: int, object_points: np.ndarray | None = None,
+             object_free: bool = False) -> tuple[np.ndarray, StepInfo]:
         """One tick: the next configuration q (+) dq and what happened.
 
         Args:
@@ -234,6 +253,8 @@ class _PrioritizedController:
                 rate: one frame per tick); clipped into the model's range.
             object_points: (O, 3) current object corner positions, m (robot world frame);
                 None = the model's prototype object trajectory at this frame.
+            object_free: the object is not held yet (a sensor of the bridge): with
+                ``guard_object`` the hands may touch it but not push it this tick.
         """
         if self.q0 is None:
             raise RuntimeError("call reset(q0) before step()")
@@ -252,6 +273,11 @@ class _PrioritizedController:
         object_points = np.asarray(object_points, dtype=float).reshape(-1, 3)
         if len(object_points) != self.n_object_points:
             raise ValueError(f"expected {self.n_object_points} object points, got {len(object_points)}")
+        if self.object_guard is not None:
+            self.object_guard.enabled = bool(object_free)
+            if object_free:
+                box = box_from_corners(object_points)
+                self.object_guard.move_obstacle(0, box.centre, box.rotation)
         self.kin.update(q)
         weights = self.weights[frame]
         if self.weighting is not None:

@@ -191,9 +191,14 @@ class PyBulletBackend(RobotBackend):
         (:meth:`robot_bridge.scene.SceneInstance.static_obstacles`)."""
         return self.scene_instance.static_obstacles()
 
+    def object_in_hand(self) -> bool:
+        """Whether the scene's grasp holds the object now (False without a grasp)."""
+        grasp = self.scene_instance.grasp
+        return bool(grasp is not None and grasp.engaged)
+
     def controller_object_points(self, planned=None) -> np.ndarray:
-        """Object points for the controller: the measured box corners until the robot first
-        touches the box, then the ``planned`` ones carried along from there
+        """Object points for the controller: the measured box corners while the box is free,
+        the ``planned`` ones anchored at the grasp while it is held
         (:meth:`robot_bridge.scene.SceneInstance.controller_object_points`)."""
         return self.scene_instance.controller_object_points(planned)
 

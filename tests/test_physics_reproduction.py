@@ -1,7 +1,8 @@
 """The box task reproduced in PyBullet (paper sec. III): the robot itself carries the box.
 
 End-to-end runs: 3 generated box demonstrations, a model learned with 8 HMM states, the
-reproduction with physics on, the box as demonstrated and moved 10 cm along the table (``Scene.reproduction_box``: the smaller, sponge-padded box of the
+reproduction with physics on, the box as demonstrated and 8 cm farther to the right (where
+the right hand reaches it well before the left: the object guard keeps it from pushing the box) (``Scene.reproduction_box``: the smaller, sponge-padded box of the
 paper's real experiment). The box is a real body: it must leave the table only while the
 grasp assist holds it (both palms touching), be lifted, and end on the table's other side;
 the robot must stay up and inside its joint limits.
@@ -26,7 +27,8 @@ def box_model(tmp_path_factory):
     return load_model(out)
 
 
-@pytest.fixture(scope="module", params=[(0.0, 0.0, 0.0), (0.0, 0.10, 0.0)], ids=["as-demonstrated", "moved-10cm"])
+@pytest.fixture(scope="module", params=[(0.0, 0.0, 0.0), (0.0, -0.08, 0.0)],
+                ids=["as-demonstrated", "moved-8cm-right"])
 def physics_run(box_model, request):
     """(metrics, per-tick trace of the simulated box and the grasp) of one physics run."""
     trace = []

@@ -241,3 +241,61 @@ def test_a_box_obstacle_stops_the_hand_at_the_margin(robot, box_model, standing_
     qs_none, infos_none = _run(ctl_none, free_qs[0], 50)
     np.testing.assert_array_equal(qs_none, free_qs[:51])
     assert all(info.obstacle_active_pairs == () and info.min_obstacle_distance_m == np.inf for info in infos_none)
+
+
+def test_the_object_guard_lets_the_hands_touch_a_free_box_but_not_enter_it(robot, box_model):
+    """With ``guard_object`` and ``object_free=True`` the hands' capsules stop at the box (a
+    still box at its demonstrated start); without the guard the reach takes them into it.
+    Held (``object_free=False``) the guard has no rows: the run is the plain one, to the bit."""
+    from controller.tasks.environment_collision_task import EnvironmentCollisionTask, box_from_corners
+    from controller.whole_body import OBJECT_GUARD_BODIES
+
+    corners = box_model.object_trajectory[0]
+    box = box_from_corners(corners)
+    ticks = 560  # past the demonstrated grasp (both palms on the box)
+    kin = RobotKinematics(robot, [])
+    probe = EnvironmentCollisionTask(kin, robot.cylinders, [box], 0.0, 0.0, bodies=OBJECT_GUARD_BODIES)
+
+    def run(guard, free):
+        ctl = MeshIKController(robot, box_model, IKSettings(), guard_object=guard)
+        q = half_sitting_configuration(robot, ctl.kin.model)
+        ctl.reset(q)
+        qs, infos = [q], []
+        for t in range(ticks):
+            q, info = ctl.step(q, t, corners, object_free=free)
+            qs.append(q)
+            infos.append(info)
+        d = []
+        for x in qs:
+            kin.update(x, jacobians=False)
+            d.append(float(probe.compute_distances(kin).min()))
+        return np.array(qs), infos, np.array(d)
+
+    plain_qs, _, plain_d = run(False, True)
+    guarded_qs, infos, guarded_d = run(True, True)
+    assert plain_d[0] > 0.1 and plain_d.min() < -0.01  # unguarded, a hand goes 1 cm+ into the box
+    assert all(info.ok for info in infos)
+    # guarded: a few millimetres at most (one row per hand follows its closest capsule, and a
+    # tick is linearised), against centimetres unguarded
+    assert guarded_d.min() > -5e-3
+    assert guarded_d.min() < 0.01  # and the hands do reach it
+    _check_limits(robot, kin, guarded_qs, IKSettings().dt)
+    held_qs, _, _ = run(True, False)
+    np.testing.assert_array_equal(held_qs, plain_qs)
+
+
+def test_box_from_corners_recovers_a_turned_box():
+    from controller.tasks.environment_collision_task import box_from_corners
+    from scipy.spatial.transform import Rotation
+
+    rot = Rotation.from_euler("zyx", [30, -10, 5], degrees=True).as_matrix()
+    half = np.array([0.1, 0.15, 0.05])
+    centre = np.array([0.3, -0.2, 0.8])
+    signs = np.array([[1 if k & 1 else -1, 1 if k & 2 else -1, 1 if k & 4 else -1] for k in range(8)])
+    corners = centre + (signs * half) @ rot.T
+    box = box_from_corners(corners + np.random.default_rng(0).normal(0, 1e-4, corners.shape))
+    np.testing.assert_allclose(box.centre, centre, atol=2e-4)
+    np.testing.assert_allclose(box.half_extents, half, atol=2e-4)
+    np.testing.assert_allclose(box.rotation, rot, atol=2e-3)
+    with pytest.raises(ValueError):
+        box_from_corners(corners[:7])

@@ -73,6 +73,27 @@ def as_box(obstacle) -> BoxObstacle:
     return BoxObstacle(centre, half, rotation)
 
 
+def box_from_corners(corners) -> BoxObstacle:
+    """The box whose 8 corners (8, 3) are given in the models' ``box_c{k}`` order (corner k
+    at centre + R (+-a_x, +-a_y, +-a_z), the sign of axis i from bit i of k), world frame, m.
+
+    Each axis is the mean of the box's four edges along it (so averaged or noisy corners
+    give a sensible box); the rotation is made orthonormal (SVD) and right-handed.
+    """
+    corners = np.asarray(corners, dtype=float)
+    if corners.shape != (8, 3) or not np.all(np.isfinite(corners)):
+        raise ValueError(f"box corners must be a finite (8, 3) array, got shape {corners.shape}")
+    k = np.arange(8)
+    edges = np.stack([(corners[k[(k >> bit) & 1 == 1]] - corners[k[(k >> bit) & 1 == 1] ^ (1 << bit)]).mean(axis=0)
+                      for bit in range(3)], axis=1)  # (3, 3): column i = the mean edge along axis i
+    half = np.linalg.norm(edges, axis=0) / 2
+    u, _, vt = np.linalg.svd(edges / np.maximum(2 * half, _EPS))
+    rotation = u @ vt
+    if np.linalg.det(rotation) < 0:
+        rotation = u @ np.diag([1.0, 1.0, -1.0]) @ vt
+    return BoxObstacle(corners.mean(axis=0), np.maximum(half, 1e-6), rotation)
+
+
 def _z_to(axis: np.ndarray) -> np.ndarray:
     """A rotation taking +z onto the unit vector ``axis`` (coal's capsules lie along z)."""
     z = np.array([0.0, 0.0, 1.0])
@@ -168,6 +189,8 @@ class EnvironmentCollisionTask(DistanceRowsTask):
         self._result = coal.DistanceResult()
         self._cap_centre = np.zeros((n_cyl, 3))
         self._pair_d = np.zeros(len(self._pair_cyl))
+        #: False: no rows and no bounds (every distance reads inf), e.g. once the object is held
+        self.enabled = True
 
         #: (R,) the capsule (index into ``cylinders``) closest to its obstacle at the last evaluation
         self.closest_capsule = np.zeros(n_rows, dtype=np.int64)
@@ -176,11 +199,21 @@ class EnvironmentCollisionTask(DistanceRowsTask):
         self.normals = np.zeros((n_rows, 3))  # box -> robot
         self._init_rows(n_rows, kin.nv, self.d_min, form)
 
+    def move_obstacle(self, index: int, centre, rotation) -> None:
+        """Place obstacle ``index`` (same extents) at a new pose for the next evaluations; its
+        motion is not in the rows (it is measured, not commanded)."""
+        centre = np.asarray(centre, dtype=float).reshape(3)
+        rotation = np.asarray(rotation, dtype=float).reshape(3, 3)
+        self._box_tf[index].setRotation(rotation)
+        self._box_tf[index].setTranslation(centre)
+        self._box_centre[index] = centre
+
     def _measure(self, kin) -> None:
         """d_i (R,), m (inf for rows whose capsules are all farther than the influence distance
-        by a bounding-sphere test), closest points and normals."""
+        by a bounding-sphere test, and for every row while not ``enabled``), closest points and
+        normals."""
         self.distances[:] = np.inf
-        if not self.dim:
+        if not self.dim or not self.enabled:
             return
         for k, fid in enumerate(self.frame_ids):
             placement = kin.frame_placement(int(fid))

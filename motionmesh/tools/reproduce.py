@@ -4,7 +4,8 @@ One run: the robot starts in half-sitting (or seated), takes ``settle_s`` to mov
 model's first frame, then the controller runs one model frame per 5 ms tick. Object points
 come from the object's current pose every tick (environment adaption): in the kinematic
 mode the box follows its demonstrated path shifted by ``object_offset``; with physics it is
-a real PyBullet body carried by the hands.
+a real PyBullet body carried by the hands, and until it is held the hands may touch it but
+not push it (the controller's object guard, ``IKSettings.d_min_object``).
 
 The run is recorded (configurations, mesh points, COM, soles) and summarised by
 :func:`metrics` into what ``metrics.json`` holds.
@@ -161,9 +162,9 @@ def reproduce(
     weights = controller_weights(model, settings, mean_points)
     cls = MeshIKController if settings.method == "mesh" else JointIKController
 
-    def make_controller(obstacles=None):
+    def make_controller(obstacles=None, guard_object=False):
         controller = cls(robot, model, ik, posture=settings.posture, weights_override=weights,
-                         constraints=settings.constraints, obstacles=obstacles)
+                         constraints=settings.constraints, obstacles=obstacles, guard_object=guard_object)
         if settings.manipulability and settings.method == "mesh":
             # W_t = D_man S_t^-1 (eq. 21): D_man depends on the configuration, so the controller
             # reweights every tick, after its forward kinematics.
@@ -190,8 +191,11 @@ def reproduce(
         # controller keeps the hands off it (an extension beyond the paper, whose runs are
         # kinematic without a table). Kinematic runs have no obstacles.
         obstacles = backend.static_obstacles() if hasattr(backend, "static_obstacles") else []
-        if len(obstacles):
-            controller = make_controller(obstacles)
+        # Until the object is first held, the hands may touch it but not push it (the object
+        # guard, IKSettings.d_min_object); kinematic runs push nothing and have no guard.
+        guard = hasattr(backend, "object_in_hand") and model.object_trajectory is not None
+        if len(obstacles) or guard:
+            controller = make_controller(obstacles, guard_object=guard)
             kin = controller.kin
         q = _measured_q(kin, backend.read())
     controller.reset(q)
@@ -201,10 +205,11 @@ def reproduce(
     settle = int(round(settings.settle_s / ik.dt))
     rec = {k: [] for k in ("q", "points", "c_cf", "com", "soles", "base_z", "step_time")}
     failures = 0
+    in_hand = False
     for tick in range(settle + n_frames):
         frame = max(0, tick - settle)
         objects = _objects(backend, objects_script, frame)
-        q_next, info = controller.step(q, frame, objects)
+        q_next, info = controller.step(q, frame, objects, object_free=backend is not None and not in_hand)
         failures += not info.ok
         q = q_next
         measured = q
@@ -215,6 +220,7 @@ def reproduce(
             backend.write(kin.joint_angles(q))
             backend.step()
             measured = _measured_q(kin, backend.read())
+            in_hand = hasattr(backend, "object_in_hand") and backend.object_in_hand()
             if hasattr(backend, "object_corner_positions") and len(objects):
                 objects = np.asarray(backend.object_corner_positions(), dtype=float)  # record the real box
         if tick < settle:
