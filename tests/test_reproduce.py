@@ -260,3 +260,21 @@ def test_hand_box_row_compares_the_two_robots(box_model, mesh_run):
             for name, e in (("box as demonstrated mesh", 0.031), ("box as demonstrated joint", 0.055),
                             ("JVRC-1 box as demonstrated mesh", 0.017))]
     assert _hand_box_row(runs, "as demonstrated") == "| as demonstrated | 3.1 | 5.5 | 1.7 |  |"
+
+
+def test_hand_depth_while_carried_is_the_hands_offset_along_the_box_depth(box_model, mesh_run):
+    from dataclasses import replace
+
+    from controller.tasks.environment_collision_task import box_from_corners
+    from motionmesh.tools.experiments import hand_depth_while_carried
+
+    names = list(box_model.point_names)
+    hands = [names.index("l_hand"), names.index("r_hand")]
+    objects = [i for i, k in enumerate(box_model.point_kinds) if k == "object"]
+    base = hand_depth_while_carried(box_model, mesh_run)
+    assert abs(base) < 0.1
+    # Hands moved 3 cm along each frame's box depth axis read 3 cm deeper.
+    moved = mesh_run.points.copy()
+    for t in range(len(moved)):
+        moved[t, hands] += 0.03 * box_from_corners(moved[t, objects]).rotation[:, 0]
+    assert hand_depth_while_carried(box_model, replace(mesh_run, points=moved)) == pytest.approx(base + 0.03, abs=1e-9)

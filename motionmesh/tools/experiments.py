@@ -110,6 +110,26 @@ def hand_box_error_while_carried(model: MeshModel, rec: Recording, lift_m: float
                                   hand_object_prototype(model)[carried])
 
 
+def hand_depth_while_carried(model: MeshModel, rec: Recording, lift_m: float = 0.01) -> float:
+    """Mean position (m) of the two hands along the box's own x (its depth, away from the
+    robot), relative to the box's centre, over the frames where the planned box is lifted more
+    than ``lift_m``: negative = the hands hold it nearer the robot than its middle. Hand-corner
+    distances hardly change when a box moves in depth under hands at its middle, so this is what
+    a depth shift of the box meets."""
+    from controller.tasks.environment_collision_task import box_from_corners
+
+    names = list(model.point_names)
+    objects = [i for i, k in enumerate(model.point_kinds) if k == "object"]
+    height = model.object_trajectory[:, :, 2].mean(axis=1)
+    carried = np.flatnonzero(height > height[0] + lift_m)
+    hands = [names.index("l_hand"), names.index("r_hand")]
+    depth = []
+    for t in carried:
+        box = box_from_corners(rec.points[t, objects])
+        depth.append(float(np.mean((rec.points[t, hands] - box.centre) @ box.rotation[:, 0])))
+    return float(np.mean(depth))
+
+
 def hand_edges_kept(model: MeshModel, kept: np.ndarray) -> int:
     """How many kept edges end at a hand or wrist point (Fig. 7: what the selection leaves the arms)."""
     names = list(model.point_names)
@@ -387,11 +407,20 @@ class _Renderer:
 
 # -- report ---------------------------------------------------------------------------------------
 def _hand_box_row(runs: list[Run], label: str) -> str:
-    """A row of the HRP-4 / JVRC-1 hand-box comparison under Fig. 5 (blank where a run is missing)."""
-    by_name = {r.name: r.metrics["hand_object_error_mean"] for r in runs}
-    cells = [by_name.get(name) for name in (f"box {label} mesh", f"box {label} joint",
-                                            f"JVRC-1 box {label} mesh", f"JVRC-1 box {label} joint")]
-    return f"| {label} | " + " | ".join("" if c is None else f"{c * 100:.1f}" for c in cells) + " |"
+    """A row of the HRP-4 / JVRC-1 hand-box comparison under Fig. 5 (blank where a run is missing):
+    the hand-box error and, in brackets, the hands' depth in the box while carrying (cm)."""
+    by_name = {r.name: r for r in runs}
+
+    def cell(name):
+        run = by_name.get(name)
+        if run is None:
+            return ""
+        depth = hand_depth_while_carried(run.model, run.recording)
+        return f"{run.metrics['hand_object_error_mean'] * 100:.1f} ({depth * 100:+.1f})"
+
+    cells = [cell(name) for name in (f"box {label} mesh", f"box {label} joint",
+                                     f"JVRC-1 box {label} mesh", f"JVRC-1 box {label} joint")]
+    return f"| {label} | " + " | ".join(cells) + " |"
 
 def _fastest_joint_row(run: Run) -> str:
     """A Fig. 6 table row: which joint peaks, when, and the typical fastest-joint speed."""
@@ -425,7 +454,11 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
               "The same box demonstrations learned for JVRC-1 (taller than HRP-4, nearer the 1.75 m "
               "demonstrator) instead of HRP-4, hand-box error (cm). The link-object distances are the "
               "human's on both robots; the retargeting puts each robot's hands where the human's were "
-              "while they are on the box, so its link-link distances agree with them there:", "",
+              "while they are on the box, so its link-link distances agree with them there. In brackets: where "
+              "the hands hold the box along its depth while carrying it (cm from its middle, negative = "
+              "nearer the robot). The joint baseline's balance task (eq. 15, the COM at the support "
+              "polygon's centre, where the retargeted demonstrations lean 5-7 cm ahead of it) holds its "
+              "hands back, and a box moved closer meets them:", "",
               "| box | HRP-4 mesh | HRP-4 joint | JVRC-1 mesh | JVRC-1 joint |", "|---|---|---|---|---|",
               *[_hand_box_row(runs, label) for label in BOX_OFFSETS], "",
               "## Fig. 6: fastest joint, with and without manipulability weighting", "",
