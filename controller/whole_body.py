@@ -51,12 +51,15 @@ from controller.tasks import (
 from motionmesh.kinematics import RobotKinematics
 from motionmesh.postures import leg_joint_names, sitting_configuration
 from motionmesh.model_artifact import MeshModel
-from controller.tasks.environment_collision_task import box_from_corners
+from controller.tasks.environment_collision_task import (
+    FOREARM_KEYPOINTS,
+    HAND_KEYPOINTS,
+    box_from_corners,
+    keypoint_bodies,
+)
 from motionmesh.robots.registry import RobotDescription
 
 POSTURES = ("standing", "sitting")
-#: Bodies the object guard keeps off a not-yet-held object: the hands (palms and fingers).
-OBJECT_GUARD_BODIES = ("L_HAND", "R_HAND")
 @dataclass
 class StepInfo:
     """What one tick did (all at the measured q, before the step).
@@ -182,16 +185,21 @@ class _PrioritizedController:
         if obstacles is not None and len(obstacles):
             self.environment = EnvironmentCollisionTask(
                 kin, robot.cylinders, obstacles, settings.k_ca,
-                settings.d_min if settings.d_min_environment is None else settings.d_min_environment, lm_damping=mu,
+                settings.d_min if settings.d_min_environment is None else settings.d_min_environment,
+                bodies=keypoint_bodies(robot, HAND_KEYPOINTS + FOREARM_KEYPOINTS), lm_damping=mu,
                 influence=settings.collision_influence, damper_gain=settings.collision_damper_gain,
                 form=settings.collision_form)
             self.primary.append(self.environment)
             self.inequalities.append(self.environment)
         self.object_guard = None
         if guard_object and self.n_object_points == 8 and model.object_trajectory is not None:
+            # The guard's box has the demonstrated extents at the object points' pose: a real box
+            # smaller than demonstrated is guarded with that margin (the simulated box is 4 cm
+            # shallower, so the fingers stop 2 cm off its front face; its sides, which the palms
+            # must touch, are the demonstrated ones).
             self.object_guard = EnvironmentCollisionTask(
                 kin, robot.cylinders, [box_from_corners(model.object_trajectory[0])], settings.k_ca,
-                settings.d_min_object, bodies=OBJECT_GUARD_BODIES, lm_damping=mu,
+                settings.d_min_object, bodies=keypoint_bodies(robot, HAND_KEYPOINTS), lm_damping=mu,
                 influence=settings.collision_influence, damper_gain=settings.collision_damper_gain,
                 form=settings.collision_form)
             self.object_guard.enabled = False

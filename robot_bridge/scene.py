@@ -289,8 +289,9 @@ class GraspAssist:
 
     Each :meth:`update` (call it once per simulation step, after it) measures, for each hand,
     the smallest distance between the box and the hand's links (``getClosestPoints``; negative
-    means penetration). When both are <= ``engage_m`` it takes hold, keeping the palms' and
-    the box's current relative pose (no jump); when either exceeds ``release_m`` (hysteresis
+    means penetration). When both are <= ``engage_m`` it takes hold from the palms' and the
+    box's current relative pose (a weld exactly so; the sponge then draws the box, through its
+    springs, to midway between the palms); when either exceeds ``release_m`` (hysteresis
     against chatter) it lets go. How it holds (``mode``):
 
     * ``"weld"``: a ``JOINT_FIXED`` constraint between the first link of hand 0 and the box,
@@ -528,7 +529,7 @@ class SceneInstance:
     base_constraint: int | None = None
     grasp: GraspAssist | None = None
     _bodies: list = field(default_factory=list)
-    _anchor: tuple | None = None  # (rotation, shift) planned -> real box, from the grasp
+    _anchor: tuple | None = None  # (rotation, shift) planned -> real box, from the grasp (no grasp assist: the first touch)
 
     def __post_init__(self):
         if self.scene.kind == "box":

@@ -1,9 +1,10 @@
 """The box task reproduced in PyBullet (paper sec. III): the robot itself carries the box.
 
-End-to-end runs: 3 generated box demonstrations, a model learned with 8 HMM states, the
-reproduction with physics on, the box as demonstrated and 8 cm farther to the right (where
-the right hand reaches it well before the left: the object guard keeps it from pushing the box) (``Scene.reproduction_box``: the smaller, sponge-padded box of the
-paper's real experiment). The box is a real body: it must leave the table only while the
+End-to-end runs: 3 generated box demonstrations, a model learned with 8 HMM states, and the
+reproduction with physics on (``Scene.reproduction_box``: the sponge-padded, slightly
+shallower box of the paper's real experiment), the box as demonstrated and 8 cm farther to
+the right, where the right hand reaches it well before the left (the object guard keeps
+that hand from pushing it). The box is a real body: it must leave the table only while the
 grasp assist holds it (both palms touching), be lifted, and end on the table's other side;
 the robot must stay up and inside its joint limits.
 """

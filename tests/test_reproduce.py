@@ -254,15 +254,18 @@ def test_manipulability_scalings():
 
 
 def test_hand_box_row_compares_the_two_robots(box_model, mesh_run):
-    from motionmesh.tools.experiments import Run, _hand_box_row
+    from motionmesh.tools.experiments import Run, _hand_box_row, hand_depth_while_carried
 
     runs = [Run(name, box_model, mesh_run.settings, mesh_run, {"hand_object_error_mean": e})
             for name, e in (("box as demonstrated mesh", 0.031), ("box as demonstrated joint", 0.055),
                             ("JVRC-1 box as demonstrated mesh", 0.017))]
-    assert _hand_box_row(runs, "as demonstrated") == "| as demonstrated | 3.1 | 5.5 | 1.7 |  |"
+    depth = f"({hand_depth_while_carried(box_model, mesh_run) * 100:+.1f})"
+    assert _hand_box_row(runs, "as demonstrated") == f"| as demonstrated | 3.1 {depth} | 5.5 {depth} | 1.7 {depth} |  |"
 
 
 def test_hand_depth_while_carried_is_the_hands_offset_along_the_box_depth(box_model, mesh_run):
+    """Hands put at a known depth in the carried box read that depth (negative = nearer the
+    robot, along the box's own x, which faces away from the robot)."""
     from dataclasses import replace
 
     from controller.tasks.environment_collision_task import box_from_corners
@@ -271,10 +274,14 @@ def test_hand_depth_while_carried_is_the_hands_offset_along_the_box_depth(box_mo
     names = list(box_model.point_names)
     hands = [names.index("l_hand"), names.index("r_hand")]
     objects = [i for i, k in enumerate(box_model.point_kinds) if k == "object"]
-    base = hand_depth_while_carried(box_model, mesh_run)
-    assert abs(base) < 0.1
-    # Hands moved 3 cm along each frame's box depth axis read 3 cm deeper.
-    moved = mesh_run.points.copy()
-    for t in range(len(moved)):
-        moved[t, hands] += 0.03 * box_from_corners(moved[t, objects]).rotation[:, 0]
-    assert hand_depth_while_carried(box_model, replace(mesh_run, points=moved)) == pytest.approx(base + 0.03, abs=1e-9)
+    points = mesh_run.points.copy()
+    centre = points[:, objects].mean(axis=1)
+    x_axis = points[:, objects[1]] - points[:, objects[0]]  # box_c1 - box_c0: the box's +x edge
+    x_axis /= np.linalg.norm(x_axis, axis=1, keepdims=True)
+    assert np.all(x_axis[:, 0] > 0.9)  # the box's depth axis points away from the robot (+x)
+    for depth in (-0.04, 0.02):
+        placed = points.copy()
+        placed[:, hands[0]] = centre + depth * x_axis + [0.0, 0.16, 0.0]
+        placed[:, hands[1]] = centre + depth * x_axis - [0.0, 0.16, 0.0]
+        assert hand_depth_while_carried(box_model, replace(mesh_run, points=placed)) == pytest.approx(depth, abs=1e-3)
+    assert box_from_corners(points[0, objects]).rotation[0, 0] > 0.9

@@ -112,7 +112,8 @@ def test_hands_on_the_box_are_where_the_human_puts_them(box_demo, robot_name):
     from learning.retarget import RetargetSettings, _hull_distance
 
     robot = load_robot(robot_name)
-    res = Retargeter(robot, RetargetSettings(object_relative_hands=True)).retarget(box_demo)
+    res = Retargeter(robot).retarget(box_demo)  # object_relative_hands is the default
+    scaled = Retargeter(robot, RetargetSettings(object_relative_hands=False)).retarget(box_demo)
     li, ri = res.point_names.index("l_hand"), res.point_names.index("r_hand")
     on_box = np.array([[_hull_distance(res.human_points[t, i], res.object_points[t]) < 0.05 for i in (li, ri)]
                        for t in range(len(res.q))]).all(axis=1)
@@ -121,6 +122,9 @@ def test_hands_on_the_box_are_where_the_human_puts_them(box_demo, robot_name):
     robot_apart = np.linalg.norm(res.robot_points[on_box, li] - res.robot_points[on_box, ri], axis=1).mean()
     human_apart = np.linalg.norm(res.human_points[on_box, li] - res.human_points[on_box, ri], axis=1).mean()
     assert abs(robot_apart - human_apart) < 0.02
+    if robot_name == "hrp4":  # HRP-4's scaled arms alone hold its palms 10 cm+ closer together
+        scaled_apart = np.linalg.norm(scaled.robot_points[on_box, li] - scaled.robot_points[on_box, ri], axis=1).mean()
+        assert human_apart - scaled_apart > 0.1
     hand_error = np.linalg.norm(res.robot_points[on_box][:, [li, ri]] - res.human_points[on_box][:, [li, ri]], axis=2)
     assert hand_error.mean() < 0.04
     # Joint limits still hold (checked on every frame by the retargeting's clamp).

@@ -247,14 +247,18 @@ def test_the_object_guard_lets_the_hands_touch_a_free_box_but_not_enter_it(robot
     """With ``guard_object`` and ``object_free=True`` the hands' capsules stop at the box (a
     still box at its demonstrated start); without the guard the reach takes them into it.
     Held (``object_free=False``) the guard has no rows: the run is the plain one, to the bit."""
-    from controller.tasks.environment_collision_task import EnvironmentCollisionTask, box_from_corners
-    from controller.whole_body import OBJECT_GUARD_BODIES
+    from controller.tasks.environment_collision_task import (
+        HAND_KEYPOINTS,
+        EnvironmentCollisionTask,
+        box_from_corners,
+        keypoint_bodies,
+    )
 
     corners = box_model.object_trajectory[0]
     box = box_from_corners(corners)
     ticks = 560  # past the demonstrated grasp (both palms on the box)
     kin = RobotKinematics(robot, [])
-    probe = EnvironmentCollisionTask(kin, robot.cylinders, [box], 0.0, 0.0, bodies=OBJECT_GUARD_BODIES)
+    probe = EnvironmentCollisionTask(kin, robot.cylinders, [box], 0.0, 0.0, bodies=keypoint_bodies(robot, HAND_KEYPOINTS))
 
     def run(guard, free):
         ctl = MeshIKController(robot, box_model, IKSettings(), guard_object=guard)
@@ -299,3 +303,21 @@ def test_box_from_corners_recovers_a_turned_box():
     np.testing.assert_allclose(box.rotation, rot, atol=2e-3)
     with pytest.raises(ValueError):
         box_from_corners(corners[:7])
+    # Mirrored corners (a left-handed frame) are the same box: every corner is one of its corners.
+    mirrored = box_from_corners(corners * [1.0, 1.0, -1.0])
+    assert np.linalg.det(mirrored.rotation) == pytest.approx(1.0)
+    rebuilt = mirrored.centre + (signs * mirrored.half_extents) @ mirrored.rotation.T
+    gaps = np.linalg.norm(rebuilt[:, None] - (corners * [1.0, 1.0, -1.0])[None], axis=2).min(axis=1)
+    assert gaps.max() < 1e-9
+
+
+@pytest.mark.parametrize("robot_name", ["hrp4", "jvrc1"])
+def test_guard_and_environment_bodies_are_the_robots_own_hands_and_forearms(robot_name):
+    from controller.tasks.environment_collision_task import FOREARM_KEYPOINTS, HAND_KEYPOINTS, keypoint_bodies
+
+    robot = load_robot(robot_name)
+    hands = keypoint_bodies(robot, HAND_KEYPOINTS)
+    forearms = keypoint_bodies(robot, FOREARM_KEYPOINTS)
+    assert len(hands) == 2 and len(forearms) == 2 and not set(hands) & set(forearms)
+    bodies = {c.body or c.link for c in robot.cylinders}
+    assert set(hands) | set(forearms) <= bodies

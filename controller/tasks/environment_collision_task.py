@@ -46,9 +46,25 @@ import numpy as np
 
 from controller.tasks.distance_rows import DistanceRowsTask, normal_rows
 
-#: Bodies checked by default: the hands and forearms are what reaches tables and shelves in
-#: front of the robot (the feet stand on the ground, the trunk stays behind the hands).
+#: Bodies checked by default (HRP-4's names; :func:`keypoint_bodies` finds any robot's): the
+#: hands and forearms are what reaches tables and shelves in front of the robot (the feet
+#: stand on the ground, the trunk stays behind the hands).
 DEFAULT_BODIES = ("L_HAND", "R_HAND", "L_ELBOW_P_LINK", "R_ELBOW_P_LINK")
+#: Keypoints whose links carry the bodies of :data:`DEFAULT_BODIES` on any robot.
+HAND_KEYPOINTS = ("l_hand", "r_hand")
+FOREARM_KEYPOINTS = ("l_elbow", "r_elbow")
+
+
+def keypoint_bodies(robot, keypoints: Sequence[str]) -> tuple[str, ...]:
+    """The collision bodies (``Cylinder.body``) of the capsules on the links that carry the
+    given mesh keypoints (``robot.points``), in keypoint order: the robot's own names for, e.g.,
+    its hands (HRP-4 ``L_HAND``, JVRC-1 ``L_WRIST_Y_S``)."""
+    out = []
+    for name in keypoints:
+        if name in robot.points:
+            link = robot.points[name][0]
+            out += [c.body or c.link for c in robot.cylinders if c.link == link]
+    return tuple(dict.fromkeys(out))
 
 _EPS = 1e-12
 
@@ -73,24 +89,27 @@ def as_box(obstacle) -> BoxObstacle:
     return BoxObstacle(centre, half, rotation)
 
 
+#: For each box axis i, the 4 (corner with +a_i, corner with -a_i) index pairs of ``box_c{k}``.
+_AXIS_PAIRS = np.array([[(k, k ^ (1 << bit)) for k in range(8) if (k >> bit) & 1] for bit in range(3)])
+
+
 def box_from_corners(corners) -> BoxObstacle:
     """The box whose 8 corners (8, 3) are given in the models' ``box_c{k}`` order (corner k
     at centre + R (+-a_x, +-a_y, +-a_z), the sign of axis i from bit i of k), world frame, m.
 
     Each axis is the mean of the box's four edges along it (so averaged or noisy corners
-    give a sensible box); the rotation is made orthonormal (SVD) and right-handed.
+    give a sensible box); the rotation is made orthonormal (SVD). Mirrored corners (a
+    left-handed frame) describe the same box with one axis reversed: its third axis is flipped.
     """
     corners = np.asarray(corners, dtype=float)
     if corners.shape != (8, 3) or not np.all(np.isfinite(corners)):
         raise ValueError(f"box corners must be a finite (8, 3) array, got shape {corners.shape}")
-    k = np.arange(8)
-    edges = np.stack([(corners[k[(k >> bit) & 1 == 1]] - corners[k[(k >> bit) & 1 == 1] ^ (1 << bit)]).mean(axis=0)
-                      for bit in range(3)], axis=1)  # (3, 3): column i = the mean edge along axis i
+    edges = (corners[_AXIS_PAIRS[:, :, 0]] - corners[_AXIS_PAIRS[:, :, 1]]).mean(axis=1).T  # column i: axis i
     half = np.linalg.norm(edges, axis=0) / 2
     u, _, vt = np.linalg.svd(edges / np.maximum(2 * half, _EPS))
     rotation = u @ vt
     if np.linalg.det(rotation) < 0:
-        rotation = u @ np.diag([1.0, 1.0, -1.0]) @ vt
+        rotation[:, 2] *= -1.0  # a box is symmetric about each of its axes
     return BoxObstacle(corners.mean(axis=0), np.maximum(half, 1e-6), rotation)
 
 
@@ -202,11 +221,13 @@ class EnvironmentCollisionTask(DistanceRowsTask):
     def move_obstacle(self, index: int, centre, rotation) -> None:
         """Place obstacle ``index`` (same extents) at a new pose for the next evaluations; its
         motion is not in the rows (it is measured, not commanded)."""
-        centre = np.asarray(centre, dtype=float).reshape(3)
-        rotation = np.asarray(rotation, dtype=float).reshape(3, 3)
         self._box_tf[index].setRotation(rotation)
         self._box_tf[index].setTranslation(centre)
         self._box_centre[index] = centre
+        obstacles = list(self.obstacles)
+        obstacles[index] = BoxObstacle(self._box_centre[index].copy(), obstacles[index].half_extents,
+                                       np.array(rotation, dtype=float))
+        self.obstacles = tuple(obstacles)
 
     def _measure(self, kin) -> None:
         """d_i (R,), m (inf for rows whose capsules are all farther than the influence distance

@@ -191,7 +191,7 @@ def reproduce(
         # controller keeps the hands off it (an extension beyond the paper, whose runs are
         # kinematic without a table). Kinematic runs have no obstacles.
         obstacles = backend.static_obstacles() if hasattr(backend, "static_obstacles") else []
-        # Until the object is first held, the hands may touch it but not push it (the object
+        # While the object is not held, the hands may touch it but not push it (the object
         # guard, IKSettings.d_min_object); kinematic runs push nothing and have no guard.
         guard = hasattr(backend, "object_in_hand") and model.object_trajectory is not None
         if len(obstacles) or guard:
@@ -267,7 +267,7 @@ def _manipulability_weights(weights_t: np.ndarray, d_man: np.ndarray, scaling: s
 def _objects(backend, script, frame) -> np.ndarray:
     if backend is not None and hasattr(backend, "object_corner_positions"):
         planned = None if script is None else script[min(frame, len(script) - 1)]
-        if hasattr(backend, "controller_object_points"):  # measured until touched, then the plan
+        if hasattr(backend, "controller_object_points"):  # measured while free, the plan while held
             corners = backend.controller_object_points(planned)
         else:
             corners = backend.object_corner_positions()
