@@ -326,9 +326,12 @@ def apply(weights_t: np.ndarray, d_man: np.ndarray, normalise: bool = True) -> n
     (left out or not selected) stay zero. Only the distribution of D_man is the method: both
     mesh forms are invariant to a global weight scale except through the LM damping
     (``IKSettings.lm_damping_mesh*``), so ``normalise=False`` (median D_man ~0.18 on HRP-4's box
-    mesh) mostly acts as ~5x lower weights, i.e. a lower gain: on the box run it lowered the
-    peak joint speed (2.95 -> 2.18 rad/s, constraints off) but scaling the unweighted W_t by
-    the same median lowered it more (2.06), so that is not D_man's effect.
+    mesh) also acts as ~5x lower weights, i.e. a lower gain. Measured on four box models
+    (seeds 0-2, 3 or 5 demonstrations, constraints off), against the peak joint speed without
+    manipulability: eq. 21 as written lowered it in 4 of 4, by 3-23 %; scaling the unweighted
+    W_t by the same median (the control) lowered it in 4 of 4 too, more than eq. 21 in 1 of
+    them; the median-normalised D_man lowered it in 2 of 4. So the paper's effect shows, but D_man's per-edge share of it
+    is not robust on these runs, which come nowhere near a singularity.
 
     Args:
         weights_t: (E,) (or (T, E)) weights W_t >= 0, dimensionless.

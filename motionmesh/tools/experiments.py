@@ -24,6 +24,10 @@ from motionmesh.tools.reproduce import ReproductionSettings, Recording, controll
 #: Box shifts of Fig. 5 (m): as demonstrated, 10 cm along the table, 5 cm closer.
 BOX_OFFSETS = {"as demonstrated": (0.0, 0.0, 0.0), "10 cm along the table": (0.0, 0.10, 0.0),
                "5 cm closer": (-0.05, 0.0, 0.0)}
+#: Names of Fig. 6's extra runs: D_man as eq. 21 writes it, and the control applying only its
+#: global scale (``ReproductionSettings.manipulability_scaling`` ``none`` and ``scale-only``).
+EQ21_LABEL = "D_man unnormalised (eq. 21 as written)"
+CONTROL_LABEL = "control: W x median D_man"
 #: Edge fractions of Fig. 7.
 FRACTIONS = (0.5, 0.2, 0.1, 0.05)
 #: The mesh method's hand-box error must stay at or below this with the box moved, m.
@@ -175,8 +179,7 @@ def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], 
     # D_man as eq. 21 writes it, and the control that applies only its global scale (see
     # ReproductionSettings.manipulability_scaling): the table under Fig. 6 shows both.
     for constraints in (False, True):
-        for scaling, label in (("none", "D_man unnormalised (eq. 21 as written)"),
-                               ("scale-only", "control: W x median D_man")):
+        for scaling, label in (("none", EQ21_LABEL), ("scale-only", CONTROL_LABEL)):
             ex.run(f"box constraints {'on' if constraints else 'off'} manipulability on, {label}", "box",
                    constraints=constraints, manipulability=True, manipulability_scaling=scaling)
     fig7 = {}
@@ -231,8 +234,18 @@ def _findings(fig4, laps, fig5, fig6, fig7, runs) -> dict:
         ", ".join(f"{label}: {e * 100:.1f} cm" for label, e in zip(BOX_OFFSETS, joint_err)))
     off, off_m = fig6[(False, False)].metrics["peak_joint_speed"], fig6[(False, True)].metrics["peak_joint_speed"]
     on, on_m = fig6[(True, False)].metrics["peak_joint_speed"], fig6[(True, True)].metrics["peak_joint_speed"]
-    f["constraints off: manipulability lowers the joint-speed peak"] = (
+    f["constraints off: manipulability (D_man over its median, the default) lowers the joint-speed peak"] = (
         off_m < off, f"peak {off:.2f} -> {off_m:.2f} rad/s (constraints on: {on:.2f} -> {on_m:.2f})")
+    by_name = {r.name: r.metrics.get("peak_joint_speed") for r in runs}
+    written = {c: by_name.get(f"box constraints {c} manipulability on, {EQ21_LABEL}") for c in ("off", "on")}
+    control = {c: by_name.get(f"box constraints {c} manipulability on, {CONTROL_LABEL}") for c in ("off", "on")}
+    if None not in written.values() and None not in control.values():
+        f["constraints off: manipulability as eq. 21 writes it lowers the joint-speed peak"] = (
+            written["off"] < off, f"peak {off:.2f} -> {written['off']:.2f} rad/s "
+                                  f"(constraints on: {on:.2f} -> {written['on']:.2f})")
+        f["constraints off: ... and more than its global scale alone (control: W x median D_man)"] = (
+            written["off"] < control["off"], f"{written['off']:.2f} vs control {control['off']:.2f} rad/s "
+                                             f"(constraints on: {written['on']:.2f} vs {control['on']:.2f})")
     for scenario in ("clap", "box"):
         errs = {s: [fig7[(scenario, fr, s)].metrics["point_error_mean"] for fr in FRACTIONS] for s in ("simple", "spring")}
         for method, v in errs.items():
