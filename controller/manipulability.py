@@ -330,8 +330,9 @@ def apply(weights_t: np.ndarray, d_man: np.ndarray, normalise: bool = True) -> n
     (seeds 0-2, 3 or 5 demonstrations, constraints off), against the peak joint speed without
     manipulability: eq. 21 as written lowered it in 4 of 4, by 3-23 %; scaling the unweighted
     W_t by the same median (the control) lowered it in 4 of 4 too, more than eq. 21 in 1 of
-    them; the median-normalised D_man lowered it in 2 of 4. So the paper's effect shows, but D_man's per-edge share of it
-    is not robust on these runs, which come nowhere near a singularity.
+    them; the median-normalised D_man lowered it in 2 of 4. So the paper's effect shows, but
+    D_man's per-edge share of it is not robust on these runs, which come nowhere near a
+    singularity.
 
     Args:
         weights_t: (E,) (or (T, E)) weights W_t >= 0, dimensionless.

@@ -57,8 +57,8 @@ class IKSettings:
         d_min_environment: d^min (m) of the environment-collision task (hands and forearms vs
             static boxes such as a table; only with obstacles, an extension beyond the paper;
             None = ``d_min``). 1 cm: the box task works at the table (the hands hold the box's
-            base), and an active eq.-17 row is an
-            equality of the primary that takes the hand's motion along the normal from the mesh;
+            base), and an active eq.-17 row is an equality of the primary that takes the hand's
+            motion along the normal from the mesh;
             with 3 cm it activated at the grasp and flipped the box's release in the physics run
             with the box 5 cm closer (511 limit violations, feet slid 6.5 cm), with 1 cm or 5 mm
             all five measured offsets ran without violations (measured with ``collision_form=

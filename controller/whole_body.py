@@ -183,12 +183,9 @@ class _PrioritizedController:
         self.environment = None
         self.inequalities = [self.collision]
         if obstacles is not None and len(obstacles):
-            self.environment = EnvironmentCollisionTask(
-                kin, robot.cylinders, obstacles, settings.k_ca,
-                settings.d_min if settings.d_min_environment is None else settings.d_min_environment,
-                bodies=keypoint_bodies(robot, HAND_KEYPOINTS + FOREARM_KEYPOINTS), lm_damping=mu,
-                influence=settings.collision_influence, damper_gain=settings.collision_damper_gain,
-                form=settings.collision_form)
+            self.environment = self._environment_task(
+                obstacles, settings.d_min if settings.d_min_environment is None else settings.d_min_environment,
+                HAND_KEYPOINTS + FOREARM_KEYPOINTS)
             self.primary.append(self.environment)
             self.inequalities.append(self.environment)
         self.object_guard = None
@@ -197,11 +194,8 @@ class _PrioritizedController:
             # smaller than demonstrated is guarded with that margin (the simulated box is 4 cm
             # shallower, so the fingers stop 2 cm off its front face; its sides, which the palms
             # must touch, are the demonstrated ones).
-            self.object_guard = EnvironmentCollisionTask(
-                kin, robot.cylinders, [box_from_corners(model.object_trajectory[0])], settings.k_ca,
-                settings.d_min_object, bodies=keypoint_bodies(robot, HAND_KEYPOINTS), lm_damping=mu,
-                influence=settings.collision_influence, damper_gain=settings.collision_damper_gain,
-                form=settings.collision_form)
+            self.object_guard = self._environment_task([box_from_corners(model.object_trajectory[0])],
+                                                       settings.d_min_object, HAND_KEYPOINTS)
             self.object_guard.enabled = False
             self.primary.append(self.object_guard)
             self.inequalities.append(self.object_guard)
@@ -227,6 +221,14 @@ class _PrioritizedController:
         self._dv = np.zeros(kin.nv)
         self.support = None  # (k, 2) support polygon after reset (standing)
         self.q0 = None
+
+    def _environment_task(self, obstacles, d_min: float, keypoints) -> EnvironmentCollisionTask:
+        """Eq. 17's form between the bodies at ``keypoints`` (the robot's own names) and boxes."""
+        s = self.settings
+        return EnvironmentCollisionTask(self.kin, self.robot.cylinders, obstacles, s.k_ca, d_min,
+                                        bodies=keypoint_bodies(self.robot, keypoints), lm_damping=s.lm_damping_primary,
+                                        influence=s.collision_influence, damper_gain=s.collision_damper_gain,
+                                        form=s.collision_form)
 
     def _secondary_tasks(self) -> list:
         raise NotImplementedError
@@ -348,6 +350,14 @@ class MeshIKController(_PrioritizedController):
             weighting eq. 18-22, edge selection eq. 23-28).
     """
 
+    def _environment_task(self, obstacles, d_min: float, keypoints) -> EnvironmentCollisionTask:
+        """Eq. 17's form between the bodies at ``keypoints`` (the robot's own names) and boxes."""
+        s = self.settings
+        return EnvironmentCollisionTask(self.kin, self.robot.cylinders, obstacles, s.k_ca, d_min,
+                                        bodies=keypoint_bodies(self.robot, keypoints), lm_damping=s.lm_damping_primary,
+                                        influence=s.collision_influence, damper_gain=s.collision_damper_gain,
+                                        form=s.collision_form)
+
     def _secondary_tasks(self) -> list:
         return [self.mesh]
 
@@ -358,6 +368,14 @@ class JointIKController(_PrioritizedController):
     Same arguments as :class:`MeshIKController` (``weights_override`` only changes the
     reported c_cf); the model must carry a joint baseline.
     """
+
+    def _environment_task(self, obstacles, d_min: float, keypoints) -> EnvironmentCollisionTask:
+        """Eq. 17's form between the bodies at ``keypoints`` (the robot's own names) and boxes."""
+        s = self.settings
+        return EnvironmentCollisionTask(self.kin, self.robot.cylinders, obstacles, s.k_ca, d_min,
+                                        bodies=keypoint_bodies(self.robot, keypoints), lm_damping=s.lm_damping_primary,
+                                        influence=s.collision_influence, damper_gain=s.collision_damper_gain,
+                                        form=s.collision_form)
 
     def _secondary_tasks(self) -> list:
         if self.model.joint_baseline is None:

@@ -300,9 +300,9 @@ class GraspAssist:
     * ``"sponge"``: the compliant pads of the paper's real box, squeezed between the palms.
       At the grasp each palm (the first link of each hand) marks a pad point on the box (its
       centre of mass then, both moved along the line between them until the box's centre is
-      midway: the two squeezed pads push back equally) and the box's orientation relative to it. Per palm, a spring
-      pulls the pad point towards the palm (``stiffness * stretch + damping * relative
-      velocity``, at most ``max_force_n``) and a torsion spring turns the box towards its
+      midway: the two squeezed pads push back equally) and the box's orientation relative to
+      it. Per palm, a spring pulls the pad point towards the palm (``stiffness * stretch +
+      damping * relative velocity``, at most ``max_force_n``) and a torsion spring turns the box towards its
       grasp orientation relative to the palm (at most ``max_torque_nm``); beyond those limits
       the pad gives (the palm slides on it). :meth:`before_step` applies each to the box and
       the opposite force and torque, at the same point, to the palm, so the robot carries
@@ -529,7 +529,8 @@ class SceneInstance:
     base_constraint: int | None = None
     grasp: GraspAssist | None = None
     _bodies: list = field(default_factory=list)
-    _anchor: tuple | None = None  # (rotation, shift) planned -> real box, from the grasp (no grasp assist: the first touch)
+    #: (rotation, shift) planned -> real box, from the grasp (without a grasp assist: the first touch)
+    _anchor: tuple | None = None
 
     def __post_init__(self):
         if self.scene.kind == "box":

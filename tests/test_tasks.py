@@ -199,11 +199,11 @@ def test_inactive_collision_pairs_are_zero_rows(robot, kin):
     kin.update(q)
     command, jac = task.compute(kin, q)
     assert jac.shape == (task.dim, kin.nv)
-    inactive = task.distances >= task.d_min_pair
+    inactive = task.distances >= task.d_min_rows
     assert inactive.any()
     assert np.all(jac[inactive] == 0) and np.all(command[inactive] == 0)
     active = task.active_pairs
-    np.testing.assert_allclose(command[active], 0.5 * (task.d_min_pair[active] - task.distances[active]))
+    np.testing.assert_allclose(command[active], 0.5 * (task.d_min_rows[active] - task.distances[active]))
     assert np.all(command[active] > 0)  # push the pair apart
 
 
@@ -230,7 +230,7 @@ def test_contact_pairs_get_their_own_margin(robot, kin):
     default = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, gain=0.5, d_min=0.03)
     np.testing.assert_array_equal(default.contact, task.contact)
     assert default.d_min_contact == IKSettings().d_min_contact < 0.03
-    np.testing.assert_allclose(default.d_min_pair, np.where(task.contact, IKSettings().d_min_contact, 0.03))
+    np.testing.assert_allclose(default.d_min_rows, np.where(task.contact, IKSettings().d_min_contact, 0.03))
     capped = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, gain=0.5, d_min=0.001)
     assert capped.d_min_contact == 0.001
     with pytest.raises(ValueError, match="d_min_contact"):
@@ -252,7 +252,7 @@ def test_inequality_form_bounds_the_normal_speed_continuously(robot, kin):
     G_eq, _ = eq.compute_inequality()
     G_in, h = ineq.compute_inequality()
     np.testing.assert_array_equal(G_in, G_eq)
-    d, dmin = ineq.distances, ineq.d_min_pair
+    d, dmin = ineq.distances, ineq.d_min_rows
     inside, outside = ineq.active, ineq.near & ~ineq.active
     assert inside.any() and outside.any()
     np.testing.assert_allclose(h[inside], 0.5 * (dmin[inside] - d[inside]))

@@ -118,15 +118,9 @@ class SelfCollisionTask(DistanceRowsTask):
         n_cyl = len(self.cylinders)
         self._w0 = np.zeros((n_cyl, 3))
         self._w1 = np.zeros((n_cyl, 3))
-        self._origin = np.zeros((n_cyl, 3))
         self.closest_a = np.zeros((n_rows, 3))
         self.closest_b = np.zeros((n_rows, 3))
         self._init_rows(n_rows, kin.nv, np.where(self.contact, self.d_min_contact, self.d_min), form)
-
-    @property
-    def d_min_pair(self) -> np.ndarray:
-        """(R,) d^min per row, m (``d_min_contact`` for the contact pairs)."""
-        return self.d_min_rows
 
     def _measure(self, kin) -> None:
         """d_i (R,), m, per row from its closest capsule pair (whose indices go to ``pairs``)."""
@@ -135,7 +129,6 @@ class SelfCollisionTask(DistanceRowsTask):
             self._frame_rot[f] = placement.rotation
             self._frame_pos[f] = placement.translation
         rot, pos = self._frame_rot[self._frame_of], self._frame_pos[self._frame_of]
-        self._origin[:] = pos
         np.einsum("cij,cj->ci", rot, self._p0, out=self._w0)
         self._w0 += pos
         np.einsum("cij,cj->ci", rot, self._p1, out=self._w1)

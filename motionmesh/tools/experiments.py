@@ -98,6 +98,15 @@ def lap_distance(model: MeshModel, rec: Recording) -> float:
     return float(hand_thigh_gap(load_robot(model.robot), rec.q[phase]).mean())
 
 
+def _carried_frames(model: MeshModel, lift_m: float) -> tuple[np.ndarray, list[int], list[int]]:
+    """(frames where the planned box is lifted more than ``lift_m`` above its start, the two
+    hand points' indices, the object points' indices)."""
+    names = list(model.point_names)
+    height = model.object_trajectory[:, :, 2].mean(axis=1)
+    return (np.flatnonzero(height > height[0] + lift_m), [names.index("l_hand"), names.index("r_hand")],
+            [i for i, k in enumerate(model.point_kinds) if k == "object"])
+
+
 def hand_box_error_while_carried(model: MeshModel, rec: Recording, lift_m: float = 0.01) -> float:
     """Mean |d - d^| of the hand-box edges (m) over the frames where the planned box is lifted
     more than ``lift_m`` above its start: the phase where the hands hold it. In the approach and
@@ -105,12 +114,8 @@ def hand_box_error_while_carried(model: MeshModel, rec: Recording, lift_m: float
     human-robot modelling error of sec. III."""
     from controller.metrics import hand_object_error_mean, hand_object_prototype
 
-    names = list(model.point_names)
-    objects = [i for i, k in enumerate(model.point_kinds) if k == "object"]
-    height = model.object_trajectory[:, :, 2].mean(axis=1)
-    carried = np.flatnonzero(height > height[0] + lift_m)
-    hands = rec.points[:, [names.index("l_hand"), names.index("r_hand")]]
-    return hand_object_error_mean(hands[carried], rec.points[carried][:, objects],
+    carried, hands, objects = _carried_frames(model, lift_m)
+    return hand_object_error_mean(rec.points[carried][:, hands], rec.points[carried][:, objects],
                                   hand_object_prototype(model)[carried])
 
 
@@ -122,11 +127,7 @@ def hand_depth_while_carried(model: MeshModel, rec: Recording, lift_m: float = 0
     a depth shift of the box meets."""
     from controller.tasks.environment_collision_task import box_from_corners
 
-    names = list(model.point_names)
-    objects = [i for i, k in enumerate(model.point_kinds) if k == "object"]
-    height = model.object_trajectory[:, :, 2].mean(axis=1)
-    carried = np.flatnonzero(height > height[0] + lift_m)
-    hands = [names.index("l_hand"), names.index("r_hand")]
+    carried, hands, objects = _carried_frames(model, lift_m)
     depth = []
     for t in carried:
         box = box_from_corners(rec.points[t, objects])

@@ -40,6 +40,7 @@ from controller.whole_body import JointIKController, MeshIKController
 from motionmesh.postures import sitting_configuration
 from learning.edge_selection import select_edges, selected_weights
 from motionmesh.errors import MotionMeshError
+from motionmesh.kinematics import RobotKinematics
 from motionmesh.model_artifact import MeshModel
 from motionmesh.robots.registry import half_sitting_configuration, load_robot
 
@@ -173,16 +174,12 @@ def reproduce(
                 w, d_man(kin, objects if len(objects) else None), settings.manipulability_scaling)
         return controller
 
-    controller = make_controller()
-    kin = controller.kin
     offset = np.asarray(settings.object_offset, dtype=float)
     objects_script = (model.object_trajectory + offset) if model.object_trajectory is not None else None
 
-    if settings.posture == "sitting":
-        q = sitting_configuration(kin)
-    else:
-        q = half_sitting_configuration(robot, kin.model)
-    backend = None
+    start = RobotKinematics(robot, ())
+    q = sitting_configuration(start) if settings.posture == "sitting" else half_sitting_configuration(robot, start.model)
+    backend, obstacles, guard = None, [], False
     if settings.physics:
         if backend_factory is None:
             raise MotionMeshError("a physics run needs a robot backend")
@@ -194,9 +191,9 @@ def reproduce(
         # While the object is not held, the hands may touch it but not push it (the object
         # guard, IKSettings.d_min_object); kinematic runs push nothing and have no guard.
         guard = hasattr(backend, "object_in_hand") and model.object_trajectory is not None
-        if len(obstacles) or guard:
-            controller = make_controller(obstacles, guard_object=guard)
-            kin = controller.kin
+    controller = make_controller(obstacles, guard_object=guard)
+    kin = controller.kin
+    if backend is not None:
         q = _measured_q(kin, backend.read())
     controller.reset(q)
 
@@ -315,8 +312,6 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
                                                                              reference.points[:, :n_robot])
     out["com_margin_min"] = com_margin_min(rec.com_xy, rec.support) if rec.support is not None else None
     out["feet_drift_max"] = feet_drift_max(rec.soles) if rec.settings.posture == "standing" else 0.0
-    from motionmesh.kinematics import RobotKinematics
-
     kin = RobotKinematics(robot, names[:n_robot])
     radii = np.array([c.radius for c in robot.cylinders])
     segments = np.array([capsule_segments(robot, kin, q) for q in rec.q])
