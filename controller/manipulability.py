@@ -317,22 +317,21 @@ def manipulability_weights(kinematics, edges: np.ndarray, n_robot_points: int,
     return weighting(kinematics).copy()
 
 
-def apply(weights_t: np.ndarray, d_man: np.ndarray, normalise: bool = True) -> np.ndarray:
+def apply(weights_t: np.ndarray, d_man: np.ndarray, normalise: bool = False) -> np.ndarray:
     """W_t = D_man W_t (eq. 21), element-wise on the diagonals.
 
-    With ``normalise`` D_man is divided by its median over the active edges (weight > 0), so the
-    typical edge keeps its weight and the gain K_cf (eq. 12) keeps its meaning whether or not the
-    manipulability weighting is switched on (D_man itself is in m/s per rad/s). Zero-weight edges
-    (left out or not selected) stay zero. Only the distribution of D_man is the method: both
-    mesh forms are invariant to a global weight scale except through the LM damping
-    (``IKSettings.lm_damping_mesh*``), so ``normalise=False`` (median D_man ~0.18 on HRP-4's box
-    mesh) also acts as ~5x lower weights, i.e. a lower gain. Measured on four box models
-    (seeds 0-2, 3 or 5 demonstrations, constraints off), against the peak joint speed without
-    manipulability: eq. 21 as written lowered it in 4 of 4, by 3-23 %; scaling the unweighted
-    W_t by the same median (the control) lowered it in 4 of 4 too, more than eq. 21 in 1 of
-    them; the median-normalised D_man lowered it in 2 of 4. So the paper's effect shows, but
-    D_man's per-edge share of it is not robust on these runs, which come nowhere near a
-    singularity.
+    By default D_man enters as eq. 21 writes it, in m/s per rad/s (median ~0.18 on HRP-4's box
+    mesh). Both mesh forms are invariant to a global weight scale except through the LM damping
+    (``IKSettings.lm_damping_mesh*``), so this also acts as ~5x lower weights, i.e. a lower gain
+    near singular configurations. With ``normalise`` D_man is divided by its median over the
+    active edges (weight > 0), so the typical edge keeps its weight and the gain K_cf (eq. 12)
+    its meaning; only D_man's distribution over the edges then acts. Zero-weight edges (left
+    out or not selected) stay zero. Measured on four box models (seeds 0-2, 3 or 5
+    demonstrations, constraints off), against the peak joint speed without manipulability:
+    eq. 21 as written lowered it in 4 of 4, by 3-23 %; scaling the unweighted W_t by the same
+    median (the control) lowered it in 4 of 4 too, more than eq. 21 in 1 of them; the
+    median-normalised D_man lowered it in 2 of 4. So the paper's effect shows, but D_man's
+    per-edge share of it is not robust on these runs, which come nowhere near a singularity.
 
     Args:
         weights_t: (E,) (or (T, E)) weights W_t >= 0, dimensionless.

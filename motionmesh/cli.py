@@ -302,10 +302,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="fraction of mesh edges kept (sec. II-E), default 1")
     rep.add_argument("--selection", choices=("simple", "spring"), default="spring", help="edge selection method")
     rep.add_argument("--manipulability", choices=("on", "off"), default="off", help="W = D_man S^-1 (eq. 21)")
-    rep.add_argument("--manipulability-scaling", choices=("median", "none", "scale-only"), default="median",
-                     help="with --manipulability on: D_man over its median (default), D_man as eq. 21 "
-                          "writes it (also scales the whole cost), or the control that applies only "
-                          "the median's global scale")
+    rep.add_argument("--manipulability-scaling", choices=("none", "median", "scale-only"), default="none",
+                     help="with --manipulability on: D_man as eq. 21 writes it (default; it also "
+                          "scales the whole cost), D_man over its median (the typical edge keeps its "
+                          "weight), or the control that applies only the median's global scale")
     rep.add_argument("--constraints", choices=("on", "off"), default="on",
                      help="balance and feet tasks (eq. 15-16); off holds the base (Fig. 6, left). "
                           "Self-collision avoidance (eq. 17) always stays on")

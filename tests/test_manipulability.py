@@ -249,15 +249,15 @@ def test_object_points_are_required(box_kin):
 
 
 # -- eq. 21 -----------------------------------------------------------------------------------
-def test_apply_normalises_over_active_edges_and_keeps_zeros():
+def test_apply_is_eq21_and_normalises_over_active_edges_keeping_zeros():
     weights = np.array([0.0, 1.0, 2.0, 0.0, 4.0])
     d_man = np.array([100.0, 0.2, 0.4, 1e-3, 0.8])
-    out = apply(weights, d_man)
+    np.testing.assert_allclose(apply(weights, d_man), weights * d_man)
+    out = apply(weights, d_man, normalise=True)
     np.testing.assert_allclose(out, weights * d_man / 0.4)
     assert out[0] == 0 and out[3] == 0
     active = weights > 0
     np.testing.assert_allclose(np.median(out[active] / weights[active]), 1.0)
-    np.testing.assert_allclose(apply(weights, d_man, normalise=False), weights * d_man)
     np.testing.assert_allclose(apply(np.zeros(5), d_man), 0.0)
     with pytest.raises(MotionMeshError):
         apply(weights, d_man[:3])

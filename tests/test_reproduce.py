@@ -209,22 +209,22 @@ def test_findings_say_yes_and_no_from_the_numbers(box_model, mesh_run):
             for s in ("clap", "box") for fr in FRACTIONS for sel in ("simple", "spring")}
     runs = [*fig4.values(), *fig5.values(), *fig6.values(), *fig7.values()]
     f = _findings(fig4, laps, fig5, fig6, fig7, runs)
-    assert not any("eq. 21" in k for k in f)  # without the extra Fig. 6 runs, no such rows
-    from motionmesh.tools.experiments import CONTROL_LABEL, EQ21_LABEL
+    assert not any("control" in k or "median" in k for k in f)  # without the extra Fig. 6 runs, no such rows
+    from motionmesh.tools.experiments import CONTROL_LABEL, MEDIAN_LABEL
 
-    extra = [run(f"box constraints {c} manipulability on, {EQ21_LABEL}", peak_joint_speed=1.5) for c in ("off", "on")]
+    extra = [run(f"box constraints {c} manipulability on, {MEDIAN_LABEL}", peak_joint_speed=3.5) for c in ("off", "on")]
     extra += [run(f"box constraints {c} manipulability on, {CONTROL_LABEL}", peak_joint_speed=1.2) for c in ("off", "on")]
     runs += extra
     f = _findings(fig4, laps, fig5, fig6, fig7, runs)
     verdict = {k: v[0] for k, v in f.items()}
-    assert verdict["constraints off: manipulability as eq. 21 writes it lowers the joint-speed peak"]  # 3.0 -> 1.5
-    assert not verdict["constraints off: ... and more than its global scale alone (control: W x median D_man)"]
+    assert not verdict["constraints off: manipulability with D_man over its median lowers the joint-speed peak"]  # 3.0 -> 3.5
+    assert not verdict["constraints off: ... and more than its global scale alone (control: W x median D_man)"]  # 2.0 vs 1.2
     assert verdict["clap standing: mesh has lower c_cf than joint"]
     assert not verdict["clap sitting: mesh has lower c_cf than joint"]
     assert verdict["clap sitting: only mesh puts the hands on the lap"]
     assert verdict["box moved: mesh hand-box error stays <= 3 cm"]
     assert verdict["box moved: joint baseline's hand-box error grows with the shift"]
-    assert verdict["constraints off: manipulability (D_man over its median, the default) lowers the joint-speed peak"]
+    assert verdict["constraints off: manipulability (eq. 21) lowers the joint-speed peak"]  # 3.0 -> 2.0
     assert verdict["clap, spring: point error falls as the fraction grows"]
     assert not verdict["clap, simple: point error falls as the fraction grows"]  # 0.1 + fr rises with fr
     assert verdict["box: spring at least as good as simple at 10 % and 5 %"]

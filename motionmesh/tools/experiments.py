@@ -24,9 +24,10 @@ from motionmesh.tools.reproduce import ReproductionSettings, Recording, controll
 #: Box shifts of Fig. 5 (m): as demonstrated, 10 cm along the table, 5 cm closer.
 BOX_OFFSETS = {"as demonstrated": (0.0, 0.0, 0.0), "10 cm along the table": (0.0, 0.10, 0.0),
                "5 cm closer": (-0.05, 0.0, 0.0)}
-#: Names of Fig. 6's extra runs: D_man as eq. 21 writes it, and the control applying only its
-#: global scale (``ReproductionSettings.manipulability_scaling`` ``none`` and ``scale-only``).
-EQ21_LABEL = "D_man unnormalised (eq. 21 as written)"
+#: Names of Fig. 6's extra runs beside the default (D_man as eq. 21 writes it): D_man over its
+#: median, and the control applying only its global scale
+#: (``ReproductionSettings.manipulability_scaling`` ``median`` and ``scale-only``).
+MEDIAN_LABEL = "D_man over its median"
 CONTROL_LABEL = "control: W x median D_man"
 #: Edge fractions of Fig. 7.
 FRACTIONS = (0.5, 0.2, 0.1, 0.05)
@@ -177,10 +178,10 @@ def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], 
                                          f"{'on' if manip else 'off'}", "box", constraints=constraints,
                                          manipulability=manip)
             for constraints in (False, True) for manip in (False, True)}
-    # D_man as eq. 21 writes it, and the control that applies only its global scale (see
+    # D_man over its median, and the control that applies only its global scale (see
     # ReproductionSettings.manipulability_scaling): the table under Fig. 6 shows both.
     for constraints in (False, True):
-        for scaling, label in (("none", EQ21_LABEL), ("scale-only", CONTROL_LABEL)):
+        for scaling, label in (("median", MEDIAN_LABEL), ("scale-only", CONTROL_LABEL)):
             ex.run(f"box constraints {'on' if constraints else 'off'} manipulability on, {label}", "box",
                    constraints=constraints, manipulability=True, manipulability_scaling=scaling)
     fig7 = {}
@@ -235,18 +236,18 @@ def _findings(fig4, laps, fig5, fig6, fig7, runs) -> dict:
         ", ".join(f"{label}: {e * 100:.1f} cm" for label, e in zip(BOX_OFFSETS, joint_err)))
     off, off_m = fig6[(False, False)].metrics["peak_joint_speed"], fig6[(False, True)].metrics["peak_joint_speed"]
     on, on_m = fig6[(True, False)].metrics["peak_joint_speed"], fig6[(True, True)].metrics["peak_joint_speed"]
-    f["constraints off: manipulability (D_man over its median, the default) lowers the joint-speed peak"] = (
+    f["constraints off: manipulability (eq. 21) lowers the joint-speed peak"] = (
         off_m < off, f"peak {off:.2f} -> {off_m:.2f} rad/s (constraints on: {on:.2f} -> {on_m:.2f})")
     by_name = {r.name: r.metrics.get("peak_joint_speed") for r in runs}
-    written = {c: by_name.get(f"box constraints {c} manipulability on, {EQ21_LABEL}") for c in ("off", "on")}
+    median = {c: by_name.get(f"box constraints {c} manipulability on, {MEDIAN_LABEL}") for c in ("off", "on")}
     control = {c: by_name.get(f"box constraints {c} manipulability on, {CONTROL_LABEL}") for c in ("off", "on")}
-    if None not in written.values() and None not in control.values():
-        f["constraints off: manipulability as eq. 21 writes it lowers the joint-speed peak"] = (
-            written["off"] < off, f"peak {off:.2f} -> {written['off']:.2f} rad/s "
-                                  f"(constraints on: {on:.2f} -> {written['on']:.2f})")
+    if None not in median.values() and None not in control.values():
         f["constraints off: ... and more than its global scale alone (control: W x median D_man)"] = (
-            written["off"] < control["off"], f"{written['off']:.2f} vs control {control['off']:.2f} rad/s "
-                                             f"(constraints on: {written['on']:.2f} vs {control['on']:.2f})")
+            off_m < control["off"], f"{off_m:.2f} vs control {control['off']:.2f} rad/s "
+                                    f"(constraints on: {on_m:.2f} vs {control['on']:.2f})")
+        f["constraints off: manipulability with D_man over its median lowers the joint-speed peak"] = (
+            median["off"] < off, f"peak {off:.2f} -> {median['off']:.2f} rad/s "
+                                 f"(constraints on: {on:.2f} -> {median['on']:.2f})")
     for scenario in ("clap", "box"):
         errs = {s: [fig7[(scenario, fr, s)].metrics["point_error_mean"] for fr in FRACTIONS] for s in ("simple", "spring")}
         for method, v in errs.items():
@@ -479,10 +480,10 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
               "Constraints off = no balance (COM) and feet tasks, base held; self-collision avoidance stays on "
               "(a deviation from the paper's left plot: no reproduction here may self-collide).", "",
               f"![Fig. 6]({figures['fig6']})", "",
-              "D_man is divided by its median over the active edges by default, so the typical edge keeps "
-              "its weight. Unnormalised, D_man (~0.1-0.2 m/s per rad/s on HRP-4) also shrinks the whole cost, "
-              "which acts like a lower gain; the control run applies only that global scale, with no "
-              "edge weighted by its own manipulability.", "",
+              "Manipulability on = W_t = D_man S_t^-1 as eq. 21 writes it. D_man (~0.1-0.2 m/s per rad/s on "
+              "HRP-4) then also shrinks the whole cost, which acts like a lower gain; the control run applies "
+              "only that global scale, with no edge weighted by its own manipulability, and the median run "
+              "divides D_man by its median over the active edges, so only its distribution acts.", "",
               "| run | peak (rad/s) | joint | at (s) | median of the fastest joint's speed (rad/s) |",
               "|---|---|---|---|---|",
               *[_fastest_joint_row(r) for r in runs if r.name.startswith("box constraints")], "",

@@ -63,12 +63,13 @@ class ReproductionSettings:
         edges_fraction: fraction of the distance-mesh edges kept (sec. II-E), 1 = all.
         selection: ``simple`` (largest weights) or ``spring`` (eq. 23-28).
         manipulability: W_t = D_man S^-1 (eq. 21) instead of f(S^-1).
-        manipulability_scaling: how D_man enters: ``median`` (default: D_man over its median on
-            the active edges, so the typical edge keeps its weight and K_cf its meaning),
-            ``none`` (D_man in m/s per rad/s as eq. 21 writes it: it also scales the whole cost,
-            by ~0.1-0.2 on HRP-4, which acts like a lower gain), or ``scale-only`` (a control,
-            not the method: every weight times the median D_man, so only that global scale
-            changes and no edge is weighted by its own manipulability).
+        manipulability_scaling: how D_man enters: ``none`` (default: D_man in m/s per rad/s as
+            eq. 21 writes it; it also scales the whole cost, by ~0.1-0.2 on HRP-4, which acts
+            like a lower gain and is part of the paper's effect), ``median`` (D_man over its
+            median on the active edges, so the typical edge keeps its weight and K_cf its
+            meaning; it raised the peak on our box runs), or ``scale-only`` (a control, not the
+            method: every weight times the median D_man, so only that global scale changes and
+            no edge is weighted by its own manipulability).
         constraints: the primary task (COM, feet, self-collision); off for Fig. 6's left side.
         physics: run in PyBullet (box a real body) instead of kinematically.
         settle_s: time to move from the start posture onto the first frame, s (not scored).
@@ -80,7 +81,7 @@ class ReproductionSettings:
     edges_fraction: float = 1.0
     selection: str = "spring"
     manipulability: bool = False
-    manipulability_scaling: str = "median"
+    manipulability_scaling: str = "none"
     constraints: bool = True
     physics: bool = False
     settle_s: float = 1.0
