@@ -8,7 +8,9 @@ collision avoidance in both forms of :mod:`controller.tasks.distance_rows` (the 
 inequality, the paper's equality rows), side by side in one run. Prints the median, 95th
 percentile and worst tick, and the OSQP iterations of stage 2 (95th percentile, worst), with
 Python's garbage collector on (as a plain loop runs) and the worst tick with it frozen (as a
-real-time loop should run). The budget is 5 ms.
+real-time loop should run). The budget is 5 ms. Last, with ``tracemalloc``, the memory one
+tick allocates (its peak above what was live before it: the temporaries numpy and OSQP make)
+and what 200 ticks leave behind (a leak shows as growth).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import argparse
 import gc
 import tempfile
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +54,30 @@ def _run(cls, robot, model, settings: IKSettings, ticks: int, gc_frozen: bool) -
     return np.array(times[20:]) * 1e3, np.array(iterations[20:])  # the first ticks warm OSQP up
 
 
+def _allocations(cls, robot, model, settings: IKSettings, ticks: int = 200) -> tuple[np.ndarray, int]:
+    """Per-tick allocation peaks (bytes) and the net growth over ``ticks`` ticks (bytes)."""
+    controller = cls(robot, model, settings)
+    q = half_sitting_configuration(robot, controller.kin.model)
+    controller.reset(q)
+    for tick in range(20):  # warm up: OSQP's workspace and the caches exist before measuring
+        q, _ = controller.step(q, tick)
+    gc.collect()
+    tracemalloc.start()
+    try:
+        start, _ = tracemalloc.get_traced_memory()
+        peaks = []
+        for tick in range(20, 20 + ticks):
+            before, _ = tracemalloc.get_traced_memory()
+            tracemalloc.reset_peak()
+            q, _ = controller.step(q, min(tick, model.n_frames - 1))
+            peaks.append(tracemalloc.get_traced_memory()[1] - before)
+        gc.collect()
+        end, _ = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return np.array(peaks), end - start
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ticks", type=int, default=600)
@@ -72,6 +99,11 @@ def main(argv: list[str] | None = None) -> int:
                   f"p95 {np.percentile(it, 95):.0f}, worst {it.max()}")
     print(f"  mesh / joint median ratio (inequality form) "
           f"{medians['inequality', 'mesh'] / medians['inequality', 'joint']:.2f}")
+    print("memory per tick (tracemalloc, inequality form):")
+    for name, cls in (("mesh", MeshIKController), ("joint", JointIKController)):
+        peaks, growth = _allocations(cls, robot, model, IKSettings())
+        print(f"  {name:<5} allocated per tick median {np.median(peaks) / 1024:.0f} KiB, worst "
+              f"{peaks.max() / 1024:.0f} KiB; left behind by {len(peaks)} ticks {growth / 1024:.1f} KiB")
     return 0
 
 
