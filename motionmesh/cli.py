@@ -138,25 +138,31 @@ def _parse_offset(text: str) -> tuple[float, float, float]:
     return values
 
 
+def _reproduction_settings(args):
+    """The command line's options as :class:`ReproductionSettings` (which checks them)."""
+    from motionmesh.tools.reproduce import ReproductionSettings
+
+    return ReproductionSettings(
+        method=args.method, posture=args.posture, object_offset=_parse_offset(args.object_offset),
+        edges_fraction=args.edges_fraction, selection=args.selection,
+        manipulability=args.manipulability == "on", manipulability_scaling=args.manipulability_scaling,
+        constraints=args.constraints == "on", physics=args.physics == "on")
+
+
 def _cmd_reproduce(args) -> int:
     from motionmesh.model_artifact import load_model
     from motionmesh.tools.plots import plot_reproduction
-    from motionmesh.tools.reproduce import ReproductionSettings, metrics, reproduce, run_with_reference
+    from motionmesh.tools.reproduce import check_model_fits, metrics, run_with_reference
 
     model = load_model(Path(args.model))
     if args.robot and args.robot != model.robot:
         raise MotionMeshError(f"the model was learned for {model.robot!r}, not {args.robot!r}: "
                               f"learn it again with --robot {args.robot}")
-    settings = ReproductionSettings(
-        method=args.method, posture=args.posture, object_offset=_parse_offset(args.object_offset),
-        edges_fraction=args.edges_fraction, selection=args.selection,
-        manipulability=args.manipulability == "on", manipulability_scaling=args.manipulability_scaling,
-        constraints=args.constraints == "on",
-        physics=args.physics == "on")
+    settings = _reproduction_settings(args)
+    check_model_fits(model, settings)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise MotionMeshError(f"--out {out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
     from tqdm import tqdm
 
     with tqdm(total=model.n_frames, desc="reproducing", unit="frame", disable=None if not args.quiet else True,
@@ -165,7 +171,9 @@ def _cmd_reproduce(args) -> int:
     result = metrics(model, rec, reference)
     from motionmesh.atomic_file import write_atomic
 
-    write_atomic(out / "metrics.json", json.dumps(result, indent=2) + "\n")
+    # Only a finished run creates the folder, so a failed one leaves nothing behind.
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "metrics.json", json.dumps(result, indent=2, allow_nan=False) + "\n")
     plot_reproduction(model, rec, out / "reproduction.png",
                       title=f"{model.scenario} on {model.robot}: {settings.method}, {settings.posture}")
     print(f"wrote {out / 'metrics.json'} and {out / 'reproduction.png'}: c_cf mean {result['c_cf_mean']:.3g}, "
@@ -289,29 +297,41 @@ def build_parser() -> argparse.ArgumentParser:
     mplot.add_argument("--out", required=True, help="PNG file to write")
     mplot.set_defaults(handler=_cmd_model_plot)
 
-    rep = sub.add_parser("reproduce", help="reproduce a learned task on the robot and score it",
-                         description="Run a reproduction (kinematic, or in PyBullet with --physics on) and write "
-                                     "DIR/metrics.json and DIR/reproduction.png (paper sec. II-C..E, III).")
+    rep = sub.add_parser(
+        "reproduce", help="reproduce a learned task on the robot and score it",
+        description="Run a reproduction (kinematic, or in PyBullet with --physics on) and write DIR/metrics.json "
+                    "and DIR/reproduction.png (paper sec. II-C..E, III). The robot is the model's: a model is "
+                    "learned for one robot.",
+        formatter_class=_DefaultsHelpFormatter)
     rep.add_argument("--model", required=True, metavar="MODEL", help="model file from motionmesh learn")
     rep.add_argument("--method", choices=("mesh", "joint"), default="mesh",
                      help="mesh: the distance mesh (eq. 10-17); joint: the joint-angle baseline (eq. 29)")
-    rep.add_argument("--posture", choices=("standing", "sitting"), default="standing")
+    rep.add_argument("--posture", choices=("standing", "sitting"), default="standing",
+                     help="sitting: the waist fixed on a seat and the leg joints locked (Fig. 4, bottom)")
     rep.add_argument("--object-offset", default="0,0,0", metavar="DX,DY,DZ",
-                     help="shift the box from its demonstrated place, m (e.g. 0,0.1,0)")
+                     help="shift the box from its demonstrated place, m, in the robot's start frame: x forward, "
+                          "y to the robot's left, z up (e.g. 0,0.1,0 = 10 cm along the table; -0.05,0,0 = 5 cm "
+                          "closer)")
     rep.add_argument("--edges-fraction", type=float, default=1.0, metavar="F",
-                     help="fraction of mesh edges kept (sec. II-E), default 1")
-    rep.add_argument("--selection", choices=("simple", "spring"), default="spring", help="edge selection method")
-    rep.add_argument("--manipulability", choices=("on", "off"), default="off", help="W = D_man S^-1 (eq. 21)")
+                     help="fraction of the mesh's edges kept (sec. II-E), 0 < F <= 1")
+    rep.add_argument("--selection", choices=("simple", "spring"), default="spring",
+                     help="with --edges-fraction below 1: keep the largest weights (simple) or the springs that "
+                          "hold the points best (spring, eq. 23-28)")
+    rep.add_argument("--manipulability", choices=("on", "off"), default="off",
+                     help="W = D_man S^-1 (eq. 21), with --method mesh")
     rep.add_argument("--manipulability-scaling", choices=("none", "median", "scale-only"), default="none",
-                     help="with --manipulability on: D_man as eq. 21 writes it (default; it also "
+                     help="with --manipulability on: D_man as eq. 21 writes it (none; it also "
                           "scales the whole cost), D_man over its median (the typical edge keeps its "
                           "weight), or the control that applies only the median's global scale")
     rep.add_argument("--constraints", choices=("on", "off"), default="on",
                      help="balance and feet tasks (eq. 15-16); off holds the base (Fig. 6, left). "
                           "Self-collision avoidance (eq. 17) always stays on")
-    rep.add_argument("--physics", choices=("on", "off"), default="off", help="run in PyBullet")
-    rep.add_argument("--robot", choices=ROBOTS, default=None, help="check the model's robot (default: the model's)")
-    rep.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    rep.add_argument("--physics", choices=("on", "off"), default="off",
+                     help="run in PyBullet's physics through the robot bridge's position-control interface, the "
+                          "box a real body held by sponge-like pads while both palms touch it; off: kinematic")
+    rep.add_argument("--robot", choices=ROBOTS, default=None,
+                     help="the robot you expect the model to be for (an error if it is not); default: the model's")
+    rep.add_argument("--out", required=True, metavar="DIR", help="output folder (made when the run has finished)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
     rep.set_defaults(handler=_cmd_reproduce)
 
@@ -345,9 +365,36 @@ def _one_line_warnings(message, category, filename, lineno, file=None, line=None
     print(f"motionmesh: warning: {message}", file=sys.stderr)
 
 
+class _DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Appends "(default: X)" to an option's help where it has a default worth stating."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.option_strings and action.default not in (None, False, argparse.SUPPRESS) \
+                and "%(default)" not in text:
+            text += " (default: %(default)s)"
+        return text
+
+
+def _attach_negative_values(argv: list[str], options=("--object-offset",)) -> list[str]:
+    """``--object-offset -0.05,0,0`` -> ``--object-offset=-0.05,0,0``: argparse would take a value
+    starting with '-' (other than a plain number) for an option."""
+    out = []
+    i = 0
+    while i < len(argv):
+        value = argv[i + 1] if i + 1 < len(argv) else ""
+        if argv[i] in options and value[:1] == "-" and value[1:2] in tuple("0123456789."):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_attach_negative_values(sys.argv[1:] if argv is None else list(argv)))
     warnings.showwarning = _one_line_warnings
     try:
         return int(args.handler(args) or 0)

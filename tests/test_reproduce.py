@@ -58,18 +58,21 @@ def test_limits_hold_and_feet_stay(box_model, mesh_run):
     assert result["limit_violations"] == 0 and not result["fell"]
 
 
-def test_a_moved_box_moves_the_hands(box_model, mesh_run):
+@pytest.mark.parametrize("shift", [(0.0, 0.10, 0.0), (-0.05, 0.0, 0.0)], ids=["10cm-along", "5cm-closer"])
+def test_a_moved_box_moves_the_hands(box_model, mesh_run, shift):
     """Environment adaption: object points come from the box's pose each tick (part 7)."""
-    shift = np.array([0.0, 0.10, 0.0])
+    shift = np.array(shift)
     moved = reproduce(box_model, ReproductionSettings(object_offset=tuple(shift)))
     names = list(box_model.point_names)
     hands = [names.index("l_hand"), names.index("r_hand")]
-    # while the box is held (middle of the motion) both hands follow it along y
+    # while the box is held (middle of the motion) both hands follow it, most of the way
     mid = slice(len(moved.times_s) * 2 // 5, len(moved.times_s) * 3 // 5)
     displacement = (moved.points[mid][:, hands] - mesh_run.points[mid][:, hands]).mean(axis=0)
-    assert np.all(displacement[:, 1] > 0.05), displacement
-    # and both still reach it: the hand-box distances stay near the prototype's
+    along = displacement @ shift / np.linalg.norm(shift)
+    assert np.all(along > 0.7 * np.linalg.norm(shift)), displacement
+    # and both still reach it: the hand-box distances stay near the prototype's (done when: <= 3 cm)
     base, after = metrics(box_model, mesh_run), metrics(box_model, moved)
+    assert after["hand_object_error_mean"] <= 0.03
     assert after["hand_object_error_mean"] < base["hand_object_error_mean"] + 0.01
 
 
@@ -137,20 +140,57 @@ def test_cli_writes_metrics_and_plot(box_model_path, tmp_path):
     result = json.loads((tmp_path / "metrics.json").read_text())
     assert METRIC_KEYS <= set(result)
     assert result["settings"]["object_offset"] == [0.0, 0.1, 0.0]
+    # the paper's gains (sec. III) are the defaults, and the file says what ran
+    assert result["settings"]["ik"] == {"k_cf": 0.2, "k_com": 0.3, "k_feet": 0.3, "k_ca": 0.5, "k_theta": 0.3,
+                                        "mesh_form": "residual", "collision_form": "inequality", "tick_s": 0.005}
     assert (tmp_path / "reproduction.png").read_bytes()[:4] == b"\x89PNG"
 
 
 @pytest.mark.parametrize("args, fragment", [
     (["--object-offset", "0,1"], "DX,DY,DZ"),
+    (["--object-offset", "1e308,0,0"], "within +-1 m"),
     (["--edges-fraction", "0"], "fraction"),
     (["--robot", "jvrc1"], "learned for 'hrp4'"),
     (["--method", "dance"], "invalid choice"),
+    (["--method", "joint", "--manipulability", "on"], "needs method mesh"),
 ])
 def test_cli_bad_options_give_one_line(box_model_path, tmp_path, args, fragment):
     code, out, err = _run("reproduce", "--model", box_model_path, "--out", tmp_path / "o", *args)
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and fragment in err and "Traceback" not in err
-    assert not (tmp_path / "o" / "metrics.json").exists()
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_options_map_onto_the_settings():
+    from motionmesh.cli import _attach_negative_values, _reproduction_settings, build_parser
+
+    argv = ["reproduce", "--model", "m.mmm", "--out", "o", "--method", "joint", "--posture", "sitting",
+            "--object-offset", "-0.05,0,0.01", "--edges-fraction", "0.1", "--selection", "simple",
+            "--constraints", "off", "--physics", "on"]
+    s = _reproduction_settings(build_parser().parse_args(_attach_negative_values(argv)))
+    assert s == ReproductionSettings(method="joint", posture="sitting", object_offset=(-0.05, 0.0, 0.01),
+                                     edges_fraction=0.1, selection="simple", constraints=False, physics=True)
+    argv = ["reproduce", "--model", "m.mmm", "--out", "o", "--manipulability", "on",
+            "--manipulability-scaling", "median"]
+    s = _reproduction_settings(build_parser().parse_args(argv))
+    assert s == ReproductionSettings(manipulability=True, manipulability_scaling="median")
+    assert _reproduction_settings(build_parser().parse_args(argv[:5])) == ReproductionSettings()
+    assert _attach_negative_values(["--object-offset", "-.1,0,0", "--x", "-1"]) == ["--object-offset=-.1,0,0", "--x", "-1"]
+
+
+def test_what_the_model_cannot_do_is_a_user_error(box_model):
+    from dataclasses import replace
+
+    from motionmesh.errors import MotionMeshError
+    from motionmesh.tools.reproduce import check_model_fits
+
+    check_model_fits(box_model, ReproductionSettings(method="joint"))
+    with pytest.raises(MotionMeshError, match="100 Hz"):
+        check_model_fits(replace(box_model, rate_hz=100.0), ReproductionSettings())
+    with pytest.raises(MotionMeshError, match="no joint-angle baseline"):
+        check_model_fits(replace(box_model, joint_baseline=None), ReproductionSettings(method="joint"))
+    with pytest.raises(MotionMeshError, match="no object to move"):
+        check_model_fits(replace(box_model, object_trajectory=None), ReproductionSettings(object_offset=(0, 0.1, 0)))
 
 
 def test_hand_box_error_while_carried_scores_only_the_lifted_frames(box_model, mesh_run):

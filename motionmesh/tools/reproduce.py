@@ -50,6 +50,8 @@ MANIPULABILITY_SCALINGS = ("median", "none", "scale-only")
 #: A base below this fraction of its starting height has fallen (a fallen humanoid's waist
 #: is near the ground; a deep squat keeps it above ~0.7 of its half-sitting height).
 FALL_HEIGHT_FRACTION = 0.6
+#: Largest box shift accepted on any axis, m: HRP-4's arms reach well under this from a fixed stance.
+MAX_OBJECT_OFFSET_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,12 @@ class ReproductionSettings:
             raise MotionMeshError(f"edges fraction must be in (0, 1], got {self.edges_fraction}")
         if len(self.object_offset) != 3 or not np.all(np.isfinite(self.object_offset)):
             raise MotionMeshError("object offset must be three finite numbers DX,DY,DZ (m)")
+        if np.max(np.abs(self.object_offset)) > MAX_OBJECT_OFFSET_M:
+            raise MotionMeshError(f"object offset must be within +-{MAX_OBJECT_OFFSET_M:g} m on each axis (the "
+                                  f"robot's reach), got {tuple(self.object_offset)}")
+        if self.manipulability and self.method != "mesh":
+            raise MotionMeshError("manipulability weighting (eq. 21) weights the distance mesh: it needs "
+                                  "method mesh, not joint")
         if self.settle_s < 0:
             raise MotionMeshError("settle time must be >= 0")
 
@@ -112,7 +120,7 @@ class Recording:
         times_s (T,), q (T, nq), joint_angles (T, n) rad, points (T, n_points, 3) m (the
         mesh's robot points, then object points), c_cf (T,) eq. 6 with the model's full
         weights, com_xy (T, 2) m, soles (T, 2, 3) m, base_height (T,) m, support (k, 2)
-        polygon m, solver_failures, step_time_s (T,) s.
+        polygon m, solver_failures, step_time_s (T,) s, and the settings and IK settings it ran with.
     """
 
     times_s: np.ndarray
@@ -128,6 +136,21 @@ class Recording:
     step_time_s: np.ndarray
     settings: ReproductionSettings
     extra: dict = field(default_factory=dict)
+    ik_settings: IKSettings = field(default_factory=IKSettings)
+
+
+def check_model_fits(model: MeshModel, settings: ReproductionSettings, ik_settings: IKSettings | None = None) -> None:
+    """Raise :class:`MotionMeshError` (one line, for the user) where the settings ask what the
+    model cannot do; the controllers' own checks are for library callers."""
+    dt = (ik_settings or IKSettings()).dt
+    if abs(model.rate_hz * dt - 1.0) > 1e-9:
+        raise MotionMeshError(f"the model runs at {model.rate_hz:g} Hz but the controller ticks at "
+                              f"{1 / dt:g} Hz (one model frame per tick): learn it again at {1 / dt:g} Hz")
+    if settings.method == "joint" and model.joint_baseline is None:
+        raise MotionMeshError("the model has no joint-angle baseline (eq. 29) for --method joint: "
+                              "learn it again with the baseline")
+    if np.any(settings.object_offset) and model.object_trajectory is None:
+        raise MotionMeshError(f"the {model.scenario} model has no object to move: drop the object offset")
 
 
 def controller_weights(model: MeshModel, settings: ReproductionSettings,
@@ -159,6 +182,7 @@ def reproduce(
         backend_factory: ``(robot, model, settings) -> RobotBackend`` for physics runs
             (the CLI passes the PyBullet backend; the controller never knows which).
     """
+    check_model_fits(model, settings, ik_settings)
     robot = load_robot(model.robot)
     ik = ik_settings or IKSettings()
     weights = controller_weights(model, settings, mean_points)
@@ -251,6 +275,7 @@ def reproduce(
         solver_failures=failures,
         step_time_s=np.array(rec["step_time"]),
         settings=settings,
+        ik_settings=ik,
     )
 
 
@@ -280,6 +305,12 @@ def _measured_q(kin, state) -> np.ndarray:
     return kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
 
 
+def ik_summary(ik: IKSettings) -> dict:
+    """The IK's gains (eq. 12, 15-17, 29; per tick) and the forms its tasks take, for metrics.json."""
+    return {"k_cf": ik.k_cf, "k_com": ik.k_com, "k_feet": ik.k_feet, "k_ca": ik.k_ca, "k_theta": ik.k_theta,
+            "mesh_form": ik.mesh_form, "collision_form": ik.collision_form, "tick_s": ik.dt}
+
+
 def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None) -> dict:
     """The reproduction's ``metrics.json`` content (units in the key names' docs below).
 
@@ -290,12 +321,13 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     self_collisions (frames with two enclosing capsules of a checked pair interpenetrating),
     self_collisions_urdf (checked frames with two of the URDF's real collision shapes interpenetrating:
     every frame on HRP-4, every 20th on a mesh-shaped robot such as JVRC-1),
-    limit_violations (samples), fell, and the settings.
+    limit_violations (samples), fell, and the settings (with the IK's gains and forms).
     """
     robot = load_robot(model.robot)
     dt = 1.0 / model.rate_hz
     n_robot = sum(k == "robot" for k in model.point_kinds)
     out = {"c_cf_mean": c_cf_mean(rec.c_cf)}
+    out["joint_error_cumulative"] = None  # no baseline prototype to compare with
     if model.joint_baseline is not None:
         order = [model.joint_baseline.joint_names.index(n) for n in robot.joint_names]
         out["joint_error_cumulative"] = joint_error_cumulative(model.joint_baseline.prototype[:, order],
@@ -324,7 +356,7 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     out["solver_failures"] = rec.solver_failures
     out["step_time_median_ms"] = float(np.median(rec.step_time_s) * 1e3)
     out["settings"] = {**asdict(rec.settings), "object_offset": list(rec.settings.object_offset),
-                       "robot": model.robot, "scenario": model.scenario}
+                       "robot": model.robot, "scenario": model.scenario, "ik": ik_summary(rec.ik_settings)}
     return out
 
 
