@@ -15,7 +15,7 @@ Posture modes (the paper's two experiments):
 - ``standing``: free-flyer base among the variables; primary = COM (eq. 15) + feet (eq. 16)
   + self-collision (eq. 17).
 - ``sitting``: the waist is fixed on a seat, so the base's 6 dofs are not variables, and
-  the leg joints are locked at their seated angles (:func:`sitting_configuration`); primary
+  the leg joints are locked at their seated angles (:func:`motionmesh.postures.sitting_configuration`); primary
   = self-collision only (nothing to balance). Implemented by keeping only the active columns
   of v in every Jacobian.
 
@@ -49,7 +49,7 @@ from controller.tasks import (
     support_polygon,
 )
 from motionmesh.kinematics import RobotKinematics
-from motionmesh.postures import leg_joint_names, sitting_configuration
+from motionmesh.postures import leg_joint_names
 from motionmesh.model_artifact import MeshModel
 from controller.tasks.environment_collision_task import (
     FOREARM_KEYPOINTS,
@@ -350,14 +350,6 @@ class MeshIKController(_PrioritizedController):
             weighting eq. 18-22, edge selection eq. 23-28).
     """
 
-    def _environment_task(self, obstacles, d_min: float, keypoints) -> EnvironmentCollisionTask:
-        """Eq. 17's form between the bodies at ``keypoints`` (the robot's own names) and boxes."""
-        s = self.settings
-        return EnvironmentCollisionTask(self.kin, self.robot.cylinders, obstacles, s.k_ca, d_min,
-                                        bodies=keypoint_bodies(self.robot, keypoints), lm_damping=s.lm_damping_primary,
-                                        influence=s.collision_influence, damper_gain=s.collision_damper_gain,
-                                        form=s.collision_form)
-
     def _secondary_tasks(self) -> list:
         return [self.mesh]
 
@@ -368,14 +360,6 @@ class JointIKController(_PrioritizedController):
     Same arguments as :class:`MeshIKController` (``weights_override`` only changes the
     reported c_cf); the model must carry a joint baseline.
     """
-
-    def _environment_task(self, obstacles, d_min: float, keypoints) -> EnvironmentCollisionTask:
-        """Eq. 17's form between the bodies at ``keypoints`` (the robot's own names) and boxes."""
-        s = self.settings
-        return EnvironmentCollisionTask(self.kin, self.robot.cylinders, obstacles, s.k_ca, d_min,
-                                        bodies=keypoint_bodies(self.robot, keypoints), lm_damping=s.lm_damping_primary,
-                                        influence=s.collision_influence, damper_gain=s.collision_damper_gain,
-                                        form=s.collision_form)
 
     def _secondary_tasks(self) -> list:
         if self.model.joint_baseline is None:

@@ -165,7 +165,8 @@ def _cmd_reproduce(args) -> int:
         raise MotionMeshError(f"--out {out} exists and is not a folder")
     from tqdm import tqdm
 
-    with tqdm(total=model.n_frames, desc="reproducing", unit="frame", disable=None if not args.quiet else True,
+    runs = 2 if settings.edges_fraction < 1.0 else 1  # a reduced mesh is scored against the full one
+    with tqdm(total=runs * model.n_frames, desc="reproducing", unit="frame", disable=None if not args.quiet else True,
               file=sys.stderr, leave=False) as bar:
         rec, reference = run_with_reference(model, settings, progress=bar.update)
     result = metrics(model, rec, reference)
@@ -203,10 +204,14 @@ def _cmd_experiments(args) -> int:
             bar.update(1)
 
         findings = run_all(out, count=args.count, seed=args.seed, progress=step)
-    held = sum(1 for holds, _ in findings.values() if holds)
-    print(f"wrote {out / 'report.md'}: {held} of {len(findings)} findings of the paper hold on these runs")
+    from motionmesh.tools.experiments import OUR_CHECKS
+
+    paper = {k: v for k, v in findings.items() if k not in OUR_CHECKS}
+    held = sum(1 for holds, _ in paper.values() if holds)
+    print(f"wrote {out / 'report.md'}: {held} of {len(paper)} findings of the paper hold on these runs")
     for claim, (holds, numbers) in findings.items():
-        print(f"  [{'yes' if holds else 'NO '}] {claim}: {numbers}")
+        mark = "yes" if holds else "NO "
+        print(f"  [{mark}] {'(our check) ' if claim in OUR_CHECKS else ''}{claim}: {numbers}")
     return 0
 
 

@@ -250,15 +250,23 @@ def test_findings_say_yes_and_no_from_the_numbers(box_model, mesh_run):
     runs = [*fig4.values(), *fig5.values(), *fig6.values(), *fig7.values()]
     f = _findings(fig4, laps, fig5, fig6, fig7, runs)
     assert not any("control" in k or "median" in k for k in f)  # without the extra Fig. 6 runs, no such rows
-    from motionmesh.tools.experiments import CONTROL_LABEL, MEDIAN_LABEL
+    from motionmesh.tools.experiments import (CHECK_CONTROL, CHECK_MEDIAN, CHECK_SCALAR_BOX, CHECK_SCALAR_CLAP,
+                                              CONTROL_LABEL, MEDIAN_LABEL, SCALAR_FORM)
 
     extra = [run(f"box constraints {c} manipulability on, {MEDIAN_LABEL}", peak_joint_speed=3.5) for c in ("off", "on")]
     extra += [run(f"box constraints {c} manipulability on, {CONTROL_LABEL}", peak_joint_speed=1.2) for c in ("off", "on")]
     runs += extra
     f = _findings(fig4, laps, fig5, fig6, fig7, runs)
     verdict = {k: v[0] for k, v in f.items()}
-    assert not verdict["constraints off: manipulability with D_man over its median lowers the joint-speed peak"]  # 3.0 -> 3.5
-    assert not verdict["constraints off: ... and more than its global scale alone (control: W x median D_man)"]  # 2.0 vs 1.2
+    assert not verdict[CHECK_MEDIAN]  # 3.0 -> 3.5
+    assert not verdict[CHECK_CONTROL]  # 2.0 vs 1.2
+    assert CHECK_SCALAR_CLAP not in f  # without the scalar-form runs, no such rows
+    runs += [run(f"clap standing mesh, {SCALAR_FORM}", c_cf_mean=1.5)]
+    runs += [run(f"box {label} mesh, {SCALAR_FORM}", hand_object_error_mean=e)
+             for label, e in zip(BOX_OFFSETS, (0.02, 0.025, 0.031))]
+    verdict = {k: v[0] for k, v in _findings(fig4, laps, fig5, fig6, fig7, runs).items()}
+    assert verdict[CHECK_SCALAR_CLAP]  # 1.5 vs the joint baseline's 2.0
+    assert not verdict[CHECK_SCALAR_BOX]  # 3.1 cm for the box 5 cm closer
     assert verdict["clap standing: mesh has lower c_cf than joint"]
     assert not verdict["clap sitting: mesh has lower c_cf than joint"]
     assert verdict["clap sitting: only mesh puts the hands on the lap"]

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from controller.settings import IKSettings
 from motionmesh.atomic_file import write_atomic
 from motionmesh.model_artifact import MeshModel
 from motionmesh.tools.reproduce import ReproductionSettings, Recording, controller_weights, metrics, reproduce
@@ -29,6 +30,15 @@ BOX_OFFSETS = {"as demonstrated": (0.0, 0.0, 0.0), "10 cm along the table": (0.0
 #: (``ReproductionSettings.manipulability_scaling`` ``median`` and ``scale-only``).
 MEDIAN_LABEL = "D_man over its median"
 CONTROL_LABEL = "control: W x median D_man"
+#: The paper's scalar secondary task (eq. 11-12), run beside the default residual form.
+SCALAR_FORM = "paper's scalar eq. 11-12"
+#: Rows of the findings that are our own checks, not the paper's findings (a table of their own).
+CHECK_CONTROL = "constraints off: manipulability (eq. 21) lowers the peak more than its global scale alone " \
+                "(control: W x median D_man)"
+CHECK_MEDIAN = "constraints off: manipulability with D_man over its median lowers the joint-speed peak"
+CHECK_SCALAR_CLAP = f"{SCALAR_FORM}: clap standing, mesh has lower c_cf than joint"
+CHECK_SCALAR_BOX = f"{SCALAR_FORM}: box moved, mesh hand-box error stays <= 3 cm"
+OUR_CHECKS = (CHECK_CONTROL, CHECK_MEDIAN, CHECK_SCALAR_CLAP, CHECK_SCALAR_BOX)
 #: Edge fractions of Fig. 7.
 FRACTIONS = (0.5, 0.2, 0.1, 0.05)
 #: The mesh method's hand-box error must stay at or below this with the box moved, m.
@@ -55,13 +65,18 @@ class Experiments:
         self.progress = progress or (lambda label: None)
         self.runs: list[Run] = []
 
-    def run(self, name: str, scenario: str, reference: Run | None = None, **settings) -> Run:
+    def run(self, name: str, scenario: str, reference: Run | None = None, ik: IKSettings | None = None,
+            **settings) -> Run:
+        """One reproduction; ``reference`` is the full-mesh run a reduced mesh is scored against.
+
+        The spring selection's directions come from the model alone (the mean prototype's
+        points, as the paper's "summed d^"), never from the run it is scored against.
+        """
         self.progress(name)
         model = self.models[scenario]
         s = ReproductionSettings(**settings)
-        mean_points = reference.recording.points.mean(axis=0) if reference is not None else None
-        rec = reproduce(model, s, mean_points=mean_points)
-        kept = controller_weights(model, s, mean_points).sum(axis=0) > 0
+        rec = reproduce(model, s, ik_settings=ik)
+        kept = controller_weights(model, s).sum(axis=0) > 0
         run = Run(name, model, s, rec, metrics(model, rec, reference.recording if reference else None), kept)
         self.runs.append(run)
         return run
@@ -184,6 +199,10 @@ def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], 
         for scaling, label in (("median", MEDIAN_LABEL), ("scale-only", CONTROL_LABEL)):
             ex.run(f"box constraints {'on' if constraints else 'off'} manipulability on, {label}", "box",
                    constraints=constraints, manipulability=True, manipulability_scaling=scaling)
+    scalar = IKSettings(mesh_form="gradient")
+    ex.run(f"clap standing mesh, {SCALAR_FORM}", "clap", ik=scalar)
+    for label, offset in BOX_OFFSETS.items():
+        ex.run(f"box {label} mesh, {SCALAR_FORM}", "box", ik=scalar, object_offset=offset)
     fig7 = {}
     for scenario in ("clap", "box"):
         reference = fig4[("standing", "mesh")] if scenario == "clap" else fig5[("as demonstrated", "mesh")]
@@ -242,10 +261,10 @@ def _findings(fig4, laps, fig5, fig6, fig7, runs) -> dict:
     median = {c: by_name.get(f"box constraints {c} manipulability on, {MEDIAN_LABEL}") for c in ("off", "on")}
     control = {c: by_name.get(f"box constraints {c} manipulability on, {CONTROL_LABEL}") for c in ("off", "on")}
     if None not in median.values() and None not in control.values():
-        f["constraints off: ... and more than its global scale alone (control: W x median D_man)"] = (
+        f[CHECK_CONTROL] = (
             off_m < control["off"], f"{off_m:.2f} vs control {control['off']:.2f} rad/s "
                                     f"(constraints on: {on_m:.2f} vs {control['on']:.2f})")
-        f["constraints off: manipulability with D_man over its median lowers the joint-speed peak"] = (
+        f[CHECK_MEDIAN] = (
             median["off"] < off, f"peak {off:.2f} -> {median['off']:.2f} rad/s "
                                  f"(constraints on: {on:.2f} -> {median['on']:.2f})")
     for scenario in ("clap", "box"):
@@ -258,6 +277,17 @@ def _findings(fig4, laps, fig5, fig6, fig7, runs) -> dict:
         f[f"{scenario}: spring at least as good as simple at 10 % and 5 %"] = (
             all(sp <= si + 1e-4 for _, sp, si in low),
             ", ".join(f"{int(fr * 100)}%: spring {sp * 100:.1f} vs simple {si * 100:.1f} cm" for fr, sp, si in low))
+    by_run = {r.name: r.metrics for r in runs}
+    clap_scalar = by_run.get(f"clap standing mesh, {SCALAR_FORM}")
+    if clap_scalar is not None:
+        joint = fig4[("standing", "joint")].metrics["c_cf_mean"]
+        f[CHECK_SCALAR_CLAP] = (clap_scalar["c_cf_mean"] < joint, f"{clap_scalar['c_cf_mean']:.3g} vs {joint:.3g} "
+                                f"(residual form {fig4[('standing', 'mesh')].metrics['c_cf_mean']:.3g})")
+    box_scalar = [by_run.get(f"box {label} mesh, {SCALAR_FORM}") for label in BOX_OFFSETS]
+    if None not in box_scalar:
+        f[CHECK_SCALAR_BOX] = (
+            all(m["hand_object_error_mean"] <= HAND_BOX_TOLERANCE_M for m in box_scalar[1:]),
+            ", ".join(f"{label}: {m['hand_object_error_mean'] * 100:.1f} cm" for label, m in zip(BOX_OFFSETS, box_scalar)))
     bad = [r.name for r in runs if r.metrics["fell"] or r.metrics["limit_violations"] or r.metrics["self_collisions"]
            or r.metrics["self_collisions_urdf"]]
     f["no reproduction falls, violates a limit or self-collides"] = (not bad, "all clean" if not bad else ", ".join(bad))
@@ -449,8 +479,6 @@ def _fastest_joint_row(run: Run) -> str:
 
 
 def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: int, seed: int) -> str:
-    from controller.settings import IKSettings
-
     ik = IKSettings()
     lines = ["# motionmesh: the paper's experiments on generated demonstrations", "",
              f"Generated by `motionmesh experiments --count {count} --seed {seed}`: {count} generated "
@@ -458,9 +486,21 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
              f"{1 / ik.dt:g} Hz with gains K_cf = {ik.k_cf}, K_com = {ik.k_com}, K_f = {ik.k_feet}, "
              f"K_ca = {ik.k_ca}, K_theta = {ik.k_theta} (per {ik.dt * 1e3:g} ms tick). Every number below "
              "comes from these runs; none was tuned to make a finding hold.", "",
+             "Two deviations from the paper's eq. 10-17 run in every reproduction below (each in "
+             "`controller/settings.py`, with what was measured): the secondary task minimises c_cf (eq. 6) in "
+             "its residual form, one Gauss-Newton row per edge (`IKSettings.mesh_form`; the paper's scalar "
+             "gradient task of eq. 11-12 chattered at a joint's speed limit, and runs below as a check), and "
+             "self-collision avoidance (eq. 17) is a hard inequality in both stages rather than equality rows "
+             "in the primary task (`IKSettings.collision_form`).", "",
              "## Findings", "", "| finding (paper) | holds here | numbers |", "|---|---|---|"]
     for claim, (holds, numbers) in findings.items():
-        lines.append(f"| {claim} | {'yes' if holds else '**no**'} | {numbers} |")
+        if claim not in OUR_CHECKS:
+            lines.append(f"| {claim} | {'yes' if holds else '**no**'} | {numbers} |")
+    lines += ["", "Further checks (ours, not the paper's findings):", "",
+              "| check | holds here | numbers |", "|---|---|---|"]
+    for claim, (holds, numbers) in findings.items():
+        if claim in OUR_CHECKS:
+            lines.append(f"| {claim} | {'yes' if holds else '**no**'} | {numbers} |")
     lines += ["", "## Fig. 4: clap, standing and sitting", "", f"![Fig. 4]({figures['fig4']})", "",
               "Gap between the hands' and the thighs' real shapes while the demonstrations had the hands on "
               "the lap: "
@@ -494,14 +534,19 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
               *[f"| {r.name} | {int(r.kept.sum())} | {hand_edges_kept(r.model, r.kept)} |"
                 for r in runs if r.kept is not None and r.settings.edges_fraction < 1.0], "",
               "## All runs", "",
+              "Joint error: |theta^_t - theta_t| summed over the joints and the frames (rad). Feet drift: how far "
+              "a sole's sampling points moved from where they started (with constraints off, nothing holds the "
+              "feet: eq. 16 is part of the primary task that Fig. 6's left side leaves out). The COM margin is "
+              "against the starting support polygon.", "",
               "| run | c_cf mean | joint error (rad) | hand-box error (cm) | peak joint speed (rad/s) | point error (cm) "
-              "| COM margin min (cm) | fell | limit violations | self-collisions (capsules / real shapes) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "| COM margin min (cm) | feet drift max (mm) | fell | limit violations | self-collisions (capsules / real shapes) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for run in runs:
         m = run.metrics
         hand = "" if m["hand_object_error_mean"] is None else f"{m['hand_object_error_mean'] * 100:.1f}"
         com = "" if m["com_margin_min"] is None else f"{m['com_margin_min'] * 100:.1f}"
         lines.append(f"| {run.name} | {m['c_cf_mean']:.3g} | {m['joint_error_cumulative']:.0f} | {hand} | "
-                     f"{m['peak_joint_speed']:.2f} | {m['point_error_mean'] * 100:.2f} | {com} | {m['fell']} | "
+                     f"{m['peak_joint_speed']:.2f} | {m['point_error_mean'] * 100:.2f} | {com} | "
+                     f"{m['feet_drift_max'] * 1e3:.1f} | {m['fell']} | "
                      f"{m['limit_violations']} | {m['self_collisions']} / {m['self_collisions_urdf']} |")
     return "\n".join(lines) + "\n"

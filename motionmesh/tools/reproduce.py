@@ -176,8 +176,8 @@ def reproduce(
         model: the learned task (its robot must be a known robot).
         settings: what to vary.
         ik_settings: gains; default the paper's (K_cf 0.2, K_com = K_f 0.3, K_ca 0.5).
-        mean_points: (n, 3) mean mesh-point positions for the spring selection's directions
-            (e.g. from a full-mesh reproduction); None rebuilds them from the prototype.
+        mean_points: (n, 3) mean mesh-point positions for the spring selection's directions;
+            None (what the CLI and the report use) rebuilds them from the prototype.
         progress: called with 1 per tick.
         backend_factory: ``(robot, model, settings) -> RobotBackend`` for physics runs
             (the CLI passes the PyBullet backend; the controller never knows which).
@@ -364,18 +364,19 @@ def run_with_reference(model: MeshModel, settings: ReproductionSettings, progres
                        backend_factory: Callable | None = None) -> tuple[Recording, Recording | None]:
     """The run, and for a reduced mesh also the full-mesh run it is scored against (Fig. 7).
 
-    The full-mesh run's mean point positions give the spring method its spring directions.
+    ``progress`` ticks through both runs. The spring method takes its directions from the model
+    alone (the mean prototype's points, the paper's "summed d^"), not from the run it is scored
+    against.
     """
     if settings.physics and backend_factory is None:
         backend_factory = pybullet_backend_factory
     reference = None
-    mean_points = None
     if settings.edges_fraction < 1.0:
         from dataclasses import replace
 
-        reference = reproduce(model, replace(settings, edges_fraction=1.0), backend_factory=backend_factory)
-        mean_points = reference.points.mean(axis=0)
-    rec = reproduce(model, settings, mean_points=mean_points, progress=progress, backend_factory=backend_factory)
+        reference = reproduce(model, replace(settings, edges_fraction=1.0), progress=progress,
+                              backend_factory=backend_factory)
+    rec = reproduce(model, settings, progress=progress, backend_factory=backend_factory)
     return rec, reference
 
 
