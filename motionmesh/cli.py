@@ -329,8 +329,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "scales the whole cost), D_man over its median (the typical edge keeps its "
                           "weight), or the control that applies only the median's global scale")
     rep.add_argument("--constraints", choices=("on", "off"), default="on",
-                     help="balance and feet tasks (eq. 15-16); off holds the base (Fig. 6, left). "
-                          "Self-collision avoidance (eq. 17) always stays on")
+                     help="balance and feet tasks (eq. 15-16); off holds the base (Fig. 6, left; kinematic "
+                          "runs only). Self-collision avoidance (eq. 17) always stays on")
     rep.add_argument("--physics", choices=("on", "off"), default="off",
                      help="run in PyBullet's physics through the robot bridge's position-control interface, the "
                           "box a real body held by sponge-like pads while both palms touch it; off: kinematic")

@@ -153,6 +153,7 @@ def test_cli_writes_metrics_and_plot(box_model_path, tmp_path):
     (["--robot", "jvrc1"], "learned for 'hrp4'"),
     (["--method", "dance"], "invalid choice"),
     (["--method", "joint", "--manipulability", "on"], "needs method mesh"),
+    (["--physics", "on", "--constraints", "off"], "only a kinematic run"),
 ])
 def test_cli_bad_options_give_one_line(box_model_path, tmp_path, args, fragment):
     code, out, err = _run("reproduce", "--model", box_model_path, "--out", tmp_path / "o", *args)
@@ -166,10 +167,12 @@ def test_cli_options_map_onto_the_settings():
 
     argv = ["reproduce", "--model", "m.mmm", "--out", "o", "--method", "joint", "--posture", "sitting",
             "--object-offset", "-0.05,0,0.01", "--edges-fraction", "0.1", "--selection", "simple",
-            "--constraints", "off", "--physics", "on"]
+            "--physics", "on"]
     s = _reproduction_settings(build_parser().parse_args(_attach_negative_values(argv)))
     assert s == ReproductionSettings(method="joint", posture="sitting", object_offset=(-0.05, 0.0, 0.01),
-                                     edges_fraction=0.1, selection="simple", constraints=False, physics=True)
+                                     edges_fraction=0.1, selection="simple", physics=True)
+    argv = ["reproduce", "--model", "m.mmm", "--out", "o", "--constraints", "off"]
+    assert _reproduction_settings(build_parser().parse_args(argv)) == ReproductionSettings(constraints=False)
     argv = ["reproduce", "--model", "m.mmm", "--out", "o", "--manipulability", "on",
             "--manipulability-scaling", "median"]
     s = _reproduction_settings(build_parser().parse_args(argv))

@@ -105,6 +105,9 @@ class ReproductionSettings:
         if np.max(np.abs(self.object_offset)) > MAX_OBJECT_OFFSET_M:
             raise MotionMeshError(f"object offset must be within +-{MAX_OBJECT_OFFSET_M:g} m on each axis (the "
                                   f"robot's reach), got {tuple(self.object_offset)}")
+        if self.physics and not self.constraints:
+            raise MotionMeshError("constraints off holds the robot's base in place (Fig. 6, left), which only a "
+                                  "kinematic run can do: a simulated robot stands on its own feet (use physics off)")
         if self.manipulability and self.method != "mesh":
             raise MotionMeshError("manipulability weighting (eq. 21) weights the distance mesh: it needs "
                                   "method mesh, not joint")
