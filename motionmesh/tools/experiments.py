@@ -528,6 +528,11 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
               "|---|---|---|---|---|",
               *[_fastest_joint_row(r) for r in runs if r.name.startswith("box constraints")], "",
               "## Fig. 7: point error against the full mesh", "", f"![Fig. 7]({figures['fig7']})", "",
+              "The simple method keeps the edges of largest summed weight: the distances the demonstrations "
+              "held nearly constant, between the head, torso, legs and feet, which the balance and feet tasks "
+              "hold anyway. The arms are left to the few edges at the elbows and shoulders it keeps, and can end "
+              "farther from the full-mesh run with more of those than with fewer (when almost nothing moves "
+              "them). The spring method keeps every point held (eq. 27). "
               "Edges each selection keeps at the hands and wrists (the paper: with few elements the limbs "
               "left out of c_cf move in the null space):", "",
               "| run | edges kept | of them at a hand or wrist |", "|---|---|---|",
