@@ -10,7 +10,7 @@ percentile and worst tick, and the OSQP iterations of stage 2 (95th percentile, 
 Python's garbage collector on (as a plain loop runs) and the worst tick with it frozen (as a
 real-time loop should run). The budget is 5 ms. Last, with ``tracemalloc``, the memory one
 tick allocates (its peak above what was live before it: the temporaries numpy and OSQP make)
-and what 200 ticks leave behind (a leak shows as growth).
+and what each of three windows of 200 ticks leaves behind (a leak grows in every window).
 """
 
 from __future__ import annotations
@@ -54,28 +54,37 @@ def _run(cls, robot, model, settings: IKSettings, ticks: int, gc_frozen: bool) -
     return np.array(times[20:]) * 1e3, np.array(iterations[20:])  # the first ticks warm OSQP up
 
 
-def _allocations(cls, robot, model, settings: IKSettings, ticks: int = 200) -> tuple[np.ndarray, int]:
-    """Per-tick allocation peaks (bytes) and the net growth over ``ticks`` ticks (bytes)."""
+def _allocations(cls, robot, model, settings: IKSettings, ticks: int = 200,
+                 windows: int = 3) -> tuple[np.ndarray, list[int]]:
+    """Per-tick allocation peaks (bytes) over the first window, and the net growth of traced
+    memory over each of ``windows`` windows of ``ticks`` ticks (bytes): a leak grows in every
+    window, a cache filling up only in the first."""
     controller = cls(robot, model, settings)
     q = half_sitting_configuration(robot, controller.kin.model)
     controller.reset(q)
     for tick in range(20):  # warm up: OSQP's workspace and the caches exist before measuring
         q, _ = controller.step(q, tick)
+    peaks = np.zeros(ticks)  # allocated before tracing, so it is not counted as growth
+    growth = []
     gc.collect()
     tracemalloc.start()
     try:
-        start, _ = tracemalloc.get_traced_memory()
-        peaks = []
-        for tick in range(20, 20 + ticks):
-            before, _ = tracemalloc.get_traced_memory()
-            tracemalloc.reset_peak()
-            q, _ = controller.step(q, min(tick, model.n_frames - 1))
-            peaks.append(tracemalloc.get_traced_memory()[1] - before)
-        gc.collect()
-        end, _ = tracemalloc.get_traced_memory()
+        tick = 20
+        for window in range(windows):
+            gc.collect()
+            start, _ = tracemalloc.get_traced_memory()
+            for k in range(ticks):
+                before, _ = tracemalloc.get_traced_memory()
+                tracemalloc.reset_peak()
+                q, _ = controller.step(q, min(tick, model.n_frames - 1))
+                if window == 0:
+                    peaks[k] = tracemalloc.get_traced_memory()[1] - before
+                tick += 1
+            gc.collect()
+            growth.append(tracemalloc.get_traced_memory()[0] - start)
     finally:
         tracemalloc.stop()
-    return np.array(peaks), end - start
+    return peaks, growth
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, cls in (("mesh", MeshIKController), ("joint", JointIKController)):
         peaks, growth = _allocations(cls, robot, model, IKSettings())
         print(f"  {name:<5} allocated per tick median {np.median(peaks) / 1024:.0f} KiB, worst "
-              f"{peaks.max() / 1024:.0f} KiB; left behind by {len(peaks)} ticks {growth / 1024:.1f} KiB")
+              f"{peaks.max() / 1024:.0f} KiB; left behind by each {len(peaks)} ticks: "
+              + ", ".join(f"{g / 1024:.1f}" for g in growth) + " KiB")
     return 0
 
 

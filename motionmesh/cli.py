@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import warnings
@@ -139,13 +140,20 @@ def _parse_offset(text: str) -> tuple[float, float, float]:
 
 
 def _reproduction_settings(args):
-    """The command line's options as :class:`ReproductionSettings` (which checks them)."""
+    """The command line's options as :class:`ReproductionSettings` (which checks them); an
+    option given that would have no effect is an error, not silently ignored."""
     from motionmesh.tools.reproduce import ReproductionSettings
 
+    if args.manipulability_scaling is not None and args.manipulability != "on":
+        raise MotionMeshError("--manipulability-scaling applies with --manipulability on")
+    if args.selection is not None and not args.edges_fraction < 1.0:
+        raise MotionMeshError("--selection chooses the edges kept with --edges-fraction below 1")
+    defaults = ReproductionSettings()
     return ReproductionSettings(
         method=args.method, posture=args.posture, object_offset=_parse_offset(args.object_offset),
-        edges_fraction=args.edges_fraction, selection=args.selection,
-        manipulability=args.manipulability == "on", manipulability_scaling=args.manipulability_scaling,
+        edges_fraction=args.edges_fraction, selection=args.selection or defaults.selection,
+        manipulability=args.manipulability == "on",
+        manipulability_scaling=args.manipulability_scaling or defaults.manipulability_scaling,
         constraints=args.constraints == "on", physics=args.physics == "on")
 
 
@@ -161,8 +169,7 @@ def _cmd_reproduce(args) -> int:
     settings = _reproduction_settings(args)
     check_model_fits(model, settings)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise MotionMeshError(f"--out {out} exists and is not a folder")
+    _check_out_folder(out)
     from tqdm import tqdm
 
     runs = 2 if settings.edges_fraction < 1.0 else 1  # a reduced mesh is scored against the full one
@@ -172,15 +179,34 @@ def _cmd_reproduce(args) -> int:
     result = metrics(model, rec, reference)
     from motionmesh.atomic_file import write_atomic
 
+    try:
+        text = json.dumps(result, indent=2, allow_nan=False) + "\n"
+    except ValueError:
+        bad = sorted(k for k, v in result.items() if isinstance(v, float) and not math.isfinite(v))
+        raise MotionMeshError(f"the run gave non-finite metrics ({', '.join(bad)}); nothing written") from None
     # Only a finished run creates the folder, so a failed one leaves nothing behind.
     out.mkdir(parents=True, exist_ok=True)
-    write_atomic(out / "metrics.json", json.dumps(result, indent=2, allow_nan=False) + "\n")
+    write_atomic(out / "metrics.json", text)
     plot_reproduction(model, rec, out / "reproduction.png",
                       title=f"{model.scenario} on {model.robot}: {settings.method}, {settings.posture}")
     print(f"wrote {out / 'metrics.json'} and {out / 'reproduction.png'}: c_cf mean {result['c_cf_mean']:.3g}, "
           f"hand-object error {_fmt_m(result['hand_object_error_mean'])}, peak joint speed "
           f"{result['peak_joint_speed']:.2f} rad/s, fell: {result['fell']}")
     return 0
+
+
+def _check_out_folder(out: Path) -> None:
+    """Fail before a long run, not after it: ``out`` must be a folder, or creatable in the
+    nearest existing folder above it, and writable."""
+    if out.exists() and not out.is_dir():
+        raise MotionMeshError(f"--out {out} exists and is not a folder")
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise MotionMeshError(f"--out {out}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise MotionMeshError(f"--out {out}: {parent} is not writable")
 
 
 def _fmt_m(value) -> str:
@@ -319,13 +345,13 @@ def build_parser() -> argparse.ArgumentParser:
                           "closer)")
     rep.add_argument("--edges-fraction", type=float, default=1.0, metavar="F",
                      help="fraction of the mesh's edges kept (sec. II-E), 0 < F <= 1")
-    rep.add_argument("--selection", choices=("simple", "spring"), default="spring",
+    rep.add_argument("--selection", choices=("simple", "spring"), default=None,
                      help="with --edges-fraction below 1: keep the largest weights (simple) or the springs that "
-                          "hold the points best (spring, eq. 23-28)")
+                          "hold the points best (spring, eq. 23-28; the default)")
     rep.add_argument("--manipulability", choices=("on", "off"), default="off",
                      help="W = D_man S^-1 (eq. 21), with --method mesh")
-    rep.add_argument("--manipulability-scaling", choices=("none", "median", "scale-only"), default="none",
-                     help="with --manipulability on: D_man as eq. 21 writes it (none; it also "
+    rep.add_argument("--manipulability-scaling", choices=("none", "median", "scale-only"), default=None,
+                     help="with --manipulability on: D_man as eq. 21 writes it (none, the default; it also "
                           "scales the whole cost), D_man over its median (the typical edge keeps its "
                           "weight), or the control that applies only the median's global scale")
     rep.add_argument("--constraints", choices=("on", "off"), default="on",
@@ -381,14 +407,16 @@ class _DefaultsHelpFormatter(argparse.HelpFormatter):
         return text
 
 
-def _attach_negative_values(argv: list[str], options=("--object-offset",)) -> list[str]:
+def _attach_negative_values(argv: list[str], option: str = "--object-offset", shortest: str = "--ob") -> list[str]:
     """``--object-offset -0.05,0,0`` -> ``--object-offset=-0.05,0,0``: argparse would take a value
-    starting with '-' (other than a plain number) for an option."""
+    starting with '-' (other than a plain number) for an option. Its unambiguous abbreviations
+    (from ``shortest`` on) too, as argparse accepts them."""
     out = []
     i = 0
     while i < len(argv):
         value = argv[i + 1] if i + 1 < len(argv) else ""
-        if argv[i] in options and value[:1] == "-" and value[1:2] in tuple("0123456789."):
+        named = argv[i].startswith(shortest) and option.startswith(argv[i])
+        if named and value[:1] == "-" and value[1:2] in tuple("0123456789."):
             out.append(f"{argv[i]}={argv[i + 1]}")
             i += 2
         else:

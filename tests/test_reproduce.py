@@ -154,6 +154,8 @@ def test_cli_writes_metrics_and_plot(box_model_path, tmp_path):
     (["--method", "dance"], "invalid choice"),
     (["--method", "joint", "--manipulability", "on"], "needs method mesh"),
     (["--physics", "on", "--constraints", "off"], "only a kinematic run"),
+    (["--manipulability-scaling", "median"], "applies with --manipulability on"),
+    (["--selection", "simple"], "--edges-fraction below 1"),
 ])
 def test_cli_bad_options_give_one_line(box_model_path, tmp_path, args, fragment):
     code, out, err = _run("reproduce", "--model", box_model_path, "--out", tmp_path / "o", *args)
@@ -179,6 +181,15 @@ def test_cli_options_map_onto_the_settings():
     assert s == ReproductionSettings(manipulability=True, manipulability_scaling="median")
     assert _reproduction_settings(build_parser().parse_args(argv[:5])) == ReproductionSettings()
     assert _attach_negative_values(["--object-offset", "-.1,0,0", "--x", "-1"]) == ["--object-offset=-.1,0,0", "--x", "-1"]
+    assert _attach_negative_values(["--obj", "-0.05,0,0", "--o", "-1"]) == ["--obj=-0.05,0,0", "--o", "-1"]
+
+
+def test_cli_checks_the_output_folder_before_the_run(box_model_path, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    for out, fragment in ((blocker / "o", "is not a folder"), (blocker, "is not a folder")):
+        code, _, err = _run("reproduce", "--model", box_model_path, "--out", out)
+        assert code == 2 and fragment in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_what_the_model_cannot_do_is_a_user_error(box_model):
@@ -270,6 +281,14 @@ def test_findings_say_yes_and_no_from_the_numbers(box_model, mesh_run):
     verdict = {k: v[0] for k, v in _findings(fig4, laps, fig5, fig6, fig7, runs).items()}
     assert verdict[CHECK_SCALAR_CLAP]  # 1.5 vs the joint baseline's 2.0
     assert not verdict[CHECK_SCALAR_BOX]  # 3.1 cm for the box 5 cm closer
+    # ... and each of our checks turns with its numbers
+    for r in extra:
+        r.metrics["peak_joint_speed"] = 2.5 if MEDIAN_LABEL in r.name else 2.2  # median 2.5 < 3.0; control 2.2 > 2.0
+    runs[-4].metrics["c_cf_mean"] = 2.5  # scalar clap: worse than the baseline's 2.0
+    runs[-1].metrics["hand_object_error_mean"] = 0.029
+    verdict = {k: v[0] for k, v in _findings(fig4, laps, fig5, fig6, fig7, runs).items()}
+    assert verdict[CHECK_MEDIAN] and verdict[CHECK_CONTROL] and verdict[CHECK_SCALAR_BOX]
+    assert not verdict[CHECK_SCALAR_CLAP]
     assert verdict["clap standing: mesh has lower c_cf than joint"]
     assert not verdict["clap sitting: mesh has lower c_cf than joint"]
     assert verdict["clap sitting: only mesh puts the hands on the lap"]
@@ -283,6 +302,18 @@ def test_findings_say_yes_and_no_from_the_numbers(box_model, mesh_run):
     fig7[("box", 0.05, "spring")].metrics["self_collisions_urdf"] = 1
     f = _findings(fig4, laps, fig5, fig6, fig7, runs)
     assert f["no reproduction falls, violates a limit or self-collides"] == (False, "box0.05spring")
+
+
+def test_findings_tables_keep_our_checks_apart_from_the_papers():
+    from motionmesh.tools.experiments import CHECK_MEDIAN, _findings_tables
+
+    lines = _findings_tables({"clap standing: mesh has lower c_cf than joint": (True, "1 vs 2"),
+                              CHECK_MEDIAN: (False, "2.6 -> 2.9")})
+    split = lines.index("Further checks (ours, not the paper's findings):")
+    assert lines[2] == "| clap standing: mesh has lower c_cf than joint | yes | 1 vs 2 |"
+    assert lines[split + 4] == f"| {CHECK_MEDIAN} | **no** | 2.6 -> 2.9 |"
+    assert not any(CHECK_MEDIAN in line for line in lines[:split])
+    assert "Further checks" not in "\n".join(_findings_tables({"x": (True, "y")}))
 
 
 def test_fastest_joint_row_names_the_peak(box_model, mesh_run):

@@ -478,6 +478,27 @@ def _fastest_joint_row(run: Run) -> str:
             f"{np.median(speeds.max(axis=1)):.2f} |")
 
 
+def _findings_tables(findings: dict) -> list[str]:
+    """Markdown lines: the paper's findings (and the issue's no-fall row), then our own checks."""
+    def row(claim, holds, numbers):
+        return f"| {claim} | {'yes' if holds else '**no**'} | {numbers} |"
+
+    lines = ["| finding (paper) | holds here | numbers |", "|---|---|---|"]
+    lines += [row(c, h, n) for c, (h, n) in findings.items() if c not in OUR_CHECKS]
+    ours = [row(c, h, n) for c, (h, n) in findings.items() if c in OUR_CHECKS]
+    if ours:
+        lines += ["", "Further checks (ours, not the paper's findings):", "",
+                  "| check | holds here | numbers |", "|---|---|---|", *ours]
+    return lines
+
+
+def _most_hand_edges(runs: list[Run], selection: str, max_fraction: float) -> int | str:
+    """The most edges at a hand or wrist that ``selection`` keeps at fractions up to ``max_fraction``."""
+    counts = [hand_edges_kept(r.model, r.kept) for r in runs
+              if r.kept is not None and r.settings.selection == selection and r.settings.edges_fraction <= max_fraction]
+    return max(counts) if counts else "n/a"
+
+
 def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: int, seed: int) -> str:
     ik = IKSettings()
     lines = ["# motionmesh: the paper's experiments on generated demonstrations", "",
@@ -486,21 +507,13 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
              f"{1 / ik.dt:g} Hz with gains K_cf = {ik.k_cf}, K_com = {ik.k_com}, K_f = {ik.k_feet}, "
              f"K_ca = {ik.k_ca}, K_theta = {ik.k_theta} (per {ik.dt * 1e3:g} ms tick). Every number below "
              "comes from these runs; none was tuned to make a finding hold.", "",
-             "Two deviations from the paper's eq. 10-17 run in every reproduction below (each in "
+             "Two deviations from the paper's eq. 10-17 run in the reproductions below (each in "
              "`controller/settings.py`, with what was measured): the secondary task minimises c_cf (eq. 6) in "
              "its residual form, one Gauss-Newton row per edge (`IKSettings.mesh_form`; the paper's scalar "
-             "gradient task of eq. 11-12 chattered at a joint's speed limit, and runs below as a check), and "
+             "gradient task of eq. 11-12 chattered at a joint's speed limit, and runs below as a check, named so), and "
              "self-collision avoidance (eq. 17) is a hard inequality in both stages rather than equality rows "
              "in the primary task (`IKSettings.collision_form`).", "",
-             "## Findings", "", "| finding (paper) | holds here | numbers |", "|---|---|---|"]
-    for claim, (holds, numbers) in findings.items():
-        if claim not in OUR_CHECKS:
-            lines.append(f"| {claim} | {'yes' if holds else '**no**'} | {numbers} |")
-    lines += ["", "Further checks (ours, not the paper's findings):", "",
-              "| check | holds here | numbers |", "|---|---|---|"]
-    for claim, (holds, numbers) in findings.items():
-        if claim in OUR_CHECKS:
-            lines.append(f"| {claim} | {'yes' if holds else '**no**'} | {numbers} |")
+             "## Findings", "", *_findings_tables(findings)]
     lines += ["", "## Fig. 4: clap, standing and sitting", "", f"![Fig. 4]({figures['fig4']})", "",
               "Gap between the hands' and the thighs' real shapes while the demonstrations had the hands on "
               "the lap: "
@@ -521,18 +534,22 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
               "(a deviation from the paper's left plot: no reproduction here may self-collide).", "",
               f"![Fig. 6]({figures['fig6']})", "",
               "Manipulability on = W_t = D_man S_t^-1 as eq. 21 writes it. D_man (~0.1-0.2 m/s per rad/s on "
-              "HRP-4) then also shrinks the whole cost, which acts like a lower gain; the control run applies "
+              "HRP-4) then also shrinks the whole cost; the IK is invariant to a global weight scale except "
+              "through its damping, so this acts like a lower gain where the damping matters, near singular "
+              "configurations. The control run applies "
               "only that global scale, with no edge weighted by its own manipulability, and the median run "
               "divides D_man by its median over the active edges, so only its distribution acts.", "",
               "| run | peak (rad/s) | joint | at (s) | median of the fastest joint's speed (rad/s) |",
               "|---|---|---|---|---|",
               *[_fastest_joint_row(r) for r in runs if r.name.startswith("box constraints")], "",
               "## Fig. 7: point error against the full mesh", "", f"![Fig. 7]({figures['fig7']})", "",
-              "The simple method keeps the edges of largest summed weight: the distances the demonstrations "
-              "held nearly constant, between the head, torso, legs and feet, which the balance and feet tasks "
-              "hold anyway. The arms are left to the few edges at the elbows and shoulders it keeps, and can end "
-              "farther from the full-mesh run with more of those than with fewer (when almost nothing moves "
-              "them). The spring method keeps every point held (eq. 27). "
+              "The simple method keeps the edges of largest summed weight: mostly the distances the "
+              "demonstrations held nearly constant, between the head, torso, legs and feet, which the balance "
+              "and feet tasks hold anyway. At 20 % and below it keeps at most "
+              f"{_most_hand_edges(runs, 'simple', 0.2)} edges at the hands and wrists, so the arms follow the "
+              "few elbow and shoulder edges it keeps, and can end farther from the "
+              "full-mesh run with more of those than with fewer (when almost nothing moves them). The spring "
+              "method keeps every point held (eq. 27). "
               "Edges each selection keeps at the hands and wrists (the paper: with few elements the limbs "
               "left out of c_cf move in the null space):", "",
               "| run | edges kept | of them at a hand or wrist |", "|---|---|---|",
@@ -550,7 +567,8 @@ def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: i
         m = run.metrics
         hand = "" if m["hand_object_error_mean"] is None else f"{m['hand_object_error_mean'] * 100:.1f}"
         com = "" if m["com_margin_min"] is None else f"{m['com_margin_min'] * 100:.1f}"
-        lines.append(f"| {run.name} | {m['c_cf_mean']:.3g} | {m['joint_error_cumulative']:.0f} | {hand} | "
+        joint = "" if m["joint_error_cumulative"] is None else f"{m['joint_error_cumulative']:.0f}"
+        lines.append(f"| {run.name} | {m['c_cf_mean']:.3g} | {joint} | {hand} | "
                      f"{m['peak_joint_speed']:.2f} | {m['point_error_mean'] * 100:.2f} | {com} | "
                      f"{m['feet_drift_max'] * 1e3:.1f} | {m['fell']} | "
                      f"{m['limit_violations']} | {m['self_collisions']} / {m['self_collisions_urdf']} |")

@@ -150,7 +150,7 @@ def check_model_fits(model: MeshModel, settings: ReproductionSettings, ik_settin
         raise MotionMeshError(f"the model runs at {model.rate_hz:g} Hz but the controller ticks at "
                               f"{1 / dt:g} Hz (one model frame per tick): learn it again at {1 / dt:g} Hz")
     if settings.method == "joint" and model.joint_baseline is None:
-        raise MotionMeshError("the model has no joint-angle baseline (eq. 29) for --method joint: "
+        raise MotionMeshError("the model has no joint-angle baseline (eq. 29) for the joint method: "
                               "learn it again with the baseline")
     if np.any(settings.object_offset) and model.object_trajectory is None:
         raise MotionMeshError(f"the {model.scenario} model has no object to move: drop the object offset")
@@ -324,7 +324,8 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     self_collisions (frames with two enclosing capsules of a checked pair interpenetrating),
     self_collisions_urdf (checked frames with two of the URDF's real collision shapes interpenetrating:
     every frame on HRP-4, every 20th on a mesh-shaped robot such as JVRC-1),
-    limit_violations (samples), fell, and the settings (with the IK's gains and forms).
+    limit_violations (samples), fell, and the settings (with the IK's gains and forms; null for
+    an option that had no effect).
     """
     robot = load_robot(model.robot)
     dt = 1.0 / model.rate_hz
@@ -358,7 +359,12 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     out["fell"] = bool(fell(rec.base_height, FALL_HEIGHT_FRACTION * rec.base_height[0]))
     out["solver_failures"] = rec.solver_failures
     out["step_time_median_ms"] = float(np.median(rec.step_time_s) * 1e3)
-    out["settings"] = {**asdict(rec.settings), "object_offset": list(rec.settings.object_offset),
+    settings = asdict(rec.settings)
+    if not rec.settings.manipulability:
+        settings["manipulability_scaling"] = None  # had no effect
+    if rec.settings.edges_fraction >= 1.0:
+        settings["selection"] = None  # every edge kept: nothing selected
+    out["settings"] = {**settings, "object_offset": list(rec.settings.object_offset),
                        "robot": model.robot, "scenario": model.scenario, "ik": ik_summary(rec.ik_settings)}
     return out
 
