@@ -32,10 +32,16 @@ from learning.settings import load_learn_settings
 from motionmesh.robots.registry import half_sitting_configuration, load_robot
 
 
-def _run(cls, robot, model, settings: IKSettings, ticks: int, gc_frozen: bool) -> tuple[np.ndarray, np.ndarray]:
+def _started(cls, robot, model, settings: IKSettings):
+    """A controller reset at half-sitting, and that configuration."""
     controller = cls(robot, model, settings)
     q = half_sitting_configuration(robot, controller.kin.model)
     controller.reset(q)
+    return controller, q
+
+
+def _run(cls, robot, model, settings: IKSettings, ticks: int, gc_frozen: bool) -> tuple[np.ndarray, np.ndarray]:
+    controller, q = _started(cls, robot, model, settings)
     times, iterations = [], []
     if gc_frozen:
         gc.collect()
@@ -59,9 +65,7 @@ def _allocations(cls, robot, model, settings: IKSettings, ticks: int = 200,
     """Per-tick allocation peaks (bytes) over the first window, and the net growth of traced
     memory over each of ``windows`` windows of ``ticks`` ticks (bytes): a leak grows in every
     window, a cache filling up only in the first."""
-    controller = cls(robot, model, settings)
-    q = half_sitting_configuration(robot, controller.kin.model)
-    controller.reset(q)
+    controller, q = _started(cls, robot, model, settings)
     for tick in range(20):  # warm up: OSQP's workspace and the caches exist before measuring
         q, _ = controller.step(q, tick)
     peaks = np.zeros(ticks)  # allocated before tracing, so it is not counted as growth

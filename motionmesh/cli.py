@@ -160,14 +160,13 @@ def _reproduction_settings(args):
 def _cmd_reproduce(args) -> int:
     from motionmesh.model_artifact import load_model
     from motionmesh.tools.plots import plot_reproduction
-    from motionmesh.tools.reproduce import check_model_fits, metrics, run_with_reference
+    from motionmesh.tools.reproduce import metrics, run_with_reference
 
     model = load_model(Path(args.model))
     if args.robot and args.robot != model.robot:
         raise MotionMeshError(f"the model was learned for {model.robot!r}, not {args.robot!r}: "
                               f"learn it again with --robot {args.robot}")
-    settings = _reproduction_settings(args)
-    check_model_fits(model, settings)
+    settings = _reproduction_settings(args)  # reproduce() checks it fits the model before it runs
     out = Path(args.out)
     _check_out_folder(out)
     from tqdm import tqdm
@@ -230,9 +229,9 @@ def _cmd_experiments(args) -> int:
             bar.update(1)
 
         findings = run_all(out, count=args.count, seed=args.seed, progress=step)
-    from motionmesh.tools.experiments import OUR_CHECKS
+    from motionmesh.tools.experiments import OUR_CHECKS, paper_findings
 
-    paper = {k: v for k, v in findings.items() if k not in OUR_CHECKS}
+    paper = paper_findings(findings)
     held = sum(1 for holds, _ in paper.values() if holds)
     print(f"wrote {out / 'report.md'}: {held} of {len(paper)} findings of the paper hold on these runs")
     for claim, (holds, numbers) in findings.items():

@@ -257,13 +257,18 @@ def _findings(fig4, laps, fig5, fig6, fig7, runs) -> dict:
     on, on_m = fig6[(True, False)].metrics["peak_joint_speed"], fig6[(True, True)].metrics["peak_joint_speed"]
     f["constraints off: manipulability (eq. 21) lowers the joint-speed peak"] = (
         off_m < off, f"peak {off:.2f} -> {off_m:.2f} rad/s (constraints on: {on:.2f} -> {on_m:.2f})")
-    by_name = {r.name: r.metrics.get("peak_joint_speed") for r in runs}
-    median = {c: by_name.get(f"box constraints {c} manipulability on, {MEDIAN_LABEL}") for c in ("off", "on")}
-    control = {c: by_name.get(f"box constraints {c} manipulability on, {CONTROL_LABEL}") for c in ("off", "on")}
-    if None not in median.values() and None not in control.values():
+    by_run = {r.name: r.metrics for r in runs}
+
+    def peaks(label):  # {constraints: peak} of an extra Fig. 6 run, or None if it did not run
+        found = {c: by_run.get(f"box constraints {c} manipulability on, {label}") for c in ("off", "on")}
+        return None if None in found.values() else {c: m["peak_joint_speed"] for c, m in found.items()}
+
+    control, median = peaks(CONTROL_LABEL), peaks(MEDIAN_LABEL)
+    if control is not None:
         f[CHECK_CONTROL] = (
             off_m < control["off"], f"{off_m:.2f} vs control {control['off']:.2f} rad/s "
                                     f"(constraints on: {on_m:.2f} vs {control['on']:.2f})")
+    if median is not None:
         f[CHECK_MEDIAN] = (
             median["off"] < off, f"peak {off:.2f} -> {median['off']:.2f} rad/s "
                                  f"(constraints on: {on:.2f} -> {median['on']:.2f})")
@@ -277,7 +282,6 @@ def _findings(fig4, laps, fig5, fig6, fig7, runs) -> dict:
         f[f"{scenario}: spring at least as good as simple at 10 % and 5 %"] = (
             all(sp <= si + 1e-4 for _, sp, si in low),
             ", ".join(f"{int(fr * 100)}%: spring {sp * 100:.1f} vs simple {si * 100:.1f} cm" for fr, sp, si in low))
-    by_run = {r.name: r.metrics for r in runs}
     clap_scalar = by_run.get(f"clap standing mesh, {SCALAR_FORM}")
     if clap_scalar is not None:
         joint = fig4[("standing", "joint")].metrics["c_cf_mean"]
@@ -478,14 +482,20 @@ def _fastest_joint_row(run: Run) -> str:
             f"{np.median(speeds.max(axis=1)):.2f} |")
 
 
+def paper_findings(findings: dict) -> dict:
+    """The rows that are the paper's findings (and the issue's no-fall row), without :data:`OUR_CHECKS`."""
+    return {claim: verdict for claim, verdict in findings.items() if claim not in OUR_CHECKS}
+
+
 def _findings_tables(findings: dict) -> list[str]:
     """Markdown lines: the paper's findings (and the issue's no-fall row), then our own checks."""
     def row(claim, holds, numbers):
         return f"| {claim} | {'yes' if holds else '**no**'} | {numbers} |"
 
+    paper = paper_findings(findings)
     lines = ["| finding (paper) | holds here | numbers |", "|---|---|---|"]
-    lines += [row(c, h, n) for c, (h, n) in findings.items() if c not in OUR_CHECKS]
-    ours = [row(c, h, n) for c, (h, n) in findings.items() if c in OUR_CHECKS]
+    lines += [row(c, h, n) for c, (h, n) in paper.items()]
+    ours = [row(c, h, n) for c, (h, n) in findings.items() if c not in paper]
     if ours:
         lines += ["", "Further checks (ours, not the paper's findings):", "",
                   "| check | holds here | numbers |", "|---|---|---|", *ours]

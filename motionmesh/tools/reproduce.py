@@ -194,7 +194,7 @@ def reproduce(
     def make_controller(obstacles=None, guard_object=False):
         controller = cls(robot, model, ik, posture=settings.posture, weights_override=weights,
                          constraints=settings.constraints, obstacles=obstacles, guard_object=guard_object)
-        if settings.manipulability and settings.method == "mesh":
+        if settings.manipulability:  # mesh only (ReproductionSettings checks)
             # W_t = D_man S_t^-1 (eq. 21): D_man depends on the configuration, so the controller
             # reweights every tick, after its forward kinematics.
             d_man = ManipulabilityWeighting(controller.kin, model.edges, len(controller.kin.point_names))
