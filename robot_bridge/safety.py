@@ -115,10 +115,10 @@ class SafetyFilter:
         self.last_reason: str | None = None
         self.last_accepted_seq: int | None = None
         self.state_seq: int | None = None
-        self._applied = np.clip(np.array(robot.half_sitting if initial_posture is None else initial_posture,
-                                          dtype=float), self.soft_lower, self.soft_upper)
-        if self._applied.shape != (self.n,):
-            raise ValueError(f"initial_posture must have shape ({self.n},)")
+        posture = np.array(robot.half_sitting if initial_posture is None else initial_posture, dtype=float)
+        if posture.shape != (self.n,) or not np.all(np.isfinite(posture)):
+            raise ValueError(f"initial_posture must have shape ({self.n},) and be finite")
+        self._applied = np.clip(posture, self.soft_lower, self.soft_upper)
         self._pending: np.ndarray | None = None
         self._idle_periods = 0
         self._watchdog_fired = False
@@ -199,10 +199,10 @@ class SafetyFilter:
             self.last_accepted_seq = None
             self.state_seq = None
         if posture is not None:
-            hold = np.clip(np.array(posture, dtype=float), self.soft_lower, self.soft_upper)
+            hold = np.array(posture, dtype=float)
             if hold.shape != (self.n,) or not np.all(np.isfinite(hold)):
                 raise ValueError(f"posture must be ({self.n},) finite")
-            self._applied = hold
+            self._applied = np.clip(hold, self.soft_lower, self.soft_upper)
         self._pending = None
         self._idle_periods = 0
         self._watchdog_fired = False

@@ -269,3 +269,40 @@ def test_the_scene_provides_its_table_slabs_as_obstacles(robot):
         assert free.static_obstacles() == []
     finally:
         free.shutdown()
+
+
+def test_a_hand_just_above_a_large_slab_is_seen(robot, kin):
+    """A table-sized slab (1.6 x 1.0 x 0.04 m) whose centre is 0.45 m from the hand, and the
+    hand's lowest capsule point 1.8 cm above its top: the row must read 1.8 cm, not inf.
+
+    The bounding-sphere prefilter has to subtract the slab's circumradius (0.95 m); without it,
+    the centre distance alone (0.45 m) is far beyond the 0.1 m influence distance.
+    """
+    q = half_sitting_configuration(robot, kin.model)
+    task0 = EnvironmentCollisionTask(kin, robot.cylinders, [BoxObstacle(np.zeros(3), np.ones(3) * 0.01)],
+                                     0.5, 0.01, bodies=("R_HAND",))
+    _, lowest = _lowest_capsule_point(kin, task0, q)
+    half = np.array([0.8, 0.5, 0.02])
+    top = lowest[2] - 0.018
+    slab = BoxObstacle(np.array([lowest[0] + 0.3, lowest[1] - 0.3, top - half[2]]), half)
+    task = EnvironmentCollisionTask(kin, robot.cylinders, [slab], 0.5, 0.01, bodies=("R_HAND",))
+    kin.update(q)
+    assert np.linalg.norm(task._box_centre[0] - lowest) > 0.4  # the centre is far away
+    d = task.compute_distances(kin)
+    assert d[0] == pytest.approx(0.018, abs=1e-6)
+    np.testing.assert_allclose(task.normals[0], [0.0, 0.0, 1.0], atol=1e-6)  # straight up, off the top
+    assert task.near[0]
+
+
+def _lowest_capsule_point(kin, task, q):
+    """The lowest point of the task's capsules (its capsule index and world point): the axis end
+    lower in z, moved down by the radius."""
+    kin.update(q)
+    best = (None, np.array([0.0, 0.0, np.inf]))
+    for k, c in enumerate(task.cylinders):
+        placement = kin.frame_placement(kin.model.getFrameId(c.link))
+        for p in (c.p0, c.p1):
+            w = placement.rotation @ np.asarray(p) + placement.translation - [0.0, 0.0, c.radius]
+            if w[2] < best[1][2]:
+                best = (k, w)
+    return best

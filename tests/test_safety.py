@@ -163,3 +163,70 @@ def test_with_hrp4_limits():
     step = np.abs(v.target - robot.half_sitting)
     assert np.all(step <= robot.velocity_limit * PERIOD + 1e-12)
     assert np.all(v.target <= robot.upper) and np.all(v.target >= robot.lower)
+
+
+def test_soft_limits_keep_targets_inside_by_the_margin(toy):
+    """position_margin_rad = 0.1: targets are clipped to +-0.9 rad, the hard limits are +-1 rad.
+
+    A target between a soft and a hard limit is moved in silently; only one past the hard
+    limit counts as a ``position_limit`` clamp. Joint c (20 rad/s) may move 0.1 rad a period.
+    """
+    f = SafetyFilter(toy, PERIOD, initial_posture=[0.88, -0.88, 0.0], position_margin_rad=0.1)
+    v = f.check([0.95, -0.95, 0.0], seq=None)  # inside the hard limits, outside the soft ones
+    assert v.accepted and v.reasons == ()
+    np.testing.assert_allclose(v.target, [0.9, -0.9, 0.0])
+    f.tick()
+    v = f.check([1.2, -1.2, 0.0], seq=None)  # beyond the hard limits
+    assert v.reasons == ("position_limit",)
+    np.testing.assert_allclose(v.target, [0.9, -0.9, 0.0])
+    assert f.counts["position_limit"] == 1
+
+
+def test_soft_limit_margin_is_capped_at_a_quarter_of_the_range(toy):
+    """A margin wider than the range would invert the limits: it is capped at (2 rad) / 4 = 0.5 rad."""
+    f = SafetyFilter(toy, PERIOD, position_margin_rad=3.0)
+    np.testing.assert_allclose(f.soft_lower, [-0.5, -0.5, -0.5])
+    np.testing.assert_allclose(f.soft_upper, [0.5, 0.5, 0.5])
+    f.reset(posture=[0.9, -0.9, 0.2])
+    np.testing.assert_allclose(f.hold_target, [0.5, -0.5, 0.2])  # the seed is kept inside too
+
+
+def test_initial_posture_is_clipped_into_the_soft_limits(toy):
+    f = SafetyFilter(toy, PERIOD, initial_posture=[0.97, -0.99, 0.0], position_margin_rad=0.05)
+    np.testing.assert_allclose(f.hold_target, [0.95, -0.95, 0.0])
+
+
+def test_velocity_scale_shrinks_the_step_per_period(toy):
+    """velocity_scale 0.5: 10 rad/s * 5 ms * 0.5 = 0.025 rad a period (joint c: 0.05 rad)."""
+    f = SafetyFilter(toy, PERIOD, velocity_scale=0.5)
+    v = f.check([0.3, -0.02, -0.3], seq=None)
+    assert v.reasons == ("velocity_limit",)
+    np.testing.assert_allclose(v.target, [0.025, -0.02, -0.05])
+    np.testing.assert_allclose(f.tick(), [0.025, -0.02, -0.05])
+    v = f.check([0.3, -0.02, -0.3], seq=None)
+    np.testing.assert_allclose(v.target, [0.05, -0.02, -0.1])
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"period_s": 0.0}, "period_s must be > 0"),
+    ({"watchdog_periods": 0}, "watchdog_periods must be >= 1"),
+    ({"max_command_age_periods": -1}, "max_command_age_periods >= 0"),
+    ({"velocity_scale": 0.0}, r"velocity_scale must be in \(0, 1\]"),
+    ({"velocity_scale": 1.5}, r"velocity_scale must be in \(0, 1\]"),
+    ({"position_margin_rad": -0.1}, "position_margin_rad must be >= 0"),
+    ({"position_margin_rad": float("nan")}, "position_margin_rad must be >= 0"),
+    ({"initial_posture": [0.0, 0.0]}, r"initial_posture must have shape \(3,\)"),
+    ({"initial_posture": [0.0, np.inf, 0.0]}, "and be finite"),
+])
+def test_bad_settings_are_refused(toy, kwargs, message):
+    args = {"period_s": PERIOD, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        SafetyFilter(toy, **args)
+
+
+@pytest.mark.parametrize("posture", [[0.0, 0.0], [0.0, np.nan, 0.0]])
+def test_reset_refuses_a_bad_posture_and_keeps_the_hold(toy, posture):
+    f = SafetyFilter(toy, PERIOD, initial_posture=[0.1, 0.2, 0.3])
+    with pytest.raises(ValueError, match=r"posture must be \(3,\) finite"):
+        f.reset(posture=posture)
+    np.testing.assert_allclose(f.hold_target, [0.1, 0.2, 0.3])
