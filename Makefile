@@ -7,7 +7,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench mutation clean
 
 setup: $(STAMP)
 
@@ -26,8 +26,15 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+# Mutation testing of the safety filter, metrics, model file, backend lifecycle and importers
+# (fast tests only; about MUTATION_MINUTES on 2 cores); not part of `make test`.
+MUTATION_REPORT ?= docs/testing/mutation-report.md
+mutation: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,mutation]'
+	$(PY) tests/mutation/run.py --out $(MUTATION_REPORT)
+
 bench: $(STAMP)
 	$(VENV)/bin/motionmesh bench
 
 clean:
-	rm -rf $(VENV) $(OUT) .pytest_cache
+	rm -rf $(VENV) $(OUT) .pytest_cache mutants

@@ -17,9 +17,31 @@ File layout (all integers little-endian)::
     18+H    P     the arrays' raw C-order bytes, back to back (P = sum of their sizes)
     18+H+P  32    sha256 of bytes [0, 18+H+P)
 
+The JSON header is one object, written with sorted keys, separators ``","`` and ``":"`` (no
+spaces), non-ASCII characters as UTF-8 (not ``\\uXXXX`` escapes) and no NaN/inf, so encoding is
+deterministic. Its keys::
+
+    "format"          "motionmesh-model"
+    "robot", "scenario"          strings
+    "point_names", "point_kinds" lists of n strings (a kind is "robot" or "object")
+    "rate_hz"         number
+    "hmm"             {"time_base": "normalized" | "absolute", "duration_s": number}
+    "joint_baseline"  null, or {"joint_names": [J strings], "hmm": {like "hmm"}}
+    "metadata"        the training metadata object
+    "arrays"          list of [name, dtype, shape] triples (shape a list of ints), one per
+                      array, in payload order
+
+The arrays, in payload order (E edges, T frames, K states, J joints, O object points):
+``edges`` <i8 (E, 2), ``edge_fixed`` |b1 (E,) (one byte, 0 or 1), ``times_s`` (T,),
+``prototype``, ``variance``, ``weights`` (T, E), then the HMM's ``hmm.startprob`` (K,),
+``hmm.transmat`` (K, K), ``hmm.means``, ``hmm.covars`` (K, E), ``hmm.time_means``,
+``hmm.time_vars`` (K,), ``hmm.cross_covars`` (K, E), ``hmm.weights`` (K,); if there is a
+joint baseline, ``joint.prototype``, ``joint.variance`` (T, J) and the same eight
+``joint.hmm.*`` arrays (D = J; K is the joint HMM's own); if there is an object trajectory,
+``object_trajectory`` (T, O, 3). All but ``edges`` and ``edge_fixed`` are <f8.
+
 The trailing sha256 is also the :attr:`MeshModel.model_id`, so two models with the same id
-are byte-identical. The JSON header is written with sorted keys, so encoding is
-deterministic. Nothing is unpickled: loading a file never runs code.
+are byte-identical. Nothing is unpickled: loading a file never runs code.
 
 Errors are :class:`~motionmesh.errors.ModelFileError` with a one-line message: missing file,
 not a model file, unsupported schema version, truncated, checksum mismatch, inconsistent.

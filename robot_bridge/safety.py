@@ -121,7 +121,6 @@ class SafetyFilter:
         self._applied = np.clip(posture, self.soft_lower, self.soft_upper)
         self._pending: np.ndarray | None = None
         self._idle_periods = 0
-        self._watchdog_fired = False
         self.mode = HOLDING  # until the first valid command
 
     # -- inputs -----------------------------------------------------------------------------
@@ -174,7 +173,6 @@ class SafetyFilter:
         self.counts["accepted"] += 1
         self._pending = limited
         self._idle_periods = 0
-        self._watchdog_fired = False
         if seq is not None:
             self.last_accepted_seq = seq
         self.mode = RUNNING
@@ -205,7 +203,6 @@ class SafetyFilter:
             self._applied = np.clip(hold, self.soft_lower, self.soft_upper)
         self._pending = None
         self._idle_periods = 0
-        self._watchdog_fired = False
         self.mode = HOLDING
 
     def tick(self) -> np.ndarray:
@@ -219,8 +216,8 @@ class SafetyFilter:
             self._pending = None
         else:
             self._idle_periods += 1
-            if self._idle_periods >= self.watchdog_periods and not self._watchdog_fired and self.mode == RUNNING:
-                self._watchdog_fired = True
+            # once it fires the mode is holding: it fires again only after a new valid command
+            if self._idle_periods >= self.watchdog_periods and self.mode == RUNNING:
                 self.mode = HOLDING
                 self._count("watchdog", f"no valid command for {self._idle_periods} periods")
         return self._applied.copy()

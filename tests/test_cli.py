@@ -1,7 +1,9 @@
 """The motionmesh command line: the four commands, their JSON, and bad input (one line, exit 2)."""
 
+import hashlib
 import json
 import os
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -117,22 +119,80 @@ def test_demonstrations_of_different_tasks(demos, tmp_path):
     assert not model.exists()
 
 
-@pytest.mark.parametrize("damage", ["truncate", "tamper", "garbage", "missing"])
-def test_bad_model_files(demos, tmp_path, damage):
-    model = tmp_path / "m.mmm"
-    if damage != "missing":
-        assert main(["learn", "--demos", str(demos / "box_001.bvh"), "--scenario", "box", "--states", "4",
-                     "--out", str(model), "--quiet"]) == 0
-        data = bytearray(model.read_bytes())
-        if damage == "truncate":
-            data = data[: len(data) // 2]
-        elif damage == "tamper":
-            data[len(data) // 3] ^= 0x01
-        else:
-            data = bytearray(b"PK\x03\x04 not a model at all")
-        model.write_bytes(bytes(data))
+# The committed schema-v1 golden model (tests/test_model_artifact.py builds it from hand-chosen
+# numbers): 3 points (1 object), 3 edges (edge 0 fixed), 3 frames at 4 Hz, 2 HMM states.
+GOLDEN_V1 = DATA / "golden" / "model_v1.mmm"
+
+
+def test_model_info_of_the_golden_file(capsys):
+    data = GOLDEN_V1.read_bytes()
+    # By hand from the golden tables; variance and weight ranges are over edges 1 and 2 only
+    # (edge 0 is fixed: its variances 0.5 / 0.00390625 and weights 0 must not show).
+    expected = {
+        "schema_version": 1,
+        "model_id": hashlib.sha256(data[:-32]).hexdigest(),
+        "robot": "hrp4",
+        "scenario": "box",
+        "n_points": 3,
+        "n_object_points": 1,
+        "n_edges": 3,
+        "n_edges_fixed": 1,
+        "n_frames": 3,
+        "rate_hz": 4.0,
+        "duration_s": 0.5,
+        "n_states": 2,
+        "n_demonstrations": 2,
+        "variance_min": 0.03125,
+        "variance_max": 0.25,
+        "weight_min": 0.25,
+        "weight_max": 2.0,
+        "has_joint_baseline": True,
+    }
+    assert main(["model", "info", str(GOLDEN_V1), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out) == expected and err == ""
+    assert main(["model", "info", str(GOLDEN_V1)]) == 0
+    out, err = capsys.readouterr()
+    assert [line.split() for line in out.splitlines()] == [[k, str(v)] for k, v in expected.items()]
+    assert err == ""
+
+
+def _golden_with(version=None, flip=None, keep=None) -> bytes:
+    data = bytearray(GOLDEN_V1.read_bytes())
+    if version is not None:
+        struct.pack_into("<H", data, 8, version)
+    if flip is not None:
+        data[flip] ^= 0x01
+    return bytes(data if keep is None else data[:keep])
+
+
+# (make the file in tmp_path, the message after "motionmesh: error: <path>: "). The golden file
+# is 2171 bytes: 18 + 1230 (header) + 891 (payload) + 32 (sha256).
+@pytest.mark.parametrize("make_input, reason", [
+    (lambda d: _write(d / "m.mmm", _golden_with(keep=2170)),
+     "truncated model file: expected 2171 bytes, file has 2170"),
+    (lambda d: _write(d / "m.mmm", _golden_with(keep=17)), "truncated model file (17 bytes)"),
+    (lambda d: _write(d / "m.mmm", _golden_with(flip=1500)),
+     "checksum mismatch: the model file is corrupted or was modified"),
+    (lambda d: _write(d / "m.mmm", b"PK\x03\x04 not a model at all"), "not a motionmesh model file (bad magic)"),
+    (lambda d: _write(d / "m.mmm", b""), "empty file, not a motionmesh model"),
+    (lambda d: _write(d / "m.mmm", _golden_with(version=7)), "unsupported model schema version 7 (supported: 1)"),
+    (lambda d: d / "m.mmm", "model file not found"),
+    (lambda d: _mkdir(d / "m.mmm"), "is a directory, not a model file"),
+], ids=["truncated", "truncated-prefix", "tampered", "garbage", "empty", "version", "missing", "directory"])
+def test_bad_model_files(tmp_path, make_input, reason):
+    model = make_input(tmp_path)
     code, out, err = run("model", "info", model)
-    _assert_one_line_error(code, out, err, "m.mmm")
+    _assert_one_line_error(code, out, err)
+    assert out == ""
+    # The whole line: the path, then the reason (a reason dropped or reworded shows here, and
+    # no word of pytest's tmp path can stand in for it).
+    assert err.strip() == f"motionmesh: error: {model}: {reason}"
+
+
+def _mkdir(path: Path) -> Path:
+    path.mkdir()
+    return path
 
 
 def _write(path: Path, data: bytes) -> Path:

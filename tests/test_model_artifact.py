@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import ast
 import datetime
 import hashlib
 import json
 import os
+import re
 import struct
 from dataclasses import replace
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -25,6 +29,17 @@ from motionmesh.model_artifact import (
     save_model,
     training_metadata,
 )
+from tests import model_file_reader
+from tests.model_file_reader import read_model_file
+
+
+def error_after(source, reason: str) -> str:
+    """A ``match=`` pattern for the message ``"<source>: <reason>"`` (``reason`` a regex).
+
+    Anchored at the start and after the source, so a word in pytest's tmp path (which holds
+    the test's name, e.g. ``test_truncated0``) can never satisfy it.
+    """
+    return rf"\A{re.escape(f'{source}: ')}{reason}"
 
 
 def _hmm(rng, k: int, d: int, duration: float = 2.0) -> HMMParams:
@@ -108,6 +123,226 @@ def _assert_same(a: MeshModel, b: MeshModel) -> None:
         assert a.joint_baseline.joint_names == b.joint_baseline.joint_names
 
 
+# ---------------------------------------------------------------------- golden files
+# One golden file per schema version, in tests/data/golden/model_v<N>.mmm, each the encoding
+# of a small model whose every value is hand-chosen below (exact binary fractions, so they
+# compare with ==). The files are written once and committed; to create a missing one:
+#
+#     MOTIONMESH_WRITE_GOLDEN=1 .venv/bin/python -m pytest -q tests/test_model_artifact.py -k golden
+#
+# That only writes golden files that do not exist yet: a committed one is never rewritten
+# (a released format must keep loading byte for byte). A later schema version N adds
+# GOLDEN_V<N>_* tables, an entry in GOLDEN and data/golden/model_v<N>.mmm, and keeps the
+# version-1 entry: every test below is parametrized over GOLDEN, so version-1 files go on
+# being loaded (and read by the independent reader) by the newer code. (If the encoder
+# stops writing version 1, only test_golden_file_is_exactly_our_encoding skips it.)
+GOLDEN_DIR = Path(__file__).parent / "data" / "golden"
+
+# Schema version 1: 3 points (2 robot, 1 object), 3 edges (edge 0 fixed), 3 frames at 4 Hz,
+# a 2-state mesh HMM, a 2-joint baseline with a 2-state HMM, an object trajectory.
+# name -> (dtype, values), in the payload order the module docstring gives.
+GOLDEN_V1_ARRAYS = {
+    "edges": ("<i8", [[0, 1], [0, 2], [1, 2]]),
+    "edge_fixed": ("|b1", [True, False, False]),
+    "times_s": ("<f8", [0.0, 0.25, 0.5]),
+    "prototype": ("<f8", [[0.5, 0.75, 1.0], [0.5, 0.625, 0.875], [0.5, 0.5, 0.75]]),
+    "variance": ("<f8", [[0.5, 0.125, 0.0625], [0.00390625, 0.0625, 0.03125], [0.5, 0.125, 0.25]]),
+    "weights": ("<f8", [[0.0, 0.5, 1.0], [0.0, 1.0, 2.0], [0.0, 0.5, 0.25]]),
+    "hmm.startprob": ("<f8", [1.0, 0.0]),
+    "hmm.transmat": ("<f8", [[0.75, 0.25], [0.0, 1.0]]),
+    "hmm.means": ("<f8", [[0.5, 0.75, 1.0], [0.5, 0.5, 0.75]]),
+    "hmm.covars": ("<f8", [[0.25, 0.125, 0.0625], [0.25, 0.0625, 0.125]]),
+    "hmm.time_means": ("<f8", [0.125, 0.375]),
+    "hmm.time_vars": ("<f8", [0.015625, 0.03125]),
+    "hmm.cross_covars": ("<f8", [[0.0, -0.0625, -0.03125], [0.0, -0.015625, 0.0078125]]),
+    "hmm.weights": ("<f8", [0.625, 0.375]),
+    "joint.prototype": ("<f8", [[0.5, -0.5], [1.0, -1.0], [1.5, -1.5]]),
+    "joint.variance": ("<f8", [[0.0625, 0.0625], [0.125, 0.125], [0.0625, 0.25]]),
+    "joint.hmm.startprob": ("<f8", [1.0, 0.0]),
+    "joint.hmm.transmat": ("<f8", [[0.5, 0.5], [0.0, 1.0]]),
+    "joint.hmm.means": ("<f8", [[0.75, -0.75], [1.25, -1.25]]),
+    "joint.hmm.covars": ("<f8", [[0.125, 0.125], [0.0625, 0.25]]),
+    "joint.hmm.time_means": ("<f8", [0.0625, 0.4375]),
+    "joint.hmm.time_vars": ("<f8", [0.0078125, 0.046875]),
+    "joint.hmm.cross_covars": ("<f8", [[0.03125, -0.03125], [0.015625, -0.015625]]),
+    "joint.hmm.weights": ("<f8", [0.4375, 0.5625]),
+    "object_trajectory": ("<f8", [[[0.5, 0.0, 0.75]], [[0.5, 0.125, 0.75]], [[0.5, 0.25, 0.75]]]),
+}
+# Everything in the JSON header but "arrays" (which the test derives from the table above).
+GOLDEN_V1_HEADER = {
+    "format": "motionmesh-model",
+    "robot": "hrp4",
+    "scenario": "box",
+    "point_names": ["hand_l", "hand_r", "box_c0"],
+    "point_kinds": ["robot", "robot", "object"],
+    "rate_hz": 4.0,
+    "hmm": {"time_base": "normalized", "duration_s": 0.5},
+    "joint_baseline": {"joint_names": ["elbow_l", "elbow_r"], "hmm": {"time_base": "absolute", "duration_s": 0.5}},
+    "metadata": {
+        "demonstrations": [{"path": "demos/box_1.bvh", "frames": 3}, {"path": "demos/box_2.bvh", "frames": 3}],
+        "note": "golden model, schema v1: ünïcode stays UTF-8",
+    },
+}
+# Payload bytes by hand: 6 int64 edges (48) + 3 bools (3) + 3 times (24) + 3 x 9 mesh values
+# (216) + mesh HMM 2+4+6+6+2+2+6+2 = 30 doubles (240) + joint 2 x 6 (96) + joint HMM
+# 2+4+4+4+2+2+4+2 = 24 doubles (192) + object 9 doubles (72) = 891.
+GOLDEN_V1_PAYLOAD = 48 + 3 + 24 + 216 + 240 + 96 + 192 + 72
+GOLDEN_V1_HEADER_LENGTH = 1230  # the JSON header's bytes (file: 18 + 1230 + 891 + 32 = 2171 bytes)
+GOLDEN_V1_SHA256 = "ffc2c6d8e4eaff01798158211def092682c97f125d33e33a8e56a7046344f670"  # of the whole file
+
+
+def _golden_hmm(arrays: dict, prefix: str, meta: dict) -> HMMParams:
+    return HMMParams(**{n: np.array(arrays[prefix + n][1]) for n in ma._HMM_ARRAYS}, **meta)
+
+
+def golden_model_v1() -> MeshModel:
+    a, h = GOLDEN_V1_ARRAYS, GOLDEN_V1_HEADER
+    jb = h["joint_baseline"]
+    return MeshModel(
+        robot=h["robot"],
+        scenario=h["scenario"],
+        point_names=h["point_names"],
+        point_kinds=h["point_kinds"],
+        edges=np.array(a["edges"][1]),
+        edge_fixed=np.array(a["edge_fixed"][1]),
+        rate_hz=h["rate_hz"],
+        times_s=np.array(a["times_s"][1]),
+        prototype=np.array(a["prototype"][1]),
+        variance=np.array(a["variance"][1]),
+        weights=np.array(a["weights"][1]),
+        hmm=_golden_hmm(a, "hmm.", h["hmm"]),
+        joint_baseline=JointBaseline(
+            joint_names=jb["joint_names"],
+            prototype=np.array(a["joint.prototype"][1]),
+            variance=np.array(a["joint.variance"][1]),
+            hmm=_golden_hmm(a, "joint.hmm.", jb["hmm"]),
+        ),
+        object_trajectory=np.array(a["object_trajectory"][1]),
+        metadata=h["metadata"],
+        schema_version=1,
+    )
+
+
+# schema version -> (builder, arrays table, header table, payload bytes, header length, file sha256)
+GOLDEN = {
+    1: (golden_model_v1, GOLDEN_V1_ARRAYS, GOLDEN_V1_HEADER, GOLDEN_V1_PAYLOAD, GOLDEN_V1_HEADER_LENGTH,
+        GOLDEN_V1_SHA256),
+}
+
+
+def golden_path(version: int) -> Path:
+    return GOLDEN_DIR / f"model_v{version}.mmm"
+
+
+def golden_bytes(version: int) -> bytes:
+    path = golden_path(version)
+    if not path.exists():
+        if os.environ.get("MOTIONMESH_WRITE_GOLDEN") == "1":
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(GOLDEN[version][0]().to_bytes())  # once; committed afterwards
+        else:
+            pytest.fail(f"{path} is missing; create it once with MOTIONMESH_WRITE_GOLDEN=1 (see GOLDEN_DIR)")
+    return path.read_bytes()
+
+
+def _model_array(m: MeshModel, name: str) -> np.ndarray:
+    """The attribute a payload array name stands for: "joint.hmm.means" -> m.joint_baseline.hmm.means."""
+    obj = m
+    for part in name.replace("joint.", "joint_baseline.", 1).split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _expected(table: dict, name: str) -> np.ndarray:
+    dtype, values = table[name]
+    return np.array(values, dtype=np.dtype(dtype))
+
+
+@pytest.mark.parametrize("version", sorted(GOLDEN))
+def test_golden_file_is_what_the_layout_says(version):
+    # The independent reader (struct/json/hashlib/numpy only, from the module docstring) finds
+    # the hand-chosen numbers in the committed file, not whatever our decoder would return.
+    _, arrays, header, payload, header_length, sha = GOLDEN[version]
+    data = golden_bytes(version)
+    f = read_model_file(data)
+    assert data[:8] == b"MMESHMDL"
+    assert f.version == version
+    assert f.header_length == header_length
+    assert f.payload_length == payload
+    assert len(data) == 18 + f.header_length + payload + 32
+    assert hashlib.sha256(data).hexdigest() == sha  # the committed file was not regenerated
+    assert f.header == {**header, "arrays": [[n, d, list(np.shape(v))] for n, (d, v) in arrays.items()]}
+    # sorted keys, no spaces, UTF-8 (not \uXXXX escapes)
+    assert f.header_bytes == json.dumps(f.header, sort_keys=True, separators=(",", ":"),
+                                        ensure_ascii=False).encode("utf-8")
+    assert "ünïcode".encode("utf-8") in f.header_bytes
+    assert list(f.arrays) == list(arrays)
+    for name in arrays:
+        got, want = f.arrays[name], _expected(arrays, name)
+        assert got.dtype == want.dtype and got.shape == want.shape, name
+        assert (got == want).all(), name
+    # The first payload bytes spelled out: edges [[0, 1], [0, 2], [1, 2]] as little-endian int64,
+    # then edge_fixed as the bytes 1, 0, 0, then times_s 0, 0.25, 0.5 as little-endian doubles.
+    p0 = f.payload_offset
+    assert data[p0:p0 + 48] == bytes.fromhex("00" * 8 + "01" + "00" * 7 + "00" * 8 + "02" + "00" * 7
+                                             + "01" + "00" * 7 + "02" + "00" * 7)
+    assert data[p0 + 48:p0 + 51] == b"\x01\x00\x00"
+    assert data[p0 + 51:p0 + 75] == bytes.fromhex("0000000000000000" "000000000000d03f" "000000000000e03f")
+
+
+@pytest.mark.parametrize("version", sorted(GOLDEN))
+def test_golden_file_is_exactly_our_encoding(version):
+    if version not in ma.SUPPORTED_SCHEMA_VERSIONS:
+        pytest.skip(f"the encoder no longer writes schema version {version}")
+    assert GOLDEN[version][0]().to_bytes() == golden_bytes(version)
+
+
+@pytest.mark.parametrize("version", sorted(GOLDEN))
+def test_golden_file_loads_to_the_hand_chosen_values(version):
+    _, arrays, header, _, _, _ = GOLDEN[version]
+    data = golden_bytes(version)
+    m = load_model(golden_path(version))
+    assert m.schema_version == version
+    assert (m.robot, m.scenario, m.rate_hz) == (header["robot"], header["scenario"], header["rate_hz"])
+    assert m.point_names == header["point_names"] and m.point_kinds == header["point_kinds"]
+    assert m.metadata == header["metadata"]
+    assert (m.hmm.time_base, m.hmm.duration_s) == (header["hmm"]["time_base"], header["hmm"]["duration_s"])
+    jb = header["joint_baseline"]
+    assert m.joint_baseline.joint_names == jb["joint_names"]
+    assert (m.joint_baseline.hmm.time_base, m.joint_baseline.hmm.duration_s) == (
+        jb["hmm"]["time_base"], jb["hmm"]["duration_s"])
+    for name in arrays:
+        got, want = _model_array(m, name), _expected(arrays, name)
+        assert got.dtype == want.dtype and got.shape == want.shape, name
+        assert (got == want).all(), name
+    # The id is the file's trailing sha256.
+    assert m.model_id == data[-32:].hex() == hashlib.sha256(data[:-32]).hexdigest()
+
+
+def test_independent_reader_reads_our_encoding():
+    # Not only the golden model: a random one's bytes, read without our decoder, hold its arrays.
+    m = make_model()
+    f = read_model_file(m.to_bytes())
+    assert f.version == SCHEMA_VERSION
+    for name in ("edges", "edge_fixed", "times_s", "prototype", "variance", "weights", "object_trajectory"):
+        np.testing.assert_array_equal(f.arrays[name], getattr(m, name), err_msg=name)
+    for name in ma._HMM_ARRAYS:
+        np.testing.assert_array_equal(f.arrays[f"hmm.{name}"], getattr(m.hmm, name), err_msg=name)
+        np.testing.assert_array_equal(f.arrays[f"joint.hmm.{name}"], getattr(m.joint_baseline.hmm, name))
+    assert f.header["metadata"]["note"] == "ünïcode ok"
+
+
+def test_independent_reader_imports_nothing_from_motionmesh():
+    tree = ast.parse(Path(model_file_reader.__file__).read_text(encoding="utf-8"))
+    modules = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            modules |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            modules.add((node.module or "").split(".")[0] if node.level == 0 else ".")
+    assert modules <= {"__future__", "dataclasses", "hashlib", "json", "math", "pathlib", "struct", "numpy"}, modules
+
+
 # ---------------------------------------------------------------------- round trip
 def test_round_trip_file_is_exact(tmp_path):
     m = make_model()
@@ -135,7 +370,8 @@ def test_object_trajectory_round_trips_and_is_checked():
     m = make_model()
     back = MeshModel.from_bytes(m.to_bytes())
     assert back.object_trajectory.tobytes() == m.object_trajectory.tobytes()
-    with pytest.raises(ModelFileError, match="object_trajectory has shape"):
+    with pytest.raises(ModelFileError, match=r"\Ainconsistent model: object_trajectory has shape \(3, 2, 3\), "
+                                             r"expected \(40, 2, 3\)\Z"):
         MeshModel(**{**{f: getattr(m, f) for f in m.__dataclass_fields__}, "object_trajectory": np.zeros((3, 2, 3))})
 
 
@@ -154,40 +390,79 @@ def test_hmm_params_from_estimator():
     est = SpatioTemporalHMM(n_states=4).fit(seqs, 50.0)
     p = HMMParams.from_estimator(est)
     assert p.n_states == 4
-    np.testing.assert_array_equal(p.cross_covars, est.cross_covars_)
+    # Every one of the eight arrays comes from its own estimator attribute (the real class's names).
+    for name in ma._HMM_ARRAYS:
+        np.testing.assert_array_equal(getattr(p, name), getattr(est, name + "_"), err_msg=name)
     assert p.duration_s == est.duration_s_ and p.time_base == "normalized"
+
+
+def test_hmm_params_from_estimator_maps_each_attribute():
+    # A duck-typed estimator whose eight arrays all differ (means and covars share a shape, as do
+    # time_means, time_vars, startprob and weights), so any two swapped show.
+    est = SimpleNamespace(
+        startprob_=[1.0, 0.0], transmat_=[[0.5, 0.5], [0.0, 1.0]],
+        means_=[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], covars_=[[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]],
+        time_means_=[0.25, 0.75], time_vars_=[0.01, 0.02],
+        cross_covars_=[[-1.0, -2.0, -3.0], [-4.0, -5.0, -6.0]], weights_=[0.3, 0.7],
+        time_base="absolute", duration_s_=1.5,
+    )
+    p = HMMParams.from_estimator(est)
+    assert p.startprob.tolist() == [1.0, 0.0]
+    assert p.transmat.tolist() == [[0.5, 0.5], [0.0, 1.0]]
+    assert p.means.tolist() == [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
+    assert p.covars.tolist() == [[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]]
+    assert p.time_means.tolist() == [0.25, 0.75]
+    assert p.time_vars.tolist() == [0.01, 0.02]
+    assert p.cross_covars.tolist() == [[-1.0, -2.0, -3.0], [-4.0, -5.0, -6.0]]
+    assert p.weights.tolist() == [0.3, 0.7]
+    assert (p.time_base, p.duration_s) == ("absolute", 1.5)
+    assert all(getattr(p, n).dtype == np.float64 for n in ma._HMM_ARRAYS)
 
 
 # ---------------------------------------------------------------------- bad files
 def test_missing_file(tmp_path):
-    with pytest.raises(ModelFileError, match="not found"):
+    with pytest.raises(ModelFileError) as exc:
         load_model(tmp_path / "nope.mmodel")
+    assert str(exc.value) == f"{tmp_path / 'nope.mmodel'}: model file not found"
 
 
 def test_empty_file(tmp_path):
     p = tmp_path / "empty.mmodel"
     p.write_bytes(b"")
-    with pytest.raises(ModelFileError, match="empty file"):
+    with pytest.raises(ModelFileError) as exc:
         load_model(p)
+    assert str(exc.value) == f"{p}: empty file, not a motionmesh model"
 
 
 def test_directory_is_not_a_model(tmp_path):
-    with pytest.raises(ModelFileError, match="directory"):
+    with pytest.raises(ModelFileError) as exc:
         load_model(tmp_path)
+    assert str(exc.value) == f"{tmp_path}: is a directory, not a model file"
+
+
+def test_saving_over_a_directory_is_refused(tmp_path):
+    target = tmp_path / "m.mmodel"
+    target.mkdir()
+    with pytest.raises(ModelFileError) as exc:
+        save_model(golden_model_v1(), target)
+    assert str(exc.value) == f"{target}: cannot write model file: it is a directory"
+    assert list(target.iterdir()) == [] and [p.name for p in tmp_path.iterdir()] == ["m.mmodel"]
 
 
 @pytest.mark.parametrize("content", [b"PK\x03\x04 a zip file, not ours", b"{\"json\": 1}", b"hello"])
 def test_wrong_magic(tmp_path, content):
     p = tmp_path / "other.bin"
     p.write_bytes(content)
-    with pytest.raises(ModelFileError, match="not a motionmesh model file"):
+    with pytest.raises(ModelFileError) as exc:
         load_model(p)
+    assert str(exc.value) == f"{p}: not a motionmesh model file (bad magic)"
 
 
 def test_unsupported_version():
     data = bytearray(make_model().to_bytes())
     struct.pack_into("<H", data, 8, 7)
-    with pytest.raises(ModelFileError, match=r"unsupported model schema version 7 \(supported: 1\)"):
+    with pytest.raises(ModelFileError, match=error_after("model bytes", r"unsupported model schema version 7 "
+                                                                     r"\(supported: 1\)\Z")):
         MeshModel.from_bytes(bytes(data))
 
 
@@ -197,10 +472,34 @@ def test_truncated(tmp_path, keep):
     n = len(data) // 2 if keep == "half" else (len(data) + keep if keep < 0 else keep)
     p = tmp_path / "cut.mmodel"
     p.write_bytes(data[:n])
-    with pytest.raises(ModelFileError, match="truncated") as exc:
+    # Anchored after the path: the tmp path itself holds the word (".../test_truncated_3_0/").
+    with pytest.raises(ModelFileError, match=error_after(p, r"truncated model file\b")) as exc:
         load_model(p)
-    assert str(p) in str(exc.value)
     assert "\n" not in str(exc.value)
+
+
+# (bytes kept, message after the path) for the golden v1 file: H = 1230, so the header ends
+# at 18 + 1230 = 1248 and the whole file is 1248 + 891 + 32 = 2171 bytes.
+@pytest.mark.parametrize("keep, reason", [
+    (3, "truncated model file (3 bytes)"),       # a prefix of the magic
+    (8, "truncated model file (8 bytes)"),       # magic, no version / header length
+    (17, "truncated model file (17 bytes)"),
+    (18, "truncated model file: header alone needs 1280 bytes, file has 18"),  # 1248 + 32
+    (1247, "truncated model file: header alone needs 1280 bytes, file has 1247"),
+    (1248, "truncated model file: header alone needs 1280 bytes, file has 1248"),
+    (1279, "truncated model file: header alone needs 1280 bytes, file has 1279"),
+    (1280, "truncated model file: expected 2171 bytes, file has 1280"),
+    (2171 - 32, "truncated model file: expected 2171 bytes, file has 2139"),  # the digest cut off
+    (2171 - 1, "truncated model file: expected 2171 bytes, file has 2170"),
+])
+def test_truncated_golden_file_says_how_much_is_missing(tmp_path, keep, reason):
+    data = golden_bytes(1)
+    assert len(data) == 2171
+    p = tmp_path / "cut.mmm"
+    p.write_bytes(data[:keep])
+    with pytest.raises(ModelFileError) as exc:
+        load_model(p)
+    assert str(exc.value) == f"{p}: {reason}"
 
 
 def test_one_flipped_byte_is_a_checksum_mismatch():
@@ -210,7 +509,8 @@ def test_one_flipped_byte_is_a_checksum_mismatch():
     for pos in positions:
         bad = bytearray(data)
         bad[pos] ^= 0x01
-        with pytest.raises(ModelFileError, match="checksum mismatch"):
+        with pytest.raises(ModelFileError, match=error_after("model bytes", "checksum mismatch: the model file is "
+                                                                         r"corrupted or was modified\Z")):
             MeshModel.from_bytes(bytes(bad))
 
 
@@ -231,46 +531,50 @@ def test_inconsistent_shapes_with_valid_checksum():
     m = make_model(joints=False)
     m.prototype = m.prototype[:, :-1]  # bypasses validation in the constructor
     data = ma._encode(m)
-    with pytest.raises(ModelFileError, match=r"inconsistent.*prototype has shape"):
+    with pytest.raises(ModelFileError, match=error_after("model bytes", r"inconsistent model: prototype has shape "
+                                                                     r"\(40, 14\), expected \(40, 15\)\Z")):
         MeshModel.from_bytes(data)
 
 
 def test_header_and_payload_size_disagree():
     data = make_model(joints=False).to_bytes()
     body = data[:-32] + b"\x00" * 8  # extra payload bytes, resealed
-    with pytest.raises(ModelFileError, match="inconsistent model file"):
+    n = len(data) + 8
+    with pytest.raises(ModelFileError, match=error_after("model bytes", f"inconsistent model file: header describes "
+                                                                     f"{n - 8} bytes, file has {n}\\Z")):
         MeshModel.from_bytes(_reseal(body))
 
 
 def test_malformed_header_with_valid_checksum():
     header = json.dumps({"arrays": "nope"}).encode()
     body = struct.pack("<8sHQ", MAGIC, SCHEMA_VERSION, len(header)) + header
-    with pytest.raises(ModelFileError, match="malformed header"):
+    with pytest.raises(ModelFileError,
+                       match=error_after("model bytes", r"inconsistent model file: malformed header\Z")):
         MeshModel.from_bytes(_reseal(body))
 
 
 # ---------------------------------------------------------------------- validation on build
 def test_constructor_rejects_inconsistent_models():
     m = make_model(joints=False)
-    with pytest.raises(ModelFileError, match="weights has shape"):
+    with pytest.raises(ModelFileError, match=r"\Ainconsistent model: weights has shape"):
         replace(m, weights=m.weights[:-1])
-    with pytest.raises(ModelFileError, match="point kinds"):
+    with pytest.raises(ModelFileError, match=r"\Ainconsistent model: 5 point kinds for 6 points\Z"):
         replace(m, point_kinds=m.point_kinds[:-1])
-    with pytest.raises(ModelFileError, match="point kind"):
+    with pytest.raises(ModelFileError, match=r"\Ainconsistent model: unknown point kind\(s\) \['table'\]"):
         replace(m, point_kinds=["robot"] * (m.n_points - 1) + ["table"])
-    with pytest.raises(ModelFileError, match="edge point index"):
+    with pytest.raises(ModelFileError, match=r"\Ainconsistent model: edge point index outside \[0, 6\)\Z"):
         replace(m, edges=m.edges + 10)
-    with pytest.raises(ModelFileError, match="edge_fixed"):
+    with pytest.raises(ModelFileError, match=r"\Ainconsistent model: edges left out of the cost \(edge_fixed\)"):
         replace(m, weights=np.ones_like(m.weights))
-    with pytest.raises(ModelFileError, match="means has shape"):
+    with pytest.raises(ModelFileError, match=r"\Ainconsistent distance-mesh HMM: means has shape \(4, 2\)"):
         replace(m, hmm=replace(m.hmm, means=m.hmm.means[:, :2]))
-    with pytest.raises(ModelFileError, match="NaN"):
+    with pytest.raises(ModelFileError, match=r"\Ainconsistent model: variance contains NaN or inf\Z"):
         bad = m.variance.copy()
         bad[0, 0] = np.nan
         replace(m, variance=bad)
-    with pytest.raises(ModelFileError, match="JSON"):
+    with pytest.raises(ModelFileError, match=r"\Amodel metadata is not JSON-serialisable: "):
         replace(m, metadata={"when": object()}).to_bytes()
-    with pytest.raises(ModelFileError, match="cannot write schema version 9"):
+    with pytest.raises(ModelFileError, match=r"\Acannot write schema version 9 \(supported: 1\)\Z"):
         replace(m, schema_version=9).to_bytes()
 
 
@@ -282,7 +586,8 @@ def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch):
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(ma.os, "fsync", boom)
-    with pytest.raises(ModelFileError, match="No space left"):
+    with pytest.raises(ModelFileError,
+                       match=error_after(target, r"cannot write model file: No space left on device\Z")):
         save_model(make_model(), target)
     assert list(tmp_path.iterdir()) == []
 
@@ -297,7 +602,7 @@ def test_failed_replace_keeps_old_model(tmp_path, monkeypatch):
         raise OSError(5, "Input/output error")
 
     monkeypatch.setattr(ma.os, "replace", boom)
-    with pytest.raises(ModelFileError, match="cannot write"):
+    with pytest.raises(ModelFileError, match=error_after(target, r"cannot write model file: Input/output error\Z")):
         save_model(make_model(seed=2), target)
     assert target.read_bytes() == old_bytes
     assert [p.name for p in tmp_path.iterdir()] == ["model.mmodel"]
@@ -319,7 +624,7 @@ def test_read_only_directory(tmp_path):
     ro.mkdir()
     ro.chmod(0o555)
     try:
-        with pytest.raises(ModelFileError, match="cannot write"):
+        with pytest.raises(ModelFileError, match=error_after(ro / "m.mmodel", "cannot write model file: ")):
             save_model(make_model(), ro / "m.mmodel")
         assert list(ro.iterdir()) == []
     finally:
@@ -327,8 +632,10 @@ def test_read_only_directory(tmp_path):
 
 
 def test_missing_directory(tmp_path):
-    with pytest.raises(ModelFileError, match="does not exist"):
-        save_model(make_model(), tmp_path / "no" / "such" / "m.mmodel")
+    target = tmp_path / "no" / "such" / "m.mmodel"
+    with pytest.raises(ModelFileError) as exc:
+        save_model(make_model(), target)
+    assert str(exc.value) == f"{target}: cannot write model file: directory {target.parent} does not exist"
 
 
 def test_overwrite_and_permissions(tmp_path):
@@ -386,19 +693,19 @@ def test_weights_monotone_in_precision():
 
 def test_weights_bad_inputs():
     var = np.full((3, 4), 1e-4)
-    with pytest.raises(MotionMeshError, match="positive and finite"):
+    with pytest.raises(MotionMeshError, match=r"\A1 variances of edges in the cost are not positive and finite\Z"):
         precision_to_weight(np.array([1e-4, -1.0]))
-    with pytest.raises(MotionMeshError, match="positive and finite"):
+    with pytest.raises(MotionMeshError, match=r"\A1 variances of edges in the cost are not positive and finite\Z"):
         precision_to_weight(np.array([1e-4, np.nan]))
-    with pytest.raises(MotionMeshError, match="every edge is masked"):
+    with pytest.raises(MotionMeshError, match=r"\Aevery edge is masked; no weights to compute\Z"):
         precision_to_weight(var, mask=np.ones(4, dtype=bool))
-    with pytest.raises(MotionMeshError, match="does not match"):
+    with pytest.raises(MotionMeshError, match=r"\Amask of shape \(5,\) does not match variance of shape \(3, 4\)\Z"):
         precision_to_weight(var, mask=np.zeros(5, dtype=bool))
-    with pytest.raises(MotionMeshError, match="bool"):
+    with pytest.raises(MotionMeshError, match=r"\Amask must be a bool array, got dtype float64\Z"):
         precision_to_weight(var, mask=np.zeros(4))
-    with pytest.raises(MotionMeshError, match="exponent"):
+    with pytest.raises(MotionMeshError, match=r"\Aexponent must be positive, got 0.0\Z"):
         precision_to_weight(var, exponent=0.0)
-    with pytest.raises(MotionMeshError, match="dynamic_range"):
+    with pytest.raises(MotionMeshError, match=r"\Adynamic_range must be >= 1, got 0.5\Z"):
         precision_to_weight(var, dynamic_range=0.5)
 
 
@@ -408,6 +715,7 @@ def test_unwritable_directory_simulated(tmp_path, monkeypatch):
         raise PermissionError(13, "Permission denied")
 
     monkeypatch.setattr("motionmesh.atomic_file.tempfile.mkstemp", denied)
-    with pytest.raises(ModelFileError, match="cannot write model file: Permission denied"):
+    with pytest.raises(ModelFileError,
+                       match=error_after(tmp_path / "m.mmodel", r"cannot write model file: Permission denied\Z")):
         save_model(make_model(), tmp_path / "m.mmodel")
     assert list(tmp_path.iterdir()) == []

@@ -230,3 +230,136 @@ def test_reset_refuses_a_bad_posture_and_keeps_the_hold(toy, posture):
     with pytest.raises(ValueError, match=r"posture must be \(3,\) finite"):
         f.reset(posture=posture)
     np.testing.assert_allclose(f.hold_target, [0.1, 0.2, 0.3])
+
+
+def test_defaults_hold_after_20_idle_periods_and_allow_commands_10_periods_old(toy):
+    f = SafetyFilter(toy, PERIOD)
+    f.observe_state(100)
+    assert f.check([0.0] * 3, seq=89).reasons == ("stale_seq",)  # 11 periods old
+    assert f.check([0.0] * 3, seq=90).accepted  # 10 periods old
+    for _ in range(20):  # the applying tick + 19 idle periods
+        f.tick()
+    assert f.mode == RUNNING
+    f.tick()  # the 20th idle period
+    assert f.mode == HOLDING and f.counts["watchdog"] == 1
+
+
+def test_tightest_settings_are_allowed(toy):
+    f = SafetyFilter(toy, PERIOD, watchdog_periods=1, max_command_age_periods=0)
+    f.observe_state(3)
+    assert f.check([0.0] * 3, seq=2).reasons == ("stale_seq",)
+    assert f.check([0.0] * 3, seq=3).accepted
+    f.tick()
+    assert f.mode == RUNNING
+    f.tick()
+    assert f.mode == HOLDING
+
+
+def test_a_fresh_filter_holds_its_seed_and_reports_no_reason(toy):
+    f = SafetyFilter(toy, PERIOD, initial_posture=[0.1, 0.2, 0.3])
+    for _ in range(30):
+        np.testing.assert_allclose(f.tick(), [0.1, 0.2, 0.3])
+    assert f.mode == HOLDING and f.counts["watchdog"] == 0  # nothing was running
+    assert f.status() == {"mode": HOLDING, "counts": {}, "last_reason": None, "last_accepted_seq": None}
+
+
+def test_counts_every_command_accepted_and_rejected(toy):
+    f = SafetyFilter(toy, PERIOD)
+    v = f.check([np.nan, 0.0, 0.0], seq=None)
+    assert v.accepted is False
+    f.check([0.0, 0.0], seq=None)
+    assert f.check([0.01, 0.0, 0.0], seq=None).accepted is True
+    f.check([0.02, 0.0, 0.0], seq=None)
+    assert f.status()["counts"] == {"commands": 4, "rejected": 2, "accepted": 2, "non_finite": 1, "wrong_length": 1}
+
+
+def test_a_command_exactly_on_the_hard_limits_is_not_a_clamp(toy):
+    f = SafetyFilter(toy, PERIOD, initial_posture=[0.98, -0.98, 0.0])
+    v = f.check([1.0, -1.0, 0.0], seq=None)
+    assert v.accepted and v.reasons == ()
+    np.testing.assert_allclose(v.target, [1.0, -1.0, 0.0])
+
+
+def test_reset_without_restart_keeps_the_sequence(toy):
+    f = SafetyFilter(toy, PERIOD)
+    f.observe_state(7)
+    f.check([0.0] * 3, seq=7)
+    f.reset()
+    assert f.last_accepted_seq == 7 and f.state_seq == 7
+    assert f.check([0.0] * 3, seq=7).reasons == ("repeated_seq",)
+    np.testing.assert_allclose(f.tick(), 0.0)  # the dropped pending command was never applied
+    assert f.mode == HOLDING  # a reset holds until the next valid command
+
+
+def test_a_pending_command_is_dropped_by_reset(toy):
+    f = SafetyFilter(toy, PERIOD)
+    f.check([0.04, 0.0, 0.0], seq=None)
+    f.reset()
+    for _ in range(3):
+        np.testing.assert_allclose(f.tick(), 0.0)
+
+
+def test_the_first_of_each_reason_is_a_warning_with_its_detail_later_ones_debug(toy, caplog):
+    import logging
+
+    f = SafetyFilter(toy, PERIOD)
+    with caplog.at_level(logging.DEBUG, logger="robot_bridge.safety"):
+        f.check([0.0, 0.0], seq=None)
+        f.check([0.0, 0.0], seq=None)
+        f.check([0.0, np.inf, 0.0], seq=None)
+        f.check([0.3, 0.0, 0.0], seq=None)
+        f.check([5.0, 0.0, 0.0], seq=None)
+        f.observe_state(30)
+        f.check([0.0] * 3, seq=1)
+        f.check([0.0] * 3, seq=31)
+        f.check([0.0] * 3, seq=True)
+        f.estop()
+        f.check([0.0] * 3, seq=None)
+    got = [(r.levelname, r.getMessage()) for r in caplog.records]
+    assert got == [
+        ("WARNING", "toy command safety: wrong_length (shape (2,), expected (3,)) (count 1)"),
+        ("DEBUG", "toy command safety: wrong_length (shape (2,), expected (3,)) (count 2)"),
+        ("WARNING", "toy command safety: non_finite (joints [1]) (count 1)"),
+        ("WARNING", "toy command safety: velocity_limit (joints [0]) (count 1)"),
+        ("WARNING", "toy command safety: position_limit (joints [0]) (count 1)"),
+        ("DEBUG", "toy command safety: velocity_limit (joints [0]) (count 2)"),
+        ("WARNING", "toy command safety: stale_seq (seq 1 is 29 periods old) (count 1)"),
+        ("WARNING", "toy command safety: future_seq (seq 31 > newest state 30) (count 1)"),
+        ("WARNING", "toy command safety: malformed (seq True is not an integer) (count 1)"),
+        ("WARNING", "toy command safety: estop_triggered (estop) (count 1)"),
+        ("WARNING", "toy command safety: estop (count 1)"),
+    ]
+
+
+def test_sequence_rejections_say_which_seq(toy, caplog):
+    import logging
+
+    f = SafetyFilter(toy, PERIOD)
+    f.observe_state(5)
+    f.check([0.0] * 3, seq=5)
+    with caplog.at_level(logging.DEBUG, logger="robot_bridge.safety"):
+        f.check([0.0] * 3, seq=5)
+        f.check([0.0] * 3, seq=4)
+    assert [r.getMessage() for r in caplog.records] == [
+        "toy command safety: repeated_seq (seq 5) (count 1)",
+        "toy command safety: stale_seq (seq 4 < last accepted 5) (count 1)",
+    ]
+
+
+def test_watchdog_says_how_long_it_waited(toy, caplog):
+    import logging
+
+    f = SafetyFilter(toy, PERIOD, watchdog_periods=3)
+    f.check([0.0] * 3, seq=None)
+    with caplog.at_level(logging.DEBUG, logger="robot_bridge.safety"):
+        for _ in range(4):
+            f.tick()
+    assert [r.getMessage() for r in caplog.records] == ["toy command safety: watchdog (no valid command for 3 periods) (count 1)"]
+
+
+def test_a_non_numeric_posture_is_a_value_error(toy):
+    with pytest.raises(ValueError):
+        SafetyFilter(toy, PERIOD, initial_posture=["x", 0.0, 0.0])
+    f = SafetyFilter(toy, PERIOD)
+    with pytest.raises(ValueError):
+        f.reset(posture=["x", 0.0, 0.0])
