@@ -6,6 +6,7 @@ the comments), not with the readers' code.
 
 from __future__ import annotations
 
+import json
 import shutil
 import warnings
 from pathlib import Path
@@ -15,6 +16,7 @@ import pybullet_data
 import pytest
 
 from learning.demonstration import CANONICAL_KEYPOINTS
+from learning.demos.bvh import read_bvh
 from learning.demos.deepmimic import forward_kinematics as deepmimic_fk
 from learning.demos.deepmimic import parse_clip
 from learning.demos.loader import describe, find_demonstration_files, load_demonstration
@@ -37,6 +39,65 @@ def _yup_cm_to_zup_m(p_cm, ground_cm):
     """Hand mapping of a Y-up point in cm to Z-up metres: (x, y, z) -> (z, x, y - ground)."""
     x, y, z = p_cm
     return np.array([z, x, y - ground_cm]) / 100.0
+
+
+# pose_cm_yup.bvh by hand, file cm (Y up). The posed frames (indices 1 and 2, the file's
+# second and third rows): worked out in test_bvh_known_pose_cm_yup's docstring.
+POSE_CM = {
+    "pelvis": (10, 95, 20), "spine": (10, 115, 20), "chest": (10, 135, 20), "neck": (10, 150, 20),
+    "head": (10, 160, 20), "l_shoulder": (10, 145, 2), "l_elbow": (10, 117, 2), "l_wrist": (10, 117, -23),
+    "r_shoulder": (10, 145, 38), "r_elbow": (10, 145, 66), "r_wrist": (10, 145, 91),
+    "l_hip": (10, 95, 10), "l_knee": (10, 50, 10), "l_ankle": (10, 5, 10), "l_toe": (30, -2, 10),
+    "r_hip": (10, 95, 30), "r_knee": (10, 50, 30), "r_ankle": (10, 5, 30), "r_toe": (30, -2, 30),
+}
+# Index 0: the rest pose (the OFFSETs summed) with the root at (0, 100, 0).
+REST_CM = {
+    "pelvis": (0, 100, 0), "spine": (0, 120, 0), "chest": (0, 140, 0), "neck": (0, 155, 0), "head": (0, 165, 0),
+    "l_shoulder": (18, 150, 0), "l_elbow": (46, 150, 0), "l_wrist": (71, 150, 0),
+    "r_shoulder": (-18, 150, 0), "r_elbow": (-46, 150, 0), "r_wrist": (-71, 150, 0),
+    "l_hip": (10, 100, 0), "l_knee": (10, 55, 0), "l_ankle": (10, 10, 0), "l_toe": (10, 3, 20),
+    "r_hip": (-10, 100, 0), "r_knee": (-10, 55, 0), "r_ankle": (-10, 10, 0), "r_toe": (-10, 3, 20),
+}
+POSE_GROUND_CM = -2.0  # the toe tips of the posed frames: the lowest foot point of the clip
+
+
+def _bvh_lines(name="pose_cm_yup.bvh"):
+    return (DATA / name).read_text().splitlines()
+
+
+def _motion_rows(name="pose_cm_yup.bvh"):
+    lines = _bvh_lines(name)
+    return lines[lines.index("MOTION") + 3:]
+
+
+REST_ROW, POSE_ROW = _motion_rows()[:2]  # pose_cm_yup's rest frame at (0, 100, 0) and posed frame
+
+
+def _with_root(row, x):
+    """``row`` with the root's Xposition (first channel) replaced."""
+    values = row.split()
+    return " ".join([str(x)] + values[1:])
+
+
+def _bvh_text(rows, frame_time="0.0333333"):
+    """pose_cm_yup.bvh's HIERARCHY with other MOTION rows."""
+    lines = _bvh_lines()
+    head = lines[:lines.index("MOTION") + 1]
+    return "\n".join(head + [f"Frames: {len(rows)}", f"Frame Time: {frame_time}"] + list(rows)) + "\n"
+
+
+def _check_keypoints(demo, frame, table_cm, ground_cm=POSE_GROUND_CM, what=""):
+    for name, p_cm in table_cm.items():
+        np.testing.assert_allclose(demo.keypoint(name)[frame], _yup_cm_to_zup_m(p_cm, ground_cm), atol=1e-9,
+                                   err_msg=f"{what} frame {frame} {name}")
+
+
+def _lerp(a, b, w):
+    return {k: tuple(np.add(a[k], w * np.subtract(b[k], a[k]))) for k in a}
+
+
+def _shifted(table, dx):
+    return {k: (p[0] + dx, p[1], p[2]) for k, p in table.items()}
 
 
 # ------------------------------------------------------------------------------------ DeepMimic
@@ -74,7 +135,15 @@ def test_deepmimic_walk_details():
     demo = load_demonstration(MOTIONS / "humanoid3d_walk.txt")
     info = describe(demo)
     assert info["frames"] == 39 and info["rate_hz"] == 30.0 and info["format"] == "deepmimic"
-    assert info["subject_height_m"] == pytest.approx(1.62, abs=0.01)
+    # Rest-pose height from the humanoid's offsets (deepmimic.py, URDF units x 0.25): the head
+    # top is chest 0.944604 + neck 0.895576 + head-sphere top 0.7 + 0.41 above the root; the
+    # sole is knee 1.686184 + ankle 1.63948 + foot-box sole 0.2 below the hips, which sit level
+    # with the root. 0.25 x 6.47584 = 1.618961 m; describe() rounds to the millimetre.
+    height = 0.25 * ((0.944604 + 0.895576 + 0.7 + 0.41) + (1.686184 + 1.63948 + 0.2))
+    assert demo.subject_height_m == pytest.approx(height, abs=1e-9)
+    assert info["subject_height_m"] == 1.619
+    # 1 / the median frame duration (0.033332 s), rounded to a whole rate; 38 intervals.
+    assert info["duration_s"] == pytest.approx(38 / 30.0)
     # Walking: the pelvis advances horizontally, the feet alternate.
     travel = np.linalg.norm(demo.keypoint("pelvis")[-1, :2] - demo.keypoint("pelvis")[0, :2])
     assert travel > 0.5
@@ -84,6 +153,13 @@ def test_deepmimic_walk_details():
     assert np.cross(forward, left)[2] > 0
     resampled = demo.resampled(200.0)
     assert resampled.frames == int(np.floor((demo.frames - 1) / 30.0 * 200 + 1e-9)) + 1
+    # Units and axes are fixed by the format (metres after the 0.25 scale, Y up): asking for
+    # others only warns.
+    ignoring = r"humanoid3d_walk\.txt: DeepMimic clips are metres and Y up; ignoring units, up_axis"
+    with pytest.warns(UserWarning, match=ignoring):
+        forced = load_demonstration(MOTIONS / "humanoid3d_walk.txt", units="cm", up_axis="z")
+    np.testing.assert_allclose(forced.keypoints, demo.keypoints)
+    assert forced.metadata["units"] == "m" and forced.metadata["up_axis"] == "y"
 
 
 def test_deepmimic_fk_matches_pybullet():
@@ -126,7 +202,7 @@ def test_laikago_clip_is_rejected():
 
 
 def test_motions_folder_skips_laikago():
-    with pytest.warns(UserWarning, match="laikago"):
+    with pytest.warns(UserWarning, match=r"laikago_walk\.txt: not a humanoid DeepMimic clip"):
         files = find_demonstration_files([MOTIONS])
     assert [f.name for f in files] == [c.name for c in HUMAN_CLIPS]
 
@@ -148,17 +224,11 @@ def test_bvh_known_pose_cm_yup():
     assert demo.rate_hz == 30.0 and demo.frames == 3
     assert demo.metadata["units"] == "cm" and demo.metadata["up_axis"] == "y"
     assert demo.subject_height_m == pytest.approx(1.77)  # head top 180 cm - toe tip 3 cm
-    expected = {
-        "pelvis": (10, 95, 20), "spine": (10, 115, 20), "chest": (10, 135, 20), "neck": (10, 150, 20),
-        "head": (10, 160, 20), "l_shoulder": (10, 145, 2), "l_elbow": (10, 117, 2), "l_wrist": (10, 117, -23),
-        "r_shoulder": (10, 145, 38), "r_elbow": (10, 145, 66), "r_wrist": (10, 145, 91),
-        "l_hip": (10, 95, 10), "l_knee": (10, 50, 10), "l_ankle": (10, 5, 10), "l_toe": (30, -2, 10),
-        "r_hip": (10, 95, 30), "r_ankle": (10, 5, 30), "r_toe": (30, -2, 30),
-    }
-    for name, p_cm in expected.items():
-        np.testing.assert_allclose(demo.keypoint(name)[1], _yup_cm_to_zup_m(p_cm, -2.0), atol=1e-9, err_msg=name)
-    # Frame 1 is the rest pose at (0, 100, 0): the left wrist is out along +x (the subject's left).
-    np.testing.assert_allclose(demo.keypoint("l_wrist")[0], _yup_cm_to_zup_m((71, 150, 0), -2.0), atol=1e-9)
+    _check_keypoints(demo, 1, POSE_CM)
+    _check_keypoints(demo, 2, POSE_CM)
+    # The file's first frame (index 0) is the rest pose at (0, 100, 0): the left wrist is out
+    # along +x (the subject's left).
+    _check_keypoints(demo, 0, REST_CM)
     # No finger joints: the palm centre is the wrist pushed 0.05 H along the forearm.
     np.testing.assert_allclose(demo.keypoint("l_hand")[1],
                                _yup_cm_to_zup_m((10, 117, -23 - 0.05 * 177), -2.0), atol=1e-9)
@@ -172,16 +242,66 @@ def test_bvh_explicit_units_and_axis_agree_with_auto():
     auto = load_demonstration(DATA / "pose_cm_yup.bvh")
     forced = load_demonstration(DATA / "pose_cm_yup.bvh", units="cm", up_axis="y")
     np.testing.assert_allclose(auto.keypoints, forced.keypoints)
-    in_mm = load_demonstration(DATA / "pose_cm_yup.bvh", units="mm", up_axis="y")
-    assert in_mm.subject_height_m == pytest.approx(0.177)
-    with pytest.raises(DemonstrationError, match="unknown units"):
+    # Explicit units scale every length: the 177 cm figure read as mm, inches, CMU units, metres.
+    for units, metres in (("mm", 0.001), ("in", 0.0254), ("cmu", 0.0254 / 0.45), ("m", 1.0)):
+        demo = load_demonstration(DATA / "pose_cm_yup.bvh", units=units, up_axis="y")
+        assert demo.metadata["units"] == units and demo.metadata["scale_m"] == metres
+        assert demo.subject_height_m == pytest.approx(177 * metres), units
+        # pelvis of frame 1: (10, 95, 20) file units, 97 above the ground (toe tip at -2)
+        np.testing.assert_allclose(demo.keypoint("pelvis")[1], np.array([20, 10, 97]) * metres, atol=1e-12)
+    with pytest.raises(DemonstrationError, match=r"pose_cm_yup\.bvh: unknown units 'furlong'"):
         load_demonstration(DATA / "pose_cm_yup.bvh", units="furlong")
+
+
+def _scaled_bvh_text(factor):
+    """pose_cm_yup.bvh with every length (OFFSETs, root positions) multiplied by ``factor``."""
+    out = []
+    lines = _bvh_lines()
+    motion = lines.index("MOTION")
+    for line in lines[:motion]:
+        if line.strip().startswith("OFFSET"):
+            indent = line[:len(line) - len(line.lstrip())]
+            line = indent + "OFFSET " + " ".join(repr(float(v) * factor) for v in line.split()[1:])
+        out.append(line)
+    out += lines[motion:motion + 3]
+    for row in lines[motion + 3:]:
+        values = row.split()
+        out.append(" ".join([repr(float(v) * factor) for v in values[:3]] + values[3:]))
+    return "\n".join(out) + "\n"
+
+
+@pytest.mark.parametrize("units, per_cm", [("mm", 10.0), ("m", 0.01), ("in", 1 / 2.54), ("cm", 1.0)])
+def test_bvh_auto_units_from_the_height(tmp_path, units, per_cm):
+    """The same 177 cm skeleton written in mm, m, inches: auto units picks the unit that makes
+    it 1.77 m tall and the keypoints are the hand-computed ones."""
+    path = tmp_path / f"pose_{units}.bvh"
+    path.write_text(_scaled_bvh_text(per_cm))
+    demo = load_demonstration(path)
+    assert demo.metadata["units"] == units
+    assert demo.subject_height_m == pytest.approx(1.77)
+    _check_keypoints(demo, 0, REST_CM, what=units)
+    _check_keypoints(demo, 1, POSE_CM, what=units)
+
+
+def test_bvh_frame_time_sets_the_rate(tmp_path):
+    """Rate = 1 / Frame Time, rounded only when within 0.1 % of a whole rate (0.0333333 -> 30)."""
+    for frame_time, rate in (("0.0333333", 30.0), ("0.03", 100.0 / 3.0), ("0.008", 125.0), ("0.5", 2.0)):
+        path = tmp_path / "timed.bvh"
+        path.write_text(_bvh_text([REST_ROW, POSE_ROW, POSE_ROW], frame_time))
+        demo = load_demonstration(path)
+        assert demo.rate_hz == pytest.approx(rate, rel=1e-12), frame_time
+        assert demo.original_rate_hz == pytest.approx(rate, rel=1e-12)
+        assert describe(demo)["duration_s"] == pytest.approx(2.0 / rate), frame_time
+    assert load_demonstration(DATA / "pose_cm_yup.bvh").rate_hz == 30.0  # exactly: rounded
+    overridden = load_demonstration(DATA / "pose_cm_yup.bvh", rate_hz=25.0)
+    assert overridden.rate_hz == 25.0 and describe(overridden)["duration_s"] == pytest.approx(0.08)
+    path.write_text(_bvh_text([REST_ROW], "0"))
+    with pytest.raises(DemonstrationError, match=r"timed\.bvh: Frame Time must be a positive number of seconds, got 0"):
+        load_demonstration(path)
 
 
 def test_z_up_skeleton_gives_the_same_keypoints():
     """The same skeleton expressed Z-up (cyclic axis map) is detected and gives identical output."""
-    from learning.demos.bvh import read_bvh
-
     yup = read_bvh(DATA / "pose_cm_yup.bvh")
     rot = up_rotation(1)
     assert np.linalg.det(rot) == pytest.approx(1.0)
@@ -191,27 +311,100 @@ def test_z_up_skeleton_gives_the_same_keypoints():
     b = skeleton_to_keypoints(zup)
     assert b.conversion.up_axis == "z"
     np.testing.assert_allclose(a.keypoints, b.keypoints, atol=1e-9)
+    c = skeleton_to_keypoints(zup, up_axis="z")
+    np.testing.assert_allclose(a.keypoints, c.keypoints, atol=1e-9)
+
+
+def test_negative_y_up_bvh_is_turned_upright():
+    """pose_cm_negy.bvh is pose_cm_yup.bvh turned upside down by a half turn about z: x and y
+    of every OFFSET and root position negated, X and Y rotation channels negated (a half turn
+    about z conjugates Rx(a) to Rx(-a), Ry(a) to Ry(-a), keeps Rz). In frame 0 the head top is
+    at y = -180 cm and the ankles at y = -10: the file's up is -y. Up axis -y maps
+    (x, y, z) -> (z, -x, -y) (Y up's (z, x, y) plus a half turn about the new x axis), which
+    undoes the half turn exactly: the keypoints must be pose_cm_yup's, computed by hand
+    (head 165 + 2 = 1.67 m above the ground in frame 0, feet on the ground in frame 1)."""
+    for up in ("-y", " -Y ", "auto"):
+        demo = load_demonstration(DATA / "pose_cm_negy.bvh", up_axis=up)
+        assert demo.metadata["up_axis"] == "-y" and demo.metadata["units"] == "cm"
+        assert demo.subject_height_m == pytest.approx(1.77)
+        _check_keypoints(demo, 0, REST_CM, what=up)
+        _check_keypoints(demo, 1, POSE_CM, what=up)
+        assert demo.keypoint("head")[0, 2] == pytest.approx(1.67)
+        assert demo.keypoint("l_toe")[1, 2] == pytest.approx(0.0, abs=1e-12)
+    # Taken as +y it is upside down: the head is below the feet.
+    with pytest.raises(DemonstrationError, match=r"pose_cm_negy\.bvh: the head is not above the feet"):
+        load_demonstration(DATA / "pose_cm_negy.bvh", up_axis="y")
+
+
+# A proper turn taking the Y-up skeleton's +y to the negative axis, and where the turned
+# skeleton's keypoints end up relative to the Y-up ones (ref = (X, Y, Z)), by hand:
+#   -x: Rz(90), (x, y, z) -> (-y, x, z). Up -x maps (a, b, c) -> (b, -c, -a), so a Y-up point
+#       (x, y, z) lands on (x, -z, y), where Y up puts it on (z, x, y): (X, Y, Z) -> (Y, -X, Z).
+#   -z: Rx(-90), (x, y, z) -> (x, z, -y). Up -z maps (a, b, c) -> (a, -b, -c): again (x, -z, y).
+#   -y: Rz(180), (x, y, z) -> (-x, -y, z). Up -y maps (a, b, c) -> (c, -a, -b): (z, x, y) itself.
+@pytest.mark.parametrize("up, turn, horizontal", [
+    ("-x", [[0, -1, 0], [1, 0, 0], [0, 0, 1]], lambda X, Y: (Y, -X)),
+    ("-z", [[1, 0, 0], [0, 0, 1], [0, -1, 0]], lambda X, Y: (Y, -X)),
+    ("-y", [[-1, 0, 0], [0, -1, 0], [0, 0, 1]], lambda X, Y: (X, Y)),
+])
+def test_negative_up_axes_turn_the_skeleton_upright(up, turn, horizontal):
+    yup = read_bvh(DATA / "pose_cm_yup.bvh")
+    turn = np.array(turn, dtype=float)
+    assert np.linalg.det(turn) == pytest.approx(1.0)
+    np.testing.assert_allclose(turn @ [0, 1, 0], -np.eye(3)["xyz".index(up[1])])
+    turned = PosedSkeleton(yup.joint_names, yup.positions @ turn.T, yup.rest @ turn.T, yup.rate_hz, "turned")
+    ref = skeleton_to_keypoints(yup, up_axis="y").keypoints
+    X, Y = horizontal(ref[..., 0], ref[..., 1])
+    expected = np.stack([X, Y, ref[..., 2]], axis=-1)
+    for forced in (up, "auto"):
+        got = skeleton_to_keypoints(turned, up_axis=forced)
+        assert got.conversion.up_axis == up
+        assert np.linalg.det(got.conversion.rotation) == pytest.approx(1.0)
+        assert got.height_m == pytest.approx(1.77)
+        np.testing.assert_allclose(got.keypoints, expected, atol=1e-9)
+        head = CANONICAL_KEYPOINTS.index("head")
+        assert got.keypoints[0, head, 2] == pytest.approx(1.67)  # (165 + 2) cm above the toe tips
 
 
 def test_cmu_and_mixamo_bvh_map():
+    """By hand from the OFFSETs (frame 0 has every rotation zero, so it is the rest pose):
+    cmu_names.bvh: head top (Head/end) 2.1 + 2.1 + 1.7 + 1.6 + 1.7 = 9.2 above the hips, toe tip
+    (LeftToeBase/end) 1.8 + 6.6 + 6.9 + 0.5 = 15.8 below: 25 CMU units of 0.0254 / 0.45 m;
+    thigh = |(2.4, -6.6, 0)|. mixamo_names.bvh (cm): head top 9 + 11 + 12 + 15 + 9 + 19 = 75
+    above the hips, LeftToe_End 6 + 42 + 41 + 7 = 96 below: 1.71 m; thigh 42 cm."""
+    cmu_unit = 0.0254 / 0.45
     cmu = load_demonstration(DATA / "cmu_names.bvh")
     assert cmu.metadata["skeleton_map"] == "cmu_bvh"
     assert cmu.metadata["units"] == "cmu"  # cgspeed's 1/0.45-inch unit
-    assert 1.35 <= cmu.subject_height_m <= 1.9
-    assert cmu.rate_hz == 120.0
+    assert cmu.subject_height_m == pytest.approx(25.0 * cmu_unit)
+    assert cmu.rate_hz == 120.0  # Frame Time 0.0083333
     mixamo = load_demonstration(DATA / "mixamo_names.bvh")
     assert mixamo.metadata["skeleton_map"] == "mixamo"
     assert mixamo.metadata["units"] == "cm"
-    assert 1.5 <= mixamo.subject_height_m <= 1.9
-    for demo in (cmu, mixamo):
+    assert mixamo.subject_height_m == pytest.approx(1.71)
+    for demo, thigh in ((cmu, np.hypot(2.4, 6.6) * cmu_unit), (mixamo, 0.42)):
         assert demo.keypoint_names == CANONICAL_KEYPOINTS
         assert demo.keypoint("head")[0, 2] > demo.keypoint("chest")[0, 2] > demo.keypoint("pelvis")[0, 2]
         assert demo.keypoint("l_hip")[0, 1] > demo.keypoint("r_hip")[0, 1]  # left at +y
-        assert 0.3 < np.linalg.norm(demo.keypoint("l_knee")[0] - demo.keypoint("l_hip")[0]) < 0.5
-    # Mixamo has finger joints: the palm centre is halfway between wrist and middle knuckle.
-    wrist = mixamo.keypoint("l_wrist")[0]
-    assert 0.03 < np.linalg.norm(mixamo.keypoint("l_hand")[0] - wrist) < 0.07
+        assert np.linalg.norm(demo.keypoint("l_knee")[0] - demo.keypoint("l_hip")[0]) == pytest.approx(thigh)
+    # Mixamo has finger joints: the palm centre is halfway between the wrist (LeftHand) and the
+    # middle knuckle, LeftHandMiddle1 at OFFSET (9, 0, 0.5) cm: hand - wrist = (4.5, 0, 0.25) cm
+    # in the file's Y-up axes, (0.25, 4.5, 0) cm Z up ((x, y, z) -> (z, x, y)); mirrored on the right.
+    # The thumb is mapped (LeftHandThumb1, OFFSET (3, -1, 2.5) -> (2.5, 3, -1) cm).
+    for side, sign in (("l", 1), ("r", -1)):
+        wrist = mixamo.keypoint(f"{side}_wrist")[0]
+        np.testing.assert_allclose(mixamo.keypoint(f"{side}_hand")[0] - wrist, [0.0025, sign * 0.045, 0.0], atol=1e-12)
+        np.testing.assert_allclose(mixamo.keypoint(f"{side}_thumb")[0] - wrist, [0.025, sign * 0.03, -0.01],
+                                   atol=1e-12)
     assert "l_thumb" not in mixamo.metadata["derived_keypoints"]
+    assert "l_hand" in mixamo.metadata["derived_keypoints"]
+    # cgspeed: knuckles = LeftHandIndex1, 0.7 along x from LeftHand (LeftFingerBase is on the
+    # wrist): palm centre 0.35 units out along +y (Z up); LThumb sits on the wrist, so the thumb
+    # is derived halfway between wrist and palm centre.
+    wrist = cmu.keypoint("l_wrist")[0]
+    np.testing.assert_allclose(cmu.keypoint("l_hand")[0] - wrist, [0.0, 0.35 * cmu_unit, 0.0], atol=1e-12)
+    np.testing.assert_allclose(cmu.keypoint("l_thumb")[0] - wrist, [0.0, 0.175 * cmu_unit, 0.0], atol=1e-12)
+    assert "l_thumb" in cmu.metadata["derived_keypoints"]
 
 
 def test_name_map_by_name_and_by_dict():
@@ -227,17 +420,27 @@ def test_name_map_by_name_and_by_dict():
 
 
 def test_bvh_short_nan_gap_is_interpolated(tmp_path):
-    lines = (DATA / "pose_cm_yup.bvh").read_text().splitlines()
-    motion = lines.index("MOTION")
-    frames = [lines[motion + 3 + k].split() for k in range(3)]
-    frames[1][0] = "nan"  # root x lost in the middle frame (1/30 s)
+    """Six frames at 30 Hz: rest pose at root x 0, rest pose at root x 3, two frames whose root x
+    is lost (NaN: every joint is lost), the known pose (root (10, 95, 20)), the known pose at
+    root x 16. The two lost frames (0.067 s) are filled by straight lines, joint by joint, from
+    frame 1 to frame 4: frame 1 + k/3 (frame 4 - frame 1), k = 1, 2."""
+    nan_row = _with_root(POSE_ROW, "nan")
+    rows = [REST_ROW, _with_root(REST_ROW, 3), nan_row, nan_row, POSE_ROW, _with_root(POSE_ROW, 16)]
     path = tmp_path / "gap.bvh"
-    path.write_text("\n".join(lines[:motion + 3] + [" ".join(f) for f in frames]) + "\n")
-    with pytest.warns(UserWarning, match="interpolated"):
+    path.write_text(_bvh_text(rows))
+    with pytest.warns(UserWarning, match=r"gap\.bvh: interpolated mocap gaps in Hips \(2 frames\)"):
         demo = load_demonstration(path)
-    assert np.isfinite(demo.keypoints).all()
-    expected_x = 0.5 * (demo.keypoint("pelvis")[0, 1] + demo.keypoint("pelvis")[2, 1])
-    assert demo.keypoint("pelvis")[1, 1] == pytest.approx(expected_x)
+    assert demo.frames == 6 and np.isfinite(demo.keypoints).all()
+    before, after = _shifted(REST_CM, 3), POSE_CM
+    expected = [REST_CM, before, _lerp(before, after, 1 / 3), _lerp(before, after, 2 / 3), after, _shifted(POSE_CM, 6)]
+    for frame, table in enumerate(expected):
+        _check_keypoints(demo, frame, table)
+    # e.g. the pelvis: (0, 100, 0) + 3 x; frame 2 = (3, 100, 0) + (7, -5, 20) / 3.
+    np.testing.assert_allclose(demo.keypoint("pelvis")[2], [20 / 3 / 100, (3 + 7 / 3) / 100, (100 - 5 / 3 + 2) / 100])
+    # A lost stretch longer than 0.1 s (4 frames at 30 Hz) is an error, not a guess.
+    path.write_text(_bvh_text([REST_ROW] + [nan_row] * 4 + [POSE_ROW]))
+    with pytest.raises(DemonstrationError, match=r"gap\.bvh: trajectory 'Hips' has a gap of 4 frames \(0\.133 s\)"):
+        load_demonstration(path)
 
 
 # -------------------------------------------------------------------------------------- ASF/AMC
@@ -269,6 +472,23 @@ def test_asf_amc_known_pose():
                 "neck": (2, 52, 3), "head": (2, 58, 3), "r_toe": (-2, -1, 9), "r_wrist": (-27, 52, 3)}
     for name, p in expected.items():
         np.testing.assert_allclose(demo.keypoint(name)[1], m(p), atol=1e-9, err_msg=name)
+    # Frame 1: the rest pose with the root at (0, 16.2 / 0.45, 0) = (0, 36, 0) in.
+    rest = {"pelvis": (0, 36, 0), "l_knee": (4, 20, 0), "l_ankle": (4, 4, 0), "l_toe": (4, 1, 6),
+            "l_shoulder": (7, 54, 0), "l_wrist": (29, 54, 0), "head": (0, 60, 0)}
+    for name, p in rest.items():
+        np.testing.assert_allclose(demo.keypoint(name)[0], m(p), atol=1e-9, err_msg=name)
+
+
+def test_asf_explicit_units():
+    """Lengths / ``:units length`` are in the unit named: cm makes the 66-unit figure 0.66 m."""
+    for units, metres in (("in", 0.0254), ("cm", 0.01), ("mm", 0.001), ("m", 1.0)):
+        demo = load_demonstration(DATA / "cmu_pose.amc", units=units)
+        assert demo.metadata["units"] == units
+        assert demo.subject_height_m == pytest.approx(66 * metres), units
+        np.testing.assert_allclose(demo.keypoint("pelvis")[1], np.array([3, 2, 35]) * metres, atol=1e-12)
+    # The CMU BVH unit (1/0.45 in) is already undone by ``:units length 0.45``.
+    with pytest.raises(DemonstrationError, match=r"cmu_pose\.amc: unknown units 'cmu'; use one of auto, m, cm, mm, in"):
+        load_demonstration(DATA / "cmu_pose.amc", units="cmu")
 
 
 def test_asf_amc_pairing_and_rate_override(tmp_path):
@@ -280,7 +500,7 @@ def test_asf_amc_pairing_and_rate_override(tmp_path):
     assert load_demonstration(tmp_path / "07_02.amc").metadata["skeleton_file"].endswith("07.asf")
     files = find_demonstration_files([tmp_path, tmp_path / "07_01.amc"])
     assert [f.name for f in files] == ["07_01.amc", "07_02.amc"]
-    with pytest.raises(DemonstrationError, match="2 .amc clips"):
+    with pytest.raises(DemonstrationError, match=r"07\.asf: 2 \.amc clips use this skeleton"):
         load_demonstration(tmp_path / "07.asf")
 
 
@@ -288,17 +508,66 @@ def test_truncated_amc(tmp_path):
     text = (DATA / "cmu_pose.amc").read_text().rstrip("\n")
     (tmp_path / "cmu_pose.asf").write_text((DATA / "cmu_pose.asf").read_text())
     (tmp_path / "cmu_pose.amc").write_text(text.rsplit(" ", 1)[0] + "\n")  # last bone line cut short
-    with pytest.raises(DemonstrationError, match="truncated AMC"):
+    with pytest.raises(DemonstrationError) as info:
         load_demonstration(tmp_path / "cmu_pose.amc")
+    # (the tmp folder is named after this test: check the text after the path)
+    assert str(info.value) == (f"{tmp_path / 'cmu_pose.amc'}: truncated AMC: frame 2 ends mid-line "
+                               f"(rthumb has 1 of 2 values)")
 
 
 # ------------------------------------------------------------------------------------ TRC objects
 
 
-def test_trc_objects_short_gap_interpolated():
-    """box_short_gap.trc: Z-up metres at 100 Hz, corners moving +0.01 m a frame in x; box_c3
-    (0.4, 0.2, 1.0) + (0.01 f, 0, 0) loses frames 10-14 (0.05 s)."""
-    with pytest.warns(UserWarning, match="box_c3"):
+# box_short_gap.trc, Z-up metres at 100 Hz: eight corners moving +0.01 m a frame in x.
+BOX_CORNERS_M = np.array([[0.4, -0.2, 0.8], [0.4, -0.2, 1.0], [0.4, 0.2, 0.8], [0.4, 0.2, 1.0],
+                          [0.7, -0.2, 0.8], [0.7, -0.2, 1.0], [0.7, 0.2, 0.8], [0.7, 0.2, 1.0]])
+
+
+def _box_at(t_s, speed=1.0, ground_cm=POSE_GROUND_CM):
+    """The corners at times ``t_s`` (T,) -> (T, 8, 3), shifted like the body (its ground)."""
+    t = np.asarray(t_s, dtype=float)[:, None, None]
+    return BOX_CORNERS_M[None] + t * np.array([speed, 0.0, 0.0]) - np.array([0.0, 0.0, ground_cm / 100.0])
+
+
+def _trc_lines():
+    return (DATA / "box_short_gap.trc").read_text().splitlines()
+
+
+def _write_trc(path, lines):
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _trc_data_map(lines, fn):
+    """``lines`` with ``fn(triple) -> triple`` applied to every marker's (x, y, z) cells."""
+    out = lines[:6]
+    for line in lines[6:]:
+        cells = line.split("\t")
+        for k in range(2, len(cells), 3):
+            if cells[k].strip():
+                cells[k:k + 3] = [repr(v) for v in fn([float(c) for c in cells[k:k + 3]])]
+        out.append("\t".join(cells))
+    return out
+
+
+def _set_header(lines, **values):
+    keys = lines[1].split("\t")
+    cells = lines[2].split("\t")
+    for key, value in values.items():
+        cells[keys.index(key)] = str(value)
+    return lines[:2] + ["\t".join(cells)] + lines[3:]
+
+
+def _body_100hz(tmp_path, frames=30):
+    """The known pose (ground -2 cm) held for ``frames`` frames at 100 Hz: one body sample per TRC frame."""
+    path = tmp_path / "body100.bvh"
+    path.write_text(_bvh_text([POSE_ROW] * frames, "0.01"))
+    return path
+
+
+def test_trc_objects_short_gap_interpolated(tmp_path):
+    """box_short_gap.trc: box_c3 (0.4, 0.2, 1.0) + (0.01 f, 0, 0) loses frames 10-14 (0.05 s)."""
+    with pytest.warns(UserWarning, match=r"box_short_gap\.trc: interpolated mocap gaps in box_c3 \(5 frames\)"):
         demo = load_demonstration(DATA / "pose_cm_yup.bvh", objects_path=DATA / "box_short_gap.trc")
     assert demo.object_point_names == tuple(f"box_c{i}" for i in range(8))
     assert demo.object_points.shape == (3, 8, 3)
@@ -306,12 +575,80 @@ def test_trc_objects_short_gap_interpolated():
     t = np.arange(3) / 30.0
     expected = np.stack([0.4 + t, np.full(3, 0.2), np.full(3, 1.02)], axis=1)
     np.testing.assert_allclose(demo.object_points[:, 3], expected, atol=1e-9)
+    np.testing.assert_allclose(demo.object_points, _box_at(t), atol=1e-9)
     info = describe(demo)
     assert info["object_points"] == 8 and info["frames"] == 3
+    # A body sampled at every TRC frame sees the filled frames themselves: the straight line
+    # from frame 9 (x 0.49) to frame 15 (x 0.55), 0.01 m a frame, and the frames after it.
+    with pytest.warns(UserWarning, match=r"interpolated mocap gaps in box_c3 \(5 frames\)"):
+        demo = load_demonstration(_body_100hz(tmp_path), objects_path=DATA / "box_short_gap.trc")
+    np.testing.assert_allclose(demo.object_points[10:15, 3, 0], [0.50, 0.51, 0.52, 0.53, 0.54], atol=1e-9)
+    np.testing.assert_allclose(demo.object_points, _box_at(np.arange(30) / 100.0), atol=1e-9)
+
+
+def test_trc_skipped_frame_numbers_are_a_gap(tmp_path):
+    """Rows Frame# 11-15 left out (NumFrames still 30, the Frame# span): rows are placed by
+    their Frame#, the five missing ones filled for every marker."""
+    lines = [ln for ln in _trc_lines() if not (ln.split("\t")[0] in {str(n) for n in range(11, 16)})]
+    assert len(lines) == len(_trc_lines()) - 5
+    trc = _write_trc(tmp_path / "skipped.trc", lines)
+    with pytest.warns(UserWarning, match=r"skipped\.trc: interpolated mocap gaps in box_c0 \(5 frames\)"):
+        demo = load_demonstration(_body_100hz(tmp_path), objects_path=trc)
+    assert demo.metadata["objects_frames"] == 30
+    np.testing.assert_allclose(demo.object_points, _box_at(np.arange(30) / 100.0), atol=1e-9)
+
+
+@pytest.mark.parametrize("units, per_m", [("mm", 1000.0), ("cm", 100.0), ("in", 1 / 0.0254), ("inches", 1 / 0.0254),
+                                          ("m", 1.0)])
+def test_trc_units(tmp_path, units, per_m):
+    """The same box written in mm, cm, inches: the same metres."""
+    lines = _set_header(_trc_data_map(_trc_lines(), lambda p: [v * per_m for v in p]), Units=units)
+    trc = _write_trc(tmp_path / f"box_{units}.trc", lines)
+    with pytest.warns(UserWarning, match="box_c3"):
+        demo = load_demonstration(DATA / "pose_cm_yup.bvh", objects_path=trc)
+    assert demo.metadata["objects_units"] == units
+    np.testing.assert_allclose(demo.object_points, _box_at(np.arange(3) / 30.0), atol=1e-9)
+
+
+def test_trc_without_up_axis_shares_the_body_axes(tmp_path):
+    """No UpAxis column: the markers are in the body file's axes (here Y up, cm), so the body's
+    rotation (x, y, z) -> (z, x, y) applies. The box written Y up: a Z-up (X, Y, Z) m is (Y, Z, X) x 100."""
+    lines = _trc_lines()
+    lines = [lines[0], "\t".join(lines[1].split("\t")[:-1]), "\t".join(lines[2].split("\t")[:-1])] + lines[3:]
+    lines = _set_header(_trc_data_map(lines, lambda p: [100 * p[1], 100 * p[2], 100 * p[0]]), Units="cm")
+    trc = _write_trc(tmp_path / "yup.trc", lines)
+    with pytest.warns(UserWarning, match="box_c3"):
+        demo = load_demonstration(DATA / "pose_cm_yup.bvh", objects_path=trc)
+    assert demo.metadata["objects_up_axis"] == "y"
+    np.testing.assert_allclose(demo.object_points, _box_at(np.arange(3) / 30.0), atol=1e-9)
+    # Beside the upside-down (-y) copy of the body, the same markers turned the same way
+    # ((x, y, z) -> (-x, -y, z)) land on the same spots.
+    lines = _trc_data_map(lines, lambda p: [-p[0], -p[1], p[2]])
+    trc = _write_trc(tmp_path / "negy.trc", lines)
+    with pytest.warns(UserWarning, match="box_c3"):
+        demo = load_demonstration(DATA / "pose_cm_negy.bvh", objects_path=trc, up_axis="-y")
+    assert demo.metadata["objects_up_axis"] == "-y"
+    np.testing.assert_allclose(demo.object_points, _box_at(np.arange(3) / 30.0), atol=1e-9)
+
+
+def test_trc_data_rate_sets_the_marker_times(tmp_path):
+    """DataRate 50 (CameraRate left at 100): marker frame f is at f / 50 s, so the box moves
+    0.01 m per 0.02 s = 0.5 m/s; the body samples (k / 30 s) see x = 0.4 + 0.5 k / 30."""
+    trc = _write_trc(tmp_path / "slow.trc", _set_header(_trc_lines(), DataRate="50.00", OrigDataRate="50.00"))
+    with pytest.warns(UserWarning, match="box_c3"):
+        demo = load_demonstration(DATA / "pose_cm_yup.bvh", objects_path=trc)
+    assert demo.metadata["objects_rate_hz"] == 50.0
+    np.testing.assert_allclose(demo.object_points, _box_at(np.arange(3) / 30.0, speed=0.5), atol=1e-9)
+    # The body may not outrun the markers by more than half a marker frame (0.01 s): 30 frames
+    # at 50 Hz cover 0.58 s; 61 body frames at 100 Hz run 0.60 s.
+    with pytest.raises(DemonstrationError, match=r"slow\.trc: covers 0\.580 s but its body file runs 0\.600 s"):
+        with pytest.warns(UserWarning):
+            load_demonstration(_body_100hz(tmp_path, 61), objects_path=trc)
 
 
 def test_trc_objects_long_gap_is_an_error():
-    with pytest.raises(DemonstrationError, match=r"box_long_gap\.trc.*box_c3.*gap of 20 frames"):
+    with pytest.raises(DemonstrationError,
+                       match=r"box_long_gap\.trc: trajectory 'box_c3' has a gap of 20 frames \(0\.200 s\)"):
         load_demonstration(DATA / "pose_cm_yup.bvh", objects_path=DATA / "box_long_gap.trc")
 
 
@@ -326,10 +663,6 @@ def test_trc_beside_body_file_is_found(tmp_path):
 
 
 # ------------------------------------------------------------------------------------ bad inputs
-
-
-def _bvh_lines():
-    return (DATA / "pose_cm_yup.bvh").read_text().splitlines()
 
 
 @pytest.mark.parametrize(
@@ -357,14 +690,16 @@ def test_bad_inputs_raise_one_line_errors(tmp_path, name, content, message):
     with pytest.raises(DemonstrationError) as info:
         load_demonstration(path)
     text = str(info.value)
-    assert message in text
-    assert name in text and "\n" not in text
+    # The message names the file first; what it says must come after the path (the tmp folder
+    # is named after this test).
+    assert text.startswith(f"{path}: ") and "\n" not in text
+    assert message in text[len(str(path)):]
 
 
 def test_missing_file_and_folder():
     with pytest.raises(DemonstrationError, match="nope.bvh: no such file"):
         load_demonstration(DATA / "nope.bvh")
-    with pytest.raises(DemonstrationError, match="no such file or folder"):
+    with pytest.raises(DemonstrationError, match=r"missing_folder: no such file or folder"):
         find_demonstration_files([DATA / "missing_folder"])
 
 
@@ -379,7 +714,8 @@ def test_unmappable_skeleton_lists_missing_and_seen_joints():
 def test_trc_frame_count_mismatch(tmp_path):
     lines = (DATA / "box_short_gap.trc").read_text().splitlines()
     (tmp_path / "objects.trc").write_text("\n".join(lines[:-3]) + "\n")
-    with pytest.raises(DemonstrationError, match="frame count mismatch: header says NumFrames 30"):
+    with pytest.raises(DemonstrationError,
+                       match=r"objects\.trc: frame count mismatch: header says NumFrames 30 but the file has 27 rows"):
         load_demonstration(DATA / "pose_cm_yup.bvh", objects_path=tmp_path / "objects.trc")
 
 
@@ -387,36 +723,133 @@ def test_find_files_in_fixture_folder():
     files = find_demonstration_files([DATA])
     names = [f.name for f in files]
     assert names == sorted(names)
-    assert "cmu_pose.amc" in names and "cmu_pose.asf" not in names
+    assert {"cmu_pose.amc", "cmu_gap.amc", "pose_cm_yup.bvh", "pose_cm_negy.bvh"} <= set(names)
+    assert "cmu_pose.asf" not in names
     assert not any(n.endswith(".trc") for n in names)
 
 
 # --------------------------------------------------------------------------- more gap sources
 
 
-def test_amc_missing_frame_is_interpolated(tmp_path):
-    """Frame 3 of a 120 Hz clip missing (numbers 1, 2, 4): a 1/120 s gap, filled with a warning."""
-    text = (DATA / "cmu_pose.amc").read_text()
-    frame2 = text[text.index("\n2\n") + 1:]
-    (tmp_path / "gap.asf").write_text((DATA / "cmu_pose.asf").read_text())
-    (tmp_path / "gap.amc").write_text(text + "4" + frame2[1:])
-    with pytest.warns(UserWarning, match="interpolated"):
-        demo = load_demonstration(tmp_path / "gap.amc")
-    assert demo.frames == 4
-    np.testing.assert_allclose(demo.keypoint("pelvis")[2], demo.keypoint("pelvis")[1])
+# cmu_gap.amc on cmu_pose.asf (the only .asf in tests/data, so the loader pairs them): frames
+# numbered 11, 12, 14, 15 (13 is missing), each different. By hand, inches (file / 0.45), Y up:
+#   root: 11 (0, 36, 0); 12 (2, 36, 0); 14 (8, 36, 4); 15 (4, 36, 2)
+#   left hip = root + (4, 0, 0); knee = hip + 16 down; ankle = knee + 16 down, or, with ltibia
+#   rx -90 (frames 14, 15), knee + 16 Rx(-90)(0, -1, 0) = knee + (0, 0, 16)
+#   right toe tip 35 below the root in every frame: y = 1, the ground.
+GAP_AMC_IN = {
+    11: {"pelvis": (0, 36, 0), "l_hip": (4, 36, 0), "l_knee": (4, 20, 0), "l_ankle": (4, 4, 0), "r_toe": (-4, 1, 6)},
+    12: {"pelvis": (2, 36, 0), "l_hip": (6, 36, 0), "l_knee": (6, 20, 0), "l_ankle": (6, 4, 0), "r_toe": (-2, 1, 6)},
+    14: {"pelvis": (8, 36, 4), "l_hip": (12, 36, 4), "l_knee": (12, 20, 4), "l_ankle": (12, 20, 20),
+         "r_toe": (4, 1, 10)},
+    15: {"pelvis": (4, 36, 2), "l_hip": (8, 36, 2), "l_knee": (8, 20, 2), "l_ankle": (8, 20, 18), "r_toe": (0, 1, 8)},
+}
+
+
+def _amc_in_to_m(p_in):
+    x, y, z = p_in
+    return np.array([z, x, y - 1.0]) * 0.0254
+
+
+def _load_gap_amc(**options):
+    with pytest.warns(UserWarning, match=r"cmu_gap\.amc: interpolated mocap gaps in root \(1 frames\)"):
+        return load_demonstration(DATA / "cmu_gap.amc", **options)
+
+
+def test_amc_frames_are_placed_by_their_numbers():
+    """Frame k of the clip is the file's frame number first + k: 11, 12, -, 14, 15 (not the
+    order in the file, which would put frame 14 in slot 13)."""
+    demo = _load_gap_amc()
+    assert demo.frames == demo.original_frames == 5
+    assert demo.rate_hz == 120.0 and demo.metadata["rate_assumed"] is True
+    assert describe(demo)["duration_s"] == pytest.approx(4 / 120.0)
+    for number, table in GAP_AMC_IN.items():
+        for name, p in table.items():
+            np.testing.assert_allclose(demo.keypoint(name)[number - 11], _amc_in_to_m(p), atol=1e-9,
+                                       err_msg=f"frame {number} {name}")
+
+
+def test_amc_missing_frame_is_interpolated():
+    """Frame 13 of cmu_gap.amc is missing: a 1/120 s gap, filled (with a warning) halfway between
+    frames 12 and 14, point by point (positions, not angles: the ankle cuts the corner)."""
+    demo = _load_gap_amc()
+    halfway = {"pelvis": (5, 36, 2), "l_hip": (9, 36, 2), "l_knee": (9, 20, 2), "l_ankle": (9, 12, 10),
+               "r_toe": (1, 1, 8)}
+    for name, p in halfway.items():
+        np.testing.assert_allclose(demo.keypoint(name)[2], _amc_in_to_m(p), atol=1e-9, err_msg=name)
+    # The frames after the gap stay where they are.
+    np.testing.assert_allclose(demo.keypoint("l_ankle")[3:], [_amc_in_to_m(GAP_AMC_IN[n]["l_ankle"]) for n in (14, 15)],
+                               atol=1e-9)
+    # The gap limit (0.1 s) is in seconds, at the clip's rate: at 5 Hz one frame is 0.2 s.
+    with pytest.raises(DemonstrationError, match=r"cmu_gap\.amc: trajectory 'root' has a gap of 1 frames \(0\.200 s\)"):
+        load_demonstration(DATA / "cmu_gap.amc", rate_hz=5.0)
+    slow = _load_gap_amc(rate_hz=10.0)  # 0.1 s: still allowed
+    assert slow.rate_hz == 10.0 and describe(slow)["duration_s"] == pytest.approx(0.4)
+    np.testing.assert_allclose(slow.keypoints, demo.keypoints)
+
+
+def _walk():
+    return json.loads((MOTIONS / "humanoid3d_walk.txt").read_text())
+
+
+def _mapped_columns(demo):
+    """Keypoints read off the model (not derived): linear in the model's points."""
+    return [i for i, k in enumerate(demo.keypoint_names) if k not in demo.metadata["derived_keypoints"]]
 
 
 def test_deepmimic_json_extension_and_nan_frame(tmp_path):
-    import json
-
-    data = json.loads((MOTIONS / "humanoid3d_walk.txt").read_text())
+    data = _walk()
     data["Frames"][10][2] = float("nan")  # json.dumps writes NaN, which Python's json reads back
     (tmp_path / "walk.json").write_text(json.dumps(data))
-    with pytest.warns(UserWarning, match="interpolated"):
+    with pytest.warns(UserWarning, match=r"walk\.json: interpolated mocap gaps in root \(1 frames\)"):
         demo = load_demonstration(tmp_path / "walk.json")
     ref = load_demonstration(MOTIONS / "humanoid3d_walk.txt")
-    assert demo.frames == ref.frames
-    np.testing.assert_allclose(demo.keypoints[:10], ref.keypoints[:10], atol=0.02)
+    assert demo.frames == ref.frames == 39 and demo.rate_hz == 30.0
+    # Every other frame, before and after the lost one, is the clip's own (the lowest foot
+    # point, which sets the ground, is in frame 1).
+    others = [t for t in range(ref.frames) if t != 10]
+    np.testing.assert_allclose(demo.keypoints[others], ref.keypoints[others], atol=1e-12)
+    # The lost frame: halfway between its neighbours, point by point.
+    cols = _mapped_columns(ref)
+    np.testing.assert_allclose(demo.keypoints[10, cols], 0.5 * (ref.keypoints[9, cols] + ref.keypoints[11, cols]),
+                               atol=1e-12)
+    assert np.abs(demo.keypoints[10, cols] - ref.keypoints[10, cols]).max() > 0.005  # (a real change)
+
+
+def test_deepmimic_dropped_frame_is_resampled(tmp_path):
+    """Frame durations (column 0) give the time base: a frame lasting two periods is a dropped
+    frame; the clip is resampled onto the uniform 30 Hz grid (linear in the points)."""
+    data = _walk()
+    for frame in data["Frames"][:-1]:
+        frame[0] = 1.0 / 30.0  # exact periods: the grid falls on the file's frames
+    (tmp_path / "uniform.txt").write_text(json.dumps(data))
+    del data["Frames"][10]
+    data["Frames"][9][0] = 2.0 / 30.0
+    (tmp_path / "dropped.txt").write_text(json.dumps(data))
+    ref = load_demonstration(tmp_path / "uniform.txt")
+    demo = load_demonstration(tmp_path / "dropped.txt")
+    assert demo.rate_hz == 30.0 and demo.frames == 39 and demo.original_frames == 38
+    assert describe(demo)["frames"] == 38  # as in the file
+    others = [t for t in range(39) if t != 10]
+    np.testing.assert_allclose(demo.keypoints[others], ref.keypoints[others], atol=1e-9)
+    cols = _mapped_columns(ref)
+    np.testing.assert_allclose(demo.keypoints[10, cols], 0.5 * (ref.keypoints[9, cols] + ref.keypoints[11, cols]),
+                               atol=1e-9)
+    # The same with the file's own rounded periods (0.033332 s for 1/30): the clip still spans
+    # 38 periods, 39 samples, ending on the file's last frame.
+    data = _walk()
+    data["Frames"][9][0] += data["Frames"][10][0]
+    del data["Frames"][10]
+    (tmp_path / "dropped_real.txt").write_text(json.dumps(data))
+    real = load_demonstration(tmp_path / "dropped_real.txt")
+    walk = load_demonstration(MOTIONS / "humanoid3d_walk.txt")
+    assert real.frames == 39 and real.original_frames == 38
+    # (the ground moves by 1.5e-7 m: the resampled frame 1, the lowest, is 1e-6 s off the file's)
+    np.testing.assert_allclose(real.keypoints[-1], walk.keypoints[-1], atol=1e-6)
+    # rate_hz overrides the durations: frames taken as uniformly spaced, nothing resampled.
+    fixed = load_demonstration(tmp_path / "dropped.txt", rate_hz=60.0)
+    assert fixed.rate_hz == 60.0 and fixed.frames == 38
+    assert describe(fixed)["duration_s"] == pytest.approx(37 / 60.0)
 
 
 # ------------------------------------------------------------------- generator round trip

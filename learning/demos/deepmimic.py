@@ -191,7 +191,10 @@ def read_deepmimic(path: str | Path, *, rate_hz: float | None = None) -> tuple[P
         durations = np.where(np.isfinite(durations) & (durations > 0), durations, 1.0 / rate)
         if n_file > 1 and np.any(np.abs(durations - 1.0 / rate) > 0.05 / rate):
             times = np.concatenate([[0.0], np.cumsum(durations)])
-            n_new = int(np.floor(times[-1] * rate + 1e-6)) + 1
+            # Count the grid in the file's own period (the median duration): the files store
+            # 1/30 s as 0.033332 and the rate is rounded to 30 Hz, so counting at the rounded
+            # rate would lose the last frame. A grid point just past the end takes the last frame.
+            n_new = int(np.floor(times[-1] / float(np.median(positive)) + 1e-6)) + 1
             positions = resample_uniform(times, positions, np.arange(n_new) / rate)
     return PosedSkeleton(names, positions, rest, rate, source), n_file
 
