@@ -75,6 +75,113 @@ def test_limit_violations():
     assert m.limit_violations(theta[:1], lower, upper, vmax, 0.01) == 0
 
 
+def test_limit_violations_counts_each_kind_of_limit():
+    """A recording with a known fault of every kind, per-joint limits, and counts chosen so that
+    ignoring a kind, mixing up the joints' limits or counting frames instead of samples changes
+    the answer."""
+    lower, upper, vmax = np.array([-1.0, -3.0]), np.array([2.0, 1.0]), np.array([10.0, 1.0])
+    dt = 0.1
+    theta = np.array([
+        [-0.98, 0.85],
+        [-1.02, 1.01],  # both joints out in the same frame: joint 0 below, joint 1 above
+        [-1.03, 1.005],  # ... and again
+        [-1.01, 0.50],
+        [-1.005, 0.70],
+    ])
+    # joint 0 below its lower limit -1 in frames 1-4: 4 samples; its steps are <= 0.04 rad
+    # (0.4 rad/s, within its 10 rad/s).
+    # joint 1 above its upper limit 1 in frames 1 and 2: 2 samples; its steps +0.16, -0.005,
+    # -0.505, +0.2 rad are 1.6, 0.05, 5.05, 2.0 rad/s: the first (the first step of all), third
+    # (downwards) and last exceed its 1 rad/s: 3 samples.
+    wide = np.full(2, 100.0)
+    assert m.limit_violations(theta, lower, upper + 100, wide, dt) == 4  # lower only
+    assert m.limit_violations(theta, lower - 100, upper, wide, dt) == 2  # upper only
+    assert m.limit_violations(theta, lower - 100, upper + 100, vmax, dt) == 3  # velocity only
+    assert m.limit_violations(theta, lower, upper, vmax, dt) == 4 + 2 + 3
+    # The velocity limit is a speed per second: the same steps at dt = 1 s are all within it.
+    assert m.limit_violations(theta, lower, upper, vmax, 1.0) == 4 + 2
+    # Within tol of a limit is not a violation; tol beyond it is.
+    at = np.array([[-1.0 - 1e-12, 1.0 + 1e-12]])
+    assert m.limit_violations(at, lower, upper, vmax, dt) == 0
+    assert m.limit_violations(at - [1e-6, -1e-6], lower, upper, vmax, dt) == 2
+
+
+def test_feet_drift_is_the_largest_slide_of_either_sole_from_its_start():
+    # Soles start at y = +-0.09, z = 0.1 (not the origin, so a position is not a displacement).
+    start = np.array([[0.01, 0.09, 0.1], [0.01, -0.09, 0.1]])
+    slide = np.zeros((5, 2, 3))
+    # the left sole slides forward and out, lifting 4 cm at frame 3 (|(0.02, 0.04, 0.04)| = 0.06 m),
+    # then comes partly back; the right sole slides 3 cm inward by the last frame.
+    slide[:, 0] = [[0, 0, 0], [0.01, 0, 0], [0.02, 0.02, 0], [0.02, 0.04, 0.04], [0.02, 0.02, 0]]
+    slide[:, 1] = [[0, 0, 0], [0, -0.01, 0], [0, -0.02, 0], [0, -0.02, 0], [0, 0.03, 0]]
+    soles = start + slide
+    assert m.feet_drift_max(soles) == pytest.approx(0.06)
+    # the right sole alone: its largest displacement is the last frame's 3 cm
+    assert m.feet_drift_max(soles[:, 1:]) == pytest.approx(0.03)
+    assert m.feet_drift_max(np.repeat(start[None], 4, axis=0)) == 0.0
+
+
+def test_com_margin_outside_the_support_polygon_of_two_soles():
+    # Soles 0.2 x 0.1 m at y = +-0.1: the polygon is x in [-0.1, 0.1], y in [-0.15, 0.15].
+    poly = m.support_polygon([(np.array([0.0, 0.1, 0.0]), np.eye(3)), (np.array([0.0, -0.1, 0.0]), np.eye(3))],
+                             (0.2, 0.1))
+    com = np.array([[0.0, 0.0], [0.07, 0.0], [0.16, 0.19], [0.0, -0.17], [-0.13, 0.0]])
+    # inside 0.1 and 0.03 from the nearest edge; outside: 0.06 and 0.04 past the corner
+    # (0.1, 0.15), 0.02 past y = -0.15, 0.03 past x = -0.1.
+    corner = -np.hypot(0.06, 0.04)
+    margins = [m.signed_distance_to_polygon(c, poly) for c in com]
+    np.testing.assert_allclose(margins, [0.1, 0.03, corner, -0.02, -0.03], atol=1e-12)
+    assert m.com_margin_min(com, poly) == pytest.approx(corner)
+    assert m.com_margin_min(com[[0, 1, 3]], poly) == pytest.approx(-0.02)
+    assert m.com_margin_min(com[:2], poly) == pytest.approx(0.03)
+
+
+def test_fell_is_any_frame_below_the_threshold():
+    heights = [0.75, 0.70, 0.44, 0.72]  # dips to 0.44 m and gets up again
+    assert m.fell(heights, 0.45) is True
+    assert m.fell(heights, 0.44) is False  # strictly below
+    assert m.fell(heights[:2] + heights[3:], 0.45) is False
+
+
+def test_self_collisions_counts_frames_of_checked_pairs_only():
+    """Three capsules (r = 0.1 m, axes along x from 0 to 1 m): 0 on the x axis, 1 shifted by
+    y1, 2 by (y2, z2). Checked pairs (0, 1) and (0, 2); (1, 2) is not checked."""
+    frames = [  # (y1, (y2, z2))
+        (0.50, (0.50, 0.10)),  # only the unchecked pair penetrates (axes 0.1 apart)
+        (0.15, (0.00, 0.50)),  # (0, 1) 0.05 deep
+        (0.19, (0.00, 0.12)),  # (0, 1) 0.01 and (0, 2) 0.08 deep: one frame, two pairs
+        (0.21, (0.00, 0.30)),  # (0, 1) 0.01 apart: clear
+        (0.50, (0.00, 0.15)),  # (0, 2) 0.05 deep
+    ]
+    seg = np.zeros((len(frames), 3, 2, 3))
+    for t, (y1, (y2, z2)) in enumerate(frames):
+        seg[t, 0] = [[0, 0, 0], [1, 0, 0]]
+        seg[t, 1] = [[0, y1, 0], [1, y1, 0]]
+        seg[t, 2] = [[0, y2, z2], [1, y2, z2]]
+    radii = [0.1, 0.1, 0.1]
+    d01 = m.capsule_distance(seg[:, 0, 0], seg[:, 0, 1], 0.1, seg[:, 1, 0], seg[:, 1, 1], 0.1)
+    np.testing.assert_allclose(d01, [0.3, -0.05, -0.01, 0.01, 0.3], atol=1e-12)
+    pairs = [(0, 1), (0, 2)]
+    assert m.self_collisions(seg, radii, pairs) == 3  # frames 1, 2, 4
+    assert m.self_collisions(seg, radii, pairs, margin=0.03) == 3  # all three deeper than 3 cm
+    assert m.self_collisions(seg, radii, pairs, margin=0.06) == 1  # only frame 2's 8 cm
+    assert m.self_collisions(seg, radii, [(1, 2)]) == 1  # frame 0
+    assert m.self_collisions(seg, radii, [(0, 2)]) == 2  # frames 2, 4
+
+
+def test_clapped_hrp4_hands_count_the_clapped_frames():
+    robot = load_robot("hrp4")
+    kin = RobotKinematics(robot, ["l_hand"])
+    seg = m.capsule_segments(robot, kin, half_sitting_configuration(robot, kin.model))
+    li = [k for k, c in enumerate(robot.cylinders) if c.link == "L_WRIST_R_LINK"]
+    ri = [k for k, c in enumerate(robot.cylinders) if c.link == "R_WRIST_R_LINK"]
+    clapped = seg.copy()
+    clapped[ri] = clapped[li]  # the right wrist's capsules where the left's are
+    traj = np.stack([seg, clapped, clapped, seg, clapped, seg])
+    radii = [c.radius for c in robot.cylinders]
+    assert m.self_collisions(traj, radii, robot.collision_pairs) == 3  # frames 1, 2, 4
+
+
 def test_support_polygon_two_soles():
     left = (np.array([0.0, 0.1, 0.0]), np.eye(3))
     right = (np.array([0.0, -0.1, 0.0]), np.eye(3))

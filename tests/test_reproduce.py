@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import matplotlib.image
 import numpy as np
 import pytest
 
@@ -58,6 +59,86 @@ def test_limits_hold_and_feet_stay(box_model, mesh_run):
     assert result["limit_violations"] == 0 and not result["fell"]
 
 
+def _hrp4_pose(robot, kin, base_z=0.8, **degrees):
+    """q at zero joint angles but ``degrees`` (arms hanging straight, legs straight)."""
+    angles = np.zeros(len(robot.joint_names))
+    for name, value in degrees.items():
+        angles[robot.joint_names.index(name)] = np.radians(value)
+    return kin.configuration([0.0, 0.0, base_z], [0.0, 0.0, 0.0, 1.0], angles)
+
+
+def _faulty(mesh_run):
+    """The box run's recording with every scored signal replaced by one built with known faults
+    (metrics() reads limits from joint_angles, collisions from q, balance from com_xy and
+    support, drift from soles, the fall from base_height; the rest stays the run's).
+
+    Returns the recording and what metrics() must say about it, counted by hand below.
+    """
+    from dataclasses import replace
+
+    from motionmesh.kinematics import RobotKinematics
+    from motionmesh.robots.registry import half_sitting_configuration
+
+    robot = load_robot("hrp4")
+    kin = RobotKinematics(robot, ["l_hand"])
+    T = len(mesh_run.times_s)
+    names = list(robot.joint_names)
+    half = half_sitting_configuration(robot, kin.model)
+    # Joint angles: half-sitting held still (inside every limit), but L_ELBOW_P held 2 mrad
+    # under its upper limit and R_KNEE_P 2 mrad over its lower one, so that crossing them takes
+    # a 4 mrad step (0.8 rad/s, under both joints' velocity limits of ~2.6 rad/s).
+    angles = np.tile(kin.joint_angles(half), (T, 1))
+    assert np.all((angles >= robot.lower) & (angles <= robot.upper))
+    elbow, knee, chest = names.index("L_ELBOW_P"), names.index("R_KNEE_P"), names.index("CHEST_Y")
+    angles[:, elbow] = robot.upper[elbow] - 0.002
+    angles[100:105, elbow] = robot.upper[elbow] + 0.002  # 5 samples above the upper limit
+    angles[:, knee] = robot.lower[knee] + 0.002
+    angles[102:105, knee] = robot.lower[knee] - 0.002  # 3 below the lower, in frames the elbow is out too
+    # CHEST_Y (limits +-0.61 rad, 5.9 rad/s) turns 0.05 rad in one 5 ms tick (10 rad/s) at frame
+    # 300 and back at 310: 2 velocity samples, no position one.
+    assert robot.velocity_limit[chest] < 0.05 / 0.005 and robot.upper[chest] > 0.05
+    angles[300:310, chest] = 0.05
+    # Configurations: half-sitting (no capsule or URDF shape touches, test_metrics), the left
+    # palm pressed into its thigh on frames 400-402 (capsules and URDF shapes both), and the
+    # arms hanging straight on 410-411 (inside the waist's capsule, 5 mm off its URDF box).
+    q = np.tile(half, (T, 1))
+    q[400:403] = _hrp4_pose(robot, kin, L_SHOULDER_R=-3.0)
+    q[410:412] = _hrp4_pose(robot, kin)
+    # Balance: a 0.2 x 0.3 m support rectangle, the COM at its centre but at frame 500
+    # (0.16, 0.19), 0.06 and 0.04 m past its corner (0.1, 0.15), and frame 501 0.03 m past an edge.
+    support = np.array([[-0.1, -0.15], [0.1, -0.15], [0.1, 0.15], [-0.1, 0.15]])
+    com = np.zeros((T, 2))
+    com[500] = [0.16, 0.19]
+    com[501] = [0.0, -0.18]
+    # Soles: the run's first frame held, but the left sole slides 3 cm forward and 4 cm out from
+    # frame 600 (|(0.03, 0.04)| = 5 cm) and then back to 2 cm forward; the right one 1 cm.
+    soles = np.tile(mesh_run.soles[0], (T, 1, 1))
+    soles[600:700, 0] += [0.03, 0.04, 0.0]
+    soles[700:, 0] += [0.02, 0.0, 0.0]
+    soles[650:, 1] += [0.0, -0.01, 0.0]
+    # Base: at its starting height, but 0.58 of it for one frame (the fall line is 0.6).
+    height = np.full(T, mesh_run.base_height[0])
+    height[800] = 0.58 * height[0]
+    rec = replace(mesh_run, joint_angles=angles, q=q, com_xy=com, support=support, soles=soles, base_height=height)
+    expected = {"limit_violations": 5 + 3 + 2, "self_collisions": 3 + 2, "self_collisions_urdf": 3,
+                "com_margin_min": -np.hypot(0.06, 0.04), "feet_drift_max": 0.05, "fell": True}
+    return rec, expected
+
+
+def test_metrics_of_a_recording_with_known_faults(box_model, mesh_run):
+    rec, expected = _faulty(mesh_run)
+    result = metrics(box_model, rec)
+    assert {k: result[k] for k in expected} == pytest.approx(expected)
+    assert result["fell"] is True
+    from dataclasses import replace
+
+    still = rec.joint_angles[:1].repeat(len(rec.times_s), axis=0)  # frame 0: every joint inside its limits
+    assert metrics(box_model, replace(rec, joint_angles=still))["limit_violations"] == 0
+    height = rec.base_height.copy()
+    height[800] = 0.62 * height[0]  # above the fall line
+    assert metrics(box_model, replace(rec, base_height=height))["fell"] is False
+
+
 @pytest.mark.parametrize("shift", [(0.0, 0.10, 0.0), (-0.05, 0.0, 0.0)], ids=["10cm-along", "5cm-closer"])
 def test_a_moved_box_moves_the_hands(box_model, mesh_run, shift):
     """Environment adaption: object points come from the box's pose each tick (part 7)."""
@@ -89,7 +170,15 @@ def test_reduced_mesh_is_scored_against_the_full_mesh(box_model, mesh_run):
     # the reference is the full-mesh run itself (deterministic)
     np.testing.assert_allclose(reference.points, mesh_run.points, atol=1e-9)
     error = metrics(box_model, rec, reference)["point_error_mean"]
-    assert 0.001 < error < 0.10
+    # the mean distance between the two runs' robot points, frame by frame; the box's points
+    # (scripted, the same in both runs) are not scored: with them the mean would be lower
+    n_robot = sum(k == "robot" for k in box_model.point_kinds)
+    assert 0 < n_robot < rec.points.shape[1]
+    np.testing.assert_allclose(rec.points[:, n_robot:], reference.points[:, n_robot:], atol=1e-12)
+    gaps = np.sqrt(((rec.points - reference.points) ** 2).sum(axis=2))
+    assert error == pytest.approx(gaps[:, :n_robot].mean(), rel=1e-12)
+    assert error > gaps.mean() > 0
+    assert metrics(box_model, rec)["point_error_mean"] == 0.0  # no reference: nothing to score against
     half, _ = run_with_reference(box_model, ReproductionSettings(edges_fraction=0.5, selection="spring"))
     assert metrics(box_model, half, reference)["point_error_mean"] < error
 
@@ -143,7 +232,55 @@ def test_cli_writes_metrics_and_plot(box_model_path, tmp_path):
     # the paper's gains (sec. III) are the defaults, and the file says what ran
     assert result["settings"]["ik"] == {"k_cf": 0.2, "k_com": 0.3, "k_feet": 0.3, "k_ca": 0.5, "k_theta": 0.3,
                                         "mesh_form": "residual", "collision_form": "inequality", "tick_s": 0.005}
-    assert (tmp_path / "reproduction.png").read_bytes()[:4] == b"\x89PNG"
+    # the PNG is the 12 x 7 in figure at the 110 dpi motionmesh.plots._save writes, with something drawn on it
+    image = matplotlib.image.imread(tmp_path / "reproduction.png")
+    assert image.shape[:2] == (7 * 110, 12 * 110)
+    assert np.mean(image[..., :3].min(axis=-1) < 0.5) > 0.01  # dark pixels: axes, text, curves
+
+
+def test_reproduction_plot_draws_the_recordings_curves(box_model, mesh_run, tmp_path, monkeypatch):
+    """plot_reproduction on a recording with known curves: what each panel draws, and the PNG."""
+    from dataclasses import replace
+
+    from motionmesh import plots
+    from motionmesh.tools.plots import plot_reproduction
+
+    figures = []
+    save = plots._save
+
+    def keep(fig, out, plt):
+        figures.append(fig)
+        return save(fig, out, plt)
+
+    monkeypatch.setattr(plots, "_save", keep)
+    robot = load_robot("hrp4")
+    T = len(mesh_run.times_s)
+    chest = list(robot.joint_names).index("CHEST_Y")
+    angles = np.tile(mesh_run.joint_angles[0], (T, 1))
+    angles[300:, chest] += 0.05  # one 0.05 rad step in one 5 ms tick: 10 rad/s at t[300], else still
+    square = np.array([[-0.1, -0.15], [0.1, -0.15], [0.1, 0.15], [-0.1, 0.15]])
+    rec = replace(mesh_run, joint_angles=angles, com_xy=np.zeros((T, 2)), support=square)
+    path = plot_reproduction(box_model, rec, tmp_path / "r.png")
+    (fig,) = figures
+    cost, error, speed, margin = fig.axes
+    t = mesh_run.times_s
+    np.testing.assert_array_equal(cost.lines[0].get_xdata(), t)
+    np.testing.assert_array_equal(cost.lines[0].get_ydata(), rec.c_cf)
+    baseline = box_model.joint_baseline
+    prototype = baseline.prototype[:, [baseline.joint_names.index(n) for n in robot.joint_names]]
+    np.testing.assert_allclose(error.lines[0].get_ydata(), np.cumsum(np.abs(prototype - angles).sum(axis=1)))
+    expected_speed = np.zeros(T - 1)
+    expected_speed[299] = 10.0  # the step from frame 299 to 300, drawn at t[300]
+    np.testing.assert_array_equal(speed.lines[0].get_xdata(), t[1:])
+    np.testing.assert_allclose(speed.lines[0].get_ydata(), expected_speed, atol=1e-9)
+    # COM at the centre of the 0.2 m deep rectangle: 10 cm inside all along, and the zero line
+    np.testing.assert_allclose(margin.lines[0].get_ydata(), np.full(T, 10.0))
+    assert list(margin.lines[1].get_ydata()) == [0, 0]
+    assert fig._suptitle.get_text() == "box on hrp4"
+    image = matplotlib.image.imread(path)
+    width, height = fig.get_size_inches() * 110  # _save's dpi
+    assert image.shape[:2] == (round(height), round(width))
+    assert np.mean(image[..., :3].min(axis=-1) < 0.5) > 0.01
 
 
 @pytest.mark.parametrize("args, fragment", [
@@ -345,13 +482,30 @@ def test_manipulability_scalings():
 
 
 def test_hand_box_row_compares_the_two_robots(box_model, mesh_run):
-    from motionmesh.tools.experiments import Run, _hand_box_row, hand_depth_while_carried
+    from motionmesh.tools.experiments import Run, _hand_box_row
 
-    runs = [Run(name, box_model, mesh_run.settings, mesh_run, {"hand_object_error_mean": e})
-            for name, e in (("box as demonstrated mesh", 0.031), ("box as demonstrated joint", 0.055),
-                            ("JVRC-1 box as demonstrated mesh", 0.017))]
-    depth = f"({hand_depth_while_carried(box_model, mesh_run) * 100:+.1f})"
-    assert _hand_box_row(runs, "as demonstrated") == f"| as demonstrated | 3.1 {depth} | 5.5 {depth} | 1.7 {depth} |  |"
+    from dataclasses import replace
+
+    # Each run's hands put at a known depth in the box (as in the depth test below), so the
+    # row shows each run's own depth: -4, +2 and -1 cm.
+    names = list(box_model.point_names)
+    hands = [names.index("l_hand"), names.index("r_hand")]
+    objects = [i for i, k in enumerate(box_model.point_kinds) if k == "object"]
+    centre = mesh_run.points[:, objects].mean(axis=1)
+    x_axis = mesh_run.points[:, objects[1]] - mesh_run.points[:, objects[0]]
+    x_axis /= np.linalg.norm(x_axis, axis=1, keepdims=True)
+
+    def at_depth(depth):
+        points = mesh_run.points.copy()
+        points[:, hands[0]] = centre + depth * x_axis + [0.0, 0.16, 0.0]
+        points[:, hands[1]] = centre + depth * x_axis - [0.0, 0.16, 0.0]
+        return replace(mesh_run, points=points)
+
+    runs = [Run(name, box_model, mesh_run.settings, at_depth(depth), {"hand_object_error_mean": e})
+            for name, e, depth in (("box as demonstrated mesh", 0.031, -0.04), ("box as demonstrated joint", 0.055, 0.02),
+                                   ("JVRC-1 box as demonstrated mesh", 0.017, -0.01))]
+    assert _hand_box_row(runs, "as demonstrated") == "| as demonstrated | 3.1 (-4.0) | 5.5 (+2.0) | 1.7 (-1.0) |  |"
+    assert _hand_box_row(runs, "moved") == "| moved |  |  |  |  |"
 
 
 def test_hand_depth_while_carried_is_the_hands_offset_along_the_box_depth(box_model, mesh_run):
