@@ -5,7 +5,7 @@ which files, which fast tests, which lines are message text) writes each mutant 
 the code under ``mutants/`` and runs only the tests that reach the mutated function. This script
 chooses the scopes below, runs mutmut on them, and writes a report: the score per scope, and
 every survivor, either as a hole the tests still have or as an equivalent mutant named in
-``tests/mutation/equivalent.toml`` with the reason it cannot be told from the right code.
+``tests/mutation/equivalent/*.toml`` with the reason it cannot be told from the right code.
 
     score = killed / (mutants - equivalent)
 
@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-EQUIVALENT_FILE = Path(__file__).with_name("equivalent.toml")
+EQUIVALENT_DIR = Path(__file__).with_name("equivalent")  # one TOML file per module
 
 
 @dataclass(frozen=True)
@@ -99,12 +99,15 @@ class Equivalents:
     by_change: dict[tuple[str, str, str], str] = field(default_factory=dict)
 
     @classmethod
-    def load(cls, path: Path) -> "Equivalents":
-        data = tomllib.loads(path.read_text("utf-8")) if path.exists() else {}
+    def load(cls, folder: Path) -> "Equivalents":
         out = cls()
-        for entry in data.get("equivalent", []):
-            key = (entry["function"], entry["from"].strip(), entry["to"].strip())
-            out.by_change[key] = entry["why"]
+        for path in sorted(folder.glob("*.toml")):
+            try:
+                entries = tomllib.loads(path.read_text("utf-8")).get("equivalent", [])
+                for entry in entries:
+                    out.by_change[(entry["function"], entry["from"].strip(), entry["to"].strip())] = entry["why"]
+            except (tomllib.TOMLDecodeError, KeyError, AttributeError) as exc:
+                raise SystemExit(f"mutation: {path}: bad equivalent entry ({exc!r})") from None
         return out
 
     def reason(self, function: str, removed: str, added: str) -> str | None:
@@ -212,7 +215,7 @@ def main(argv=None) -> int:
     import os
 
     os.chdir(ROOT)
-    text, summary, all_met = report(scopes, results(), Equivalents.load(EQUIVALENT_FILE), seconds)
+    text, summary, all_met = report(scopes, results(), Equivalents.load(EQUIVALENT_DIR), seconds)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text, "utf-8")
     args.out.with_suffix(".json").write_text(json.dumps(summary, indent=2) + "\n", "utf-8")
