@@ -41,6 +41,7 @@ class RecordingBackend(RobotBackend):
 
     def _write(self, targets, seq):
         self.calls.append("write")
+        self.written = (list(targets), seq)
         return True
 
     def _step(self):
@@ -125,6 +126,23 @@ def test_context_manager_shuts_down_on_error():
         with be:
             raise RuntimeError("boom")
     assert be.lifecycle_state is F and be.calls[-2:] == ["deactivate", "shutdown"]
+
+
+def test_write_passes_targets_and_seq_through_and_the_properties_hold():
+    be = RecordingBackend()
+    be.configure()
+    be.activate()
+    assert be.write([0.1, -0.2], seq=7) is True
+    assert be.written == ([0.1, -0.2], 7)
+    be.write([0.3, 0.4])
+    assert be.written == ([0.3, 0.4], None)  # None: "the current state"
+    assert be.joint_names == ("a", "b") and be.period_s == 0.005 and isinstance(be.period_s, float)
+
+
+def test_joint_names_are_kept_as_a_tuple_and_the_period_as_given():
+    be = RecordingBackend.__new__(RecordingBackend)
+    RobotBackend.__init__(be, ["x", "y", "z"], period_s=1)
+    assert be.joint_names == ("x", "y", "z") and be.period_s == 1.0 and type(be.period_s) is float
 
 
 def test_period_must_be_positive():
