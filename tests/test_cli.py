@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import matplotlib.image
+import numpy as np
 import pybullet_data
 import pytest
 
@@ -200,14 +202,34 @@ def _write(path: Path, data: bytes) -> Path:
     return path
 
 
-def test_model_plot_writes_a_png(demos, tmp_path, capsys):
-    model = tmp_path / "m.mmm"
-    assert main(["learn", "--demos", str(demos), "--scenario", "box", "--states", "4", "--out", str(model),
-                 "--quiet"]) == 0
+def test_model_plot_draws_the_models_curves(tmp_path, monkeypatch):
+    """`model plot` of the golden model: edge 0 is fixed (not drawn), edges 1 and 2 are in the
+    cost with mean weights 2/3 and 13/12, so the left panel draws edge 2 (most weighted) then
+    edge 1, each prototype with a +-2 sigma band; the right panel is log10 W of edges 2, 1."""
+    from motionmesh import plots
+    from motionmesh.model_artifact import load_model
+
+    figures = []
+    save = plots._save
+    monkeypatch.setattr(plots, "_save", lambda fig, out, plt: (figures.append(fig), save(fig, out, plt))[1])
     png = tmp_path / "m.png"
-    assert main(["model", "plot", str(model), "--out", str(png)]) == 0
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert png.stat().st_size > 20_000
+    assert main(["model", "plot", str(GOLDEN_V1), "--out", str(png)]) == 0
+    model = load_model(GOLDEN_V1)
+    left, right = figures[0].axes[:2]
+    lines = left.get_lines()
+    assert [line.get_label() for line in lines] == ["hand_r-box_c0 (w~1.1)", "hand_l-box_c0 (w~0.67)"]
+    for line, e in zip(lines, (2, 1)):
+        np.testing.assert_allclose(line.get_xdata(), model.times_s)
+        np.testing.assert_allclose(line.get_ydata(), model.prototype[:, e])
+    for band, e in zip(left.collections, (2, 1)):
+        sigma = np.sqrt(model.variance[:, e])
+        ys = band.get_paths()[0].vertices[:, 1]
+        assert np.isclose(ys.min(), (model.prototype[:, e] - 2 * sigma).min())
+        assert np.isclose(ys.max(), (model.prototype[:, e] + 2 * sigma).max())
+    np.testing.assert_allclose(right.get_images()[0].get_array(), np.log10(model.weights[:, [2, 1]].T))
+    assert "2 edges in the cost, 1 fixed" in right.get_title()
+    image = matplotlib.image.imread(png)
+    assert image.shape[:2] == (round(5.5 * 110), 14 * 110)  # the figure's 14 x 5.5 in at 110 dpi
 
 
 def test_bench_lists_and_rejects_unknown_names():
