@@ -35,8 +35,8 @@ from motionmesh.geometry import segment_distance  # noqa: F401  (re-exported)
 def _as(a, ndim: int, name: str, last: tuple = ()) -> np.ndarray:
     a = np.asarray(a, dtype=float)
     if a.ndim != ndim or (last and a.shape[ndim - len(last):] != last):
-        want = f"{ndim}-d" + (f" ending in {last}" if last else "")
-        raise ValueError(f"{name}: expected a {want} array, got shape {a.shape}")
+        ending = f" ending in {last}" if last else ""
+        raise ValueError(f"{name}: expected a {ndim}-d array{ending}, got shape {a.shape}")
     if a.shape[0] == 0:
         raise ValueError(f"{name}: empty trajectory")
     return a

@@ -586,7 +586,7 @@ def save_model(model: MeshModel, path: str | os.PathLike) -> Path:
     """
     target = Path(path)
     data = model.to_bytes()
-    parent = target.parent if str(target.parent) else Path(".")
+    parent = target.parent  # Path("m.mmodel").parent is Path("."): never empty
     if not parent.is_dir():
         raise ModelFileError(f"{target}: cannot write model file: directory {parent} does not exist")
     if target.is_dir():

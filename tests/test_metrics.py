@@ -338,3 +338,118 @@ def test_urdf_check_strides_over_mesh_robots_only():
     assert not UrdfShapes(load_robot("hrp4"), pairs=[]).has_meshes  # boxes and cylinders: every frame
     assert UrdfShapes(load_robot("jvrc1"), pairs=[]).has_meshes  # triangle meshes: every 20th
     assert MESH_CHECK_STRIDE > 1
+
+
+# -- input checks: each metric names the argument that is wrong, and what it expected ----------
+Z3 = np.zeros((2, 1, 3))
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: m.c_cf_mean(np.zeros((2, 2))), "costs: expected a 1-d array, got shape (2, 2)"),
+    (lambda: m.joint_error_curve(np.zeros(3), np.zeros((3, 1))), "theta_hat: expected a 2-d array, got shape (3,)"),
+    (lambda: m.joint_error_curve(np.zeros((3, 1)), np.zeros(3)), "theta: expected a 2-d array, got shape (3,)"),
+    (lambda: m.joint_error_curve(np.zeros((3, 1)), np.zeros((2, 1))), "theta_hat, theta: shapes differ, (3, 1) vs (2, 1)"),
+    (lambda: m.hand_object_error_mean(np.zeros((2, 1, 2)), Z3, np.zeros((2, 1, 1))),
+     "hand_points: expected a 3-d array ending in (3,), got shape (2, 1, 2)"),
+    (lambda: m.hand_object_error_mean(np.zeros((2, 3)), Z3, np.zeros((2, 1, 1))),
+     "hand_points: expected a 3-d array ending in (3,), got shape (2, 3)"),
+    (lambda: m.hand_object_error_mean(Z3, np.zeros((2, 1, 2)), np.zeros((2, 1, 1))),
+     "object_points: expected a 3-d array ending in (3,), got shape (2, 1, 2)"),
+    (lambda: m.hand_object_error_mean(Z3, Z3, np.zeros((2, 1))), "prototype: expected a 3-d array, got shape (2, 1)"),
+    (lambda: m.point_error_mean(np.zeros((2, 1, 2)), Z3), "points: expected a 3-d array ending in (3,), got shape (2, 1, 2)"),
+    (lambda: m.point_error_mean(Z3, np.zeros((2, 1, 2))),
+     "reference_points: expected a 3-d array ending in (3,), got shape (2, 1, 2)"),
+    (lambda: m.point_error_mean(Z3, np.zeros((3, 1, 3))), "points, reference_points: shapes differ, (2, 1, 3) vs (3, 1, 3)"),
+    (lambda: m.joint_speed_curve(np.zeros(3), 0.1), "theta: expected a 2-d array, got shape (3,)"),
+    (lambda: m.joint_speed_curve(np.zeros((3, 1)), 0.0), "dt must be > 0, got 0.0"),
+    (lambda: m.limit_violations(np.zeros(3), [0], [0], [0], 0.1), "theta: expected a 2-d array, got shape (3,)"),
+    (lambda: m.limit_violations(np.zeros((3, 2)), [0, 0], [0, 0], [0], 0.1), r"limits must have shape (2,)"),
+    (lambda: m.limit_violations(np.zeros((3, 2)), [0, 0], [0], [0, 0], 0.1), r"limits must have shape (2,)"),
+    (lambda: m.limit_violations(np.zeros((3, 2)), [0], [0, 0], [0, 0], 0.1), r"limits must have shape (2,)"),
+    (lambda: m.limit_violations(np.zeros((3, 1)), [-1], [1], [1], 0.0), "dt must be > 0, got 0.0"),
+    (lambda: m.com_margin_min(np.zeros((2, 3)), np.zeros((3, 2))), "com_xy: expected a 2-d array ending in (2,), got shape (2, 3)"),
+    (lambda: m.com_margin_min(np.zeros((3, 2)), [np.eye(3)[:, :2]] * 2), "2 polygons for 3 frames"),
+    (lambda: m.feet_drift_max(np.zeros((2, 2, 2))), "sole_positions: expected a 3-d array ending in (3,), got shape (2, 2, 2)"),
+    (lambda: m.fell(np.zeros((2, 2)), 0.3), "base_heights: expected a 1-d array, got shape (2, 2)"),
+    (lambda: m.fell([], 0.3), "base_heights: empty trajectory"),
+    (lambda: m.self_collisions(np.zeros((2, 1, 2)), [0.1], []), r"segments: expected (T, C, 2, 3), got (2, 1, 2)"),
+    (lambda: m.self_collisions(np.zeros((2, 1, 3, 3)), [0.1], []), r"segments: expected (T, C, 2, 3), got (2, 1, 3, 3)"),
+    (lambda: m.signed_distance_to_polygon([0, 0], [[0, 0], [1, 0]]), "a support polygon needs at least 3 vertices"),
+    (lambda: m.support_polygon([], (0.2, 0.1)), "no soles"),
+])
+def test_bad_inputs_name_the_argument(call, message):
+    with pytest.raises(ValueError) as exc:
+        call()
+    assert str(exc.value) == message
+
+
+def test_limit_violations_boundaries_with_and_without_tolerance():
+    """A sample exactly on a limit is inside; so is one past it by less than the tolerance."""
+    dt = 0.005
+    on = np.array([[-1.0], [1.0]])  # on the lower limit, then on the upper one (400 rad/s)
+    assert m.limit_violations(on, [-1.0], [1.0], [400.0], dt, tol=0.0) == 0
+    # past by 1e-10 < tol 1e-9 (the default): inside; by 2e-9: outside, each counted once
+    assert m.limit_violations(on + [[-1e-10], [1e-10]], [-1.0], [1.0], [1000.0], dt) == 0
+    assert m.limit_violations(on + [[-2e-9], [2e-9]], [-1.0], [1.0], [1000.0], dt) == 2
+    # speed: the tolerance is on the position, so tol / dt on the speed (2e-7 rad/s here)
+    step = np.array([[0.0], [0.5 * dt]])  # exactly 0.5 rad/s
+    assert m.limit_violations(step, [-1.0], [1.0], [0.5], dt, tol=0.0) == 0
+    assert m.limit_violations(step, [-1.0], [1.0], [0.5 - 1e-7], dt) == 0  # over by 1e-7 < 2e-7
+    assert m.limit_violations(step, [-1.0], [1.0], [0.5 - 3e-7], dt) == 1  # over by 3e-7 > 2e-7
+    # two frames, one joint: one velocity sample; one frame: position samples only
+    assert m.limit_violations(np.array([[0.0], [0.1]]), [-1.0], [1.0], [1.0], dt) == 1
+    assert m.limit_violations(np.array([[2.0]]), [-1.0], [1.0], [1.0], 0.0) == 1  # dt unused for one frame
+
+
+def test_joint_speed_curve_sizes():
+    """T frames give T - 1 speeds, whatever the number of joints."""
+    np.testing.assert_allclose(m.joint_speed_curve(np.array([[0.0], [0.3]]), 0.1), [3.0])
+    np.testing.assert_allclose(m.joint_speed_curve(np.array([[0.0], [0.3], [0.2]]), 0.1), [3.0, 1.0])
+    assert m.joint_speed_curve(np.array([[0.0, 1.0]]), 0.1).shape == (0,)
+    assert m.peak_joint_speed(np.array([[0.0, 1.0]]), 0.1) == 0.0
+    assert m.peak_joint_speed(np.array([[0.0, 1.0], [0.1, 0.6]]), 0.1) == pytest.approx(4.0)
+
+
+def test_joint_error_of_opposite_angles():
+    """|theta^ - theta| with both non-zero: 0.2 vs -0.1 is 0.3 apart (not 0.1)."""
+    np.testing.assert_allclose(m.joint_error_curve([[0.2, -0.5]], [[-0.1, -0.5]]), [0.3])
+
+
+def test_convex_hull_matches_an_independent_one():
+    """Andrew's monotone chain against scipy's Qhull on random clouds: same vertices, ccw."""
+    from scipy.spatial import ConvexHull
+
+    rng = np.random.default_rng(5)
+    for trial in range(20):
+        pts = rng.normal(size=(int(rng.integers(4, 40)), 2)) + rng.normal(size=2) * 3
+        hull = m.convex_hull_2d(pts)
+        ref = pts[ConvexHull(pts).vertices]  # counter-clockwise for 2-d input
+        start = int(np.argmin(np.linalg.norm(ref - hull[0], axis=1)))
+        np.testing.assert_allclose(hull, np.roll(ref, -start, axis=0), atol=1e-12)
+
+
+def test_convex_hull_small_and_collinear_sets():
+    # three points given clockwise come back counter-clockwise, from the lowest-x point
+    np.testing.assert_allclose(m.convex_hull_2d([[0, 0], [0, 1], [1, 0]]), [[0, 0], [1, 0], [0, 1]])
+    # a point on an edge is dropped
+    square = m.convex_hull_2d([[0, 0], [1, 0], [2, 0], [2, 2], [0, 2]])
+    np.testing.assert_allclose(square, [[0, 0], [2, 0], [2, 2], [0, 2]])
+    np.testing.assert_allclose(m.convex_hull_2d([[1, 1], [0, 0], [1, 1]]), [[0, 0], [1, 1]])
+
+
+@pytest.mark.parametrize("clockwise", [False, True])
+def test_signed_distance_to_an_irregular_polygon(clockwise):
+    """A quadrilateral (0,0) (4,0) (4,1) (1,3), either orientation, off the origin's axes."""
+    poly = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 1.0], [1.0, 3.0]]) + [10.0, 20.0]
+    if clockwise:
+        poly = poly[::-1]
+    at = lambda x, y: m.signed_distance_to_polygon([10.0 + x, 20.0 + y], poly)  # noqa: E731
+    assert at(3.0, 0.5) == pytest.approx(0.5)  # inside, nearest the bottom edge
+    assert at(3.9, 0.5) == pytest.approx(0.1)  # inside, nearest the right edge
+    assert at(2.0, -0.5) == pytest.approx(-0.5)  # below
+    assert at(5.0, 2.0) == pytest.approx(-np.hypot(1.0, 1.0))  # past the (4, 1) corner
+    # the slanted edge (4,1)-(1,3): its midpoint (2.5, 2), outward normal (2, 3)/sqrt(13)
+    normal = np.array([2.0, 3.0]) / np.sqrt(13)
+    assert at(*(np.array([2.5, 2.0]) + 0.3 * normal)) == pytest.approx(-0.3)
+    assert at(*(np.array([2.5, 2.0]) - 0.2 * normal)) == pytest.approx(0.2)
+    assert at(0.0, 0.0) == 0.0 and at(2.0, 0.0) == 0.0  # on a vertex and on an edge: inside, 0

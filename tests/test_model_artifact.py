@@ -719,3 +719,253 @@ def test_unwritable_directory_simulated(tmp_path, monkeypatch):
                        match=error_after(tmp_path / "m.mmodel", r"cannot write model file: Permission denied\Z")):
         save_model(make_model(), tmp_path / "m.mmodel")
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------- summary (`motionmesh model info`)
+def test_summary_of_the_golden_model():
+    # Every value worked out by hand from GOLDEN_V1_*: 3 points (hand_l, hand_r robot, box_c0
+    # object), 3 edges of which edge 0 is fixed, times 0, 0.25, 0.5 s, a 2-state mesh HMM.
+    # The ranges are over edges 1 and 2 only: their variances are 0.125, 0.0625, 0.0625,
+    # 0.03125, 0.125, 0.25 and their weights 0.5, 1, 1, 2, 0.5, 0.25 (edge 0's variances
+    # 0.5, 0.00390625 and weights 0 are outside both ranges, so counting it would show).
+    m = golden_model_v1()
+    assert m.summary() == {
+        "schema_version": 1,
+        "model_id": golden_bytes(1)[-32:].hex(),  # the committed file's trailing sha256
+        "robot": "hrp4",
+        "scenario": "box",
+        "n_points": 3,
+        "n_object_points": 1,
+        "n_edges": 3,
+        "n_edges_fixed": 1,
+        "n_frames": 3,
+        "rate_hz": 4.0,
+        "duration_s": 0.5,
+        "n_states": 2,
+        "n_demonstrations": 2,
+        "variance_min": 0.03125,
+        "variance_max": 0.25,
+        "weight_min": 0.25,
+        "weight_max": 2.0,
+        "has_joint_baseline": True,
+    }
+
+
+def test_summary_edge_cases():
+    g = golden_model_v1()
+    # A time axis that does not start at 0: the duration is last minus first, 1.5 - 1.0.
+    assert replace(g, times_s=g.times_s + 1.0).summary()["duration_s"] == 0.5
+    # Every edge fixed (all weights 0): no edge is in the cost, so the ranges are over all edges.
+    s = replace(g, edge_fixed=np.ones(3, dtype=bool), weights=np.zeros((3, 3)), joint_baseline=None,
+                metadata={}).summary()
+    assert (s["variance_min"], s["variance_max"], s["weight_min"], s["weight_max"]) == (0.00390625, 0.5, 0.0, 0.0)
+    assert (s["n_edges_fixed"], s["has_joint_baseline"]) == (3, False)
+    assert s["n_demonstrations"] == 0  # no "demonstrations" in the metadata: none recorded
+    # A "demonstrations" entry that is not a list cannot be counted.
+    assert replace(g, metadata={"demonstrations": "two"}).summary()["n_demonstrations"] is None
+
+
+# ---------------------------------------------------------------------- training_metadata
+@pytest.fixture
+def local_time_utc_minus_5(monkeypatch):
+    """The process's local time zone set to UTC-5 (a POSIX TZ string: no tz database needed),
+    so that local time and UTC differ and a timestamp taken in local time shows."""
+    import time
+
+    monkeypatch.setenv("TZ", "EST+05")
+    time.tzset()
+    assert time.timezone == 5 * 3600
+    yield
+    monkeypatch.undo()
+    time.tzset()
+
+
+def test_training_metadata_keys_and_values(local_time_utc_minus_5):
+    from motionmesh import __version__
+
+    plus_2 = datetime.timezone(datetime.timedelta(hours=2))
+    meta = training_metadata(
+        ["demos/a.bvh", Path("demos/b.bvh")], [812, np.int64(790)], seeds={"hmm": 0},
+        settings={"n_states": 4}, created=datetime.datetime(2026, 1, 2, 5, 4, 5, tzinfo=plus_2), note="x",
+    )
+    assert meta == {
+        "demo_paths": ["demos/a.bvh", "demos/b.bvh"],
+        "demo_count": 2,
+        "demo_frames": [812, 790],
+        "seeds": {"hmm": 0},
+        "settings": {"n_states": 4},
+        "created": "2026-01-02T03:04:05+00:00",  # 05:04:05 at UTC+2, written in UTC
+        "software": f"motionmesh {__version__}",
+        "note": "x",
+    }
+    assert [type(v) for v in meta["demo_paths"] + meta["demo_frames"]] == [str, str, int, int]
+
+
+def test_training_metadata_naive_and_default_times_are_utc(local_time_utc_minus_5):
+    # A naive datetime is taken as UTC (not as local time, which is 5 h behind here).
+    meta = training_metadata([], [], created=datetime.datetime(2026, 1, 2, 3, 4, 5))
+    assert meta["created"] == "2026-01-02T03:04:05+00:00"
+    assert (meta["settings"], meta["seeds"], meta["demo_count"]) == ({}, None, 0)
+    # No time given: now, in UTC.
+    before = datetime.datetime.now(datetime.timezone.utc)
+    when = datetime.datetime.fromisoformat(training_metadata([], [])["created"])
+    after = datetime.datetime.now(datetime.timezone.utc)
+    assert when.utcoffset() == datetime.timedelta(0)
+    assert before <= when <= after
+
+
+# ---------------------------------------------------------------------- validation, case by case
+def _flat_hmm(k: int, d: int, duration: float = 0.0) -> HMMParams:
+    trans = np.eye(k)
+    trans[np.arange(k - 1), np.arange(k - 1)] = 0.5
+    trans[np.arange(k - 1), np.arange(1, k)] = 0.5
+    return HMMParams(startprob=np.eye(k)[0], transmat=trans, means=np.full((k, d), 0.5),
+                     covars=np.full((k, d), 0.25), time_means=np.linspace(0.0, 1.0, k),
+                     time_vars=np.full(k, 0.125), cross_covars=np.zeros((k, d)), weights=np.full(k, 1.0 / k),
+                     duration_s=duration)
+
+
+def small_model(n_points: int = 3, pairs=((0, 1), (0, 2), (1, 2)), frames: int = 3, k: int = 2,
+                joints: int | None = None, **override) -> MeshModel:
+    """A consistent model of these sizes (E = len(pairs)); ``override`` replaces any field."""
+    e, t = len(pairs), frames
+    fields = dict(
+        robot="hrp4", scenario="box", point_names=[f"p{i}" for i in range(n_points)],
+        point_kinds=["robot"] * n_points, edges=np.array(pairs, dtype=np.int64).reshape(e, 2),
+        edge_fixed=np.zeros(e, dtype=bool), rate_hz=4.0, times_s=np.arange(t) / 4.0,
+        prototype=np.full((t, e), 0.5), variance=np.full((t, e), 0.25), weights=np.ones((t, e)),
+        hmm=_flat_hmm(k, e),
+        joint_baseline=None if joints is None else JointBaseline(
+            joint_names=[f"j{i}" for i in range(joints)], prototype=np.zeros((t, joints)),
+            variance=np.full((t, joints), 0.5), hmm=_flat_hmm(2, joints)),
+    )
+    fields.update(override)
+    return MeshModel(**fields)
+
+
+def _joint(t: int, names, variance=None, hmm=None) -> JointBaseline:
+    j = len(names)
+    return JointBaseline(joint_names=names, prototype=np.zeros((t, j)),
+                         variance=np.full((t, j), 0.5) if variance is None else variance,
+                         hmm=_flat_hmm(2, j) if hmm is None else hmm)
+
+
+@pytest.mark.parametrize("build, message", [
+    (lambda: small_model(robot=""), "inconsistent model: robot name must be a non-empty string"),
+    (lambda: small_model(scenario=""), "inconsistent model: scenario must be a non-empty string"),
+    (lambda: small_model(n_points=1, pairs=((0, 0),)),
+     "inconsistent model: a distance mesh needs at least 2 points, got 1"),
+    # one edge of three indices, everything else sized for E = 1
+    (lambda: small_model(pairs=((0, 1),), edges=np.array([[0, 1, 2]])),
+     r"inconsistent model: edges must be \(E, 2\) with E >= 1, got \(1, 3\)"),
+    (lambda: small_model(pairs=()), r"inconsistent model: edges must be \(E, 2\) with E >= 1, got \(0, 2\)"),
+    (lambda: small_model(pairs=((0, 1), (1, 2)), edges=np.array([[0, 1], [1, 3]])),  # 3 is one past the end
+     r"inconsistent model: edge point index outside \[0, 3\)"),
+    (lambda: small_model(rate_hz=0.0), "inconsistent model: rate_hz must be positive, got 0.0"),
+    (lambda: small_model(rate_hz=-4.0), "inconsistent model: rate_hz must be positive, got -4.0"),
+    (lambda: small_model(rate_hz=np.inf), "inconsistent model: rate_hz must be positive, got inf"),
+    (lambda: small_model(times_s=np.array([[0.0], [0.25], [0.5]])),
+     r"inconsistent model: times_s must be \(T,\) with T >= 1, got \(3, 1\)"),
+    (lambda: small_model(times_s=np.array([0.0, 0.25, 0.25])),
+     "inconsistent model: times_s must be finite and strictly increasing"),
+    (lambda: small_model(times_s=np.array([0.0, np.nan, 0.5])),
+     "inconsistent model: times_s must be finite and strictly increasing"),
+    (lambda: small_model(variance=np.array([[0.25] * 3, [0.25, 0.0, 0.25], [0.25] * 3])),
+     "inconsistent model: variance must be positive"),
+    (lambda: small_model(hmm=replace(_flat_hmm(2, 3), startprob=np.array([[1.0], [0.0]]))),
+     r"inconsistent distance-mesh HMM: startprob must be \(K,\) with K >= 1, got \(2, 1\)"),
+    (lambda: small_model(hmm=_flat_hmm(2, 3, duration=-1.0)),
+     "inconsistent distance-mesh HMM: duration_s must be >= 0, got -1.0"),
+    (lambda: small_model(hmm=_flat_hmm(2, 3, duration=np.inf)),
+     "inconsistent distance-mesh HMM: duration_s must be >= 0, got inf"),
+    (lambda: small_model(joint_baseline=_joint(3, [])), "inconsistent joint baseline: no joint names"),
+    (lambda: small_model(joint_baseline=_joint(3, ["a", "b"], variance=np.array([[0.5, 0.5], [0.5, 0.0],
+                                                                                 [0.5, 0.5]]))),
+     "inconsistent joint baseline: variance must be positive"),
+    (lambda: small_model(joint_baseline=_joint(3, ["a", "b"], hmm=_flat_hmm(2, 1))),
+     r"inconsistent joint baseline HMM: means has shape \(2, 1\), expected \(2, 2\)"),
+])
+def test_validation_rejects(build, message):
+    with pytest.raises(ModelFileError, match=rf"\A{message}\Z"):
+        build()
+
+
+@pytest.mark.parametrize("build", [
+    lambda: small_model(n_points=2, pairs=((0, 1),)),  # the smallest mesh: 2 points, 1 edge
+    lambda: small_model(frames=1),  # a single frame
+    lambda: small_model(rate_hz=0.5),  # below 1 Hz
+    lambda: small_model(hmm=_flat_hmm(2, 3, duration=0.0)),  # duration 0 (the default)
+    lambda: small_model(joints=1),  # a one-joint baseline
+    # no object points and an empty (T, 0, 3) object trajectory: a zero dimension in the file
+    lambda: small_model(object_trajectory=np.zeros((3, 0, 3))),
+], ids=["2-points", "1-frame", "0.5-Hz", "duration-0", "1-joint", "0-object-points"])
+def test_smallest_valid_models_build_and_round_trip(build):
+    m = build()
+    _assert_same(m, MeshModel.from_bytes(m.to_bytes()))
+
+
+def test_constructor_coerces_dtypes():
+    # Integers in, float64 / int64 out, as the class docstring promises.
+    m = small_model(edges=np.array([[0, 1], [0, 2], [1, 2]], dtype=np.int32), times_s=[0, 1, 2],
+                    prototype=np.ones((3, 3), dtype=np.int64), hmm=HMMParams(
+                        startprob=[1, 0], transmat=[[1, 0], [0, 1]], means=np.ones((2, 3), dtype=int),
+                        covars=np.ones((2, 3), dtype=int), time_means=[0, 1], time_vars=[1, 1],
+                        cross_covars=np.zeros((2, 3), dtype=int), weights=[1, 1], duration_s=2))
+    assert m.edges.dtype == np.dtype("<i8")
+    assert m.times_s.dtype == m.prototype.dtype == np.dtype("<f8")
+    assert all(getattr(m.hmm, n).dtype == np.dtype("<f8") for n in ma._HMM_ARRAYS)
+    assert type(m.hmm.duration_s) is float
+
+
+# ---------------------------------------------------------------------- encoding of other dtypes
+def test_arrays_set_after_construction_are_written_in_the_file_dtypes():
+    # Attributes replaced after construction are not coerced; the encoder still writes them as
+    # <i8 / <f8: int32 and unsigned edges, float32 and big-endian values (all exact here) give
+    # the committed golden file byte for byte.
+    for edges_dtype, float_dtype in ((np.int32, np.float32), (np.uint16, ">f8")):
+        m = golden_model_v1()
+        m.edges = m.edges.astype(edges_dtype)
+        m.prototype = m.prototype.astype(float_dtype)
+        m.hmm.means = m.hmm.means.astype(float_dtype)
+        assert m.to_bytes() == golden_bytes(1), (edges_dtype, float_dtype)
+
+
+def test_nan_in_metadata_is_refused():
+    # The header is strict JSON: NaN would be written as a bare NaN token other readers reject.
+    with pytest.raises(ModelFileError, match=r"\Amodel metadata is not JSON-serialisable: Out of range float"):
+        replace(golden_model_v1(), metadata={"score": float("nan")}).to_bytes()
+
+
+@pytest.mark.parametrize("shape", [[-1], [2, -1], [1.5]])
+def test_header_with_a_bad_shape_is_malformed(shape):
+    # A resealed file whose header gives an array a negative or fractional dimension: no byte
+    # count fits it, so the header is malformed (not "truncated" or "describes N bytes").
+    header = json.dumps({**GOLDEN_V1_HEADER, "arrays": [["edges", "<i8", shape]]}).encode()
+    body = struct.pack("<8sHQ", MAGIC, SCHEMA_VERSION, len(header)) + header
+    with pytest.raises(ModelFileError,
+                       match=error_after("model bytes", r"inconsistent model file: malformed header\Z")):
+        MeshModel.from_bytes(_reseal(body))
+
+
+# ---------------------------------------------------------------------- a second schema version
+def test_a_newer_supported_version_is_written_read_and_named(monkeypatch):
+    # As if version 2 were supported: the version travels from the model into bytes 8-9 and back
+    # out of the file, and the messages list every supported version.
+    monkeypatch.setattr(ma, "SUPPORTED_SCHEMA_VERSIONS", (1, 2))
+    data = replace(golden_model_v1(), schema_version=2).to_bytes()
+    assert data[8:10] == b"\x02\x00"
+    assert read_model_file(data).version == 2
+    assert MeshModel.from_bytes(data).schema_version == 2
+    with pytest.raises(ModelFileError, match=r"\Acannot write schema version 9 \(supported: 1, 2\)\Z"):
+        replace(golden_model_v1(), schema_version=9).to_bytes()
+    bad = bytearray(data)
+    struct.pack_into("<H", bad, 8, 7)
+    with pytest.raises(ModelFileError, match=error_after("model bytes", r"unsupported model schema version 7 "
+                                                                     r"\(supported: 1, 2\)\Z")):
+        MeshModel.from_bytes(bytes(bad))
+
+
+def test_save_to_a_bare_file_name_writes_in_the_current_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert save_model(golden_model_v1(), "m.mmm") == Path("m.mmm")
+    assert (tmp_path / "m.mmm").read_bytes() == golden_bytes(1)

@@ -84,7 +84,11 @@ def test_the_robot_stays_up_and_inside_its_limits(physics_run):
     assert result["limit_violations"] == 0
     assert result["self_collisions"] == 0
     assert result["feet_drift_max"] < 0.02
-    assert result["hand_object_error_mean"] < 0.07
+    # The paper's criterion for the mesh method is 3 cm on the demonstrated box. This box is
+    # 0.16 m deep instead of 0.20 (Scene.reproduction_box): each corner sits 2 cm nearer the
+    # box's centre than the one the prototype was learned on, which moves any hand-corner
+    # distance by at most 2 cm (triangle inequality). So 3 + 2 cm.
+    assert result["hand_object_error_mean"] < 0.03 + 0.02
 
 
 def test_sponge_grasp_needs_both_palms_carries_and_lets_go():

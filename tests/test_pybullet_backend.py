@@ -326,6 +326,7 @@ def test_robot_palms_grasp_lift_and_release_the_box(hrp4):
     with PyBulletBackend(hrp4, scene) as be:
         grasp = be.scene_instance.grasp
         current = np.array(hrp4.half_sitting)
+        base_start = be.read().base_position.copy()
 
         def move(seconds, **angles):
             nonlocal current
@@ -360,7 +361,8 @@ def test_robot_palms_grasp_lift_and_release_the_box(hrp4):
         assert box_z == pytest.approx(z_table, abs=5e-3)  # back on the table
         assert be.safety.counts["rejected"] == 0
         base = be.read().base_position
-        assert np.linalg.norm(base[:2] - [-0.0226, 0.0]) < 0.02  # the robot stood throughout
+        # the robot stood throughout: its base within 2 cm of where it stood when activated
+        assert np.linalg.norm(base[:2] - base_start[:2]) < 0.02 and abs(base[2] - base_start[2]) < 0.02
 
 
 def test_real_time_pacing(hrp4):
