@@ -192,15 +192,22 @@ def convex_hull_2d(points) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
+_PLACEMENT_FORMS = "a pinocchio SE3, a 4x4 matrix or a tuple (position (3,), rotation (3, 3))"
+
+
 def _placement(sole) -> tuple[np.ndarray, np.ndarray]:
-    if hasattr(sole, "translation") and hasattr(sole, "rotation"):  # pinocchio SE3
-        return np.asarray(sole.translation, dtype=float), np.asarray(sole.rotation, dtype=float)
-    if isinstance(sole, tuple) and len(sole) == 2:
-        return np.asarray(sole[0], dtype=float), np.asarray(sole[1], dtype=float)
-    m = np.asarray(sole, dtype=float)
-    if m.shape == (4, 4):
-        return m[:3, 3], m[:3, :3]
-    raise ValueError("a sole placement is a pinocchio SE3, a 4x4 matrix or (position (3,), rotation (3, 3))")
+    try:
+        if isinstance(sole, tuple) and len(sole) == 2:
+            pos, rot = np.asarray(sole[0], dtype=float), np.asarray(sole[1], dtype=float)
+            if pos.shape == (3,) and rot.shape == (3, 3):
+                return pos, rot
+        else:
+            m = np.asarray(sole, dtype=float)  # a pinocchio SE3 converts to its homogeneous 4x4
+            if m.shape == (4, 4):
+                return m[:3, 3], m[:3, :3]
+    except (TypeError, ValueError):
+        pass
+    raise ValueError(f"a sole placement is {_PLACEMENT_FORMS}, got {type(sole).__name__}")
 
 
 def support_polygon(sole_placements, sole_size: tuple[float, float]) -> np.ndarray:
@@ -436,7 +443,7 @@ def urdf_self_collisions(robot, q, stride: int | None = None, tolerance: float =
     if stride is None:
         stride = MESH_CHECK_STRIDE if shapes.has_meshes else 1
     d = shapes.trajectory(q, stride)
-    return int(np.count_nonzero((d < -tolerance).any(axis=1))) if d.size else 0
+    return int(np.count_nonzero((d < -tolerance).any(axis=1)))  # no pairs: (T, 0), no frame counts
 
 
 def hand_thigh_gap(robot, q) -> np.ndarray:

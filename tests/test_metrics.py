@@ -453,3 +453,133 @@ def test_signed_distance_to_an_irregular_polygon(clockwise):
     assert at(*(np.array([2.5, 2.0]) + 0.3 * normal)) == pytest.approx(-0.3)
     assert at(*(np.array([2.5, 2.0]) - 0.2 * normal)) == pytest.approx(0.2)
     assert at(0.0, 0.0) == 0.0 and at(2.0, 0.0) == 0.0  # on a vertex and on an edge: inside, 0
+
+
+@pytest.mark.parametrize("sole, kind", [
+    ([np.zeros(3), np.eye(3)], "list"),  # a list is not the (position, rotation) tuple
+    ((np.zeros(2), np.eye(3)), "tuple"),
+    ((np.zeros(3), np.eye(2)), "tuple"),
+    (("a", "b"), "tuple"),
+    (np.eye(3), "ndarray"),
+    ("sole", "str"),
+    (SimpleNamespace(translation=np.zeros(3)), "SimpleNamespace"),
+])
+def test_a_bad_sole_placement_is_refused(sole, kind):
+    with pytest.raises(ValueError) as exc:
+        m.support_polygon([sole], (0.2, 0.1))
+    assert str(exc.value) == ("a sole placement is a pinocchio SE3, a 4x4 matrix or a tuple (position (3,), "
+                              f"rotation (3, 3)), got {kind}")
+
+
+def test_a_pitched_sole_projects_shorter():
+    """A sole pitched 60 deg about y: its 0.2 m length projects to 0.1 m on the ground."""
+    pitch = pin.rpy.rpyToMatrix(0, np.pi / 3, 0)
+    poly = m.support_polygon([(np.array([1.0, 2.0, 0.3]), pitch)], (0.2, 0.1))
+    assert {tuple(np.round(v, 9)) for v in poly} == {(0.95, 1.95), (1.05, 1.95), (1.05, 2.05), (0.95, 2.05)}
+
+
+def test_com_margin_takes_each_form_of_support():
+    """One polygon as an array or as a list of vertices, or one polygon per frame as a list
+    or as a (T, k, 2) array; a COM 0.02 m inside at frame 1 in every form."""
+    square = np.array([[-0.1, -0.15], [0.1, -0.15], [0.1, 0.15], [-0.1, 0.15]])
+    com = np.array([[0.0, 0.0], [0.08, 0.0]])
+    assert m.com_margin_min(com, square) == pytest.approx(0.02)
+    assert m.com_margin_min(com, square.tolist()) == pytest.approx(0.02)
+    per_frame = np.stack([square, square + [0.1, 0.0]])  # frame 1: the COM 0.08 from the left edge
+    assert m.com_margin_min(com, per_frame) == pytest.approx(0.08)
+    assert m.com_margin_min(com, list(per_frame)) == pytest.approx(0.08)
+    assert m.com_margin_min(com[:1], [square]) == pytest.approx(0.1)  # one frame, one polygon
+
+
+def test_self_collisions_margin_boundary_and_asymmetric_capsules():
+    """Pair (0, 1): capsule 1 runs from (0, 0.15) to (1, 0.5), so only its first end point is near
+    capsule 0's axis (the x axis); radii 0.1 each: surface distance 0.15 - 0.2 = -0.05."""
+    seg = np.zeros((1, 2, 2, 3))
+    seg[0, 0] = [[0, 0, 0], [1, 0, 0]]
+    seg[0, 1] = [[0, 0.15, 0], [1, 0.5, 0]]
+    assert m.self_collisions(seg, [0.1, 0.1], [(0, 1)]) == 1
+    assert m.self_collisions(seg, [0.1, 0.1], [(0, 1)], margin=0.05 - 1e-12) == 1
+    assert m.self_collisions(seg, [0.1, 0.1], [(0, 1)], margin=0.05 + 1e-12) == 0
+    flipped = seg[:, :, ::-1]  # the same capsules, end points swapped
+    assert m.self_collisions(flipped, [0.1, 0.1], [[0, 1]]) == 1
+    touching = seg.copy()
+    touching[0, 1] = [[0, 0.2, 0], [1, 0.2, 0]]  # surfaces exactly touching: not a collision
+    assert m.self_collisions(touching, [0.1, 0.1], [(0, 1)]) == 0
+
+
+@pytest.mark.parametrize("call", [
+    lambda: m.self_collisions(np.zeros((1, 2, 2, 3)), ["a", "b"], [(0, 1)]),
+    lambda: m.self_collisions(np.full((1, 2, 2, 3), "x"), [0.1, 0.1], [(0, 1)]),
+    lambda: m.self_collisions(np.zeros((1, 2, 2, 3)), [0.1, 0.1], [("a", "b")]),
+    lambda: m.signed_distance_to_polygon(["a", "b"], np.eye(3)[:, :2]),
+    lambda: m.signed_distance_to_polygon([0.0, 0.0], [["a", "b"]] * 3),
+    lambda: m.convex_hull_2d([["a", "b"], ["c", "d"]]),
+    lambda: m.limit_violations([[0.0]], ["a"], [1.0], [1.0], 0.1),
+])
+def test_non_numeric_inputs_are_value_errors(call):
+    with pytest.raises(ValueError):
+        call()
+
+
+def test_urdf_tolerance_is_strict_and_strides_follow_the_shapes(monkeypatch):
+    """A frame counts when some pair is deeper than the tolerance, not when exactly at it; the
+    default stride is every frame for HRP-4's primitive shapes and MESH_CHECK_STRIDE for meshes."""
+    robot = load_robot("hrp4")
+    kin = RobotKinematics(robot, ["l_hand"])
+    pressed = _zero_pose(robot, kin, L_SHOULDER_R=-3.0)
+    depth = -float(m.UrdfShapes(robot).distances(pressed).min())
+    assert depth > 0.01
+    assert m.urdf_self_collisions(robot, pressed[None], tolerance=np.nextafter(depth, 0.0)) == 1
+    assert m.urdf_self_collisions(robot, pressed[None], tolerance=depth) == 0
+    # every frame pressed but frame 1: stride 1 counts 4 of 5; a stride of 2 reads frames 0, 2, 4
+    traj = np.stack([pressed, _zero_pose(robot, kin), pressed, pressed, pressed])
+    assert m.urdf_self_collisions(robot, traj) == 4
+    monkeypatch.setattr(m.UrdfShapes, "has_meshes", property(lambda self: True))
+    monkeypatch.setattr(m, "MESH_CHECK_STRIDE", 2)
+    assert m.urdf_self_collisions(robot, traj) == 3
+
+
+def test_urdf_pairs_naming_a_link_without_a_shape_are_refused():
+    robot = load_robot("hrp4")
+    for pair, missing in ((("L_WRIST_R_LINK", "NO_SUCH_LINK"), "NO_SUCH_LINK"), (("NOPE", "L_HIP_P_LINK"), "NOPE")):
+        with pytest.raises(ValueError) as exc:
+            m.UrdfShapes(robot, pairs=[pair])
+        assert str(exc.value) == f"hrp4: no URDF collision shape on {missing!r}"
+
+
+def test_default_urdf_pairs_are_pybullets_rule_recomputed():
+    """The default pairs, recomputed here: every two URDF shapes whose joints are at least 4
+    apart on the tree (path length through their common ancestor, free flyer excluded), and
+    more than 1 mm apart at half-sitting (pinocchio's own distance on a fresh geometry model)."""
+    robot = load_robot("hrp4")
+    shapes = m.UrdfShapes(robot)
+    model = shapes.model
+    geometry = pin.buildGeomFromUrdf(model, str(robot.urdf_path), pin.GeometryType.COLLISION)
+    objects = list(geometry.geometryObjects)
+
+    def depth_and_ancestors(j):
+        path = []
+        while j > 1:
+            path.append(j)
+            j = model.parents[j]
+        return path
+
+    def apart(ja, jb):
+        pa, pb = depth_and_ancestors(ja), depth_and_ancestors(jb)
+        common = len(set(pa) & set(pb))
+        return (len(pa) - common) + (len(pb) - common)
+
+    data = model.createData()
+    q = half_sitting_configuration(robot, model)
+    far = [(a, b) for a in range(len(objects)) for b in range(a + 1, len(objects))
+           if apart(objects[a].parentJoint, objects[b].parentJoint) >= 4]
+    for a, b in far:
+        geometry.addCollisionPair(pin.CollisionPair(a, b))
+    gdata = pin.GeometryData(geometry)
+    pin.forwardKinematics(model, data, q)
+    pin.updateGeometryPlacements(model, data, geometry, gdata)
+    pin.computeDistances(geometry, gdata)
+    kept = [(a, b) for (a, b), r in zip(far, gdata.distanceResults) if r.min_distance >= 1e-3]
+    names = [model.frames[g.parentFrame].name for g in objects]
+    assert shapes.pair_links == [(names[a], names[b]) for a, b in kept]
+    assert len(kept) > 100 and any(apart(objects[a].parentJoint, objects[b].parentJoint) == 4 for a, b in kept)
