@@ -166,8 +166,8 @@ def parse_asf(path: str | Path) -> AsfSkeleton:
             if key.startswith("("):
                 continue
             raise DemonstrationError(f"{where}: {word!r} outside a begin/end bone block")
-        elif key == "name":
-            current["name"] = vals[0] if vals else ""
+        elif key == "name" and vals:  # a bare ``name`` line names nothing: "has no name" below
+            current["name"] = vals[0]
         elif key == "direction":
             d = _floats(vals, 3, where, "direction")
             n = np.linalg.norm(d)
@@ -192,9 +192,7 @@ def parse_asf(path: str | Path) -> AsfSkeleton:
     children: dict[str, list[str]] = {}
     for lineno, line in body["hierarchy"]:
         parts = line.split()
-        if parts[0].lower() in ("begin", "end"):
-            continue
-        parent, kids = parts[0], parts[1:]
+        parent, kids = parts[0], parts[1:]  # ``begin`` / ``end`` lines have no kids: they attach nothing
         for kid in kids:
             if kid not in bones:
                 raise DemonstrationError(f"{source}: line {lineno}: :hierarchy names bone {kid!r}, not in :bonedata")
