@@ -446,6 +446,16 @@ def urdf_self_collisions(robot, q, stride: int | None = None, tolerance: float =
     return int(np.count_nonzero((d < -tolerance).any(axis=1)))  # no pairs: (T, 0), no frame counts
 
 
+def shape_links_below(shapes: UrdfShapes, link: str) -> list[str]:
+    """The links with a URDF collision shape on ``link`` and on every link below it (sorted)."""
+    model = shapes.model
+    below = {model.frames[model.getFrameId(link)].parentJoint}
+    for j in range(1, model.njoints):  # pinocchio numbers a joint after its parent
+        if model.parents[j] in below:
+            below.add(j)
+    return sorted({shapes.links[k] for k, g in enumerate(shapes.geometry.geometryObjects) if g.parentJoint in below})
+
+
 def hand_thigh_gap(robot, q) -> np.ndarray:
     """(T, 2) exact gap (m) between each hand and its own thigh, [left, right]; < 0 penetrating.
 
@@ -457,21 +467,12 @@ def hand_thigh_gap(robot, q) -> np.ndarray:
     score of keypoint distances, whose value on contact depends on the thigh's radius and
     where along it the hand rests.
     """
-    shapes_by_side = []
     base = UrdfShapes(robot, pairs=[])
-    model = base.model
+    pairs = {}
     for side in ("l", "r"):
-        hand_link = robot.points[f"{side}_hand"][0]
-        thigh_link = robot.points[f"{side}_hip"][0]
-        hand_joint = model.frames[model.getFrameId(hand_link)].parentJoint
-        below = {hand_joint}
-        for j in range(hand_joint + 1, model.njoints):
-            if model.parents[j] in below:
-                below.add(j)
-        hand_links = sorted({base.links[k] for k, g in enumerate(base.geometry.geometryObjects)
-                             if g.parentJoint in below})
-        shapes_by_side.append([(h, thigh_link) for h in hand_links])
-    shapes = UrdfShapes(robot, pairs=[p for side in shapes_by_side for p in side])
-    n_left = sum(1 for a, b in shapes.pair_links if (a, b) in set(shapes_by_side[0]))
+        thigh = robot.points[f"{side}_hip"][0]
+        pairs[side] = [(hand, thigh) for hand in shape_links_below(base, robot.points[f"{side}_hand"][0])]
+    shapes = UrdfShapes(robot, pairs=pairs["l"] + pairs["r"])
+    left = np.array([pair in set(pairs["l"]) for pair in shapes.pair_links])
     d = shapes.trajectory(q)
-    return np.stack([d[:, :n_left].min(axis=1), d[:, n_left:].min(axis=1)], axis=1)
+    return np.stack([d[:, left].min(axis=1), d[:, ~left].min(axis=1)], axis=1)

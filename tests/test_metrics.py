@@ -463,6 +463,9 @@ def test_signed_distance_to_an_irregular_polygon(clockwise):
     (np.eye(3), "ndarray"),
     ("sole", "str"),
     (SimpleNamespace(translation=np.zeros(3)), "SimpleNamespace"),
+    ((np.zeros(3), np.full((3, 3), "x")), "tuple"),
+    ((np.full(3, "x"), np.eye(3)), "tuple"),
+    (np.full((4, 4), "x"), "ndarray"),
 ])
 def test_a_bad_sole_placement_is_refused(sole, kind):
     with pytest.raises(ValueError) as exc:
@@ -515,6 +518,8 @@ def test_self_collisions_margin_boundary_and_asymmetric_capsules():
     lambda: m.signed_distance_to_polygon([0.0, 0.0], [["a", "b"]] * 3),
     lambda: m.convex_hull_2d([["a", "b"], ["c", "d"]]),
     lambda: m.limit_violations([[0.0]], ["a"], [1.0], [1.0], 0.1),
+    lambda: m.c_cf_mean(["a", "b"]),
+    lambda: m.feet_drift_max(np.full((2, 2, 3), "x")),
 ])
 def test_non_numeric_inputs_are_value_errors(call):
     with pytest.raises(ValueError):
@@ -583,3 +588,74 @@ def test_default_urdf_pairs_are_pybullets_rule_recomputed():
     names = [model.frames[g.parentFrame].name for g in objects]
     assert shapes.pair_links == [(names[a], names[b]) for a, b in kept]
     assert len(kept) > 100 and any(apart(objects[a].parentJoint, objects[b].parentJoint) == 4 for a, b in kept)
+
+
+def test_errors_measure_differences_not_sums_off_the_origin():
+    """Four frames, two hands, three object points (T != H != O), all away from the origin."""
+    hands = np.array([[[1.0, 1.0, 1.0], [1.0, -1.0, 1.0]]] * 4)  # (4, 2, 3)
+    objects = np.array([[[2.0, 1.0, 1.0], [1.0, 1.0, 3.0], [1.0, -1.0, 1.5]]] * 4)  # (4, 3, 3)
+    # hand-object distances: hand 0: 1, 2, sqrt(4 + 0.25); hand 1: sqrt(1 + 4), sqrt(4 + 4), 0.5
+    d = np.array([[1.0, 2.0, np.sqrt(4.25)], [np.sqrt(5.0), np.sqrt(8.0), 0.5]])
+    prototype = np.stack([d + 0.1, d - 0.3, d + 0.1, d - 0.3])  # errors 0.1 and 0.3
+    assert m.hand_object_error_mean(hands, objects, prototype) == pytest.approx(0.2)
+    moved = hands + [0.0, 0.0, 0.4]
+    assert m.point_error_mean(moved, hands) == pytest.approx(0.4)
+    with pytest.raises(ValueError, match=r"^shapes do not match: hands \(4, 2, 3\), objects \(1, 3, 3\)"):
+        m.hand_object_error_mean(hands, objects[:1], prototype)
+    with pytest.raises(ValueError, match=r"^shapes do not match"):
+        m.hand_object_error_mean(hands, objects, prototype[:, :1])
+
+
+@pytest.mark.parametrize("link", ["L_WRIST_R_LINK", "R_WRIST_R_LINK", "L_ELBOW_P_LINK", "CHEST_Y_LINK"])
+def test_shape_links_below_follow_the_urdf_tree(link):
+    """Read straight from hrp4.urdf's XML: the links below ``link`` (child links of its joints,
+    recursively) that carry a <collision> element, with ``link`` itself."""
+    import xml.etree.ElementTree as ET
+
+    robot = load_robot("hrp4")
+    root = ET.parse(robot.urdf_path).getroot()
+    children = {}
+    for joint in root.findall("joint"):
+        children.setdefault(joint.find("parent").get("link"), []).append(joint.find("child").get("link"))
+    with_shape = {el.get("name") for el in root.findall("link") if el.find("collision") is not None}
+    found, todo = set(), [link]
+    while todo:
+        here = todo.pop()
+        found.add(here)
+        todo += children.get(here, [])
+    expected = sorted(found & with_shape)
+    got = m.shape_links_below(m.UrdfShapes(robot, pairs=[]), link)
+    assert got == expected
+    if link.endswith("WRIST_R_LINK"):  # the palm box, the gripper and the thumb
+        assert got == [link.replace("WRIST_R", "HAND_J0"), link.replace("WRIST_R", "HAND_J1"), link]
+
+
+def test_a_triangle_is_a_polygon():
+    triangle = [[0.0, 0.0], [3.0, 0.0], [0.0, 3.0]]
+    assert m.signed_distance_to_polygon([0.5, 0.6], triangle) == pytest.approx(0.5)
+    assert m.signed_distance_to_polygon([-1.0, 1.0], triangle) == pytest.approx(-1.0)
+
+
+def test_urdf_shapes_read_integer_configurations_and_name_a_bad_trajectory():
+    robot = load_robot("hrp4")
+    shapes = m.UrdfShapes(robot, pairs=[("L_WRIST_R_LINK", "L_HIP_P_LINK")])
+    q = np.zeros(shapes.model.nq, dtype=int)
+    q[6] = 1  # identity quaternion, every joint at 0: the palm 7 mm beside the thigh
+    np.testing.assert_allclose(shapes.distances(q), shapes.distances(q.astype(float)), atol=1e-8)  # GJK warm start
+    with pytest.raises(ValueError) as exc:
+        shapes.trajectory(np.zeros(shapes.model.nq))
+    assert str(exc.value) == f"q: expected a 2-d array, got shape ({shapes.model.nq},)"
+
+
+def test_a_pair_exactly_at_the_touching_distance_is_checked(monkeypatch):
+    """Pairs closer than URDF_TOUCHING_AT_HALF_SITTING at half-sitting are left out; one exactly
+    at it stays in."""
+    robot = load_robot("hrp4")
+    shapes = m.UrdfShapes(robot)
+    d0 = shapes.distances(half_sitting_configuration(robot, shapes.model))
+    k = int(np.argmin(d0))
+    monkeypatch.setattr(m, "URDF_TOUCHING_AT_HALF_SITTING", float(d0[k]))
+    again = m.UrdfShapes(robot)
+    assert again.pair_links == shapes.pair_links
+    monkeypatch.setattr(m, "URDF_TOUCHING_AT_HALF_SITTING", float(np.nextafter(d0[k], np.inf)))
+    assert m.UrdfShapes(robot).pair_links == shapes.pair_links[:k] + shapes.pair_links[k + 1:]
