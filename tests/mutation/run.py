@@ -18,7 +18,9 @@ from __future__ import annotations
 import argparse
 import fnmatch
 import json
+import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -139,7 +141,7 @@ def diff_of(mutant: str) -> str:
 def report(scopes, codes, equivalents: Equivalents, seconds: float) -> tuple[str, dict, bool]:
     lines = ["# Mutation testing report", "",
              "Written by `make mutation` (`tests/mutation/run.py`, mutmut "
-             f"{_mutmut_version()}); {seconds / 60:.1f} min on this machine. "
+             f"{_mutmut_version()})" + (f"; {seconds / 60:.1f} min on this machine. " if seconds else ". ") +
              "score = killed / (mutants - equivalent); a mutant no test reaches is a survivor.", "",
              "| scope | mutants | killed | survived | equivalent | no tests | score | goal | met |",
              "|---|---|---|---|---|---|---|---|---|"]
@@ -197,6 +199,8 @@ def main(argv=None) -> int:
                         help="only this scope (repeatable); default all")
     parser.add_argument("--max-children", type=int, default=2, help="mutants run at once (default 2: the cores)")
     parser.add_argument("--report-only", action="store_true", help="rewrite the report from the last run")
+    parser.add_argument("--keep", action="store_true",
+                        help="reuse mutants/ from the last run (faster; mutmut may keep stale test mappings)")
     args = parser.parse_args(argv)
     try:
         import mutmut  # noqa: F401
@@ -210,10 +214,12 @@ def main(argv=None) -> int:
     scopes = [s for s in SCOPES if not args.scope or s.name in args.scope]
     start = time.monotonic()
     if not args.report_only:
+        if not args.keep:
+            # mutmut keeps its test -> function map across runs when only tests changed, so new
+            # tests may never run against old mutants: start from a clean copy.
+            shutil.rmtree(ROOT / "mutants", ignore_errors=True)
         run_mutmut([p for s in scopes for p in s.patterns], args.max_children)
     seconds = time.monotonic() - start
-    import os
-
     os.chdir(ROOT)
     text, summary, all_met = report(scopes, results(), Equivalents.load(EQUIVALENT_DIR), seconds)
     args.out.parent.mkdir(parents=True, exist_ok=True)
