@@ -869,3 +869,467 @@ def test_generated_files_round_trip(tmp_path):
         assert np.abs(demo.keypoint(name) - ref.keypoint(name)).max() < 3e-3, name
     assert demo.object_point_names == ref.object_point_names
     assert np.abs(demo.object_points - ref.object_points).max() < 1e-4
+
+
+# ------------------------------------------------------------------------ TRC reader, in detail
+
+_TRC_KEYS = ("DataRate", "CameraRate", "NumFrames", "NumMarkers", "Units", "OrigDataRate", "OrigDataStartFrame",
+             "OrigNumFrames", "UpAxis")
+
+
+def _trc_file(path, rows, *, markers=("a",), header=None, keys=_TRC_KEYS, line4=None, blank=False):
+    """A small TRC: ``header`` overrides the values of ``keys`` (default 100 Hz, metres, Z up,
+    NumFrames = the rows); ``rows`` are the data lines as written (tab separated). Data start
+    on line 6 (line 7 with ``blank``)."""
+    values = {"DataRate": "100", "CameraRate": "100", "NumFrames": str(len(rows)), "NumMarkers": str(len(markers)),
+              "Units": "m", "OrigDataRate": "100", "OrigDataStartFrame": "1", "OrigNumFrames": str(len(rows)),
+              "UpAxis": "Z", **(header or {})}
+    names = "\t".join(["Frame#", "Time"] + [f"{m}\t\t" for m in markers]) if line4 is None else line4
+    axes = "\t".join(["", ""] + [f"X{i + 1}\tY{i + 1}\tZ{i + 1}" for i in range(len(markers))])
+    lines = [f"PathFileType\t4\t(X/Y/Z)\t{Path(path).name}", "\t".join(keys),
+             "\t".join(values[k] for k in keys if k in values), names, axes] + ([""] if blank else []) + list(rows)
+    Path(path).write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_read_trc_header_rows_and_gaps(tmp_path):
+    """Data from line 6 (no blank line): Frame# 5, 6, 8 (7 skipped), the row of frame 6 cut
+    after x, frame 8 with an empty y cell and trailing empty tab cells. NumFrames 4 = the span."""
+    from learning.demos.trc import read_trc
+
+    rows = ["5\t0.00\t1.0\t2.0\t3.0", "6\t0.01\t1.5", "8\t0.03\t4.0\t\t6.0\t\t\t"]
+    trc = read_trc(_trc_file(tmp_path / "m.trc", rows, header={"NumFrames": "4"}))
+    assert trc.first_frame == 5 and trc.frames == 4 and trc.marker_names == ("a",)
+    assert trc.rate_hz == 100.0 and trc.units == "m" and trc.scale_m == 1.0 and trc.up_axis == "z"
+    assert trc.header == {"DataRate": "100", "CameraRate": "100", "NumFrames": "4", "NumMarkers": "1", "Units": "m",
+                          "OrigDataRate": "100", "OrigDataStartFrame": "1", "OrigNumFrames": "3", "UpAxis": "Z"}
+    assert trc.positions.dtype == float and trc.positions.shape == (4, 1, 3)
+    expected = [[1.0, 2.0, 3.0], [1.5, np.nan, np.nan], [np.nan] * 3, [4.0, np.nan, 6.0]]
+    np.testing.assert_array_equal(trc.positions[:, 0], expected)
+
+
+def test_read_trc_header_variants(tmp_path):
+    from learning.demos.trc import read_trc
+
+    # A key without a value (the values line is one cell short): no up axis.
+    short = _trc_file(tmp_path / "short.trc", ["1\t0\t1\t2\t3"])
+    lines = short.read_text().splitlines()
+    lines[2] = lines[2].rsplit("\t", 1)[0]
+    short.write_text("\n".join(lines) + "\n")
+    trc = read_trc(short)
+    assert trc.up_axis is None and trc.header["UpAxis"] == ""
+    # The up axis may be called UpAxis, Up_Axis or VerticalAxis; it is kept lower case.
+    for key in ("UpAxis", "Up_Axis", "VerticalAxis"):
+        keys = _TRC_KEYS[:-1] + (key,)
+        trc = read_trc(_trc_file(tmp_path / f"{key}.trc", ["1\t0\t1\t2\t3"], keys=keys, header={key: "Y"}))
+        assert trc.up_axis == "y", key
+    # "Frame" for "Frame#"; a DataRate under 1 Hz is still a rate.
+    trc = read_trc(_trc_file(tmp_path / "frame.trc", ["1\t0\t1\t2\t3", "2\t2\t1\t2\t3"], header={"DataRate": "0.5"},
+                             line4="Frame\tTime\ta\t\t"))
+    assert trc.rate_hz == 0.5 and trc.frames == 2
+    # No markers at all: line 4 is just "Frame#  Time".
+    trc = read_trc(_trc_file(tmp_path / "none.trc", ["1\t0", "2\t0.01"], markers=()))
+    assert trc.positions.shape == (2, 0, 3) and trc.marker_names == ()
+
+
+@pytest.mark.parametrize("case, message", [
+    ("empty", "is empty, expected a TRC marker file"),
+    ("header_only", "TRC has no data rows"),
+    ("rate_text", "TRC header lacks a valid DataRate (got 'abc')"),
+    ("frames_text", "TRC header lacks a valid NumFrames (got 'x')"),
+    ("markers_text", "TRC header lacks a valid NumMarkers (got 'y')"),
+    ("rate_zero", "DataRate must be positive, got 0.0"),
+    ("no_units", "unknown TRC Units ''; use mm, cm, m or in"),
+    ("bad_up", "up axis must be 'x', 'y', 'z' (optionally signed) or 'auto', got 'W'"),
+    ("line4_short", "TRC line 4 must start with 'Frame#  Time', found 'Frame#'"),
+    ("not_numbers", "line 8: not numbers: '2\\t0.01\\tabc\\t2\\t3'"),
+    ("repeated", "Frame# values are not increasing"),
+    ("swapped", "Frame# values are not increasing"),
+])
+def test_read_trc_errors(tmp_path, case, message):
+    """Exact messages, after the path; line numbers count from 1 (here a blank line 6)."""
+    from learning.demos.trc import read_trc
+
+    path = tmp_path / "bad.trc"
+    row = "1\t0\t1\t2\t3"
+    if case == "empty":
+        path.write_text("")
+    elif case == "header_only":
+        _trc_file(path, [])  # exactly the five header lines
+        assert len(path.read_text().splitlines()) == 5
+    elif case == "no_units":
+        _trc_file(path, [row], keys=tuple(k for k in _TRC_KEYS if k != "Units"))
+    elif case == "line4_short":
+        _trc_file(path, [row], line4="Frame#")
+    else:
+        header = {"rate_text": {"DataRate": "abc"}, "frames_text": {"NumFrames": "x"},
+                  "markers_text": {"NumMarkers": "y"}, "rate_zero": {"DataRate": "0"},
+                  "bad_up": {"UpAxis": "W"}}.get(case, {})
+        rows = {"not_numbers": [row, "2\t0.01\tabc\t2\t3"], "repeated": [row, row, "2\t0.01\t1\t2\t3"],
+                "swapped": [row, "3\t0.02\t1\t2\t3", "2\t0.01\t1\t2\t3", "4\t0.03\t1\t2\t3"]}.get(case, [row])
+        _trc_file(path, rows, header=header, blank=True)
+    with pytest.raises(DemonstrationError) as info:
+        read_trc(path)
+    assert str(info.value) == f"{path}: {message}"
+
+
+def _trc_data(positions, *, rate=100.0, up_axis="z", scale=1.0, source="t.trc"):
+    from learning.demos.trc import TrcData
+
+    positions = np.asarray(positions, dtype=float)
+    names = tuple(f"m{i}" for i in range(positions.shape[1]))
+    return TrcData(names, positions, rate, "m", scale, up_axis, {}, 1, source)
+
+
+def _body_conversion(z_offset=0.5):
+    from learning.demos.skeleton_map import FrameConversion
+
+    return FrameConversion(0.01, up_rotation(1), z_offset, "cm", "y")  # a Y-up body in cm
+
+
+def test_objects_on_body_time_axes_and_times():
+    from learning.demos.trc import objects_on_body_time
+
+    # UpAxis -z: a half turn about x, (x, y, z) -> (x, -y, -z); then the body's ground shift.
+    trc = _trc_data([[[1.0, 2.0, -3.0]], [[1.0, 2.0, -3.0]]], up_axis="-z")
+    np.testing.assert_allclose(objects_on_body_time(trc, _body_conversion(), 100.0, 2), [[[1.0, -2.0, 2.5]]] * 2)
+    # Without an up axis the body's rotation applies, (x, y, z) -> (z, x, y), with the TRC's own scale.
+    trc = _trc_data([[[1.0, 2.0, 3.0]]], up_axis=None, scale=0.001)
+    np.testing.assert_allclose(objects_on_body_time(trc, _body_conversion(), 30.0, 1), [[[0.003, 0.001, -0.498]]])
+    # Two marker frames at 2 Hz (x 0 then 1 m), a 4 Hz body of 3 frames: x 0, 0.5, 1.
+    trc = _trc_data([[[0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0]]], rate=2.0)
+    got = objects_on_body_time(trc, _body_conversion(0.0), 4.0, 3)
+    np.testing.assert_allclose(got[:, 0], [[0.0, 0, 0], [0.5, 0, 0], [1.0, 0, 0]])
+    # One marker frame: held for every body frame.
+    trc = _trc_data([[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]], rate=100.0)
+    got = objects_on_body_time(trc, _body_conversion(0.0), 1000.0, 4)
+    np.testing.assert_allclose(got, np.broadcast_to([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], (4, 2, 3)))
+    # The body may run half a marker frame past the markers, not more: 3 frames at 2 Hz cover
+    # 1.0 s; a 4 Hz body of 6 frames runs exactly 1.25 s (allowed), 7 frames 1.5 s (not).
+    trc = _trc_data(np.zeros((3, 1, 3)), rate=2.0)
+    assert objects_on_body_time(trc, _body_conversion(0.0), 4.0, 6).shape == (6, 1, 3)
+    with pytest.raises(DemonstrationError, match=r"^t\.trc: covers 1\.000 s but its body file runs 1\.500 s$"):
+        objects_on_body_time(trc, _body_conversion(0.0), 4.0, 7)
+    # A bad up axis names the marker file.
+    with pytest.raises(DemonstrationError, match=r"^t\.trc: up axis must be"):
+        objects_on_body_time(_trc_data(np.zeros((2, 1, 3)), up_axis="w"), _body_conversion(), 100.0, 2)
+
+
+# --------------------------------------------------------------------- skeleton_map, in detail
+
+
+def test_rate_from_period_rounding_and_message():
+    from learning.demos.skeleton_map import rate_from_period
+
+    assert rate_from_period(1.0005, "s") == 1.0  # 0.9995 Hz: within 0.1 % of 1
+    assert rate_from_period(1.003, "s") == pytest.approx(1 / 1.003, rel=1e-15)  # 0.3 % off: kept
+    assert rate_from_period(1 / 60.0024, "s") == 60.0
+    with pytest.raises(DemonstrationError) as info:
+        rate_from_period(0.0, "clip.bvh")
+    assert str(info.value) == "clip.bvh: frame time must be a positive number of seconds, got 0.0"
+
+
+def test_up_rotation_dominant_axis_and_conversion():
+    from learning.demos.skeleton_map import FrameConversion, _dominant_axis
+
+    for axis in range(3):  # only the sign of ``sign`` counts
+        for sign in (0.5, 1.0, 3.0):
+            np.testing.assert_allclose(up_rotation(axis, sign) @ np.eye(3)[axis], [0, 0, 1])
+        np.testing.assert_allclose(up_rotation(axis, -0.5) @ np.eye(3)[axis], [0, 0, -1])
+    assert _dominant_axis(np.array([0.2, 0.5, -0.1])) == (1, 1.0)
+    assert _dominant_axis(np.array([0.2, -0.5, 0.1])) == (1, -1.0)
+    assert _dominant_axis(np.array([0.0, 0.0, 0.0])) == (0, 1.0)  # no direction: +x, not -x
+    # p_new = R (scale p) - (0, 0, z_offset); Y up: (x, y, z) -> (z, x, y).
+    conv = FrameConversion(0.01, up_rotation(1), 0.5, "cm", "y")
+    np.testing.assert_allclose(conv.apply([[100, 200, 300]]), [[3.0, 1.0, 1.5]])
+    np.testing.assert_allclose(conv.apply([[100, 200, 300]], scale_m=0.001), [[0.3, 0.1, -0.3]])
+
+
+def _sh(**z):
+    """Points on the z axis at the given heights."""
+    return {k: np.array([0.0, 0.0, v]) for k, v in z.items()}
+
+
+@pytest.mark.parametrize("lowest", ["l_toe", "r_toe", "l_heel", "r_heel"])
+def test_standing_height_lowest_sole_point(lowest):
+    from learning.demos.skeleton_map import standing_height
+
+    pts = _sh(l_ankle=0.10, r_ankle=0.12, head_top=1.80, l_toe=0.05, r_toe=0.05, l_heel=0.05, r_heel=0.05)
+    pts[lowest] = np.array([0.0, 0.0, 0.02])
+    assert standing_height(pts, np.array([0.0, 0.0, 1.0])) == pytest.approx(1.78, abs=1e-12)
+
+
+def test_standing_height_extrapolations():
+    """Without a head top: the head joint is 1 / 1.06 of the height above the sole, the neck
+    0.82; without toes or heels the sole is 0.039 H below the lowest ankle (H = span / 0.961)."""
+    from learning.demos.skeleton_map import standing_height
+
+    up = np.array([0.0, 0.0, 1.0])
+    assert standing_height(_sh(l_ankle=0.10, r_ankle=0.12, head_top=1.80), up) == pytest.approx(1.70 / 0.961)
+    assert standing_height(_sh(l_ankle=0.10, r_ankle=0.12, l_toe=0.02, head=1.60), up) == pytest.approx(1.58 * 1.06)
+    assert standing_height(_sh(l_ankle=0.10, r_ankle=0.12, l_toe=0.02, neck=1.40), up) == pytest.approx(1.38 / 0.82)
+    assert standing_height(_sh(l_ankle=0.10, r_ankle=0.12, head=1.60), up) == pytest.approx(1.50 * 1.06 / 0.961)
+    # Along another axis: heights are the points' components along ``up``.
+    pts = {k: np.array([v[2], 7.0, -3.0]) for k, v in _sh(l_ankle=0.10, r_ankle=0.12, head_top=1.80).items()}
+    assert standing_height(pts, np.array([1.0, 0.0, 0.0])) == pytest.approx(1.70 / 0.961)
+
+
+# A stick figure by hand, Y up (left at +x), the joints named after their keypoints; the
+# lowest points are the toe tips at y = 0, the head top at y = H.
+_STICK_MAP = {k: k for k in ("pelvis", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle", "l_toe", "r_toe",
+                              "neck", "head", "head_top", "l_shoulder", "r_shoulder", "l_elbow", "r_elbow",
+                              "l_wrist", "r_wrist", "spine")}
+
+
+def _stick(H=1.7, scale=1.0, spine=None):
+    p = {"pelvis": (0, 0.9, 0), "l_hip": (0.1, 0.9, 0), "r_hip": (-0.1, 0.9, 0), "l_knee": (0.1, 0.5, 0),
+         "r_knee": (-0.1, 0.5, 0), "l_ankle": (0.1, 0.1, 0), "r_ankle": (-0.1, 0.1, 0), "l_toe": (0.1, 0.0, 0.15),
+         "r_toe": (-0.1, 0.0, 0.15), "neck": (0, 1.25, 0), "head": (0, 1.35, 0), "head_top": (0, H, 0),
+         "l_shoulder": (0.2, 1.25, 0), "r_shoulder": (-0.2, 1.25, 0), "l_elbow": (0.45, 1.25, 0),
+         "r_elbow": (-0.45, 1.25, 0), "l_wrist": (0.7, 1.25, 0), "r_wrist": (-0.7, 1.25, 0),
+         "spine": spine or (0, 1.05, 0)}
+    return {k: np.array(v, dtype=float) * scale for k, v in p.items()}
+
+
+def _stick_skel(frames, rest=None, source="stick"):
+    names = tuple(_STICK_MAP)
+    positions = np.array([[f[k] for k in names] for f in frames])
+    rest = None if rest is None else np.array([rest[k] for k in names])
+    return PosedSkeleton(names, positions, rest, 30.0, source)
+
+
+def _turn(pts, rot):
+    return {k: np.asarray(rot, dtype=float) @ v for k, v in pts.items()}
+
+
+def _scaled(pts, s):
+    return {k: v * s for k, v in pts.items()}
+
+
+def test_adult_height_band_is_inclusive():
+    """Auto units warn outside 1.4-2.1 m, not at the ends (metres: head top - toe tip = H exactly)."""
+    for H in (1.4, 2.1, 1.77):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            got = skeleton_to_keypoints(_stick_skel([_stick(H)]), name_map=_STICK_MAP)
+        assert got.height_m == H and got.conversion.units == "m"
+    with pytest.warns(UserWarning, match=r"stick: no unit gives an adult height \(1\.4-2\.1 m\); taking 'm'"):
+        skeleton_to_keypoints(_stick_skel([_stick(1.3)]), name_map=_STICK_MAP)
+    with warnings.catch_warnings():  # the BVH fixture, 177 cm: no warning either
+        warnings.simplefilter("error")
+        assert skeleton_to_keypoints(read_bvh(DATA / "pose_cm_yup.bvh")).conversion.units == "cm"
+
+
+def test_height_from_frame_0_without_a_rest_pose():
+    """No rest pose: the height is frame 0's (1.4 m), not a later frame's (a crouch, 0.8 x)."""
+    frame0 = _stick(1.4)
+    got = skeleton_to_keypoints(_stick_skel([frame0, _scaled(frame0, 0.8)]), name_map=_STICK_MAP)
+    assert got.height_m == pytest.approx(1.4, abs=1e-12)
+    assert got.conversion.up_axis == "y"
+
+
+def test_height_from_the_rest_pose():
+    """With a rest pose its height counts, not frame 0's (scaled 0.9 here), whatever the rest
+    pose's size, position and axes."""
+    def height(rest, frame0, **options):
+        return skeleton_to_keypoints(_stick_skel([frame0], rest), name_map=_STICK_MAP, **options).height_m
+
+    rest = _stick(1.7)
+    assert height(rest, _scaled(rest, 0.9), units="m") == pytest.approx(1.7)
+    # A small figure in metres (0.85 m; head over the feet by less than one unit).
+    small = _stick(1.7, scale=0.5)
+    assert height(small, _scaled(small, 0.9), units="m") == pytest.approx(0.85)
+    # The rest pose centred on head top + feet = 0 (cm: head top at +80, ankles at -80).
+    centred = {k: (v * 100 - [0, 90, 0]) for k, v in rest.items()}
+    assert centred["head_top"][1] + centred["l_ankle"][1] == 0
+    assert height(centred, _scaled(centred, 0.9), units="cm") == pytest.approx(1.7)
+    # Frame 0 lying along +x ((x, y) -> (y, -x)), the rest pose upright: each has its own up.
+    lying = _turn(_scaled(rest, 0.9), [[0, 1, 0], [-1, 0, 0], [0, 0, 1]])
+    assert height(rest, lying, units="m") == pytest.approx(1.7)
+    # A rest pose with the head on the feet says nothing: frame 0's height (1.53 m).
+    flat = dict(rest, head_top=np.array([0.0, 0.1, 0.0]))
+    assert height(flat, _scaled(rest, 0.9), units="m") == pytest.approx(1.53)
+    # A rest pose with no height along the forced up axis (z): frame 0's, here the stick turned Z up.
+    zup = _turn(rest, up_rotation(1))  # (x, y, z) -> (z, x, y)
+    assert height(rest, zup, units="m", up_axis="z") == pytest.approx(1.7)
+    # No height along the forced axis anywhere: an error, even with the units given.
+    with pytest.raises(DemonstrationError, match=r"^stick: the head is not above the feet in the first frame "
+                                                 r"\(up axis 'z'\); set the up axis explicitly$"):
+        height(None, rest, units="m", up_axis="z")
+
+
+def test_coincident_keypoints_are_judged_in_the_rest_pose():
+    """spine 0.5 cm above the pelvis in the rest pose (under 0.5 % of 170 cm): derived, halfway
+    between the pelvis and the chest (2/3 of pelvis -> neck), although frame 0 has it apart."""
+    rest = _scaled(_stick(1.7, spine=(0, 0.905, 0)), 100.0)
+    frame0 = _scaled(_stick(1.7), 100.0)
+    got = skeleton_to_keypoints(_stick_skel([frame0], rest), name_map=_STICK_MAP, units="cm")
+    assert "spine" in got.derived
+    # Z up (x, y, z) -> (z, x, y) metres, ground at the toe tips (y = 0): pelvis 0.9, neck 1.25.
+    spine = got.keypoints[0, CANONICAL_KEYPOINTS.index("spine")]
+    np.testing.assert_allclose(spine, [0.0, 0.0, 0.5 * (0.9 + 0.9 + 2 / 3 * 0.35)], atol=1e-12)
+    kept = skeleton_to_keypoints(_stick_skel([frame0], frame0), name_map=_STICK_MAP, units="cm")
+    assert "spine" not in kept.derived
+    # "On the same spot" is closer than 0.5 %: exactly 0.5 % (0.85 cm of 170) apart is kept.
+    # (The rest pose moved down 90 cm: the pelvis at y = 0, so the distance is exact.)
+    rest = {k: v - [0.0, 90.0, 0.0] for k, v in _scaled(_stick(1.7), 100.0).items()}
+    rest["spine"] = np.array([0.0, 0.85, 0.0])
+    assert rest["head_top"][1] - rest["l_toe"][1] == 170.0 and np.linalg.norm(rest["spine"] - rest["pelvis"]) == 0.85
+    edge = skeleton_to_keypoints(_stick_skel([frame0], rest), name_map=_STICK_MAP, units="cm")
+    assert edge.height_m == 1.7 and "spine" not in edge.derived
+
+
+def test_auto_up_axis_does_not_depend_on_where_the_subject_stands():
+    """The pose_cm_yup skeleton moved 5 m along x (Y up: Z-up y): the same keypoints, moved."""
+    yup = read_bvh(DATA / "pose_cm_yup.bvh")
+    shift = np.array([500.0, 0.0, 0.0])
+    far = PosedSkeleton(yup.joint_names, yup.positions + shift, yup.rest + shift, yup.rate_hz, "far")
+    a, b = skeleton_to_keypoints(yup), skeleton_to_keypoints(far)
+    assert b.conversion.up_axis == "y"
+    np.testing.assert_allclose(b.keypoints, a.keypoints + [0.0, 5.0, 0.0], atol=1e-9)
+
+
+def test_skeleton_errors_name_the_source():
+    yup = read_bvh(DATA / "pose_cm_yup.bvh")
+    named = PosedSkeleton(yup.joint_names, yup.positions, yup.rest, yup.rate_hz, "named.bvh")
+    with pytest.raises(DemonstrationError, match=r"^named\.bvh: up axis must be 'x', 'y', 'z'"):
+        skeleton_to_keypoints(named, up_axis="w")
+    bones = PosedSkeleton(("Bone_0", "Bone_1"), np.zeros((1, 2, 3)), None, 30.0, "bones.bvh")
+    with pytest.raises(DemonstrationError, match=r"^bones\.bvh: cannot map the skeleton"):
+        skeleton_to_keypoints(bones)
+
+
+# ------------------------------------------------------------------------- DeepMimic, in detail
+
+
+def _dm_frame(duration, root_x=0.0):
+    """A DeepMimic frame with every rotation zero (w-first unit quaternions, knee/elbow 0)."""
+    q = [1.0, 0.0, 0.0, 0.0]
+    side = q + [0.0] + q + q + [0.0]  # hip, knee, ankle, shoulder, elbow
+    frame = [duration, root_x, 0.0, 0.0] + q + q + q + side + side
+    assert len(frame) == 44
+    return frame
+
+
+def _dm_clip(path, durations, xs=None, **extra):
+    xs = range(len(durations)) if xs is None else xs
+    path.write_text(json.dumps({"Loop": "none", **extra, "Frames": [_dm_frame(d, x) for d, x in zip(durations, xs)]}))
+    return path
+
+
+def test_deepmimic_fk_rest_pose_by_hand():
+    """All rotations zero, root at the origin: the trunk points straight up y, URDF units x 0.25."""
+    names, pos = deepmimic_fk(np.array([_dm_frame(0.0)]))
+    at = {n: pos[0, i] for i, n in enumerate(names)}
+    chest = 0.25 * 0.944604
+    neck = chest + 0.25 * 0.895576
+    for name, y in (("chest", chest), ("thorax", chest + 0.25 * 0.48), ("neck", neck),
+                    ("head", neck + 0.25 * 0.4), ("head_top", neck + 0.25 * 1.11)):
+        np.testing.assert_allclose(at[name], [0.0, y, 0.0], atol=1e-12, err_msg=name)
+
+
+def test_parse_clip_keeps_the_other_keys(tmp_path):
+    frames, meta = parse_clip(_dm_clip(tmp_path / "c.txt", [0.05, 0.0], Extra=3))
+    assert meta == {"Loop": "none", "Extra": 3}
+    assert frames.shape == (2, 44) and frames.dtype == float
+
+
+@pytest.mark.parametrize("name, content, message", [
+    ("empty.txt", "", "is empty, expected a DeepMimic motion (JSON) file"),
+    ("list.txt", "[1, 2]", "not a DeepMimic clip: no 'Frames' list"),
+    ("noframes.txt", '{"Loop": "none"}', "not a DeepMimic clip: no 'Frames' list"),
+    ("numbers.txt", '{"Frames": [1, 2]}',
+     "not a DeepMimic humanoid clip: frames have -1 values, the humanoid needs 44"),
+    ("short.txt", '{"Frames": [[0.1, 0, 1, 0]]}',
+     "not a DeepMimic humanoid clip: frames have 4 values, the humanoid needs 44"),
+    ("quad.txt", json.dumps({"Frames": [[0.1] * 20]}),
+     "not a DeepMimic humanoid clip (a laikago quadruped clip, not a human): frames have 20 values, "
+     "the humanoid needs 44"),
+    ("Laikago_run.txt", '{"Frames": [[0.1, 0, 1, 0]]}',
+     "not a DeepMimic humanoid clip (a laikago quadruped clip, not a human): frames have 4 values, "
+     "the humanoid needs 44"),
+    ("text.txt", json.dumps({"Frames": [["x"] + _dm_frame(0.1)[1:]]}), "DeepMimic frames contain non-numbers"),
+])
+def test_parse_clip_errors(tmp_path, name, content, message):
+    path = tmp_path / name
+    path.write_text(content)
+    with pytest.raises(DemonstrationError) as info:
+        parse_clip(path)
+    assert str(info.value) == f"{path}: {message}"
+
+
+def test_read_deepmimic_frame_times(tmp_path):
+    """Root x = the frame index, so any resampling or lost frame shows; 0.05 s frames: 20 Hz."""
+    from learning.demos.deepmimic import read_deepmimic
+
+    def read(durations, **options):
+        skel, n_file = read_deepmimic(_dm_clip(tmp_path / "c.txt", durations), **options)
+        return skel.rate_hz, skel.positions[:, skel.joint_names.index("root"), 0], n_file
+
+    def check(durations, rate, **options):
+        got_rate, x, n_file = read(durations, **options)
+        assert got_rate == rate and n_file == len(durations), durations
+        np.testing.assert_array_equal(x, np.arange(len(durations)), err_msg=str(durations))
+
+    check([0.05], 20.0)  # one frame: its own duration
+    check([0.05, 0.0], 20.0)  # the last frame's duration (0) does not count
+    check([0.05, 0.1], 20.0)  # ... whatever it is
+    check([0.0, 0.05, 0.0], 20.0)  # a zero duration is no period ...
+    check([0.05, 0.0, 0.05, 0.0], 20.0)  # ... and taken as one period: nothing resampled
+    check([0.05, -1.0, 0.05, 0.0], 20.0)  # a negative duration too
+    # A frame up to 5 % longer than the period is on time: 20 s frames (0.05 Hz), one of 21 s.
+    check([20.0, 21.0, 20.0, 0.0], 0.05)
+    check([0.05, 0.0, 0.05], 0.5, rate_hz=0.5)  # an explicit rate, even under 1 Hz
+    with pytest.raises(DemonstrationError, match=r"c\.txt: rate must be positive, got 0"):
+        read([0.05, 0.0], rate_hz=0)
+    with pytest.raises(DemonstrationError, match=r"c\.txt: frame durations are all zero or missing"):
+        read([0.0, 0.0])
+
+
+def test_read_deepmimic_frame_with_a_lost_root_x_is_a_gap(tmp_path):
+    from learning.demos.deepmimic import read_deepmimic
+
+    path = _dm_clip(tmp_path / "c.txt", [0.05] * 3, xs=[0.0, float("nan"), 2.0])
+    skel, _ = read_deepmimic(path)
+    assert np.isnan(skel.positions[1]).all()
+    assert np.isfinite(skel.positions[[0, 2]]).all()
+
+
+# ------------------------------------------------------------------------- BVH MOTION, in detail
+
+
+def _motion_text(header_lines, rows):
+    """pose_cm_yup.bvh's HIERARCHY and MOTION line (line 117), then these lines (from line 118)."""
+    lines = _bvh_lines()
+    return "\n".join(lines[:lines.index("MOTION") + 1] + list(header_lines) + list(rows)) + "\n"
+
+
+N_CHANNELS = len(REST_ROW.split())
+
+
+@pytest.mark.parametrize("header, rows, message", [
+    (["Frames: 3", "Frame Rate: 30"], [REST_ROW] * 3,
+     "line 119: expected 'Frames:' and 'Frame Time:' after MOTION, found 'Frame Rate: 30'"),
+    (["Frames: 3:4", "Frame Time: 0.03"], [REST_ROW] * 3, "bad MOTION header (Frames: '3:4', Frame Time: '0.03')"),
+    (["Frames: 0", "Frame Time: 0.03"], [], "MOTION has 0 frames"),
+    (["Frames: 3"], [], "truncated BVH: MOTION lacks 'Frames:' or 'Frame Time:'"),
+    (["Frames: 3", "Frame Time: 0.03"], [REST_ROW, REST_ROW + " 1", REST_ROW],
+     f"line 121: frame 2 has {N_CHANNELS + 1} values, the HIERARCHY declares {N_CHANNELS} channels"),
+    (["Frames: 3", "Frame Time: 0.03", ""], [REST_ROW, REST_ROW.rsplit(" ", 1)[0], REST_ROW],
+     f"line 122: frame 2 has {N_CHANNELS - 1} values, the HIERARCHY declares {N_CHANNELS} channels"),
+    (["Frames: 3", "Frame Time: 0.03"], [REST_ROW, "abc " + REST_ROW.split(" ", 1)[1], REST_ROW],
+     "line 121: 'abc' is not a number"),
+])
+def test_bvh_motion_errors(tmp_path, header, rows, message):
+    path = tmp_path / "m.bvh"
+    path.write_text(_motion_text(header, rows))
+    with pytest.raises(DemonstrationError) as info:
+        read_bvh(path)
+    assert str(info.value) == f"{path}: {message}"
+
+
+def test_bvh_blank_lines_in_the_motion_header(tmp_path):
+    path = tmp_path / "m.bvh"
+    path.write_text(_motion_text(["", "Frames: 2", "", "Frame Time: 0.05", ""], [REST_ROW, POSE_ROW]))
+    skel = read_bvh(path)
+    assert skel.rate_hz == 20.0 and skel.positions.shape[0] == 2

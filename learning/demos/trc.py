@@ -25,7 +25,7 @@ first sample).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -161,7 +161,7 @@ def objects_on_body_time(
     """The markers (T_body, M, 3) in the body's demonstration frame at the body's sample times.
 
     Gaps are filled (or rejected) at the TRC's own rate first. The body clip must not run
-    past the marker file by more than half a marker frame.
+    past the marker file by more than half a marker frame; a single marker frame is held.
     """
     filled = fill_gaps(trc.positions, trc.rate_hz, trc.marker_names, trc.source)
     if trc.up_axis is not None:
@@ -169,13 +169,10 @@ def objects_on_body_time(
         rotation = up_rotation(axis, sign)
     else:
         rotation = body_conversion.rotation
-    conversion = FrameConversion(trc.scale_m, rotation, body_conversion.z_offset_m, trc.units,
-                                 trc.up_axis or body_conversion.up_axis)
-    metres = conversion.apply(filled)
+    # The body's ground shift with the markers' own scale and axes.
+    metres = replace(body_conversion, scale_m=trc.scale_m, rotation=rotation).apply(filled)
     t_trc = np.arange(trc.frames) / trc.rate_hz
     t_body = np.arange(body_frames) / body_rate_hz
     if t_body[-1] > t_trc[-1] + 0.5 / trc.rate_hz:
         raise DemonstrationError(f"{trc.source}: covers {t_trc[-1]:.3f} s but its body file runs {t_body[-1]:.3f} s")
-    if trc.frames == 1:
-        return np.repeat(metres, body_frames, axis=0)
     return resample_uniform(t_trc, metres, t_body)
