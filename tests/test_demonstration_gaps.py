@@ -101,3 +101,9 @@ def test_a_trajectory_with_no_valid_sample_is_refused():
     with pytest.raises(DemonstrationError) as exc:
         _fill(x)
     assert str(exc.value) == "clip.bvh: trajectory 'b' has no valid sample"
+
+
+def test_integer_positions_come_back_as_float():
+    out = fill_gaps(np.arange(6).reshape(2, 1, 3), 10.0, ("a",), "c")
+    assert out.dtype == np.float64
+    np.testing.assert_array_equal(out, [[[0.0, 1.0, 2.0]], [[3.0, 4.0, 5.0]]])
