@@ -27,7 +27,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 # Mutation testing of the safety filter, metrics, model file, backend lifecycle and importers
-# (fast tests only; about MUTATION_MINUTES on 2 cores); not part of `make test`.
+# (fast tests only; about 8 minutes on 2 cores); not part of `make test`.
 MUTATION_REPORT ?= docs/testing/mutation-report.md
 mutation: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,mutation]'
