@@ -1,6 +1,5 @@
 """The motionmesh command line: the four commands, their JSON, and bad input (one line, exit 2)."""
 
-import hashlib
 import json
 import os
 import struct
@@ -14,6 +13,7 @@ import pybullet_data
 import pytest
 
 from motionmesh.cli import main
+from tests.golden import GOLDEN_V1, golden_v1_summary
 
 MOTIONS = Path(pybullet_data.getDataPath()) / "data" / "motions"
 DATA = Path(__file__).parent / "data"
@@ -121,35 +121,8 @@ def test_demonstrations_of_different_tasks(demos, tmp_path):
     assert not model.exists()
 
 
-# The committed schema-v1 golden model (tests/test_model_artifact.py builds it from hand-chosen
-# numbers): 3 points (1 object), 3 edges (edge 0 fixed), 3 frames at 4 Hz, 2 HMM states.
-GOLDEN_V1 = DATA / "golden" / "model_v1.mmm"
-
-
 def test_model_info_of_the_golden_file(capsys):
-    data = GOLDEN_V1.read_bytes()
-    # By hand from the golden tables; variance and weight ranges are over edges 1 and 2 only
-    # (edge 0 is fixed: its variances 0.5 / 0.00390625 and weights 0 must not show).
-    expected = {
-        "schema_version": 1,
-        "model_id": hashlib.sha256(data[:-32]).hexdigest(),
-        "robot": "hrp4",
-        "scenario": "box",
-        "n_points": 3,
-        "n_object_points": 1,
-        "n_edges": 3,
-        "n_edges_fixed": 1,
-        "n_frames": 3,
-        "rate_hz": 4.0,
-        "duration_s": 0.5,
-        "n_states": 2,
-        "n_demonstrations": 2,
-        "variance_min": 0.03125,
-        "variance_max": 0.25,
-        "weight_min": 0.25,
-        "weight_max": 2.0,
-        "has_joint_baseline": True,
-    }
+    expected = golden_v1_summary()
     assert main(["model", "info", str(GOLDEN_V1), "--json"]) == 0
     out, err = capsys.readouterr()
     assert json.loads(out) == expected and err == ""

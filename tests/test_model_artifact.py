@@ -30,6 +30,7 @@ from motionmesh.model_artifact import (
     training_metadata,
 )
 from tests import model_file_reader
+from tests.golden import golden_v1_summary
 from tests.model_file_reader import read_model_file
 
 
@@ -723,32 +724,8 @@ def test_unwritable_directory_simulated(tmp_path, monkeypatch):
 
 # ---------------------------------------------------------------------- summary (`motionmesh model info`)
 def test_summary_of_the_golden_model():
-    # Every value worked out by hand from GOLDEN_V1_*: 3 points (hand_l, hand_r robot, box_c0
-    # object), 3 edges of which edge 0 is fixed, times 0, 0.25, 0.5 s, a 2-state mesh HMM.
-    # The ranges are over edges 1 and 2 only: their variances are 0.125, 0.0625, 0.0625,
-    # 0.03125, 0.125, 0.25 and their weights 0.5, 1, 1, 2, 0.5, 0.25 (edge 0's variances
-    # 0.5, 0.00390625 and weights 0 are outside both ranges, so counting it would show).
-    m = golden_model_v1()
-    assert m.summary() == {
-        "schema_version": 1,
-        "model_id": golden_bytes(1)[-32:].hex(),  # the committed file's trailing sha256
-        "robot": "hrp4",
-        "scenario": "box",
-        "n_points": 3,
-        "n_object_points": 1,
-        "n_edges": 3,
-        "n_edges_fixed": 1,
-        "n_frames": 3,
-        "rate_hz": 4.0,
-        "duration_s": 0.5,
-        "n_states": 2,
-        "n_demonstrations": 2,
-        "variance_min": 0.03125,
-        "variance_max": 0.25,
-        "weight_min": 0.25,
-        "weight_max": 2.0,
-        "has_joint_baseline": True,
-    }
+    assert golden_model_v1().summary() == golden_v1_summary()
+    assert golden_v1_summary()["model_id"] == golden_bytes(1)[-32:].hex()
 
 
 def test_summary_edge_cases():
