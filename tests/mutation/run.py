@@ -146,6 +146,7 @@ def report(scopes, codes, equivalents: Equivalents, seconds: float) -> tuple[str
              "| scope | mutants | killed | survived | equivalent | no tests | score | goal | met |",
              "|---|---|---|---|---|---|---|---|---|"]
     summary, details, all_met = {}, [], True
+    per_module: dict[str, list[int]] = {}  # module -> [mutants, killed, equivalent]
     for scope in scopes:
         names = sorted(k for k in codes if any(fnmatch.fnmatch(k, p) for p in scope.patterns))
         killed, survivors, equivalent, no_tests, not_run = [], [], [], [], []
@@ -161,6 +162,10 @@ def report(scopes, codes, equivalents: Equivalents, seconds: float) -> tuple[str
                 (equivalent if why else (no_tests if code in _NO_TESTS else survivors)).append(entry)
             else:
                 killed.append(name)
+        for group, index in ((names, 0), (killed, 1), (equivalent, 2)):
+            for entry in group:
+                name = entry if isinstance(entry, str) else entry[0]
+                per_module.setdefault(name.rsplit(".", 1)[0], [0, 0, 0])[index] += 1
         counted = len(names) - len(not_run) - len(equivalent)
         score = len(killed) / counted if counted else 1.0
         met = score >= scope.goal and not not_run
@@ -182,6 +187,10 @@ def report(scopes, codes, equivalents: Equivalents, seconds: float) -> tuple[str
             details.append("### Equivalent (cannot be told from the right code)\n")
             details += [f"- `{readable(n)}`: `{r}` -> `{a}`: {why}" for n, r, a, why, _ in equivalent]
             details.append("")
+    lines += ["", "| module | mutants | killed | equivalent | score |", "|---|---|---|---|---|"]
+    for module, (total, killed, equivalent) in sorted(per_module.items()):
+        score = killed / (total - equivalent) if total > equivalent else 1.0
+        lines.append(f"| `{module}` | {total} | {killed} | {equivalent} | {100 * score:.1f} % |")
     return "\n".join(lines + details) + "\n", summary, all_met
 
 
@@ -219,7 +228,11 @@ def main(argv=None) -> int:
             # tests may never run against old mutants: start from a clean copy.
             shutil.rmtree(ROOT / "mutants", ignore_errors=True)
         run_mutmut([p for s in scopes for p in s.patterns], args.max_children)
-    seconds = time.monotonic() - start
+        (ROOT / "mutants" / "run-seconds.txt").write_text(f"{time.monotonic() - start:.0f}\n")
+    try:  # the duration of the run the report is about (also for --report-only)
+        seconds = float((ROOT / "mutants" / "run-seconds.txt").read_text())
+    except (OSError, ValueError):
+        seconds = 0.0
     os.chdir(ROOT)
     text, summary, all_met = report(scopes, results(), Equivalents.load(EQUIVALENT_DIR), seconds)
     args.out.parent.mkdir(parents=True, exist_ok=True)
