@@ -112,8 +112,17 @@ class Equivalents:
                 raise SystemExit(f"mutation: {path}: bad equivalent entry ({exc!r})") from None
         return out
 
+    used: set[tuple[str, str, str]] = field(default_factory=set)
+
     def reason(self, function: str, removed: str, added: str) -> str | None:
-        return self.by_change.get((function, removed, added))
+        key = (function, removed, added)
+        if key in self.by_change:
+            self.used.add(key)
+        return self.by_change.get(key)
+
+    def unused(self) -> list[tuple[str, str, str]]:
+        """Entries no survivor matched: the code or the tests changed; delete them."""
+        return sorted(set(self.by_change) - self.used)
 
 
 def run_mutmut(patterns: list[str], max_children: int) -> None:
@@ -187,6 +196,9 @@ def report(scopes, codes, equivalents: Equivalents, seconds: float) -> tuple[str
             details.append("### Equivalent (cannot be told from the right code)\n")
             details += [f"- `{readable(n)}`: `{r}` -> `{a}`: {why}" for n, r, a, why, _ in equivalent]
             details.append("")
+    if len(scopes) == len(SCOPES) and equivalents.unused():
+        details.append("\n## Equivalent entries no survivor matched (stale: delete them)\n")
+        details += [f"- `{f}`: `{r}` -> `{a}`" for f, r, a in equivalents.unused()]
     lines += ["", "| module | mutants | killed | equivalent | score |", "|---|---|---|---|---|"]
     for module, (total, killed, equivalent) in sorted(per_module.items()):
         score = killed / (total - equivalent) if total > equivalent else 1.0
@@ -234,10 +246,16 @@ def main(argv=None) -> int:
     except (OSError, ValueError):
         seconds = 0.0
     os.chdir(ROOT)
-    text, summary, all_met = report(scopes, results(), Equivalents.load(EQUIVALENT_DIR), seconds)
+    codes = results()
+    if not codes:
+        print("mutation: no results under mutants/; run without --report-only first", file=sys.stderr)
+        return 2
+    text, summary, all_met = report(scopes, codes, Equivalents.load(EQUIVALENT_DIR), seconds)
+    from motionmesh.atomic_file import write_atomic
+
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text, "utf-8")
-    args.out.with_suffix(".json").write_text(json.dumps(summary, indent=2) + "\n", "utf-8")
+    write_atomic(args.out, text.encode("utf-8"))
+    write_atomic(args.out.with_suffix(".json"), (json.dumps(summary, indent=2) + "\n").encode("utf-8"))
     for name, s in summary.items():
         print(f"{name:40s} {100 * s['score']:5.1f} % (goal {100 * s['goal']:.0f} %)  killed {s['killed']}/"
               f"{s['mutants'] - s['equivalent']}, equivalent {s['equivalent']}")
