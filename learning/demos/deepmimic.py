@@ -99,7 +99,10 @@ def parse_clip(path: str | Path) -> tuple[np.ndarray, dict]:
     frames = data["Frames"]
     if not frames:
         raise DemonstrationError(f"{source}: DeepMimic clip has no frames")
-    widths = {len(f) if isinstance(f, list) else -1 for f in frames}
+    if not all(isinstance(f, list) for f in frames):
+        raise DemonstrationError(f"{source}: not a DeepMimic humanoid clip: each frame must be a list of "
+                                 f"{FRAME_WIDTH} numbers")
+    widths = {len(f) for f in frames}
     if widths != {FRAME_WIDTH}:
         width = sorted(widths)[0]
         hint = (" (a laikago quadruped clip, not a human)" if "laikago" in Path(source).name.lower()
