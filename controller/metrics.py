@@ -473,6 +473,7 @@ def hand_thigh_gap(robot, q) -> np.ndarray:
         thigh = robot.points[f"{side}_hip"][0]
         pairs[side] = [(hand, thigh) for hand in shape_links_below(base, robot.points[f"{side}_hand"][0])]
     shapes = UrdfShapes(robot, pairs=pairs["l"] + pairs["r"])
-    left = np.array([pair in set(pairs["l"]) for pair in shapes.pair_links])
+    left_pairs = set(pairs["l"])
+    left = np.array([pair in left_pairs for pair in shapes.pair_links])
     d = shapes.trajectory(q)
     return np.stack([d[:, left].min(axis=1), d[:, ~left].min(axis=1)], axis=1)

@@ -115,10 +115,8 @@ class SafetyFilter:
         self.last_reason: str | None = None
         self.last_accepted_seq: int | None = None
         self.state_seq: int | None = None
-        posture = np.array(robot.half_sitting if initial_posture is None else initial_posture, dtype=float)
-        if posture.shape != (self.n,) or not np.all(np.isfinite(posture)):
-            raise ValueError(f"initial_posture must have shape ({self.n},) and be finite")
-        self._applied = np.clip(posture, self.soft_lower, self.soft_upper)
+        self._applied = self._hold_posture(robot.half_sitting if initial_posture is None else initial_posture,
+                                           f"initial_posture must have shape ({self.n},) and be finite")
         self._pending: np.ndarray | None = None
         self._idle_periods = 0
         self.mode = HOLDING  # until the first valid command
@@ -197,10 +195,7 @@ class SafetyFilter:
             self.last_accepted_seq = None
             self.state_seq = None
         if posture is not None:
-            hold = np.array(posture, dtype=float)
-            if hold.shape != (self.n,) or not np.all(np.isfinite(hold)):
-                raise ValueError(f"posture must be ({self.n},) finite")
-            self._applied = np.clip(hold, self.soft_lower, self.soft_upper)
+            self._applied = self._hold_posture(posture, f"posture must be ({self.n},) finite")
         self._pending = None
         self._idle_periods = 0
         self.mode = HOLDING
@@ -238,6 +233,13 @@ class SafetyFilter:
         }
 
     # -- internals --------------------------------------------------------------------------
+    def _hold_posture(self, posture, message: str) -> np.ndarray:
+        """``posture`` (rad) as a hold target inside the soft limits; ValueError(message) unless (n,) finite."""
+        hold = np.array(posture, dtype=float)
+        if hold.shape != (self.n,) or not np.all(np.isfinite(hold)):
+            raise ValueError(message)
+        return np.clip(hold, self.soft_lower, self.soft_upper)
+
     def _reject(self, reason: str, detail: str = "") -> SafetyVerdict:
         self._count(reason, detail)
         self.counts["rejected"] += 1

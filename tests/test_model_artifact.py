@@ -37,8 +37,8 @@ from tests.model_file_reader import read_model_file
 def error_after(source, reason: str) -> str:
     """A ``match=`` pattern for the message ``"<source>: <reason>"`` (``reason`` a regex).
 
-    Anchored at the start and after the source, so a word in pytest's tmp path (which holds
-    the test's name, e.g. ``test_truncated0``) can never satisfy it.
+    Anchored at the start and after the source, so a word in the file's path can never
+    satisfy it (conftest's tmp_path no longer holds the test's name; this holds for any path).
     """
     return rf"\A{re.escape(f'{source}: ')}{reason}"
 
@@ -473,7 +473,7 @@ def test_truncated(tmp_path, keep):
     n = len(data) // 2 if keep == "half" else (len(data) + keep if keep < 0 else keep)
     p = tmp_path / "cut.mmodel"
     p.write_bytes(data[:n])
-    # Anchored after the path: the tmp path itself holds the word (".../test_truncated_3_0/").
+    # Anchored after the path: only the message's own words can match.
     with pytest.raises(ModelFileError, match=error_after(p, r"truncated model file\b")) as exc:
         load_model(p)
     assert "\n" not in str(exc.value)
