@@ -87,18 +87,25 @@ class IKSettings:
             as zero: those directions are free for stage 2. 1e-6: moving 0.1 rad along such a
             direction changes the primary by < 0.1 um, and it stays far above the round-off
             (~1e-8 s_max) of the eigen-decomposition that finds them.
+        qp_solver: the QP backend of both stages (:mod:`controller.qp`): ``daqp`` (default; a dense
+            active-set solver: exact, warm started by the working set, 3.5x faster than OSQP on
+            the box's ticks, measured side by side) or ``osqp`` (ADMM, the first solver).
+        tick_budget_s: time budget of one tick's IK, s (:mod:`controller.solve_ik`: stage 2 is
+            skipped once it is spent, and each stage's time limit is what is left); 2 ms leaves
+            a 200 Hz tick's other 3 ms to the robot's state and command.
+        daqp_max_iter: DAQP's iteration cap per stage; a warm-started tick takes 1-11
+            (box, HRP-4), a cold start some 40, and each iteration costs a few microseconds.
         osqp_eps: OSQP's absolute and relative tolerances. Polishing returns the exact
             active-set solution (equal to the pinv reference to ~1e-12), so ADMM only needs to
             find the active set: 1e-6 does within ~100 iterations where 1e-9 sometimes needs
             thousands (hitting ``osqp_max_iter``). Collision bounds sitting at their margin
             (the inequality form) are degenerate and needed up to ~1000 at 1e-6; 1e-5, with the
-            inequalities tightened by 2 x eps for the QP (``solve_ik.TIGHTENING``), measured side
+            inequalities tightened by 2 x eps for the QP (``controller.qp.osqp_stages.TIGHTENING``), measured side
             by side over 600 box ticks: joint baseline p95 3.7 vs 5.5 ms, worst 4.4 vs 11.8 ms,
             mesh p95 2.8 vs 3.3 ms; over five reproductions no solver failure and c_cf within
             0.005 of 1e-6's.
         osqp_max_iter: ADMM iterations before a stage is reported failed (warm started,
             a tick typically needs tens).
-        osqp_time_limit_s: wall-time limit per stage, s (0 = none); a 200 Hz tick has 5 ms.
     """
 
     k_cf: float = 0.2
@@ -121,9 +128,11 @@ class IKSettings:
     collision_influence: float = 0.10
     collision_damper_gain: float = 0.2
     rank_tolerance: float = 1e-6
+    qp_solver: str = "daqp"
+    tick_budget_s: float = 0.002
+    daqp_max_iter: int = 200
     osqp_eps: float = 1e-5
     osqp_max_iter: int = 4000
-    osqp_time_limit_s: float = 0.0
 
     def __post_init__(self):
         for name in ("k_cf", "k_com", "k_feet", "k_ca", "k_theta"):
@@ -143,6 +152,13 @@ class IKSettings:
                              f"got {self.collision_damper_gain}")
         if self.collision_form not in ("inequality", "equality"):
             raise ValueError(f"IKSettings.collision_form must be 'inequality' or 'equality', got {self.collision_form!r}")
+        if self.qp_solver not in ("daqp", "osqp"):
+            raise ValueError(f"IKSettings.qp_solver must be 'daqp' or 'osqp', got {self.qp_solver!r}")
+        if not self.tick_budget_s > 0:
+            raise ValueError(f"IKSettings.tick_budget_s must be > 0, got {self.tick_budget_s}")
+        for name in ("daqp_max_iter", "osqp_max_iter"):
+            if not getattr(self, name) >= 1:
+                raise ValueError(f"IKSettings.{name} must be >= 1, got {getattr(self, name)}")
         if self.mesh_form not in ("residual", "gradient"):
             raise ValueError(f"IKSettings.mesh_form must be 'residual' or 'gradient', got {self.mesh_form!r}")
         if not self.d_min >= 0:

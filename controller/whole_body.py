@@ -24,12 +24,17 @@ Environment collision (an extension beyond the paper, whose robot model has no t
 them (:class:`~controller.tasks.environment_collision_task.EnvironmentCollisionTask`, eq. 17's
 form plus a velocity damper, like self-collision). Without obstacles nothing changes.
 
-On a solver failure ``step`` returns q unchanged with ``info.ok = False`` (the caller holds).
+Every tick is bounded (``IKSettings.tick_budget_s`` from the start of ``step``) and falls back
+as :mod:`controller.solve_ik` says: the full step, else stage 1's step alone, else a hold (q
+returned unchanged, ``info.ok = False``: the caller holds). ``StepInfo.outcome`` and
+``reason`` say which, and the controller counts them (``outcome_counts``).
 """
 
 from __future__ import annotations
 
 import time
+from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,6 +89,11 @@ class StepInfo:
             (empty without obstacles).
         min_obstacle_distance_m: smallest capsule-obstacle surface distance within the
             influence distance, m (inf without obstacles or when none is that close).
+        outcome: ``"full"``, ``"primary"`` (stage 1's step alone) or ``"hold"``
+            (:mod:`controller.solve_ik`).
+        reason: why the tick fell back (``""`` for ``full``), without numbers.
+        shortfall_m: how far stage 1 fell short of the inequality rows the bounds did not let it
+            meet (m per tick; 0 when all held).
     """
 
     frame: int
@@ -101,6 +111,9 @@ class StepInfo:
     iterations: tuple[int, int]
     obstacle_active_pairs: tuple[int, ...] = ()
     min_obstacle_distance_m: float = float("inf")
+    outcome: str = "full"
+    reason: str = ""
+    shortfall_m: float = 0.0
 
 
 class _PrioritizedController:
@@ -118,11 +131,15 @@ class _PrioritizedController:
     hands keep ``IKSettings.d_min_object`` off it while ``step(..., object_free=True)``: they
     may touch the box but not push it before it is held (one more environment-collision task
     whose box follows the object points; an extension beyond the paper, for physics runs).
+
+    ``clock``: the tick budget's clock, s, monotonic (``time.perf_counter``; a lockstep
+    simulation or a test injects one); ``StepInfo``'s times are always wall time.
     """
 
     def __init__(self, robot: RobotDescription, model: MeshModel, settings: IKSettings = IKSettings(),
                  posture: str = "standing", weights_override: np.ndarray | None = None,
-                 constraints: bool = True, obstacles=None, weighting=None, guard_object: bool = False):
+                 constraints: bool = True, obstacles=None, weighting=None, guard_object: bool = False,
+                 clock: Callable[[], float] = time.perf_counter):
         if posture not in POSTURES:
             raise ValueError(f"posture must be one of {POSTURES}, got {posture!r}")
         if model.robot != robot.name:
@@ -209,8 +226,11 @@ class _PrioritizedController:
         self.limits = JointLimits(kin, settings.dt, self.columns)
         m1 = sum(t.dim for t in self.primary)
         m2 = sum(t.dim for t in self.secondary)
+        self.clock = clock
         self.solver = PrioritizedIK(len(self.columns), m1, m2, self.limits.variable_index, settings,
-                                    n_inequalities=sum(t.dim for t in self.inequalities))
+                                    n_inequalities=sum(t.dim for t in self.inequalities), clock=clock)
+        #: ticks per (outcome, reason) since construction, e.g. {("full", ""): 1150, ("primary", "budget"): 2}
+        self.outcome_counts: Counter = Counter()
 
         self._baseline = None
         if model.joint_baseline is not None:
@@ -243,6 +263,7 @@ class _PrioritizedController:
         if q0.shape != (self.kin.nq,) or not np.all(np.isfinite(q0)):
             raise ValueError(f"q0 must be a finite ({self.kin.nq},) configuration")
         self.q0 = q0.copy()
+        self.limits.stop()  # from standstill: the first steps ramp up within the acceleration limits
         self.kin.update(q0)
         if self.posture == "standing":
             self.feet.set_reference(self.kin)
@@ -269,14 +290,17 @@ class _PrioritizedController:
         if self.q0 is None:
             raise RuntimeError("call reset(q0) before step()")
         start = time.perf_counter()
+        deadline = self.clock() + self.settings.tick_budget_s
         q = np.asarray(q, dtype=float)
         if q.shape != (self.kin.nq,):
             raise ValueError(f"q must be a ({self.kin.nq},) configuration, got shape {q.shape}")
         frame = self.frame_index(frame)
         if not np.all(np.isfinite(q)):  # a bad measurement: hold, never feed NaN to the solver
             nan = float("nan")
+            self.outcome_counts["hold", "non-finite state"] += 1
+            self.limits.stop()
             return q.copy(), StepInfo(frame, False, "non-finite state", nan, nan, nan, nan, (), nan, nan,
-                                      0.0, time.perf_counter() - start, (0, 0))
+                                      0.0, time.perf_counter() - start, (0, 0), outcome="hold", reason="non-finite state")
         if object_points is None:
             object_points = (self.model.object_trajectory[frame] if self.model.object_trajectory is not None
                              else np.zeros((0, 3)))
@@ -296,15 +320,19 @@ class _PrioritizedController:
         self._set_secondary_targets(frame)
 
         result = solve_ik(self.kin, q, self.primary, self.secondary, self.limits, self.solver,
-                          None if self._all_columns else self.columns, inequality=self.inequalities)
+                          None if self._all_columns else self.columns, inequality=self.inequalities,
+                          deadline=deadline)
+        self.outcome_counts[result.outcome, result.reason] += 1
         if self.mesh not in self.secondary:
             self.mesh.compute_error(self.kin, q)  # c_cf for the record
         if result.ok:
             self._dv[:] = 0.0
             self._dv[self.columns] = result.dq
             q_next = self.kin.integrate(q, self._dv)
+            self.limits.record_step(result.dq[self.limits.variable_index])
         else:
             q_next = q.copy()
+            self.limits.stop()  # held: the resume ramps up from standstill
 
         if self.posture == "standing" and self.constraints:
             com_xy = self.kin.data.com[0][:2]
@@ -331,6 +359,9 @@ class _PrioritizedController:
             solve_time_s=result.solve_time_s,
             step_time_s=time.perf_counter() - start,
             iterations=result.iterations,
+            outcome=result.outcome,
+            reason=result.reason,
+            shortfall_m=result.shortfall_m,
         )
         if self.environment is not None:
             info.obstacle_active_pairs = tuple(int(i) for i in self.environment.active_pairs)

@@ -245,18 +245,30 @@ def test_hard_inequalities_hold_against_a_secondary_that_pushes_through_them():
         assert np.any(G[1:] @ free.dq < h[1:] - 1e-4)
 
 
-def test_a_push_out_bound_is_met_or_reported():
-    """h > 0 (eq. 17's push-out in the inequality form): met when the bounds allow it, a clear
-    failure (the caller holds) when they do not."""
+@pytest.mark.parametrize("qp_solver", ["daqp", "osqp"])
+def test_a_push_out_the_bounds_forbid_is_met_as_far_as_they_allow(qp_solver):
+    """h > 0 (eq. 17's push-out in the inequality form): met when the bounds allow it; when they
+    do not, the step still comes (never a frozen controller), as far out as the bounds allow
+    (DAQP's soft rows) or at least not inwards (OSQP: the row relaxed to h <= 0), and the result
+    says by how much it fell short."""
     n, m1, m2 = 4, 1, 2
-    solver = PrioritizedIK(n, m1, m2, np.arange(n), IKSettings(), n_inequalities=1)
+    solver = PrioritizedIK(n, m1, m2, np.arange(n), IKSettings(qp_solver=qp_solver), n_inequalities=1)
     J1, r1 = np.array([[0.0, 0.0, 0.0, 1.0]]), np.array([0.0])
     J2, r2 = np.eye(n)[:2], np.array([-0.05, 0.0])  # the secondary pulls dq[0] the wrong way
     G, h = np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([0.02])  # dq[0] >= 0.02
     lb, ub = -0.1 * np.ones(n), 0.1 * np.ones(n)
     result = solver.solve(J1, r1, J2, r2, lb, ub, G=G, h=h)
-    assert result.ok, result.status
-    assert result.dq[0] >= 0.02 - 1e-6
+    assert result.ok and result.outcome == "full", result.status
+    assert result.dq[0] >= 0.02 - 1e-6 and result.shortfall_m == pytest.approx(0.0, abs=1e-6)
     blocked = solver.solve(J1, r1, J2, r2, lb, np.array([0.01, 0.1, 0.1, 0.1]), G=G, h=h)  # dq[0] <= 0.01
-    assert not blocked.ok and blocked.status.startswith("stage 1")
-    np.testing.assert_array_equal(blocked.dq, 0.0)
+    assert blocked.ok and blocked.outcome == "full", blocked.status
+    assert "relaxed" in blocked.status
+    if qp_solver == "daqp":
+        assert blocked.dq[0] == pytest.approx(0.01, abs=1e-6)  # out at the bound's pace
+        assert blocked.shortfall_m == pytest.approx(0.01, abs=1e-6)
+    else:
+        assert 0.0 - 1e-6 <= blocked.dq[0] <= 0.01
+        assert blocked.shortfall_m >= 0.01 - 1e-6
+    # and once the bounds allow it again, the push-out is met in full
+    again = solver.solve(J1, r1, J2, r2, lb, ub, G=G, h=h)
+    assert again.outcome == "full" and again.dq[0] >= 0.02 - 1e-6

@@ -308,11 +308,26 @@ def test_joint_limit_bounds(robot, kin):
     q[kin.joint_q_index[k]] = robot.lower[k] + 1e-3  # 1 mrad from its lower limit
     j = robot.joint_names.index("L_KNEE_P")
     q[kin.joint_q_index[j]] = robot.lower[j] - 0.5  # outside: must come back, at most at vmax
-    lb, ub = limits.compute_bounds(q)
     vdt = np.asarray(robot.velocity_limit) * dt
-    assert lb[k] == pytest.approx(-1e-3) and ub[k] == pytest.approx(vdt[k])
+    c = np.asarray(robot.acceleration_limit) * dt**2  # the most a step changes in one tick
+    braking = c[k] * (np.sqrt(1 + 2e-3 / c[k]) - 1)  # the largest step that can stop in 1 mrad
+    assert braking < c[k] < 1e-2
+    # from standstill every step is at most one acceleration step, and towards the near limit
+    # no more than can still stop before it
+    lb, ub = limits.compute_bounds(q)
+    assert lb[k] == pytest.approx(-braking) and ub[k] == pytest.approx(c[k])
+    assert lb[j] == pytest.approx(c[j]) and ub[j] == pytest.approx(c[j])  # back inside, from rest
+    # at top speed away from the limit: the velocity limit, and at most one step's deceleration
+    limits.record_step(np.where(np.isin(np.arange(limits.dim), [k, j]), vdt, -vdt))
+    lb, ub = limits.compute_bounds(q)
+    assert ub[k] == pytest.approx(vdt[k]) and lb[k] == pytest.approx(vdt[k] - c[k])
     assert lb[j] == pytest.approx(vdt[j]) and ub[j] == pytest.approx(vdt[j])
     assert np.all(lb <= ub) and np.all(lb >= -vdt - 1e-15) and np.all(ub <= vdt + 1e-15)
+    limits.record_step(-vdt)
+    lb, ub = limits.compute_bounds(q)
+    # at top speed towards a limit 1 mrad away no step can stop in time: it brakes as hard as allowed
+    assert lb[k] == pytest.approx(-vdt[k] + c[k]) and ub[k] == pytest.approx(-vdt[k] + c[k])
+    limits.stop()
     # a subset of columns (sitting: no base, no legs)
     cols = np.asarray(kin.joint_v_index[:5])
     sub = JointLimits(kin, dt, cols)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from controller.settings import IKSettings
-from controller.solve_ik import IKResult
+from controller.solve_ik import IKResult, lockstep_clock
 from controller.tasks import point_in_polygon
 from controller.tasks.feet_task import SAMPLING_POINTS
 from controller.whole_body import JointIKController, MeshIKController
@@ -46,6 +46,15 @@ def _check_limits(robot, kin, qs, dt):
     assert np.all(joints <= np.asarray(robot.upper) + 1e-12)
     speed = np.abs(np.diff(joints, axis=0)) / dt
     assert np.all(speed <= np.asarray(robot.velocity_limit) * (1 + 1e-9))
+    _check_accelerations(robot, joints, dt)
+
+
+def _check_accelerations(robot, joints, dt):
+    """Commanded joint trajectories (T, nj) starting from standstill stay within the robot's
+    acceleration limits (the first step counts from rest)."""
+    steps = np.diff(joints, axis=0, prepend=joints[:1])
+    acceleration = np.abs(np.diff(steps, axis=0)) / dt**2
+    assert np.all(acceleration <= np.asarray(robot.acceleration_limit) * (1 + 1e-6) + 1e-6)
 
 
 def _feet_points(kin, q):
@@ -59,7 +68,7 @@ def _feet_points(kin, q):
 
 @pytest.fixture(scope="module")
 def standing_mesh_run(robot, box_model):
-    ctl = MeshIKController(robot, box_model, IKSettings())
+    ctl = MeshIKController(robot, box_model, IKSettings(), clock=lockstep_clock)
     q0 = half_sitting_configuration(robot, ctl.kin.model)
     return ctl, _run(ctl, q0, TICKS)
 
@@ -90,7 +99,7 @@ def test_standing_mesh_run_imitates(standing_mesh_run):
 def test_mesh_vs_joint_baseline(robot, box_model, standing_mesh_run):
     """The paper's Fig. 4: the mesh method wins on c_cf, the joint baseline on joint error."""
     _, (_, mesh_infos) = standing_mesh_run
-    ctl = JointIKController(robot, box_model, IKSettings())
+    ctl = JointIKController(robot, box_model, IKSettings(), clock=lockstep_clock)
     qs, infos = _run(ctl, half_sitting_configuration(robot, ctl.kin.model), TICKS)
     assert all(info.ok for info in infos)
     kin = RobotKinematics(robot, [])
@@ -103,7 +112,7 @@ def test_mesh_vs_joint_baseline(robot, box_model, standing_mesh_run):
 
 
 def test_sitting_never_moves_base_or_legs(robot, box_model):
-    ctl = MeshIKController(robot, box_model, IKSettings(), posture="sitting")
+    ctl = MeshIKController(robot, box_model, IKSettings(), posture="sitting", clock=lockstep_clock)
     q0 = sitting_configuration(ctl.kin)
     legs = [ctl.kin.joint_q_index[robot.joint_names.index(n)] for n in leg_joint_names(ctl.kin)]
     assert len(legs) == 12
@@ -122,7 +131,7 @@ def test_sitting_never_moves_base_or_legs(robot, box_model):
 
 def test_environment_adaption_follows_the_object(robot, box_model):
     """Object points come from the object's pose this tick: moving the box moves the hands."""
-    ctl = MeshIKController(robot, box_model, IKSettings())
+    ctl = MeshIKController(robot, box_model, IKSettings(), clock=lockstep_clock)
     q0 = half_sitting_configuration(robot, ctl.kin.model)
     hands = [ctl.kin.point_names.index(n) for n in ("l_hand", "r_hand")]
 
@@ -137,8 +146,33 @@ def test_environment_adaption_follows_the_object(robot, box_model):
     assert moved - base > 0.02
 
 
+def test_from_standstill_and_after_a_hold_the_steps_ramp_within_the_acceleration_limits(robot, box_model):
+    ctl = MeshIKController(robot, box_model, IKSettings(), clock=lockstep_clock)
+    q = half_sitting_configuration(robot, ctl.kin.model)
+    ctl.reset(q)
+    joints = ctl.kin.joint_q_index
+    before, after = [q[joints].copy()], []
+    for t in range(60):
+        q, info = ctl.step(q, t)
+        assert info.outcome == "full", info.status
+        before.append(q[joints].copy())
+    assert np.abs(before[-1] - before[-2]).max() > 1e-3  # in motion (0.2 rad/s) when the hold comes
+    bad = q.copy()
+    bad[10] = np.nan
+    _, held = ctl.step(bad, 60)  # a bad measurement: the robot is held where it was
+    assert held.outcome == "hold" and held.reason == "non-finite state"
+    after.append(q[joints].copy())
+    for t in range(61, 101):
+        q, info = ctl.step(q, t)
+        after.append(q[joints].copy())
+    _check_accelerations(robot, np.array(before), ctl.settings.dt)
+    _check_accelerations(robot, np.array(after), ctl.settings.dt)  # the resume starts from rest
+    assert np.abs(after[-1] - after[0]).max() > 1e-3  # and the motion goes on
+    assert ctl.outcome_counts["hold", "non-finite state"] == 1 and ctl.outcome_counts["full", ""] == 100
+
+
 def test_solver_failure_holds(robot, box_model):
-    ctl = MeshIKController(robot, box_model, IKSettings())
+    ctl = MeshIKController(robot, box_model, IKSettings(), clock=lockstep_clock)
     q0 = half_sitting_configuration(robot, ctl.kin.model)
     ctl.reset(q0)
     n = len(ctl.columns)
@@ -158,7 +192,8 @@ def test_solver_failure_holds(robot, box_model):
 def test_weights_override_and_arguments(robot, box_model):
     zero = np.zeros_like(box_model.weights)
     for form in ("equality", "inequality"):
-        ctl = MeshIKController(robot, box_model, IKSettings(collision_form=form), weights_override=zero)
+        ctl = MeshIKController(robot, box_model, IKSettings(collision_form=form), weights_override=zero,
+                               clock=lockstep_clock)
         q0 = half_sitting_configuration(robot, ctl.kin.model)
         ctl.reset(q0)
         results = []
@@ -172,13 +207,18 @@ def test_weights_override_and_arguments(robot, box_model):
         else:  # stage 2 keeps the primary (COM, feet) and the collision bounds hold
             J1 = ctl.solver.J1
             np.testing.assert_allclose(J1 @ results[0].dq, J1 @ results[0].dq_primary, atol=1e-7)
+            # the collision rows hold as far as stage 1 met them: from standstill the acceleration
+            # limits let eq. 17's push-out (half the gap per tick) only start
             G, h = ctl.solver.G, ctl.solver.h
-            assert np.all(G @ results[0].dq >= h - 1e-7)
+            reached = G @ results[0].dq_primary
+            assert info.shortfall_m == pytest.approx(float(np.max(h - reached, initial=0.0)))
+            assert 0 < info.shortfall_m < 0.01
+            assert np.all(G @ results[0].dq >= np.minimum(h, reached) - 1e-7)
     with pytest.raises(ValueError):
-        MeshIKController(robot, box_model, IKSettings(), weights_override=zero[:, :5])
+        MeshIKController(robot, box_model, IKSettings(), weights_override=zero[:, :5], clock=lockstep_clock)
     with pytest.raises(ValueError):
-        MeshIKController(robot, box_model, IKSettings(), posture="kneeling")
-    fresh = MeshIKController(robot, box_model, IKSettings())
+        MeshIKController(robot, box_model, IKSettings(), posture="kneeling", clock=lockstep_clock)
+    fresh = MeshIKController(robot, box_model, IKSettings(), clock=lockstep_clock)
     with pytest.raises(RuntimeError):
         fresh.step(q0, 0)
     fresh.reset(q0)
@@ -223,7 +263,7 @@ def test_a_box_obstacle_stops_the_hand_at_the_margin(robot, box_model, standing_
     assert free[0] > 0.1 and free.min() < -0.02  # unaware of it, the hand goes 2 cm+ into the box
 
     settings = IKSettings()
-    ctl = MeshIKController(robot, box_model, settings, obstacles=[obstacle])
+    ctl = MeshIKController(robot, box_model, settings, obstacles=[obstacle], clock=lockstep_clock)
     assert ctl.environment is not None and ctl.solver.n_ineq == ctl.collision.dim + ctl.environment.dim
     qs, infos = _run(ctl, free_qs[0], TICKS)
     assert all(info.ok for info in infos), {info.status for info in infos}
@@ -236,7 +276,7 @@ def test_a_box_obstacle_stops_the_hand_at_the_margin(robot, box_model, standing_
     _check_limits(robot, kin, qs, settings.dt)
 
     # no obstacles (None or empty) = the plain controller, to the bit
-    ctl_none = MeshIKController(robot, box_model, settings, obstacles=[])
+    ctl_none = MeshIKController(robot, box_model, settings, obstacles=[], clock=lockstep_clock)
     assert ctl_none.environment is None
     qs_none, infos_none = _run(ctl_none, free_qs[0], 50)
     np.testing.assert_array_equal(qs_none, free_qs[:51])
@@ -261,7 +301,7 @@ def test_the_object_guard_lets_the_hands_touch_a_free_box_but_not_enter_it(robot
     probe = EnvironmentCollisionTask(kin, robot.cylinders, [box], 0.0, 0.0, bodies=keypoint_bodies(robot, HAND_KEYPOINTS))
 
     def run(guard, free):
-        ctl = MeshIKController(robot, box_model, IKSettings(), guard_object=guard)
+        ctl = MeshIKController(robot, box_model, IKSettings(), guard_object=guard, clock=lockstep_clock)
         q = half_sitting_configuration(robot, ctl.kin.model)
         ctl.reset(q)
         qs, infos = [q], []

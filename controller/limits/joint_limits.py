@@ -1,14 +1,23 @@
-"""Joint position and velocity limits as bilateral bounds on one tick's step dq.
+"""Joint position, velocity and acceleration limits as bilateral bounds on one tick's step dq.
 
-For every joint coordinate k among the IK's variables (rad):
+For every joint coordinate k among the IK's variables (rad per tick), with the previous
+commanded step p_k (0 from standstill and after a hold), c_k = a_k dt^2 the largest change of
+the step in one tick (acceleration limit a_k) and the room D_k to each position limit:
 
-    max(lower_k - q_k, -vmax_k dt) <= dq_k <= min(upper_k - q_k, vmax_k dt)
+    velocity:      -vmax_k dt <= dq_k <= vmax_k dt
+    acceleration:  p_k - c_k  <= dq_k <= p_k + c_k
+    position:      dq_k + dq_k^2 / (2 c_k) <= D_k^upper      (and mirrored for the lower limit)
 
-both sides clipped to [-vmax_k dt, vmax_k dt], so a joint found outside its range (it
-cannot happen from this controller, but a measured state may) is driven back at most at
-its speed limit instead of making the QP infeasible. Free-flyer base coordinates are
-unbounded. The paper handles joint limits "through an underlying controller with bilateral
-boundaries"; here they are hard constraints of both QP stages (:mod:`controller.solve_ik`).
+The position bound keeps the braking distance: after a step dq the joint can still stop
+(decelerating by c_k per tick, which covers dq^2 / (2 c) - dq / 2) before the limit, so the
+three sets never become jointly infeasible on the way to a limit; solved for dq it is
+dq <= c (sqrt(1 + 2 D / c) - 1) (about D near the limit, sqrt(2 c D) far from it). Where the
+state leaves no room (a joint measured outside its range, or moving too fast towards it after
+the robot was pushed) the acceleration bound wins: the joint brakes as hard as its limit allows
+and is then driven back, instead of the QP becoming infeasible. Free-flyer base coordinates
+are unbounded. The paper handles joint limits "through an underlying controller with
+bilateral boundaries"; here they are hard constraints of both QP stages
+(:mod:`controller.solve_ik`).
 """
 
 from __future__ import annotations
@@ -20,12 +29,15 @@ class JointLimits:
     """Bounds on the joint part of the step, for the IK variables ``columns`` of v.
 
     Args:
-        kin: the robot's kinematics (``robot.lower``, ``upper``, ``velocity_limit``).
+        kin: the robot's kinematics (``robot.lower``, ``upper``, ``velocity_limit``,
+            ``acceleration_limit``).
         dt: control period, s.
         columns: indices into v of the IK's variables (all of v, or a subset).
 
     Attributes:
         variable_index: positions, within the variables, of the bounded (joint) coordinates.
+        previous_step: (nb,) the last commanded step of those joints, rad per tick
+            (:meth:`record_step`, :meth:`stop`).
     """
 
     def __init__(self, kin, dt: float, columns: np.ndarray):
@@ -38,18 +50,59 @@ class JointLimits:
         self.q_index = np.asarray(kin.joint_q_index)[joints]
         self.lower = np.asarray(robot.lower, dtype=float)[joints]
         self.upper = np.asarray(robot.upper, dtype=float)[joints]
-        self.max_step = np.asarray(robot.velocity_limit, dtype=float)[joints] * float(dt)
         self.dt = float(dt)
+        self.max_step = np.asarray(robot.velocity_limit, dtype=float)[joints] * self.dt
+        #: the largest change of the step in one tick, a dt^2 (rad per tick)
+        self.max_step_change = np.asarray(robot.acceleration_limit, dtype=float)[joints] * self.dt**2
+        self.previous_step = np.zeros(len(joints))
         self._lb = np.zeros(len(joints))
         self._ub = np.zeros(len(joints))
+        self._low = np.zeros(len(joints))
+        self._high = np.zeros(len(joints))
+        self._room = np.zeros(len(joints))
 
     @property
     def dim(self) -> int:
         return len(self.variable_index)
 
+    def record_step(self, step: np.ndarray) -> None:
+        """The joints' part of the step just commanded (dq[variable_index], rad per tick)."""
+        self.previous_step[:] = step
+
+    def stop(self) -> None:
+        """The robot was held (or starts): the next step ramps up from standstill."""
+        self.previous_step[:] = 0.0
+
+    def _braking_step(self, room: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The largest step towards a limit ``room`` away that can still stop before it:
+        c (sqrt(1 + 2 room / c) - 1) where room > 0, the (negative) room itself otherwise."""
+        c = self.max_step_change
+        np.maximum(room, 0.0, out=out)
+        np.multiply(out, 2.0 / c, out=out)
+        out += 1.0
+        np.sqrt(out, out=out)
+        out -= 1.0
+        out *= c
+        np.copyto(out, room, where=room <= 0)
+        return out
+
     def compute_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(lb, ub) on dq[variable_index], rad per tick (reused buffers)."""
+        """(lb, ub) on dq[variable_index], rad per tick (reused buffers), lb <= ub always."""
         angles = np.asarray(q)[self.q_index]
-        np.clip(self.lower - angles, -self.max_step, self.max_step, out=self._lb)
-        np.clip(self.upper - angles, -self.max_step, self.max_step, out=self._ub)
+        # velocity and acceleration: a window around the previous step (empty only if that step
+        # broke the velocity bound; then the window shrinks to its nearest edge)
+        np.subtract(self.previous_step, self.max_step_change, out=self._low)
+        np.maximum(self._low, -self.max_step, out=self._low)
+        np.add(self.previous_step, self.max_step_change, out=self._high)
+        np.minimum(self._high, self.max_step, out=self._high)
+        np.minimum(self._low, self._high, out=self._low)
+        # position, with the braking distance, clipped into that window (acceleration wins)
+        np.subtract(self.upper, angles, out=self._room)
+        self._braking_step(self._room, self._ub)
+        np.subtract(angles, self.lower, out=self._room)
+        self._braking_step(self._room, self._lb)
+        np.negative(self._lb, out=self._lb)
+        np.clip(self._ub, self._low, self._high, out=self._ub)
+        np.clip(self._lb, self._low, self._high, out=self._lb)
+        np.minimum(self._lb, self._ub, out=self._lb)
         return self._lb, self._ub

@@ -269,7 +269,20 @@ class EnvironmentCollisionTask(DistanceRowsTask):
     def _fill_near_rows(self, kin, rows: np.ndarray) -> None:
         """n^T J_x(p) for the given rows (within the influence distance; the box does not move)."""
         normal = self.normals[rows]
-        ok = np.einsum("kj,kj->k", normal, normal) > 0.5  # no defined normal; leave the row zero
-        rows = rows[ok]
+        missing = ~(np.einsum("kj,kj->k", normal, normal) > 0.5)
+        for k in np.flatnonzero(missing):
+            normal[k] = self._fallback_normal(int(rows[k]))
         self._near_jacobian[rows] = normal_rows(kin, self.frame_ids, self._link_of[self.closest_capsule[rows]],
-                                                self._link_pos, self.closest_robot[rows], normal[ok], self._link_jac)
+                                                self._link_pos, self.closest_robot[rows], normal, self._link_jac)
+
+    def _fallback_normal(self, row: int) -> np.ndarray:
+        """A unit normal for a row whose distance came without one (coal 3.0 gave one in every
+        case we built, deep penetration and touching included, but a zero row with eq. 17's
+        push-out h > 0 could never be met): from the box's centre towards the robot's closest
+        point, or the box's up axis if they coincide."""
+        obstacle = row % len(self.obstacles)
+        away = self.closest_robot[row] - self._box_centre[obstacle]
+        length = float(np.linalg.norm(away))
+        if length > 1e-9:
+            return away / length
+        return np.asarray(self.obstacles[obstacle].rotation, dtype=float)[:, 2].copy()

@@ -17,6 +17,9 @@ where J_x(c) = J_v(link x) - [c - o_x]_x J_w(link x) is the translational Jacobi
 point c rigidly attached to link x (origin o_x); since c_a, c_b minimise the distance, the
 distance's derivative is the one of the fixed points (envelope theorem; where two capsule
 pairs tie, the min switches between their gradients, as any non-convex body's distance does).
+Where the two axes intersect (c_a = c_b) n is the axes' common perpendicular instead
+(:meth:`SelfCollisionTask._crossing_normals`): a zero row there would leave eq. 17's push-out
+unmeetable.
 Inactive pairs are zero rows, so the task has a fixed size (one row per body pair) for the
 fixed QP sparsity, and multi-capsule bodies add no QP rows.
 
@@ -145,14 +148,37 @@ class SelfCollisionTask(DistanceRowsTask):
         self.closest_b[:] = cb[pick]
         self.distances[:] = d[pick]
 
+    def _crossing_normals(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Unit normals for capsule pairs whose axes intersect (closest points coincide, so
+        (c_a - c_b) / |c_a - c_b| is undefined): the common perpendicular of the two axes, the
+        direction that separates them fastest, pointing from b's centre towards a's; for
+        parallel axes the part of the centres' offset across the axes, else any direction
+        across a's axis. A zero row there would make eq. 17's push-out (h > 0) unreachable by
+        construction and the pair could never be separated."""
+        da, db = self._w1[a] - self._w0[a], self._w1[b] - self._w0[b]
+        offset = 0.5 * (self._w0[a] + self._w1[a] - self._w0[b] - self._w1[b])
+        out = np.cross(da, db)
+        for k in range(len(a)):
+            n = out[k]
+            if np.linalg.norm(n) < _EPS * max(1.0, np.linalg.norm(da[k]) * np.linalg.norm(db[k])):
+                axis = da[k] / max(np.linalg.norm(da[k]), _EPS)
+                n = offset[k] - (offset[k] @ axis) * axis
+                if np.linalg.norm(n) < _EPS:
+                    n = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+            if n @ offset[k] < 0:
+                n = -n
+            out[k] = n / np.linalg.norm(n)
+        return out
+
     def _fill_near_rows(self, kin, rows: np.ndarray) -> None:
         """n^T (J_a(c_a) - J_b(c_b)) for the given rows (within the influence distance)."""
         a, b = self.pairs[rows, 0], self.pairs[rows, 1]
         diff = self.closest_a[rows] - self.closest_b[rows]
         dist = np.linalg.norm(diff, axis=1)
-        ok = dist >= _EPS  # axes intersect: no defined normal; leave the row zero
-        rows, a, b = rows[ok], a[ok], b[ok]
-        normal = diff[ok] / dist[ok, None]
+        normal = diff / np.maximum(dist, _EPS)[:, None]
+        crossing = dist < _EPS
+        if np.any(crossing):
+            normal[crossing] = self._crossing_normals(a[crossing], b[crossing])
         self._near_jacobian[rows] = (
             normal_rows(kin, self._frames, self._frame_of[a], self._frame_pos, self.closest_a[rows], normal,
                         self._frame_jac)

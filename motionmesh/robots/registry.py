@@ -66,6 +66,7 @@ class RobotDescription:
         joint_names: actuated joints, THE joint order used everywhere.
         lower, upper: position limits, rad, joint order.
         velocity_limit: rad/s, joint order.
+        acceleration_limit: rad/s^2, joint order (``[limits.acceleration]`` of ``robot.toml``).
         half_sitting: the standard standing posture, rad, joint order.
         sole_frames: (left, right) sole frame names in the pinocchio model; z up, origin at
             the sole's centre on its contact surface.
@@ -87,6 +88,7 @@ class RobotDescription:
     lower: np.ndarray
     upper: np.ndarray
     velocity_limit: np.ndarray
+    acceleration_limit: np.ndarray
     half_sitting: np.ndarray
     sole_frames: tuple[str, str]
     sole_size: tuple[float, float]
@@ -112,6 +114,23 @@ def _vec3(value, where: str) -> np.ndarray:
     if v is None or v.shape != (3,) or not np.all(np.isfinite(v)):
         raise ConfigError(f"{where}: expected [x, y, z] in metres, got {value!r}")
     return v
+
+
+def _acceleration_limits(spec, joint_names, velocity: np.ndarray, where: str) -> np.ndarray:
+    """Per-joint acceleration limits, rad/s^2: v_max / ``time_to_top_speed_s``, or ``joints``' own."""
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where}: missing [limits.acceleration] (time_to_top_speed_s, joints)")
+    ramp = spec.get("time_to_top_speed_s")
+    if not isinstance(ramp, (int, float)) or isinstance(ramp, bool) or not ramp > 0:
+        raise ConfigError(f"{where}: limits.acceleration.time_to_top_speed_s must be a number > 0 (s), got {ramp!r}")
+    limits = np.asarray(velocity, dtype=float) / float(ramp)
+    for joint, value in spec.get("joints", {}).items():
+        if joint not in joint_names:
+            raise ConfigError(f"{where}: limits.acceleration.joints: {joint!r} is not an actuated joint")
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
+            raise ConfigError(f"{where}: limits.acceleration.joints.{joint} must be a number > 0 (rad/s^2)")
+        limits[joint_names.index(joint)] = float(value)
+    return _ro(limits)
 
 
 @functools.lru_cache(maxsize=None)
@@ -172,6 +191,7 @@ def load_robot(name: str) -> RobotDescription:
     lower = _ro([model.lowerPositionLimit[model.idx_qs[j]] for j in ids])
     upper = _ro([model.upperPositionLimit[model.idx_qs[j]] for j in ids])
     velocity = _ro([model.velocityLimit[model.idx_vs[j]] for j in ids])
+    acceleration = _acceleration_limits(cfg.get("limits", {}).get("acceleration"), joint_names, velocity, where)
 
     hs_cfg = cfg.get("configurations", {}).get("half_sitting")
     if hs_cfg is None:
@@ -232,6 +252,7 @@ def load_robot(name: str) -> RobotDescription:
         lower=lower,
         upper=upper,
         velocity_limit=velocity,
+        acceleration_limit=acceleration,
         half_sitting=_ro(hs),
         sole_frames=(sole_frames[0], sole_frames[1]),
         sole_size=(float(soles_cfg["size"][0]), float(soles_cfg["size"][1])),

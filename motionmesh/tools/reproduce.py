@@ -36,6 +36,7 @@ from controller.metrics import (
     urdf_self_collisions,
 )
 from controller.settings import IKSettings
+from controller.solve_ik import lockstep_clock
 from controller.whole_body import JointIKController, MeshIKController
 from motionmesh.postures import sitting_configuration
 from learning.edge_selection import select_edges, selected_weights
@@ -192,8 +193,10 @@ def reproduce(
     cls = MeshIKController if settings.method == "mesh" else JointIKController
 
     def make_controller(obstacles=None, guard_object=False):
+        # lockstep: no tick is late, so a run's result never depends on the machine's load
         controller = cls(robot, model, ik, posture=settings.posture, weights_override=weights,
-                         constraints=settings.constraints, obstacles=obstacles, guard_object=guard_object)
+                         constraints=settings.constraints, obstacles=obstacles, guard_object=guard_object,
+                         clock=lockstep_clock)
         if settings.manipulability:  # mesh only (ReproductionSettings checks)
             # W_t = D_man S_t^-1 (eq. 21): D_man depends on the configuration, so the controller
             # reweights every tick, after its forward kinematics.

@@ -1,0 +1,129 @@
+"""Joint limits as step bounds (controller.limits): position with the braking distance,
+velocity and acceleration, jointly feasible whatever the state."""
+
+import numpy as np
+import pytest
+
+from controller.limits import JointLimits
+from motionmesh.kinematics import RobotKinematics
+from motionmesh.robots.registry import half_sitting_configuration, load_robot
+
+DT = 0.005
+
+
+@pytest.fixture(scope="module")
+def limits_and_q():
+    robot = load_robot("hrp4")
+    kin = RobotKinematics(robot, ())
+    limits = JointLimits(kin, DT, np.arange(kin.nv))
+    return robot, limits, half_sitting_configuration(robot, kin.model)
+
+
+def test_the_robot_file_gives_every_joint_an_acceleration_limit():
+    for name in ("hrp4", "jvrc1"):
+        robot = load_robot(name)
+        assert robot.acceleration_limit.shape == robot.velocity_limit.shape
+        # the stated estimate: top speed within 50 ms
+        np.testing.assert_allclose(robot.acceleration_limit, robot.velocity_limit / 0.05)
+
+
+def test_from_standstill_the_first_step_is_one_acceleration_step(limits_and_q):
+    robot, limits, q = limits_and_q
+    limits.stop()
+    lb, ub = limits.compute_bounds(q)
+    c = limits.max_step_change
+    angles = q[limits.q_index]
+    room_up, room_down = limits.upper - angles > 0.01, angles - limits.lower > 0.01
+    assert room_up.sum() >= 30 and room_down.sum() >= 30  # a gripper sits at its limit in half-sitting
+    np.testing.assert_allclose(ub[room_up], c[room_up])
+    np.testing.assert_allclose(lb[room_down], -c[room_down])
+    np.testing.assert_allclose(ub[~room_up], 0.0, atol=1e-12)  # at the limit: no step beyond it
+    np.testing.assert_allclose(c, np.asarray(robot.acceleration_limit)[limits.joint_index] * DT**2)
+
+
+def test_a_joint_driven_at_its_limit_as_fast_as_allowed_brakes_in_time(limits_and_q):
+    """Every tick takes the largest step the bounds allow, towards the upper limit: the joint
+    speeds up within its acceleration limit, brakes before the limit and never passes it."""
+    robot, limits, q0 = limits_and_q
+    k = 3  # a knee: its velocity limit is the lowest
+    q = q0.copy()
+    limits.stop()
+    steps = []
+    for _ in range(400):
+        lb, ub = limits.compute_bounds(q)
+        assert np.all(lb <= ub)
+        step = ub.copy()
+        steps.append(step[k])
+        q[limits.q_index] += step
+        limits.record_step(step)
+    steps = np.array(steps)
+    angle = q[limits.q_index[k]]
+    assert angle <= limits.upper[k] + 1e-12
+    assert angle == pytest.approx(limits.upper[k], abs=1e-3)  # and gets there
+    assert np.abs(np.diff(steps, prepend=0.0)).max() <= limits.max_step_change[k] * (1 + 1e-9)
+    assert steps.max() == pytest.approx(limits.max_step[k])  # top speed on the way
+
+
+def test_a_joint_moving_fast_near_its_limit_brakes_as_hard_as_allowed(limits_and_q):
+    """At top speed 2 mm from the limit no step meets position, velocity and acceleration together:
+    the acceleration bound wins (the joint brakes at its limit), the bounds stay consistent, and
+    the joint ends inside its range again."""
+    robot, limits, q0 = limits_and_q
+    k = 3
+    q = q0.copy()
+    q[limits.q_index[k]] = limits.upper[k] - 0.002
+    limits.record_step(np.where(np.arange(limits.dim) == k, limits.max_step, 0.0))
+    path = []
+    for _ in range(200):
+        lb, ub = limits.compute_bounds(q)
+        assert np.all(lb <= ub)
+        step = ub.copy()
+        if len(path) == 0:
+            assert step[k] == pytest.approx(limits.max_step[k] - limits.max_step_change[k])
+        q[limits.q_index] += step
+        limits.record_step(step)
+        path.append(q[limits.q_index[k]])
+    path = np.array(path)
+    overshoot = path.max() - limits.upper[k]
+    # what braking from top speed at the limit's deceleration cannot avoid, and no more
+    v, c = limits.max_step[k], limits.max_step_change[k]
+    assert 0 < overshoot <= v * v / (2 * c) + v
+    assert path[-1] <= limits.upper[k] + 1e-9
+
+
+def test_a_joint_measured_outside_its_range_is_driven_back(limits_and_q):
+    robot, limits, q0 = limits_and_q
+    q = q0.copy()
+    q[limits.q_index] = limits.lower - 0.05
+    limits.stop()
+    for _ in range(300):
+        lb, ub = limits.compute_bounds(q)
+        outside = q[limits.q_index] < limits.lower
+        assert np.all(lb <= ub) and np.all(lb[outside] >= 0.0)  # never further out
+        q[limits.q_index] += lb  # the smallest step the bounds allow
+        limits.record_step(lb.copy())
+    assert np.all(q[limits.q_index] >= limits.lower - 1e-9)
+
+
+@pytest.mark.parametrize("spec, message", [
+    (None, "missing [limits.acceleration]"),
+    ({"time_to_top_speed_s": 0}, "time_to_top_speed_s must be a number > 0"),
+    ({"time_to_top_speed_s": "fast"}, "time_to_top_speed_s must be a number > 0"),
+    ({"time_to_top_speed_s": 0.05, "joints": {"NOSE": 10.0}}, "'NOSE' is not an actuated joint"),
+    ({"time_to_top_speed_s": 0.05, "joints": {"A": -1.0}}, "joints.A must be a number > 0"),
+])
+def test_bad_acceleration_limits_in_a_robot_file_say_what_is_wrong(spec, message):
+    from motionmesh.errors import ConfigError
+    from motionmesh.robots.registry import _acceleration_limits
+
+    with pytest.raises(ConfigError, match=f"robot.toml: limits.acceleration|robot.toml: {message}") as error:
+        _acceleration_limits(spec, ("A", "B"), np.array([1.0, 2.0]), "robot.toml")
+    assert message in str(error.value)
+
+
+def test_a_joint_of_its_own_in_the_robot_file_overrides_the_estimate():
+    from motionmesh.robots.registry import _acceleration_limits
+
+    limits = _acceleration_limits({"time_to_top_speed_s": 0.1, "joints": {"B": 7.0}}, ("A", "B"),
+                                  np.array([1.0, 2.0]), "robot.toml")
+    np.testing.assert_allclose(limits, [10.0, 7.0])
