@@ -116,9 +116,9 @@ def test_bad_acceleration_limits_in_a_robot_file_say_what_is_wrong(spec, message
     from motionmesh.errors import ConfigError
     from motionmesh.robots.registry import _acceleration_limits
 
-    with pytest.raises(ConfigError, match=f"robot.toml: limits.acceleration|robot.toml: {message}") as error:
+    with pytest.raises(ConfigError) as error:
         _acceleration_limits(spec, ("A", "B"), np.array([1.0, 2.0]), "robot.toml")
-    assert message in str(error.value)
+    assert str(error.value).startswith("robot.toml: ") and message in str(error.value)
 
 
 def test_a_joint_of_its_own_in_the_robot_file_overrides_the_estimate():
