@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from controller.settings import IKSettings
-from controller.solve_ik import PrioritizedIK, solve_ik
+from controller.solve_ik import PrioritizedIK, solve_ik, lockstep_clock
 from controller.tasks import BoxObstacle, EnvironmentCollisionTask
 from controller.tasks.environment_collision_task import DEFAULT_BODIES, as_box
 from motionmesh.kinematics import RobotKinematics
@@ -211,7 +211,7 @@ def test_solve_ik_stacks_two_inequality_sources():
     n, m1, m2 = 8, 2, 3
     ga, gb = rng.normal(size=(2, n)), rng.normal(size=(3, n))
     ha, hb = np.array([-0.001, -np.inf]), np.array([-0.002, -0.0005, -0.001])
-    solver = PrioritizedIK(n, m1, m2, np.arange(2, n), IKSettings(), n_inequalities=5)
+    solver = PrioritizedIK(n, m1, m2, np.arange(2, n), IKSettings(), n_inequalities=5, clock=lockstep_clock)
 
     class _Task:
         def __init__(self, J, r):
@@ -235,7 +235,7 @@ def test_solve_ik_stacks_two_inequality_sources():
     np.testing.assert_array_equal(solver.h, h)
     assert np.all(G[[0, 2, 3, 4]] @ result.dq >= h[[0, 2, 3, 4]] - 1e-6)
     # the same as passing the stacked rows directly
-    direct = PrioritizedIK(n, m1, m2, np.arange(2, n), IKSettings(), n_inequalities=5).solve(
+    direct = PrioritizedIK(n, m1, m2, np.arange(2, n), IKSettings(), n_inequalities=5, clock=lockstep_clock).solve(
         J1, r1, J2, r2, -0.1 * np.ones(n - 2), 0.1 * np.ones(n - 2), G=G, h=h)
     np.testing.assert_allclose(result.dq, direct.dq, atol=1e-9)
     # a wrong total row count is an error, not a silent truncation

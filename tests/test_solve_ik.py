@@ -5,7 +5,7 @@ import pytest
 from scipy.optimize import lsq_linear
 
 from controller.settings import IKSettings
-from controller.solve_ik import PrioritizedIK, solve_ik, solve_ik_pinv
+from controller.solve_ik import PrioritizedIK, solve_ik, solve_ik_pinv, lockstep_clock
 
 N, M1, M2 = 20, 12, 3
 BASE = 6  # the first variables are unbounded (a free-flyer base)
@@ -33,7 +33,7 @@ def _dampings(settings, r1, r2, mu1=1.0, mu2=1.0):
 def test_equals_the_pinv_reference_without_active_bounds():
     rng = np.random.default_rng(0)
     settings = IKSettings()
-    ik = PrioritizedIK(N, M1, M2, BOUNDED, settings)
+    ik = PrioritizedIK(N, M1, M2, BOUNDED, settings, clock=lockstep_clock)
     wide = np.full(len(BOUNDED), 10.0)
     for k in range(30):
         j1, r1, j2, r2 = _instance(rng)
@@ -62,7 +62,7 @@ def test_secondary_never_changes_a_feasible_primary():
     """When the primary is feasible, J_1 dq equals the primary command, bounds active or not."""
     rng = np.random.default_rng(2)
     settings = IKSettings()
-    ik = PrioritizedIK(N, M1, M2, BOUNDED, settings)
+    ik = PrioritizedIK(N, M1, M2, BOUNDED, settings, clock=lockstep_clock)
     bound = np.full(len(BOUNDED), 0.02)
     n_active = 0
     for _ in range(40):
@@ -82,7 +82,7 @@ def test_secondary_never_changes_a_feasible_primary():
 def test_bounds_are_never_exceeded():
     rng = np.random.default_rng(3)
     settings = IKSettings()
-    ik = PrioritizedIK(N, M1, M2, BOUNDED, settings)
+    ik = PrioritizedIK(N, M1, M2, BOUNDED, settings, clock=lockstep_clock)
     failures = 0
     for _ in range(60):
         j1, r1, j2, r2 = _instance(rng)
@@ -105,7 +105,7 @@ def test_bounds_are_never_exceeded():
 def test_stage1_is_the_bounded_least_squares_optimum():
     rng = np.random.default_rng(4)
     settings = IKSettings()
-    ik = PrioritizedIK(N, M1, M2, BOUNDED, settings)
+    ik = PrioritizedIK(N, M1, M2, BOUNDED, settings, clock=lockstep_clock)
     for _ in range(10):
         j1, r1, j2, r2 = _instance(rng)
         r1 = r1 * 50
@@ -176,7 +176,7 @@ class _SpeedLimits:
 
 
 def _run(primary, secondary, ticks, max_step=0.015, q0=(0.3, 0.01), settings=IKSettings()):
-    ik = PrioritizedIK(2, 1 if isinstance(primary, _NoTask) else 2, 1, np.array([0, 1]), settings)
+    ik = PrioritizedIK(2, 1 if isinstance(primary, _NoTask) else 2, 1, np.array([0, 1]), settings, clock=lockstep_clock)
     q = np.array(q0, dtype=float)
     steps, qs = [], []
     for _ in range(ticks):
@@ -227,7 +227,7 @@ def test_hard_inequalities_hold_against_a_secondary_that_pushes_through_them():
     """The velocity damper rows (G dq >= h) bind in both stages, whatever the secondary wants."""
     rng = np.random.default_rng(21)
     n, m1, m2, k = 8, 2, 3, 4
-    solver = PrioritizedIK(n, m1, m2, np.arange(2, n), IKSettings(), n_inequalities=k)
+    solver = PrioritizedIK(n, m1, m2, np.arange(2, n), IKSettings(), n_inequalities=k, clock=lockstep_clock)
     for _ in range(30):
         J1, r1 = rng.normal(size=(m1, n)), 0.01 * rng.normal(size=m1)
         G = rng.normal(size=(k, n))
@@ -241,7 +241,7 @@ def test_hard_inequalities_hold_against_a_secondary_that_pushes_through_them():
         assert result.ok, result.status
         assert np.all(G[1:] @ result.dq >= h[1:] - 1e-6)
         # and without the inequality rows the same request would cross them
-        free = PrioritizedIK(n, m1, m2, np.arange(2, n), IKSettings()).solve(J1, r1, J2, r2, lb, ub)
+        free = PrioritizedIK(n, m1, m2, np.arange(2, n), IKSettings(), clock=lockstep_clock).solve(J1, r1, J2, r2, lb, ub)
         assert np.any(G[1:] @ free.dq < h[1:] - 1e-4)
 
 
@@ -252,7 +252,7 @@ def test_a_push_out_the_bounds_forbid_is_met_as_far_as_they_allow(qp_solver):
     (DAQP's soft rows) or at least not inwards (OSQP: the row relaxed to h <= 0), and the result
     says by how much it fell short."""
     n, m1, m2 = 4, 1, 2
-    solver = PrioritizedIK(n, m1, m2, np.arange(n), IKSettings(qp_solver=qp_solver), n_inequalities=1)
+    solver = PrioritizedIK(n, m1, m2, np.arange(n), IKSettings(qp_solver=qp_solver), n_inequalities=1, clock=lockstep_clock)
     J1, r1 = np.array([[0.0, 0.0, 0.0, 1.0]]), np.array([0.0])
     J2, r2 = np.eye(n)[:2], np.array([-0.05, 0.0])  # the secondary pulls dq[0] the wrong way
     G, h = np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([0.02])  # dq[0] >= 0.02

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from controller.settings import IKSettings
-from controller.solve_ik import FULL, HOLD, PRIMARY, PrioritizedIK
+from controller.solve_ik import FULL, HOLD, PRIMARY, PrioritizedIK, lockstep_clock
 
 N, M1, M2 = 10, 3, 4
 BOUNDED = np.arange(2, N)
@@ -69,7 +69,7 @@ def test_a_spent_budget_skips_stage_2_and_keeps_stage_1s_step(qp_solver):
 
 def test_stage_2_at_its_iteration_cap_falls_back_to_stage_1():
     J1, r1, J2, r2, lb, ub = _problem()
-    solver = PrioritizedIK(N, M1, M2, BOUNDED, IKSettings(daqp_max_iter=2))
+    solver = PrioritizedIK(N, M1, M2, BOUNDED, IKSettings(daqp_max_iter=2), clock=lockstep_clock)
     # stage 1's optimum is inside the bounds (one iteration); stage 2 needs several bounds active
     result = solver.solve(J1, r1, J2, r2, lb, ub)
     assert result.outcome == PRIMARY and result.reason == "stage 2: iteration cap", result.status
@@ -86,7 +86,7 @@ def test_stage_2_at_its_iteration_cap_falls_back_to_stage_1():
 def test_stage_1_at_its_iteration_cap_holds_with_the_reason():
     J1, r1, J2, r2, lb, ub = _problem()
     r1 = 0.5 * np.ones(M1)  # the primary alone now needs its bounds: more than one iteration
-    solver = PrioritizedIK(N, M1, M2, BOUNDED, IKSettings(daqp_max_iter=2))
+    solver = PrioritizedIK(N, M1, M2, BOUNDED, IKSettings(daqp_max_iter=2), clock=lockstep_clock)
     result = solver.solve(J1, r1, J2, r2, lb, ub)
     assert result.outcome == HOLD and not result.ok, result.status
     assert result.reason == "stage 1: iteration cap" and "daqp exit flag -4" in result.status
@@ -97,11 +97,11 @@ def test_stage_1_at_its_iteration_cap_holds_with_the_reason():
 
 def test_osqp_stage_1_counts_an_inaccurate_iterate_as_failure_but_stage_2_keeps_a_feasible_one():
     J1, r1, J2, r2, lb, ub = _problem()
-    solver = PrioritizedIK(N, M1, M2, BOUNDED, IKSettings(qp_solver="osqp", osqp_max_iter=1))
+    solver = PrioritizedIK(N, M1, M2, BOUNDED, IKSettings(qp_solver="osqp", osqp_max_iter=1), clock=lockstep_clock)
     held = solver.solve(J1, 0.5 * np.ones(M1), J2, r2, lb, ub)
     assert held.outcome == HOLD and held.reason == "stage 1: iteration cap", held.status
     # stage 1 solves warm in its one iteration? Not guaranteed for ADMM: give it room, cap stage 2
-    solver = PrioritizedIK(N, M1, M2, BOUNDED, IKSettings(qp_solver="osqp"))
+    solver = PrioritizedIK(N, M1, M2, BOUNDED, IKSettings(qp_solver="osqp"), clock=lockstep_clock)
     solver.backend._stage2.update_settings(max_iter=1)
     result = solver.solve(J1, r1, J2, r2, lb, ub)
     assert result.outcome in (FULL, PRIMARY), result.status
