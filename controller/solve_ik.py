@@ -193,6 +193,7 @@ class PrioritizedIK:
         if k:
             np.matmul(G, dq1, out=self._h_reached)
             shortfall = float(np.max(h - self._h_reached, initial=0.0))
+            shortfall = shortfall if shortfall > BOUND_TOLERANCE else 0.0  # within the solver's tolerance
             np.minimum(h, self._h_reached, out=self._h_reached)  # what stage 2 must keep
         now = self.clock()
         if now >= deadline:
@@ -237,7 +238,7 @@ class PrioritizedIK:
                 return self._result(PRIMARY, "stage 2: inequalities violated", f"stage 2: inequalities violated by {below:.1e} ({second.detail})",
                                     start, iterations, dq1.copy(), dq1, shortfall)
         status = SOLVED if second.status == SOLVED else f"solved (stage 2: {second.detail}, feasible iterate kept)"
-        if first.status == RELAXED:
+        if shortfall:
             status += f"; inequalities relaxed by {shortfall:.1e}"
         return self._result(FULL, "", status, start, iterations, dq, dq1, shortfall)
 

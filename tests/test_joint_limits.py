@@ -23,8 +23,8 @@ def test_the_robot_file_gives_every_joint_an_acceleration_limit():
     for name in ("hrp4", "jvrc1"):
         robot = load_robot(name)
         assert robot.acceleration_limit.shape == robot.velocity_limit.shape
-        # the stated estimate: top speed within 50 ms
-        np.testing.assert_allclose(robot.acceleration_limit, robot.velocity_limit / 0.05)
+        # the stated estimate: top speed within 25 ms
+        np.testing.assert_allclose(robot.acceleration_limit, robot.velocity_limit / 0.025)
 
 
 def test_from_standstill_the_first_step_is_one_acceleration_step(limits_and_q):
