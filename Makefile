@@ -33,8 +33,11 @@ mutation: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,mutation]'
 	$(PY) tests/mutation/run.py --out $(MUTATION_REPORT)
 
+# Speed, measured side by side in one run (about 5 minutes on 2 cores); BENCH_OUT is the JSON.
+BENCH_OUT ?= bench.json
 bench: $(STAMP)
-	$(VENV)/bin/motionmesh bench
+	$(PY) -m pip install --quiet -e '.[test,bench]'
+	$(VENV)/bin/motionmesh bench --out $(BENCH_OUT)
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache mutants

@@ -95,6 +95,32 @@ def _no_progress(label: str, total: int) -> Callable[[int], None]:
     return lambda n: None
 
 
+def mesh_sequences(paths: Sequence[str | Path], scenario, robot, settings: LearnSettings,
+                   progress: Progress = _no_progress, import_options: dict | None = None):
+    """The demonstrations' distance-mesh sequences (sec. II-A), the learning step's input.
+
+    Returns:
+        (files, demonstrations resampled to the learning rate, retargeting results, one
+        (frames, E) distance sequence per demonstration).
+    """
+    files = find_demonstration_files(list(paths))
+    if not files:
+        raise DemonstrationError(f"no demonstration files in {', '.join(map(str, paths))}")
+    demos = []
+    for path in files:
+        demo = load_demonstration(path, **(import_options or {}))
+        check_task(demo, scenario)
+        demos.append(demo.resampled(LEARNING_RATE_HZ))
+    if len(demos) == 1:
+        warnings.warn("one demonstration: the variance reflects only the spread within each HMM state, "
+                      "not between repetitions; record several for meaningful weights", stacklevel=3)
+    retargeter = Retargeter(robot, settings.retarget)
+    tick = progress("retargeting", sum(d.frames for d in demos))
+    results = [retargeter.retarget(d, tick) for d in demos]
+    sequences = [mesh_sequence(r, scenario, d.object_point_names) for r, d in zip(results, demos)]
+    return files, demos, results, sequences
+
+
 def learn(
     paths: Sequence[str | Path],
     scenario_name: str,
@@ -107,22 +133,7 @@ def learn(
     started = time.time()
     scenario = load_scenario(scenario_name)
     robot = load_robot(robot_name)
-    files = find_demonstration_files(list(paths))
-    if not files:
-        raise DemonstrationError(f"no demonstration files in {', '.join(map(str, paths))}")
-    demos = []
-    for path in files:
-        demo = load_demonstration(path, **(import_options or {}))
-        check_task(demo, scenario)
-        demos.append(demo.resampled(LEARNING_RATE_HZ))
-    if len(demos) == 1:
-        warnings.warn("one demonstration: the variance reflects only the spread within each HMM state, "
-                      "not between repetitions; record several for meaningful weights", stacklevel=2)
-
-    retargeter = Retargeter(robot, settings.retarget)
-    tick = progress("retargeting", sum(d.frames for d in demos))
-    results = [retargeter.retarget(d, tick) for d in demos]
-    sequences = [mesh_sequence(r, scenario, d.object_point_names) for r, d in zip(results, demos)]
+    files, demos, results, sequences = mesh_sequences(paths, scenario, robot, settings, progress, import_options)
 
     mesh_kin = RobotKinematics(robot, scenario.robot_points)
     edge_fixed = fixed_edges(mesh_kin, scenario)

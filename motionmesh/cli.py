@@ -241,27 +241,25 @@ def _cmd_experiments(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    import runpy
+    from tqdm import tqdm
 
-    folder = Path(__file__).resolve().parent.parent / "benchmarks"
-    scripts = {p.stem.removeprefix("bench_"): p for p in sorted(folder.glob("bench_*.py"))}
-    if not scripts:
-        raise MotionMeshError(f"no benchmarks found in {folder} (run from a source checkout)")
-    chosen = args.names or list(scripts)
-    unknown = [n for n in chosen if n not in scripts]
-    if unknown:
-        raise MotionMeshError(f"unknown benchmark {unknown[0]!r} (known: {', '.join(scripts)})")
-    for name in chosen:
-        print(f"== {name} ({scripts[name].relative_to(folder.parent)})", flush=True)
-        saved = sys.argv
-        sys.argv = [str(scripts[name])]
-        try:
-            runpy.run_path(str(scripts[name]), run_name="__main__")
-        except SystemExit as exc:
-            if exc.code not in (0, None):
-                raise MotionMeshError(f"benchmark {name} failed with exit code {exc.code}") from None
-        finally:
-            sys.argv = saved
+    from motionmesh.atomic_file import write_atomic
+    from motionmesh.bench import format_table, run_bench
+
+    out = Path(args.out)
+    if out.exists() and out.is_dir():
+        raise MotionMeshError(f"--out {out} is a folder; give a file name such as {out / 'bench.json'}")
+    if not out.parent.is_dir():
+        raise MotionMeshError(f"--out {out}: folder {out.parent} does not exist")
+    with tqdm(total=None, desc="bench", unit="step", disable=None, file=sys.stderr, leave=False) as bar:
+        def step(label: str) -> None:
+            bar.set_postfix_str(label)
+            bar.update(1)
+
+        results = run_bench(quick=args.quick, progress=step)
+    print(format_table(results))
+    write_atomic(out, json.dumps(results, indent=2) + "\n")
+    print(f"wrote {out}")
     return 0
 
 
@@ -375,9 +373,17 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--quiet", action="store_true", help="no progress bar")
     exp.set_defaults(handler=_cmd_experiments)
 
-    bench = sub.add_parser("bench", help="run the benchmarks in benchmarks/ (medians of repeats)",
-                           description="Speed is measured here, never asserted in tests.")
-    bench.add_argument("names", nargs="*", metavar="NAME", help="benchmarks to run (default: all), e.g. learn")
+    bench = sub.add_parser(
+        "bench", help="measure the controller tick (against pink), learning and the physics",
+        description="Time, side by side in one run: our controller tick on the box (32 points, 496 edges, all "
+                    "constraints) over 20,000 ticks, pink's solve_ik with daqp and osqp on the same robot and "
+                    "motion, the tick with manipulability weighting, its scaling with points and edges, learning "
+                    "against a bare hmmlearn fit, and PyBullet's real-time factor. Prints a table and writes "
+                    "JSON. Needs the bench extra (pip install 'motionmesh[bench]'). About 5 minutes (1.5 with "
+                    "--quick) on 2 cores; run it on a quiet machine.")
+    bench.add_argument("--quick", action="store_true", help="5,000 ticks per measurement instead of 20,000")
+    bench.add_argument("--out", default="bench.json", metavar="FILE.json",
+                       help="where to write the JSON (default: bench.json in the current folder)")
     bench.set_defaults(handler=_cmd_bench)
     return parser
 

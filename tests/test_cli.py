@@ -205,9 +205,11 @@ def test_model_plot_draws_the_models_curves(tmp_path, monkeypatch):
     assert image.shape[:2] == (round(5.5 * 110), 14 * 110)  # the figure's 14 x 5.5 in at 110 dpi
 
 
-def test_bench_lists_and_rejects_unknown_names():
+def test_bench_rejects_arguments_it_does_not_take_and_explains_itself():
     code, out, err = run("bench", "no-such-benchmark")
-    _assert_one_line_error(code, out, err, "no-such-benchmark", "learn")
+    assert code == 2 and "unrecognized arguments: no-such-benchmark" in err and "Traceback" not in err
+    code, out, err = run("bench", "--help")
+    assert code == 0 and "--quick" in out and "--out FILE.json" in out and "pink" in out
 
 
 def test_output_paths_that_cannot_be_written(demos, tmp_path):

@@ -1,0 +1,13 @@
+"""``motionmesh bench``: how fast the controller tick, learning and the physics run, measured
+side by side in one run on this machine, with pink's IK as the peer of the tick.
+
+Figures are medians and percentiles of many repeats, never single timings, and never
+asserted in tests (these machines are shared and noisy: compare only within one run).
+:func:`run_bench` returns the JSON document; :func:`format_table` prints it for a person.
+"""
+
+from __future__ import annotations
+
+from motionmesh.bench.suite import format_table, run_bench
+
+__all__ = ["format_table", "run_bench"]

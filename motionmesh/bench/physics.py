@@ -1,0 +1,28 @@
+"""The PyBullet HRP-4 box scene's real-time factor: simulated seconds per wall-clock second,
+the robot holding half-sitting beside the table and box, at the backend's physics step."""
+
+from __future__ import annotations
+
+import time
+
+
+def real_time_factor(model, period_s: float, simulated_s: float = 2.0) -> float:
+    """Simulated time / wall time of ``simulated_s`` of the box scene stepped at ``period_s``."""
+    from motionmesh.robots.registry import load_robot
+    from robot_bridge.pybullet_backend import PyBulletBackend
+    from robot_bridge.scene import Scene
+
+    robot = load_robot(model.robot)
+    scene = Scene.reproduction_box(model.object_trajectory[0], (0.0, 0.0, 0.0), end_corners=model.object_trajectory[-1])
+    backend = PyBulletBackend(robot, scene, period_s=period_s)
+    backend.configure()
+    backend.activate()
+    try:
+        steps = max(int(round(simulated_s / period_s)), 1)
+        started = time.perf_counter()
+        for _ in range(steps):
+            backend.step()
+        wall = time.perf_counter() - started
+    finally:
+        backend.shutdown()
+    return steps * period_s / wall

@@ -1,0 +1,115 @@
+"""The whole benchmark: every figure of ``motionmesh bench`` in one run (see the package)."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+from collections.abc import Callable
+
+from motionmesh.errors import MotionMeshError
+
+#: Ticks per measurement (full, --quick); the scaling points use a fifth of it each.
+TICKS = {False: 20000, True: 5000}
+SCALING_POINTS = (21, 32, 64, 128)
+EDGE_FRACTIONS = (0.5, 0.2, 0.1, 0.05)
+#: The issue's goals, as (figure, comparison) pairs, checked on every run.
+GOALS = {
+    "tick p50 <= 0.5 x pink-daqp p50": lambda r: r["controller_tick_ms"]["p50"] <= 0.5 * r["pink_daqp_ms"]["p50"],
+    "tick p99 <= 1.2 x pink-daqp p50": lambda r: r["controller_tick_ms"]["p99"] <= 1.2 * r["pink_daqp_ms"]["p50"],
+    "manipulability tick p50 <= pink-daqp p50":
+        lambda r: r["manipulability_tick_ms"]["p50"] <= r["pink_daqp_ms"]["p50"],
+    "10 % of the edges <= 0.6 x the full tick":
+        lambda r: r["scaling"]["edges_fraction"]["0.1"]["p50"] <= 0.6 * r["scaling"]["points"]["32"]["p50"],
+    "learn_s <= 1.3 x hmmlearn_s (box)": lambda r: r["learn"]["box"]["learn_s"] <= 1.3 * r["learn"]["box"]["hmmlearn_s"],
+    "learn_s <= 1.3 x hmmlearn_s (clap)":
+        lambda r: r["learn"]["clap"]["learn_s"] <= 1.3 * r["learn"]["clap"]["hmmlearn_s"],
+}
+
+
+def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
+    """Every figure, measured in this process one after the other (never in parallel)."""
+    from motionmesh.bench import learn_bench, physics, pink_peer, scaling, tick
+    from motionmesh.bench.box_scene import learned_model
+
+    if not pink_peer.pink_available():
+        raise MotionMeshError("pink is not installed (the tick's peer): pip install 'motionmesh[bench]'")
+    say = progress or (lambda label: None)
+    ticks = TICKS[bool(quick)]
+    say("box model")
+    model = learned_model("box")
+    results: dict = {"machine": _machine(), "quick": bool(quick), "ticks": ticks,
+                     "model": {"points": model.n_points, "edges": model.n_edges, "frames": model.n_frames}}
+    say(f"controller tick ({ticks} ticks)")
+    controller, q = tick.make_controller(model)
+    results["controller_tick_ms"], results["controller_tick_outcomes"] = tick.time_ticks(controller, q, ticks)
+    for solver in ("daqp", "osqp"):
+        say(f"pink {solver} ({ticks} ticks)")
+        results[f"pink_{solver}_ms"] = pink_peer.time_pink(model, solver, ticks)
+    results["ratio_p50_vs_pink_daqp"] = results["controller_tick_ms"]["p50"] / results["pink_daqp_ms"]["p50"]
+    say("manipulability tick")
+    controller, q = tick.make_controller(model, manipulability=True)
+    results["manipulability_tick_ms"], _ = tick.time_ticks(controller, q, ticks // 4)
+    scaling_results: dict = {"points": {}, "edges_fraction": {}}
+    for n in SCALING_POINTS:
+        say(f"scaling: {n} points")
+        sized = model if n == model.n_points else scaling.resized_model(model, n)
+        controller, q = tick.make_controller(sized)
+        timing, _ = tick.time_ticks(controller, q, ticks // 5)
+        scaling_results["points"][str(n)] = {**timing, "edges": sized.n_edges}
+    from learning.edge_selection import select_edges, selected_weights
+
+    for fraction in EDGE_FRACTIONS:
+        say(f"scaling: {fraction:.0%} of the edges")
+        weights = selected_weights(model.weights, select_edges(model, fraction, method="simple"))
+        controller, q = tick.make_controller(model, weights=weights)
+        timing, _ = tick.time_ticks(controller, q, ticks // 5)
+        scaling_results["edges_fraction"][str(fraction)] = {**timing, "edges": int((weights.sum(axis=0) > 0).sum())}
+    results["scaling"] = scaling_results
+    results["learn"] = {}
+    for scenario in ("box", "clap"):
+        say(f"learning: {scenario}")
+        results["learn"][scenario] = learn_bench.bench_learning(scenario, repeats=1 if quick else 3)
+    say("physics")
+    results["pybullet_rtf"] = {"period_5ms": physics.real_time_factor(model, 0.005),
+                               "period_1ms": physics.real_time_factor(model, 0.001)}
+    results["goals"] = {name: bool(check(results)) for name, check in GOALS.items()}
+    return results
+
+
+def _machine() -> dict:
+    import numpy as np
+
+    return {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+            "platform": platform.platform()}
+
+
+def format_table(results: dict) -> str:
+    """The figures as a person reads them."""
+    def ms(d):
+        return f"p50 {d['p50']:.3f}  p99 {d['p99']:.3f}  max {d['max']:.3f} ms"
+
+    lines = [f"motionmesh bench ({'quick, ' if results['quick'] else ''}{results['ticks']} ticks; box: "
+             f"{results['model']['points']} points, {results['model']['edges']} edges)",
+             f"  controller tick         {ms(results['controller_tick_ms'])}",
+             f"    outcomes              " + ", ".join(f"{k} {v}" for k, v in results["controller_tick_outcomes"].items()),
+             f"  pink + daqp             {ms(results['pink_daqp_ms'])}",
+             f"  pink + osqp             {ms(results['pink_osqp_ms'])}",
+             f"  ratio p50 vs pink-daqp  {results['ratio_p50_vs_pink_daqp']:.2f}",
+             f"  manipulability tick     {ms(results['manipulability_tick_ms'])}",
+             "  scaling (p50):"]
+    for n, d in results["scaling"]["points"].items():
+        lines.append(f"    {n:>4} points, {d['edges']:>5} edges   {d['p50']:.3f} ms")
+    for f, d in results["scaling"]["edges_fraction"].items():
+        lines.append(f"    {float(f):>4.0%} of the edges ({d['edges']:>3})  {d['p50']:.3f} ms")
+    lines.append("  learning:")
+    for scenario, d in results["learn"].items():
+        lines.append(f"    {scenario:<5} pipeline {d['pipeline_s']:.2f} s (peak {d['learn_peak_mb']:.0f} MB), learning step "
+                     f"{d['learn_s']:.2f} s vs bare hmmlearn {d['hmmlearn_s']:.2f} s ({d['n_states']} states, "
+                     f"{d['frames']} frames x {d['edges']} edges)")
+    rtf = results["pybullet_rtf"]
+    lines.append(f"  pybullet real-time factor: {rtf['period_5ms']:.1f} at 5 ms steps, {rtf['period_1ms']:.1f} at 1 ms")
+    lines.append("  goals:")
+    lines += [f"    [{'met' if ok else 'NOT'}] {name}" for name, ok in results["goals"].items()]
+    return "\n".join(lines)

@@ -1,0 +1,64 @@
+"""``motionmesh bench``'s parts do what they say (never how fast: speed is measured, not
+asserted): the resized models, the frame sequence, the tick loop, pink's peer, the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from motionmesh.bench import box_scene, pink_peer, scaling, tick
+from motionmesh.cli import main
+from motionmesh.distance_mesh import edge_lengths
+
+
+@pytest.fixture(scope="module")
+def box_model():
+    return box_scene.learned_model("box")
+
+
+def test_ping_pong_plays_the_model_back_and_forth_without_jumps():
+    frames = box_scene.ping_pong(4, 10)
+    np.testing.assert_array_equal(frames, [0, 1, 2, 3, 2, 1, 0, 1, 2, 3])
+
+
+@pytest.mark.parametrize("n_points", [21, 64])
+def test_a_resized_model_keeps_the_box_rows_of_each_edges_sources(box_model, n_points):
+    sized = scaling.resized_model(box_model, n_points)
+    assert sized.n_points == n_points and sized.n_edges == n_points * (n_points - 1) // 2
+    names = list(box_model.point_names)
+    for k, (a, b) in enumerate(sized.edges[:: max(sized.n_edges // 50, 1)].tolist()):
+        k *= max(sized.n_edges // 50, 1)
+        sa, sb = (names.index(sized.point_names[i].rsplit("_", 1)[0]) if sized.point_names[i] not in names
+                  else names.index(sized.point_names[i]) for i in (a, b))
+        if sa != sb:
+            row = [tuple(e) for e in box_model.edges.tolist()].index((min(sa, sb), max(sa, sb)))
+            np.testing.assert_array_equal(sized.prototype[:, k], box_model.prototype[:, row])
+            np.testing.assert_array_equal(sized.hmm.means[:, k], box_model.hmm.means[:, row])
+    if n_points == 21:
+        assert sized.object_trajectory is None and set(sized.point_kinds) == {"robot"}
+    else:  # corner copies moved by a few centimetres, never onto another point
+        objects = sized.object_trajectory[0]
+        assert objects.shape == (n_points - 24, 3)
+        assert edge_lengths(objects, np.array([(i, j) for i in range(len(objects)) for j in range(i)])).min() > 0.01
+
+
+def test_the_tick_loop_runs_the_controller_and_counts_its_outcomes(box_model):
+    controller, q = tick.make_controller(box_model)
+    timing, outcomes = tick.time_ticks(controller, q, 30, warmup=5)
+    assert timing["n"] == 30 and 0 < timing["p50"] <= timing["p99"] <= timing["max"]
+    assert sum(outcomes.values()) == 35  # warm-up ticks included
+    assert set(outcomes) <= {"full", "primary: budget"}  # wall-clock budget: a slow tick skips stage 2
+
+
+def test_pinks_peer_tracks_the_same_robot_points(box_model):
+    assert pink_peer.pink_available()
+    timing = pink_peer.time_pink(box_model, "daqp", 20, warmup=5)
+    assert timing["n"] == 20 and timing["p50"] > 0
+
+
+def test_bench_refuses_a_folder_or_a_missing_folder_as_its_output(tmp_path, capsys):
+    assert main(["bench", "--quick", "--out", str(tmp_path)]) != 0
+    assert "is a folder" in capsys.readouterr().err
+    assert main(["bench", "--quick", "--out", str(tmp_path / "no" / "b.json")]) != 0
+    err = capsys.readouterr().err
+    assert "does not exist" in err and len(err.strip().splitlines()) == 1
