@@ -50,6 +50,8 @@ import numpy as np
 import scipy.linalg
 
 from controller.qp import RELAXED, SOLVED, STOPPED, make_backend
+
+_SYEVD = scipy.linalg.get_lapack_funcs("syevd", dtype=np.float64)
 from controller.settings import IKSettings
 
 #: Outcomes of a tick, best first (module docstring).
@@ -246,10 +248,15 @@ class PrioritizedIK:
         """B (n, n): J_1's right singular vectors with s <= tolerance, other columns zero.
 
         From the eigen-decomposition of J_1^T J_1 (eigenvalues s^2, accurate to ~1e-16 s_max^2,
-        far below the tolerance's square).
+        far below the tolerance's square), by LAPACK's dsyevd called directly: scipy's ``eigh``
+        wrapper doubled its cost on these 40 x 40 matrices (123 vs 214 us, measured side by side).
         """
         np.matmul(J1.T, J1, out=self._gram)
-        eigenvalues, vectors = scipy.linalg.eigh(self._gram, overwrite_a=True, check_finite=False)
+        eigenvalues, vectors, info = _SYEVD(self._gram, compute_v=1, lower=1, overwrite_a=1)
+        if info != 0:  # LAPACK did not converge: no direction is trusted free (stage 2 keeps stage 1)
+            self._free[:] = False
+            self._basis[:] = 0.0
+            return self._basis
         cutoff = self.settings.rank_tolerance * max(1.0, float(np.sqrt(max(eigenvalues[-1], 0.0))))
         np.less_equal(eigenvalues, cutoff * cutoff, out=self._free)
         np.multiply(vectors, self._free, out=self._basis)

@@ -50,7 +50,7 @@ from controller.tasks import (
     MeshTask,
     PostureTask,
     SelfCollisionTask,
-    point_in_polygon,
+    SupportMargin,
     support_polygon,
 )
 from motionmesh.kinematics import RobotKinematics
@@ -270,6 +270,7 @@ class _PrioritizedController:
             self.com.set_reference_from_soles(self.kin)
             soles = [self.kin.frame_placement(fid) for fid in self.kin.sole_frame_ids]
             self.support = support_polygon(soles, self.robot.sole_size)
+            self._support_margin = SupportMargin(self.support)
 
     def frame_index(self, frame: int) -> int:
         return int(np.clip(frame, 0, self.model.n_frames - 1))
@@ -337,7 +338,7 @@ class _PrioritizedController:
         if self.posture == "standing" and self.constraints:
             com_xy = self.kin.data.com[0][:2]
             com_error = float(np.linalg.norm(self.com.reference - com_xy))
-            com_margin = point_in_polygon(self.support, com_xy)
+            com_margin = self._support_margin(com_xy)
             feet_error = float(np.max(np.linalg.norm(self.feet.last_error.reshape(-1, 3), axis=1)))
         else:
             com_error = com_margin = feet_error = float("nan")

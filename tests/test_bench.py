@@ -46,7 +46,10 @@ def test_the_tick_loop_runs_the_controller_and_counts_its_outcomes(box_model):
     controller, q = tick.make_controller(box_model)
     timing, outcomes = tick.time_ticks(controller, q, 30, warmup=5)
     assert timing["n"] == 30 and 0 < timing["p50"] <= timing["p99"] <= timing["max"]
-    assert sum(outcomes.values()) == 35  # warm-up ticks included
+    assert outcomes == {"full": 35}  # the method's own cost: both stages every tick, warm-up included
+    controller, q = tick.make_controller(box_model, budget=True)
+    _, outcomes = tick.time_ticks(controller, q, 30, warmup=5)
+    assert sum(outcomes.values()) == 35
     assert set(outcomes) <= {"full", "primary: budget"}  # wall-clock budget: a slow tick skips stage 2
 
 

@@ -332,3 +332,15 @@ def test_joint_limit_bounds(robot, kin):
     cols = np.asarray(kin.joint_v_index[:5])
     sub = JointLimits(kin, dt, cols)
     np.testing.assert_array_equal(sub.variable_index, np.arange(5))
+
+
+def test_the_support_margin_is_the_exact_signed_distance_inside_and_out():
+    from controller.tasks import SupportMargin, point_in_polygon
+
+    rng = np.random.default_rng(5)
+    polygon = np.array([[0.0, 0.0], [0.3, -0.05], [0.35, 0.2], [0.1, 0.3], [-0.05, 0.15]])
+    margin = SupportMargin(polygon)
+    for point in rng.uniform(-0.2, 0.5, size=(300, 2)):
+        assert margin(point) == pytest.approx(point_in_polygon(polygon, point), abs=1e-12)
+    # clockwise vertices describe the same polygon
+    assert SupportMargin(polygon[::-1])(np.array([0.15, 0.1])) == pytest.approx(margin(np.array([0.15, 0.1])))

@@ -19,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
-from controller.tasks.com_task import ComTask, point_in_polygon, support_polygon
+from controller.tasks.com_task import ComTask, SupportMargin, point_in_polygon, support_polygon
 from controller.tasks.environment_collision_task import BoxObstacle, EnvironmentCollisionTask
 from controller.tasks.feet_task import FeetTask
 from controller.tasks.mesh_task import MeshResidualTask, MeshTask
@@ -52,6 +52,7 @@ __all__ = [
     "PostureTask",
     "SelfCollisionTask",
     "support_polygon",
+    "SupportMargin",
     "point_in_polygon",
     "segment_closest_points",
 ]

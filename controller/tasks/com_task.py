@@ -26,6 +26,27 @@ def point_in_polygon(polygon: np.ndarray, point: np.ndarray) -> float:
     return signed_distance_to_polygon(point, polygon)
 
 
+class SupportMargin:
+    """``point_in_polygon`` for one fixed convex polygon, fast where it matters: inside a convex
+    polygon the distance to its boundary is the smallest distance to its edges' lines, one
+    matrix-vector product with half-planes set up once (a tick's COM margin costs ~5 us instead
+    of ~200); outside (a robot about to fall) it falls back to the exact distance."""
+
+    def __init__(self, polygon: np.ndarray):
+        self.polygon = np.asarray(polygon, dtype=float)
+        a, b = self.polygon, np.roll(self.polygon, -1, axis=0)
+        edge = b - a
+        area2 = np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1])  # > 0 for counter-clockwise
+        inward = np.sign(area2) * np.stack([-edge[:, 1], edge[:, 0]], axis=1)
+        inward /= np.linalg.norm(inward, axis=1, keepdims=True)
+        self._normals = inward
+        self._offsets = np.einsum("ij,ij->i", inward, a)
+
+    def __call__(self, point: np.ndarray) -> float:
+        margin = float(np.min(self._normals @ point - self._offsets))
+        return margin if margin >= 0 else point_in_polygon(self.polygon, point)
+
+
 class ComTask:
     """The COM task of eq. 15 (2 rows).
 

@@ -4,6 +4,7 @@ beside a bare hmmlearn fit of the same data with the same number of states."""
 
 from __future__ import annotations
 
+import logging
 import statistics
 import tempfile
 import time
@@ -67,9 +68,15 @@ def bench_learning(scenario: str, repeats: int = 3, count: int = 5) -> dict:
 
     def bare_hmmlearn():
         model = GaussianHMM(n_components=n_states, covariance_type="diag", n_iter=settings.n_iter, random_state=0)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            model.fit(data, lengths)
+        quiet = logging.getLogger("hmmlearn.base")
+        level = quiet.level
+        quiet.setLevel(logging.ERROR)  # "Model is not converging" at the last digits: noise here
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                model.fit(data, lengths)
+        finally:
+            quiet.setLevel(level)
 
     return {"pipeline_s": pipeline_s, "learn_peak_mb": peak / 2**20,
             "learn_s": _median_time(learning_step, repeats), "hmmlearn_s": _median_time(bare_hmmlearn, repeats),

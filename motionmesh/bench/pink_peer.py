@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+import warnings
 
 import numpy as np
 
@@ -68,7 +69,9 @@ def time_pink(model, solver: str, ticks: int, dt: float = 0.005, warmup: int = 5
     # pink logs a warning through the root logger whenever q grazes a limit (a gripper sits on
     # its limit in half-sitting): not part of its tick, and noise in the table
     logging.disable(logging.WARNING)
-    with realtime_loop():
+    with realtime_loop(), warnings.catch_warnings():
+        # qpsolvers warns that it converts pink's dense matrices for OSQP (every tick)
+        warnings.simplefilter("ignore")
         for k, frame in enumerate(frames):
             started = time.perf_counter()
             for task, position in zip(frame_tasks, points[frame]):

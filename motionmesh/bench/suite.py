@@ -42,7 +42,10 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
                      "model": {"points": model.n_points, "edges": model.n_edges, "frames": model.n_frames}}
     say(f"controller tick ({ticks} ticks)")
     controller, q = tick.make_controller(model)
-    results["controller_tick_ms"], results["controller_tick_outcomes"] = tick.time_ticks(controller, q, ticks)
+    results["controller_tick_ms"], _ = tick.time_ticks(controller, q, ticks)
+    say(f"controller tick within its budget ({ticks // 4} ticks)")
+    controller, q = tick.make_controller(model, budget=True)
+    results["budgeted_tick_ms"], results["budgeted_tick_outcomes"] = tick.time_ticks(controller, q, ticks // 4)
     for solver in ("daqp", "osqp"):
         say(f"pink {solver} ({ticks} ticks)")
         results[f"pink_{solver}_ms"] = pink_peer.time_pink(model, solver, ticks)
@@ -92,8 +95,9 @@ def format_table(results: dict) -> str:
 
     lines = [f"motionmesh bench ({'quick, ' if results['quick'] else ''}{results['ticks']} ticks; box: "
              f"{results['model']['points']} points, {results['model']['edges']} edges)",
-             f"  controller tick         {ms(results['controller_tick_ms'])}",
-             f"    outcomes              " + ", ".join(f"{k} {v}" for k, v in results["controller_tick_outcomes"].items()),
+             f"  controller tick         {ms(results['controller_tick_ms'])}  (both stages, every tick)",
+             f"  with its 2 ms budget    {ms(results['budgeted_tick_ms'])}",
+             "    outcomes              " + ", ".join(f"{k} {v}" for k, v in results["budgeted_tick_outcomes"].items()),
              f"  pink + daqp             {ms(results['pink_daqp_ms'])}",
              f"  pink + osqp             {ms(results['pink_osqp_ms'])}",
              f"  ratio p50 vs pink-daqp  {results['ratio_p50_vs_pink_daqp']:.2f}",

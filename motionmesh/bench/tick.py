@@ -12,15 +12,21 @@ from motionmesh.bench.box_scene import ping_pong
 from motionmesh.bench.realtime import percentiles_ms, realtime_loop
 
 
-def make_controller(model, settings=None, weights=None, manipulability: bool = False):
-    """A mesh controller (all constraints, wall-clock budget) reset at half-sitting, and that q."""
+def make_controller(model, settings=None, weights=None, manipulability: bool = False, budget: bool = False):
+    """A mesh controller (all constraints) reset at half-sitting, and that q.
+
+    ``budget``: the tick's budget runs on the wall clock (as in the service: a late tick skips
+    stage 2); otherwise every tick solves both stages (the method's own cost, what the
+    figures compare)."""
     from controller.manipulability import ManipulabilityWeighting
     from controller.settings import IKSettings
+    from controller.solve_ik import lockstep_clock
     from controller.whole_body import MeshIKController
     from motionmesh.robots.registry import half_sitting_configuration, load_robot
 
     robot = load_robot(model.robot)
-    controller = MeshIKController(robot, model, settings or IKSettings(), weights_override=weights)
+    controller = MeshIKController(robot, model, settings or IKSettings(), weights_override=weights,
+                                  clock=time.perf_counter if budget else lockstep_clock)
     if manipulability:
         from motionmesh.tools.reproduce import _manipulability_weights
 
