@@ -1,7 +1,11 @@
 """Parameters of the prioritized whole-body IK (paper sec. II-C and eq. 29).
 
-Gains are the paper's, interpreted per control step: a task's desired change in one tick of
-``dt`` is gain x error (so K_com = 0.3 removes 30 % of the COM error per 5 ms tick).
+Gains are the paper's, per ``gain_period_s`` = 5 ms (its 200 Hz tick): a task's desired change
+in one 5 ms tick is gain x error (so K_com = 0.3 removes 30 % of the COM error per 5 ms). A
+controller ticking at another period dt uses the gain that removes the same share of the error
+per second, k(dt) = 1 - (1 - k)^(dt / gain_period_s) (:meth:`IKSettings.tick_gain`), and the
+residual-proportional dampings follow the task error rather than the per-tick command, so a
+100 Hz or 500 Hz robot needs no retuning; at 200 Hz every number is the paper's.
 """
 
 from __future__ import annotations
@@ -14,13 +18,16 @@ class IKSettings:
     """Gains, step, damping and thresholds of :mod:`controller.whole_body`.
 
     Attributes:
-        k_cf: K_cf of eq. 12 (dimensionless, per tick); the paper's 0.2.
-        k_com: K_com of eq. 15 (per tick); the paper's 0.3.
-        k_feet: K_f of eq. 16 (per tick); the paper's 0.3.
-        k_ca: K_ca of eq. 17 (per tick); the paper's 0.5.
-        k_theta: K_theta of eq. 29 (per tick); 0.3 like the other primary gains, as the paper
-            gives no value.
-        dt: control period, s; the controller runs at 200 Hz like the paper's capture rate.
+        k_cf: K_cf of eq. 12 (dimensionless, per ``gain_period_s``); the paper's 0.2.
+        k_com: K_com of eq. 15 (per ``gain_period_s``); the paper's 0.3.
+        k_feet: K_f of eq. 16 (per ``gain_period_s``); the paper's 0.3.
+        k_ca: K_ca of eq. 17 (per ``gain_period_s``); the paper's 0.5.
+        k_theta: K_theta of eq. 29 (per ``gain_period_s``); 0.3 like the other primary gains, as
+            the paper gives no value.
+        dt: control period, s: the period at which the robot publishes its states (200 Hz by
+            default, the paper's); the model's time base is sampled at that rate.
+        gain_period_s: the period the gains, ``collision_damper_gain`` and the dampings' mu are
+            given for, s: 5 ms, the paper's tick (module docstring).
         damping_primary: floor of stage 1's damping eps_1 (m^2/rad^2); 1e-6 keeps joint steps
             below |r_1| / (2 sqrt(eps_1)) = 500 |r_1| rad per m at singular feet/COM/collision
             Jacobians and biases a well-conditioned (s ~ 0.1..1 m/rad) task by < 1e-4.
@@ -81,7 +88,7 @@ class IKSettings:
             eq. 10: as hard rows, since eq. 17 alone only acts once a pair is inside d_min and a
             fast secondary can cross that band within a tick); 10 cm is ~3 ticks of a hand at
             6 m/s relative speed.
-        collision_damper_gain: xi, the largest fraction of a pair's gap that may close in one
+        collision_damper_gain: xi, the largest fraction of a pair's gap that may close in one 5 ms
             tick; 0.2 slows an approach geometrically and never reaches contact.
         rank_tolerance: singular values of J_1 below this (m/rad, times max(1, s_max)) count
             as zero: those directions are free for stage 2. 1e-6: moving 0.1 rad along such a
@@ -114,6 +121,7 @@ class IKSettings:
     k_ca: float = 0.5
     k_theta: float = 0.3
     dt: float = 0.005
+    gain_period_s: float = 0.005
     damping_primary: float = 1e-6
     damping_secondary: float = 1e-4
     lm_damping_primary: float = 1.0
@@ -138,9 +146,11 @@ class IKSettings:
         for name in ("k_cf", "k_com", "k_feet", "k_ca", "k_theta"):
             value = getattr(self, name)
             if not 0 <= value <= 1:
-                raise ValueError(f"IKSettings.{name} is a per-tick gain in [0, 1], got {value}")
+                raise ValueError(f"IKSettings.{name} is a gain per {self.gain_period_s * 1e3:g} ms in [0, 1], got {value}")
         if not self.dt > 0:
             raise ValueError(f"IKSettings.dt must be > 0, got {self.dt}")
+        if not self.gain_period_s > 0:
+            raise ValueError(f"IKSettings.gain_period_s must be > 0, got {self.gain_period_s}")
         if not (self.damping_primary >= 0 and self.damping_secondary >= 0
                 and self.lm_damping_primary >= 0 and self.lm_damping_mesh >= 0):
             raise ValueError("IKSettings damping must be >= 0")
@@ -148,7 +158,7 @@ class IKSettings:
             if not getattr(self, name) >= 0:
                 raise ValueError(f"IKSettings.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.collision_damper_gain <= 1:
-            raise ValueError(f"IKSettings.collision_damper_gain is a per-tick fraction in (0, 1], "
+            raise ValueError(f"IKSettings.collision_damper_gain is a fraction per gain period in (0, 1], "
                              f"got {self.collision_damper_gain}")
         if self.collision_form not in ("inequality", "equality"):
             raise ValueError(f"IKSettings.collision_form must be 'inequality' or 'equality', got {self.collision_form!r}")
@@ -170,3 +180,17 @@ class IKSettings:
             raise ValueError(f"IKSettings.d_min_object must be in [0, collision_influence], got {self.d_min_object}")
         if not 0 <= self.d_min_contact <= self.d_min:
             raise ValueError(f"IKSettings.d_min_contact must be in [0, d_min], got {self.d_min_contact}")
+
+    def tick_gain(self, gain: float) -> float:
+        """The share of an error to remove in one tick of ``dt`` for a gain given per
+        ``gain_period_s``: the same decay per second, 1 - (1 - k)^(dt / gain_period_s)
+        (exactly k at the gain's own period)."""
+        if self.dt == self.gain_period_s:
+            return float(gain)
+        return float(1.0 - (1.0 - gain) ** (self.dt / self.gain_period_s))
+
+    def damping_scale(self, gain: float) -> float:
+        """k / k(dt): a residual-proportional damping mu |r| with r = k(dt) e, times this, is
+        mu k |e|, the same at every rate (1 at the gain's own period)."""
+        tick = self.tick_gain(gain)
+        return float(gain) / tick if tick > 0 else 1.0

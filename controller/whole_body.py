@@ -144,9 +144,6 @@ class _PrioritizedController:
             raise ValueError(f"posture must be one of {POSTURES}, got {posture!r}")
         if model.robot != robot.name:
             raise ValueError(f"model is for robot {model.robot!r}, not {robot.name!r}")
-        if abs(model.rate_hz * settings.dt - 1.0) > 1e-9:
-            raise ValueError(f"the model runs at {model.rate_hz:g} Hz but the controller ticks every "
-                             f"{settings.dt * 1e3:g} ms: one model frame per tick needs {1 / settings.dt:g} Hz")
         kinds = list(model.point_kinds)
         n_robot = kinds.count("robot")
         if kinds != ["robot"] * n_robot + ["object"] * (len(kinds) - n_robot):
@@ -180,15 +177,19 @@ class _PrioritizedController:
             self.columns = np.array([v for v in kin.joint_v_index if v not in locked], dtype=np.int64)
         self._all_columns = len(self.columns) == kin.nv
 
-        mu = settings.lm_damping_primary
-        self.collision = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, settings.k_ca, settings.d_min,
-                                           lm_damping=mu, influence=settings.collision_influence,
-                                           damper_gain=settings.collision_damper_gain,
+        # gains per tick of dt, dampings on the task error: the same behaviour at any rate
+        # (controller.settings); at 200 Hz these are the paper's numbers
+        s, mu = settings, settings.lm_damping_primary
+        k_ca, k_com, k_feet = s.tick_gain(s.k_ca), s.tick_gain(s.k_com), s.tick_gain(s.k_feet)
+        self._damper_gain = s.tick_gain(s.collision_damper_gain)
+        self.collision = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, k_ca, settings.d_min,
+                                           lm_damping=mu * s.damping_scale(s.k_ca),
+                                           influence=settings.collision_influence, damper_gain=self._damper_gain,
                                            contact_pairs=robot.contact_pairs, d_min_contact=settings.d_min_contact,
                                            form=settings.collision_form)
         if posture == "standing":
-            self.com = ComTask(kin, settings.k_com, lm_damping=mu)
-            self.feet = FeetTask(kin, settings.k_feet, lm_damping=mu)
+            self.com = ComTask(kin, k_com, lm_damping=mu * s.damping_scale(s.k_com))
+            self.feet = FeetTask(kin, k_feet, lm_damping=mu * s.damping_scale(s.k_feet))
             self.primary = [self.com, self.feet, self.collision]
         else:
             self.com = self.feet = None
@@ -216,12 +217,13 @@ class _PrioritizedController:
             self.object_guard.enabled = False
             self.primary.append(self.object_guard)
             self.inequalities.append(self.object_guard)
+        k_cf, cf_scale = s.tick_gain(s.k_cf), s.damping_scale(s.k_cf)
         if settings.mesh_form == "residual":
-            self.mesh = MeshResidualTask(kin, model.edges, self.n_object_points, settings.k_cf,
-                                         lm_damping=settings.lm_damping_mesh_residual)
+            self.mesh = MeshResidualTask(kin, model.edges, self.n_object_points, k_cf,
+                                         lm_damping=settings.lm_damping_mesh_residual * cf_scale)
         else:
-            self.mesh = MeshTask(kin, model.edges, self.n_object_points, settings.k_cf,
-                                 lm_damping=settings.lm_damping_mesh)
+            self.mesh = MeshTask(kin, model.edges, self.n_object_points, k_cf,
+                                 lm_damping=settings.lm_damping_mesh * cf_scale)
         self.secondary = self._secondary_tasks()
         self.limits = JointLimits(kin, settings.dt, self.columns)
         m1 = sum(t.dim for t in self.primary)
@@ -245,15 +247,16 @@ class _PrioritizedController:
     def _environment_task(self, obstacles, d_min: float, keypoints) -> EnvironmentCollisionTask:
         """Eq. 17's form between the bodies at ``keypoints`` (the robot's own names) and boxes."""
         s = self.settings
-        return EnvironmentCollisionTask(self.kin, self.robot.cylinders, obstacles, s.k_ca, d_min,
-                                        bodies=keypoint_bodies(self.robot, keypoints), lm_damping=s.lm_damping_primary,
-                                        influence=s.collision_influence, damper_gain=s.collision_damper_gain,
+        return EnvironmentCollisionTask(self.kin, self.robot.cylinders, obstacles, s.tick_gain(s.k_ca), d_min,
+                                        bodies=keypoint_bodies(self.robot, keypoints),
+                                        lm_damping=s.lm_damping_primary * s.damping_scale(s.k_ca),
+                                        influence=s.collision_influence, damper_gain=self._damper_gain,
                                         form=s.collision_form)
 
     def _secondary_tasks(self) -> list:
         raise NotImplementedError
 
-    def _set_secondary_targets(self, frame: int) -> None:
+    def _set_secondary_targets(self, frame: float) -> None:
         pass
 
     # -- the cycle ------------------------------------------------------------------------
@@ -272,17 +275,33 @@ class _PrioritizedController:
             self.support = support_polygon(soles, self.robot.sole_size)
             self._support_margin = SupportMargin(self.support)
 
-    def frame_index(self, frame: int) -> int:
-        return int(np.clip(frame, 0, self.model.n_frames - 1))
+    def frame_index(self, frame: float) -> int:
+        """The model frame at or before ``frame``, clipped into the model's range."""
+        return int(np.clip(np.floor(frame), 0, self.model.n_frames - 1))
 
-    def step(self, q: np.ndarray, frame: int, object_points: np.ndarray | None = None,
+    def frame_at(self, time_s: float) -> float:
+        """The (fractional) model frame at ``time_s`` into the motion: the model's time base
+        sampled at the robot's rate (a 100 Hz robot steps two frames per tick)."""
+        return float(time_s) * self.model.rate_hz
+
+    def _sample(self, table: np.ndarray, frame: float) -> np.ndarray:
+        """``table[frame]`` (T, ...), linearly interpolated between frames, clipped to the range."""
+        position = min(max(float(frame), 0.0), self.model.n_frames - 1.0)
+        k = int(position)
+        share = position - k
+        if share == 0.0:
+            return table[k]
+        return (1.0 - share) * table[k] + share * table[k + 1]
+
+    def step(self, q: np.ndarray, frame: float, object_points: np.ndarray | None = None,
              object_free: bool = False) -> tuple[np.ndarray, StepInfo]:
         """One tick: the next configuration q (+) dq and what happened.
 
         Args:
             q: measured configuration (pinocchio q, (nq,)).
-            frame: model frame index (models are sampled at ``rate_hz`` = 200 Hz, the control
-                rate: one frame per tick); clipped into the model's range.
+            frame: model frame (models are sampled at their ``rate_hz``, 200 Hz; a robot at
+                another rate passes fractional frames, ``frame_at(t)``, and the targets are
+                interpolated between frames); clipped into the model's range.
             object_points: (O, 3) current object corner positions, m (robot world frame);
                 None = the model's prototype object trajectory at this frame.
             object_free: the object is not held yet (a sensor of the bridge): with
@@ -295,7 +314,8 @@ class _PrioritizedController:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.kin.nq,):
             raise ValueError(f"q must be a ({self.kin.nq},) configuration, got shape {q.shape}")
-        frame = self.frame_index(frame)
+        position = float(frame)
+        frame = self.frame_index(position)
         if not np.all(np.isfinite(q)):  # a bad measurement: hold, never feed NaN to the solver
             nan = float("nan")
             self.outcome_counts["hold", "non-finite state"] += 1
@@ -303,8 +323,8 @@ class _PrioritizedController:
             return q.copy(), StepInfo(frame, False, "non-finite state", nan, nan, nan, nan, (), nan, nan,
                                       0.0, time.perf_counter() - start, (0, 0), outcome="hold", reason="non-finite state")
         if object_points is None:
-            object_points = (self.model.object_trajectory[frame] if self.model.object_trajectory is not None
-                             else np.zeros((0, 3)))
+            object_points = (self._sample(self.model.object_trajectory, position)
+                             if self.model.object_trajectory is not None else np.zeros((0, 3)))
         object_points = np.asarray(object_points, dtype=float).reshape(-1, 3)
         if len(object_points) != self.n_object_points:
             raise ValueError(f"expected {self.n_object_points} object points, got {len(object_points)}")
@@ -314,11 +334,11 @@ class _PrioritizedController:
                 box = box_from_corners(object_points)
                 self.object_guard.move_obstacle(0, box.centre, box.rotation)
         self.kin.update(q)
-        weights = self.weights[frame]
+        weights = self._sample(self.weights, position)
         if self.weighting is not None:
             weights = self.weighting(self.kin, weights, object_points)
-        self.mesh.set_target(self.model.prototype[frame], weights, object_points)
-        self._set_secondary_targets(frame)
+        self.mesh.set_target(self._sample(self.model.prototype, position), weights, object_points)
+        self._set_secondary_targets(position)
 
         result = solve_ik(self.kin, q, self.primary, self.secondary, self.limits, self.solver,
                           None if self._all_columns else self.columns, inequality=self.inequalities,
@@ -396,8 +416,8 @@ class JointIKController(_PrioritizedController):
     def _secondary_tasks(self) -> list:
         if self.model.joint_baseline is None:
             raise ValueError("the model has no joint-angle baseline (eq. 29)")
-        self.posture_task = PostureTask(self.kin, self.settings.k_theta)
+        self.posture_task = PostureTask(self.kin, self.settings.tick_gain(self.settings.k_theta))
         return [self.posture_task]
 
-    def _set_secondary_targets(self, frame: int) -> None:
-        self.posture_task.set_target(self._baseline[frame])
+    def _set_secondary_targets(self, frame: float) -> None:
+        self.posture_task.set_target(self._sample(self._baseline, frame))

@@ -148,8 +148,9 @@ def check_model_fits(model: MeshModel, settings: ReproductionSettings, ik_settin
     model cannot do; the controllers' own checks are for library callers."""
     dt = (ik_settings or IKSettings()).dt
     if abs(model.rate_hz * dt - 1.0) > 1e-9:
-        raise MotionMeshError(f"the model runs at {model.rate_hz:g} Hz but the controller ticks at "
-                              f"{1 / dt:g} Hz (one model frame per tick): learn it again at {1 / dt:g} Hz")
+        raise MotionMeshError(f"the model runs at {model.rate_hz:g} Hz but the reproduction ticks at "
+                              f"{1 / dt:g} Hz: a reproduction records one model frame per tick (the controller "
+                              f"itself runs at any rate)")
     if settings.method == "joint" and model.joint_baseline is None:
         raise MotionMeshError("the model has no joint-angle baseline (eq. 29) for the joint method: "
                               "learn it again with the baseline")
