@@ -13,9 +13,9 @@ damping (``IKSettings.lm_damping_mesh``) bounds it where J_cf vanishes at c_cf >
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse
 
 from controller.cost import MIN_PROTOTYPE_LENGTH, DistanceMeshCost
+from controller.tasks.capsule_kernels import mesh_residual_rows
 
 
 class MeshTask:
@@ -103,18 +103,6 @@ class MeshResidualTask(MeshTask):
         self._jacobian = np.zeros((self.dim, kin.nv))
         self._sqrt_w = np.zeros(self.dim)
         self._scale = np.zeros(self.dim)
-        # J = C @ (point Jacobians flattened to (3n, nv)), C (E x 3n) sparse with the fixed
-        # pattern +c_e at (e, 3a + k), -c_e at (e, 3b + k): no (E, 3, nv) gathers per tick.
-        n_points = self.n_robot_points + self.n_object_points
-        a, b = self.edges[:, 0], self.edges[:, 1]
-        rows = np.repeat(np.arange(self.dim), 6)
-        cols = np.concatenate([3 * a[:, None] + np.arange(3), 3 * b[:, None] + np.arange(3)], axis=1).reshape(-1)
-        self._incidence = scipy.sparse.csr_matrix((np.ones(6 * self.dim), (rows, cols)), shape=(self.dim, 3 * n_points))
-        self._incidence.sort_indices()
-        # where each edge's +c_e / -c_e entries sit in the CSR data (rows are sorted by column)
-        order = np.argsort(cols.reshape(self.dim, 6), axis=1, kind="stable")
-        self._data_index = (np.arange(self.dim)[:, None] * 6 + np.argsort(order, axis=1)).reshape(-1)
-        self._data = np.zeros(6 * self.dim)
 
     def set_target(self, prototype: np.ndarray, weights: np.ndarray, object_points: np.ndarray | None) -> None:
         super().set_target(prototype, weights, object_points)
@@ -127,16 +115,10 @@ class MeshResidualTask(MeshTask):
         return self._error
 
     def compute(self, kin, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self.compute_error(kin, q)
+        points = self._update_points(kin)
         self._point_jac[:self.n_robot_points] = kin.point_jacobians()
-        diff = self.cost._diff  # (E, 3) p_a - p_b, filled by compute_error
-        np.divide(self._sqrt_w, np.maximum(self.prototype, MIN_PROTOTYPE_LENGTH), out=self._scale)
-        self._scale /= np.maximum(self.cost._length, 1e-12)
-        coeff = diff * self._scale[:, None]  # (E, 3): d(W^1/2 d_rel)/d(p_a) per edge
-        entries = np.concatenate([coeff, -coeff], axis=1).reshape(-1)
-        self._data[self._data_index] = entries
-        self._incidence.data[:] = self._data
-        flat = self._point_jac.reshape(-1, self._point_jac.shape[2])
-        self._jacobian[:] = self._incidence @ flat
+        self.value = mesh_residual_rows(points, self._point_jac, self.n_robot_points, self.edges, self.prototype,
+                                        self._sqrt_w, MIN_PROTOTYPE_LENGTH, self._error, self._jacobian,
+                                        self.cost._diff, self.cost._length)
         np.multiply(self.gain, self._error, out=self._command)
         return self._command, self._jacobian

@@ -42,7 +42,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from controller.tasks.distance_rows import DistanceRowsTask, normal_rows
+from controller.tasks.capsule_kernels import capsule_distances, normal_rows
+from controller.tasks.distance_rows import DistanceRowsTask
 from motionmesh.geometry import segment_closest_points  # noqa: F401  (re-exported)
 
 _EPS = 1e-12
@@ -123,6 +124,10 @@ class SelfCollisionTask(DistanceRowsTask):
         self._w1 = np.zeros((n_cyl, 3))
         self.closest_a = np.zeros((n_rows, 3))
         self.closest_b = np.zeros((n_rows, 3))
+        self._best = np.zeros(n_rows, dtype=np.int64)  # per row, its closest capsule pair
+        self._normals = np.zeros((n_rows, 3))
+        self._link_a = np.zeros(n_rows, dtype=np.int64)
+        self._link_b = np.zeros(n_rows, dtype=np.int64)
         self._init_rows(n_rows, kin.nv, np.where(self.contact, self.d_min_contact, self.d_min), form)
 
     def _measure(self, kin) -> None:
@@ -131,22 +136,10 @@ class SelfCollisionTask(DistanceRowsTask):
             placement = kin.frame_placement(fid)
             self._frame_rot[f] = placement.rotation
             self._frame_pos[f] = placement.translation
-        rot, pos = self._frame_rot[self._frame_of], self._frame_pos[self._frame_of]
-        np.einsum("cij,cj->ci", rot, self._p0, out=self._w0)
-        self._w0 += pos
-        np.einsum("cij,cj->ci", rot, self._p1, out=self._w1)
-        self._w1 += pos
-        ia, ib = self.capsule_pairs[:, 0], self.capsule_pairs[:, 1]
-        ca, cb, _, _ = segment_closest_points(self._w0[ia], self._w1[ia], self._w0[ib], self._w1[ib])
-        d = np.linalg.norm(ca - cb, axis=1) - self._radius_sum
-        if len(d) == self.dim:  # one capsule pair per row (row k = capsule pair k)
-            pick = np.arange(self.dim)
-        else:  # per row, its closest capsule pair: sort by row, then by distance
-            pick = np.lexsort((d, self._row_of))[self._starts]
-        self.pairs[:] = self.capsule_pairs[pick]
-        self.closest_a[:] = ca[pick]
-        self.closest_b[:] = cb[pick]
-        self.distances[:] = d[pick]
+        capsule_distances(self._frame_rot, self._frame_pos, self._frame_of, self._p0, self._p1, self._radius,
+                          self.capsule_pairs, self._row_of, self._w0, self._w1, self.distances, self._best,
+                          self.closest_a, self.closest_b)
+        np.take(self.capsule_pairs, self._best, axis=0, out=self.pairs)
 
     def _crossing_normals(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Unit normals for capsule pairs whose axes intersect (closest points coincide, so
@@ -175,12 +168,13 @@ class SelfCollisionTask(DistanceRowsTask):
         a, b = self.pairs[rows, 0], self.pairs[rows, 1]
         diff = self.closest_a[rows] - self.closest_b[rows]
         dist = np.linalg.norm(diff, axis=1)
-        normal = diff / np.maximum(dist, _EPS)[:, None]
+        self._normals[rows] = diff / np.maximum(dist, _EPS)[:, None]
         crossing = dist < _EPS
         if np.any(crossing):
-            normal[crossing] = self._crossing_normals(a[crossing], b[crossing])
-        self._near_jacobian[rows] = (
-            normal_rows(kin, self._frames, self._frame_of[a], self._frame_pos, self.closest_a[rows], normal,
-                        self._frame_jac)
-            - normal_rows(kin, self._frames, self._frame_of[b], self._frame_pos, self.closest_b[rows], normal,
-                          self._frame_jac))
+            self._normals[rows[crossing]] = self._crossing_normals(a[crossing], b[crossing])
+        link_a, link_b = self._frame_of[a], self._frame_of[b]
+        for f in np.union1d(link_a, link_b):
+            self._frame_jac[f] = kin.frame_jacobian(self._frames[f])
+        self._link_a[rows], self._link_b[rows] = link_a, link_b
+        normal_rows(rows, self._link_a, self._link_b, self._frame_pos, self._frame_jac, self.closest_a,
+                    self.closest_b, self._normals, self._near_jacobian)

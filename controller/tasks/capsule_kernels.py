@@ -1,0 +1,158 @@
+"""Compiled kernels of the self-collision task: capsule-pair distances and their rows (eq. 17).
+
+The maths is :class:`~controller.tasks.self_collision_task.SelfCollisionTask`'s; here it runs as
+loops compiled by numba, because on HRP-4's 221 capsule pairs the vectorised numpy form spent
+its time in some forty array operations per tick (340 us against 99 us here, measured side by
+side), a third of the whole tick. Results agree with :func:`motionmesh.geometry.
+segment_closest_points` to round-off (tests/test_tasks.py checks both against brute force).
+
+``cache=True``: compiled once per machine into ``__pycache__`` (about 10 s), then loaded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_EPS = 1e-12
+
+
+@njit(cache=True)
+def _closest_points(p1, q1, p2, q2, out1, out2):  # pragma: no cover - compiled
+    """Closest points of segments p1-q1, p2-q2 (Ericson 5.1.9, as motionmesh.geometry)."""
+    d1 = q1 - p1
+    d2 = q2 - p2
+    r = p1 - p2
+    a = d1 @ d1
+    e = d2 @ d2
+    f = d2 @ r
+    if a <= _EPS and e <= _EPS:
+        s = 0.0
+        t = 0.0
+    elif a <= _EPS:
+        s = 0.0
+        t = min(max(f / e, 0.0), 1.0)
+    else:
+        c = d1 @ r
+        if e <= _EPS:
+            t = 0.0
+            s = min(max(-c / a, 0.0), 1.0)
+        else:
+            b = d1 @ d2
+            denom = a * e - b * b
+            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 1e-12 * max(a * e, _EPS) else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = min(max(-c / a, 0.0), 1.0)
+            elif t > 1.0:
+                t = 1.0
+                s = min(max((b - c) / a, 0.0), 1.0)
+    for k in range(3):
+        out1[k] = p1[k] + s * d1[k]
+        out2[k] = p2[k] + t * d2[k]
+
+
+@njit(cache=True)
+def capsule_distances(rot, pos, frame_of, p0, p1, radius, pairs, row_of, w0, w1, dist, best, closest_a,
+                      closest_b):  # pragma: no cover - compiled
+    """Per row, the smallest surface distance over its capsule pairs.
+
+    Args:
+        rot, pos: (F, 3, 3), (F, 3) world placements of the links carrying capsules.
+        frame_of: (C,) link of each capsule; p0, p1: (C, 3) axis ends in the link frame;
+            radius: (C,).
+        pairs: (P, 2) capsule pairs; row_of: (P,) the row of each.
+        w0, w1: (C, 3) out: the axis ends in the world.
+        dist: (R,) out: distance of each row, m; best: (R,) out: its closest capsule pair;
+        closest_a, closest_b: (R, 3) out: that pair's closest axis points.
+    """
+    for k in range(len(frame_of)):
+        f = frame_of[k]
+        for i in range(3):
+            w0[k, i] = pos[f, i] + rot[f, i, 0] * p0[k, 0] + rot[f, i, 1] * p0[k, 1] + rot[f, i, 2] * p0[k, 2]
+            w1[k, i] = pos[f, i] + rot[f, i, 0] * p1[k, 0] + rot[f, i, 1] * p1[k, 1] + rot[f, i, 2] * p1[k, 2]
+    dist[:] = np.inf
+    x1 = np.empty(3)
+    x2 = np.empty(3)
+    for k in range(len(pairs)):
+        a = pairs[k, 0]
+        b = pairs[k, 1]
+        _closest_points(w0[a], w1[a], w0[b], w1[b], x1, x2)
+        d = np.sqrt((x1[0] - x2[0]) ** 2 + (x1[1] - x2[1]) ** 2 + (x1[2] - x2[2]) ** 2) - radius[a] - radius[b]
+        r = row_of[k]
+        if d < dist[r]:
+            dist[r] = d
+            best[r] = k
+            closest_a[r] = x1
+            closest_b[r] = x2
+
+
+@njit(cache=True)
+def normal_rows(rows, link_a, link_b, pos, jac, closest_a, closest_b, normal, out):  # pragma: no cover
+    """out[row] = n^T (J_a(c_a) - J_b(c_b)) for the given rows, J_x(c) = J_v - [c - o]_x J_w.
+
+    Args:
+        rows: (k,) rows to fill; link_a, link_b: (R,) link (into pos / jac) of each row's two
+            capsules; pos: (F, 3) link origins; jac: (F, 6, nv) world-aligned link Jacobians
+            (only the links of these rows need to be filled); closest_a, closest_b, normal:
+            (R, 3); out: (R, nv).
+    """
+    nv = out.shape[1]
+    for row in rows:
+        n = normal[row]
+        fa = link_a[row]
+        fb = link_b[row]
+        ma = np.empty(3)
+        mb = np.empty(3)
+        ra = closest_a[row] - pos[fa]
+        rb = closest_b[row] - pos[fb]
+        # (c - o) x n: the moment of the normal about the link origin
+        ma[0] = ra[1] * n[2] - ra[2] * n[1]
+        ma[1] = ra[2] * n[0] - ra[0] * n[2]
+        ma[2] = ra[0] * n[1] - ra[1] * n[0]
+        mb[0] = rb[1] * n[2] - rb[2] * n[1]
+        mb[1] = rb[2] * n[0] - rb[0] * n[2]
+        mb[2] = rb[0] * n[1] - rb[1] * n[0]
+        for v in range(nv):
+            value = 0.0
+            for i in range(3):
+                value += n[i] * (jac[fa, i, v] - jac[fb, i, v]) + ma[i] * jac[fa, 3 + i, v] - mb[i] * jac[fb, 3 + i, v]
+            out[row, v] = value
+
+
+@njit(cache=True)
+def mesh_residual_rows(points, point_jac, n_robot, edges, prototype, sqrt_w, min_length, error, jacobian,
+                       diff, length):  # pragma: no cover - compiled
+    """The residual distance-mesh task's rows (:class:`~controller.tasks.mesh_task.MeshResidualTask`).
+
+    error[e] = -sqrt(w_e) (|p_a - p_b| - d^_e) / d^_e and jacobian[e] = its derivative's
+    negative, sqrt(w_e) / d^_e u_e^T (J_a - J_b) (u_e the unit edge direction; object points,
+    index >= n_robot, have no Jacobian); rows of zero weight are zero. Returns c_cf (eq. 6).
+    """
+    nv = jacobian.shape[1]
+    value = 0.0
+    for e in range(len(edges)):
+        a = edges[e, 0]
+        b = edges[e, 1]
+        for i in range(3):
+            diff[e, i] = points[a, i] - points[b, i]
+        length[e] = np.sqrt(diff[e, 0] ** 2 + diff[e, 1] ** 2 + diff[e, 2] ** 2)
+        proto = max(prototype[e], min_length)
+        error[e] = -sqrt_w[e] * (length[e] - proto) / proto
+        value += error[e] * error[e]
+        if sqrt_w[e] == 0.0:
+            jacobian[e, :] = 0.0
+            continue
+        scale = sqrt_w[e] / proto / max(length[e], 1e-12)
+        c0 = diff[e, 0] * scale
+        c1 = diff[e, 1] * scale
+        c2 = diff[e, 2] * scale
+        for v in range(nv):
+            row = 0.0
+            if a < n_robot:
+                row += c0 * point_jac[a, 0, v] + c1 * point_jac[a, 1, v] + c2 * point_jac[a, 2, v]
+            if b < n_robot:
+                row -= c0 * point_jac[b, 0, v] + c1 * point_jac[b, 1, v] + c2 * point_jac[b, 2, v]
+            jacobian[e, v] = row
+    return value
