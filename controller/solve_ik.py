@@ -180,7 +180,8 @@ class PrioritizedIK:
             G, h = self.G, np.full(k, -np.inf)
 
         # -- stage 1: the primary task under the bounds and the inequality rows
-        np.matmul(J1.T, J1, out=self._hessian)
+        np.matmul(J1.T, J1, out=self._gram)  # J_1^T J_1, also the null space's (stage 2)
+        np.copyto(self._hessian, self._gram)
         self._hessian.flat[:: n + 1] += eps1
         np.matmul(r1, J1, out=self._gradient)
         np.negative(self._gradient, out=self._gradient)
@@ -204,7 +205,7 @@ class PrioritizedIK:
                                 f"budget spent", start, (first.iterations, 0), dq1.copy(), dq1, shortfall)
 
         # -- stage 2: the secondary task in the primary's null space, bounds, inequality rows
-        basis = self._null_space_basis(J1)
+        basis = self._null_space_basis()
         # cost ||J_2 (dq_1* + B w) - r_2||^2 + eps_2 ||dq_1* + B w||^2 (+ 1 on the unused w)
         np.matmul(J2.T, J2, out=self._h2)
         np.matmul(basis.T, self._h2 @ basis, out=self._hessian)
@@ -244,14 +245,14 @@ class PrioritizedIK:
             status += f"; inequalities relaxed by {shortfall:.1e}"
         return self._result(FULL, "", status, start, iterations, dq, dq1, shortfall)
 
-    def _null_space_basis(self, J1: np.ndarray) -> np.ndarray:
-        """B (n, n): J_1's right singular vectors with s <= tolerance, other columns zero.
+    def _null_space_basis(self) -> np.ndarray:
+        """B (n, n): J_1's right singular vectors with s <= tolerance, other columns zero
+        (from ``_gram`` = J_1^T J_1, which stage 1 computed; it is overwritten).
 
         From the eigen-decomposition of J_1^T J_1 (eigenvalues s^2, accurate to ~1e-16 s_max^2,
         far below the tolerance's square), by LAPACK's dsyevd called directly: scipy's ``eigh``
         wrapper doubled its cost on these 40 x 40 matrices (123 vs 214 us, measured side by side).
         """
-        np.matmul(J1.T, J1, out=self._gram)
         eigenvalues, vectors, info = _SYEVD(self._gram, compute_v=1, lower=1, overwrite_a=1)
         if info != 0:  # LAPACK did not converge: no direction is trusted free (stage 2 keeps stage 1)
             self._free[:] = False
