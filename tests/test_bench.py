@@ -65,3 +65,19 @@ def test_bench_refuses_a_folder_or_a_missing_folder_as_its_output(tmp_path, caps
     assert main(["bench", "--quick", "--out", str(tmp_path / "no" / "b.json")]) != 0
     err = capsys.readouterr().err
     assert "does not exist" in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_realtime_loop_freezes_the_gc_and_uses_one_blas_thread_then_restores_both():
+    import gc
+
+    from threadpoolctl import threadpool_info
+
+    from motionmesh.realtime import percentiles_ms, realtime_loop
+
+    assert gc.isenabled()
+    with realtime_loop():
+        assert not gc.isenabled()
+        assert all(pool["num_threads"] == 1 for pool in threadpool_info() if pool["user_api"] == "blas")
+    assert gc.isenabled()
+    figures = percentiles_ms([0.001, 0.002, 0.003])
+    assert figures["p50"] == pytest.approx(2.0) and figures["max"] == pytest.approx(3.0) and figures["n"] == 3

@@ -15,7 +15,7 @@ import warnings
 import numpy as np
 
 from motionmesh.bench.box_scene import ping_pong
-from motionmesh.bench.realtime import percentiles_ms, realtime_loop
+from motionmesh.realtime import percentiles_ms, realtime_loop
 
 
 def pink_available() -> bool:

@@ -9,7 +9,7 @@ from collections import Counter
 import numpy as np
 
 from motionmesh.bench.box_scene import ping_pong
-from motionmesh.bench.realtime import percentiles_ms, realtime_loop
+from motionmesh.realtime import percentiles_ms, realtime_loop
 
 
 def make_controller(model, settings=None, weights=None, manipulability: bool = False, budget: bool = False):

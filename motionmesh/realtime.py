@@ -1,5 +1,6 @@
-"""How the benchmark runs a loop the way the 200 Hz service will: one BLAS thread, the garbage
-collector frozen (so no collection lands in a tick), then restored."""
+"""How a 200 Hz loop runs (the controller service's, and the benchmark's, which measures the tick
+the way the service runs it): one BLAS thread, the garbage collector frozen so that no
+collection lands in a tick, both restored afterwards."""
 
 from __future__ import annotations
 
