@@ -198,11 +198,15 @@ class PrioritizedIK:
             shortfall = float(np.max(h - self._h_reached, initial=0.0))
             shortfall = shortfall if shortfall > BOUND_TOLERANCE else 0.0  # within the solver's tolerance
             np.minimum(h, self._h_reached, out=self._h_reached)  # what stage 2 must keep
+
+        def primary_only(reason: str, status: str, iterations) -> IKResult:
+            return self._result(PRIMARY, reason, status, start, iterations, dq1.copy(), dq1, shortfall)
+
         now = self.clock()
         if now >= deadline:
             spent = (now - deadline + s.tick_budget_s) * 1e3
-            return self._result(PRIMARY, "budget", f"stage 2 skipped: {spent:.2f} ms of the {s.tick_budget_s * 1e3:.2f} ms "
-                                f"budget spent", start, (first.iterations, 0), dq1.copy(), dq1, shortfall)
+            return primary_only("budget", f"stage 2 skipped: {spent:.2f} ms of the {s.tick_budget_s * 1e3:.2f} ms "
+                                "budget spent", (first.iterations, 0))
 
         # -- stage 2: the secondary task in the primary's null space, bounds, inequality rows
         basis = self._null_space_basis()
@@ -223,23 +227,21 @@ class PrioritizedIK:
                                      ub - dq1[self.bounded], self._gb, h2, deadline - self.clock())
         iterations = (first.iterations, second.iterations)
         if second.status not in (SOLVED, STOPPED):
-            return self._result(PRIMARY, f"stage 2: {second.status}", f"stage 2: {second.status} ({second.detail})",
-                                start, iterations,
-                                dq1.copy(), dq1, shortfall)
+            return primary_only(f"stage 2: {second.status}", f"stage 2: {second.status} ({second.detail})", iterations)
         # dq_1* + B w keeps the primary exactly whatever stage 2's accuracy; only the bounds
         # and the rows need checking (an ADMM iterate may violate them slightly)
         dq = dq1 + basis @ second.x
         step = dq[self.bounded]
         excess = max(float(np.max(lb - step, initial=0.0)), float(np.max(step - ub, initial=0.0)))
         if excess > self._bound_tolerance:
-            return self._result(PRIMARY, "stage 2: bounds exceeded", f"stage 2: bounds exceeded by {excess:.1e} ({second.detail})", start,
-                                iterations, dq1.copy(), dq1, shortfall)
+            return primary_only("stage 2: bounds exceeded",
+                                f"stage 2: bounds exceeded by {excess:.1e} ({second.detail})", iterations)
         dq[self.bounded] = np.clip(step, lb, ub)
         if k:
             below = float(np.max(self._h_reached - G @ dq, initial=0.0))
             if below > BOUND_TOLERANCE:
-                return self._result(PRIMARY, "stage 2: inequalities violated", f"stage 2: inequalities violated by {below:.1e} ({second.detail})",
-                                    start, iterations, dq1.copy(), dq1, shortfall)
+                return primary_only("stage 2: inequalities violated",
+                                    f"stage 2: inequalities violated by {below:.1e} ({second.detail})", iterations)
         status = SOLVED if second.status == SOLVED else f"solved (stage 2: {second.detail}, feasible iterate kept)"
         if shortfall:
             status += f"; inequalities relaxed by {shortfall:.1e}"

@@ -81,3 +81,11 @@ def test_the_realtime_loop_freezes_the_gc_and_uses_one_blas_thread_then_restores
     assert gc.isenabled()
     figures = percentiles_ms([0.001, 0.002, 0.003])
     assert figures["p50"] == pytest.approx(2.0) and figures["max"] == pytest.approx(3.0) and figures["n"] == 3
+
+
+def test_interleaved_runners_each_get_their_ticks_in_rounds(box_model):
+    first = tick.TickRunner(*tick.make_controller(box_model), warmup=3)
+    second = pink_peer.PinkRunner(box_model, "daqp", warmup=3)
+    timings = tick.interleaved({"ours": first, "pink": second}, 20, rounds=4)
+    assert timings["ours"]["n"] == 20 and timings["pink"]["n"] == 20
+    assert first.outcomes() == {"full": 23}  # warm-up included, all both stages

@@ -40,34 +40,31 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     model = learned_model("box")
     results: dict = {"machine": _machine(), "quick": bool(quick), "ticks": ticks,
                      "model": {"points": model.n_points, "edges": model.n_edges, "frames": model.n_frames}}
-    say(f"controller tick ({ticks} ticks)")
+    say(f"controller tick (manipulability off, on) and pink (daqp, osqp), interleaved ({ticks} ticks each)")
     controller, q = tick.make_controller(model)
-    results["controller_tick_ms"], _ = tick.time_ticks(controller, q, ticks)
+    runners = {"controller_tick_ms": tick.TickRunner(controller, q),
+               "manipulability_tick_ms": tick.TickRunner(*tick.make_controller(model, manipulability=True)),
+               "pink_daqp_ms": pink_peer.PinkRunner(model, "daqp"), "pink_osqp_ms": pink_peer.PinkRunner(model, "osqp")}
+    results.update(tick.interleaved(runners, ticks))
     say(f"controller tick within its budget ({ticks // 4} ticks)")
     controller, q = tick.make_controller(model, budget=True)
     results["budgeted_tick_ms"], results["budgeted_tick_outcomes"] = tick.time_ticks(controller, q, ticks // 4)
-    for solver in ("daqp", "osqp"):
-        say(f"pink {solver} ({ticks} ticks)")
-        results[f"pink_{solver}_ms"] = pink_peer.time_pink(model, solver, ticks)
     results["ratio_p50_vs_pink_daqp"] = results["controller_tick_ms"]["p50"] / results["pink_daqp_ms"]["p50"]
-    say("manipulability tick")
-    controller, q = tick.make_controller(model, manipulability=True)
-    results["manipulability_tick_ms"], _ = tick.time_ticks(controller, q, ticks // 4)
-    scaling_results: dict = {"points": {}, "edges_fraction": {}}
-    for n in SCALING_POINTS:
-        say(f"scaling: {n} points")
-        sized = model if n == model.n_points else scaling.resized_model(model, n)
-        controller, q = tick.make_controller(sized)
-        timing, _ = tick.time_ticks(controller, q, ticks // 5)
-        scaling_results["points"][str(n)] = {**timing, "edges": sized.n_edges}
+    say("scaling by points and edges, interleaved")
     from learning.edge_selection import select_edges, selected_weights
 
+    runners = {}
+    for n in SCALING_POINTS:
+        sized = model if n == model.n_points else scaling.resized_model(model, n)
+        runners["points", str(n), sized.n_edges] = tick.TickRunner(*tick.make_controller(sized))
     for fraction in EDGE_FRACTIONS:
-        say(f"scaling: {fraction:.0%} of the edges")
         weights = selected_weights(model.weights, select_edges(model, fraction, method="simple"))
-        controller, q = tick.make_controller(model, weights=weights)
-        timing, _ = tick.time_ticks(controller, q, ticks // 5)
-        scaling_results["edges_fraction"][str(fraction)] = {**timing, "edges": int((weights.sum(axis=0) > 0).sum())}
+        runners["edges_fraction", str(fraction), int((weights.sum(axis=0) > 0).sum())] = tick.TickRunner(
+            *tick.make_controller(model, weights=weights))
+    timings = tick.interleaved(runners, ticks // 5)
+    scaling_results: dict = {"points": {}, "edges_fraction": {}}
+    for (kind, key, edges), timing in timings.items():
+        scaling_results[kind][key] = {**timing, "edges": edges}
     results["scaling"] = scaling_results
     results["learn"] = {}
     for scenario in ("box", "clap"):

@@ -38,17 +38,53 @@ def make_controller(model, settings=None, weights=None, manipulability: bool = F
     return controller, q
 
 
-def time_ticks(controller, q: np.ndarray, ticks: int, warmup: int = 50) -> tuple[dict, dict]:
-    """Percentiles (ms) of ``ticks`` ticks after ``warmup`` ticks, and the ticks' outcomes."""
-    frames = ping_pong(controller.model.n_frames, ticks + warmup)
-    durations = np.zeros(ticks)
-    before = Counter(controller.outcome_counts)
-    with realtime_loop():
+class TickRunner:
+    """Our controller, ticking lockstep along the model played back and forth; ``run(n)`` adds n
+    timed ticks (callable in rounds, interleaved with other runners: see ``interleaved``)."""
+
+    def __init__(self, controller, q: np.ndarray, warmup: int = 50):
+        self.controller, self.q = controller, q
+        self.durations: list[float] = []
+        self._tick = 0
+        self._start = Counter(controller.outcome_counts)
+        self._frames = ping_pong(controller.model.n_frames, 1)
+        self.run(warmup, timed=False)
+
+    def run(self, ticks: int, timed: bool = True) -> None:
+        n_frames = self.controller.model.n_frames
+        frames = ping_pong(n_frames, self._tick + ticks)[self._tick:]
+        durations = np.zeros(ticks)
+        controller, q = self.controller, self.q
         for k, frame in enumerate(frames):
             started = time.perf_counter()
             q, _ = controller.step(q, int(frame))
-            if k >= warmup:
-                durations[k - warmup] = time.perf_counter() - started
-    outcomes = Counter(controller.outcome_counts)
-    outcomes.subtract(before)
-    return percentiles_ms(durations), {f"{o}{': ' + r if r else ''}": n for (o, r), n in outcomes.items() if n}
+            durations[k] = time.perf_counter() - started
+        self.q = q
+        self._tick += ticks
+        if timed:
+            self.durations.extend(durations.tolist())
+
+    def outcomes(self) -> dict:
+        """The ticks' outcomes since construction (warm-up included), e.g. {"full": 5050}."""
+        counts = Counter(self.controller.outcome_counts)
+        counts.subtract(self._start)
+        return {f"{o}{': ' + r if r else ''}": n for (o, r), n in counts.items() if n}
+
+
+def interleaved(runners: dict, ticks: int, rounds: int = 10) -> dict:
+    """Percentiles (ms) of ``ticks`` ticks of each runner, run in ``rounds`` round-robin blocks
+    inside one realtime loop, so that a change of the machine's load hits every runner alike
+    (the ratios between them are what the figures compare)."""
+    block = max(ticks // rounds, 1)
+    with realtime_loop():
+        for _ in range(rounds):
+            for runner in runners.values():
+                runner.run(block)
+    return {name: percentiles_ms(runner.durations) for name, runner in runners.items()}
+
+
+def time_ticks(controller, q: np.ndarray, ticks: int, warmup: int = 50) -> tuple[dict, dict]:
+    """Percentiles (ms) of ``ticks`` ticks after ``warmup`` ticks, and the ticks' outcomes."""
+    runner = TickRunner(controller, q, warmup)
+    timing = interleaved({"tick": runner}, ticks, rounds=1)["tick"]
+    return timing, runner.outcomes()
