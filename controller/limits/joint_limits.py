@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from controller.kernels import joint_step_bounds
+
 
 class JointLimits:
     """Bounds on the joint part of the step, for the IK variables ``columns`` of v.
@@ -57,9 +59,7 @@ class JointLimits:
         self.previous_step = np.zeros(len(joints))
         self._lb = np.zeros(len(joints))
         self._ub = np.zeros(len(joints))
-        self._low = np.zeros(len(joints))
-        self._high = np.zeros(len(joints))
-        self._room = np.zeros(len(joints))
+        self._angles = np.zeros(len(joints))
 
     @property
     def dim(self) -> int:
@@ -73,36 +73,9 @@ class JointLimits:
         """The robot was held (or starts): the next step ramps up from standstill."""
         self.previous_step[:] = 0.0
 
-    def _braking_step(self, room: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """The largest step towards a limit ``room`` away that can still stop before it:
-        c (sqrt(1 + 2 room / c) - 1) where room > 0, the (negative) room itself otherwise."""
-        c = self.max_step_change
-        np.maximum(room, 0.0, out=out)
-        np.multiply(out, 2.0 / c, out=out)
-        out += 1.0
-        np.sqrt(out, out=out)
-        out -= 1.0
-        out *= c
-        np.copyto(out, room, where=room <= 0)
-        return out
-
     def compute_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lb, ub) on dq[variable_index], rad per tick (reused buffers), lb <= ub always."""
-        angles = np.asarray(q)[self.q_index]
-        # velocity and acceleration: a window around the previous step (empty only if that step
-        # broke the velocity bound; then the window shrinks to its nearest edge)
-        np.subtract(self.previous_step, self.max_step_change, out=self._low)
-        np.maximum(self._low, -self.max_step, out=self._low)
-        np.add(self.previous_step, self.max_step_change, out=self._high)
-        np.minimum(self._high, self.max_step, out=self._high)
-        np.minimum(self._low, self._high, out=self._low)
-        # position, with the braking distance, clipped into that window (acceleration wins)
-        np.subtract(self.upper, angles, out=self._room)
-        self._braking_step(self._room, self._ub)
-        np.subtract(angles, self.lower, out=self._room)
-        self._braking_step(self._room, self._lb)
-        np.negative(self._lb, out=self._lb)
-        np.clip(self._ub, self._low, self._high, out=self._ub)
-        np.clip(self._lb, self._low, self._high, out=self._lb)
-        np.minimum(self._lb, self._ub, out=self._lb)
+        np.take(np.asarray(q), self.q_index, out=self._angles)
+        joint_step_bounds(self._angles, self.lower, self.upper, self.previous_step, self.max_step,
+                          self.max_step_change, self._lb, self._ub)
         return self._lb, self._ub

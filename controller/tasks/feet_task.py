@@ -18,12 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from controller.kernels import point_rows
+
 #: Sampling points in each sole frame (m): origin, +0.1 m along x, +0.1 m along z.
 SAMPLING_POINTS = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.0, 0.1]])
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 class FeetTask:
@@ -78,13 +76,10 @@ class FeetTask:
 
     def compute_jacobian(self, kin, q: np.ndarray) -> np.ndarray:
         """(18, nv) translational Jacobians of the sampling points, world-aligned."""
-        row = 0
-        for fid in self.frame_ids:
-            jac = kin.frame_jacobian(fid)
-            rotation = kin.frame_placement(fid).rotation
-            for offset in self.points:
-                self._jacobian[row:row + 3] = jac[:3] - _skew(rotation @ offset) @ jac[3:]
-                row += 3
+        rows = 3 * len(self.points)
+        for k, fid in enumerate(self.frame_ids):
+            point_rows(kin.frame_jacobian(fid), kin.frame_placement(fid).rotation, self.points,
+                       self._jacobian[k * rows:(k + 1) * rows])
         return self._jacobian
 
     def compute(self, kin, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from controller.cost import MIN_PROTOTYPE_LENGTH, DistanceMeshCost
-from controller.tasks.capsule_kernels import mesh_residual_rows
+from controller.kernels import mesh_residual_rows
 
 
 class MeshTask:

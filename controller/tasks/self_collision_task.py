@@ -42,7 +42,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from controller.tasks.capsule_kernels import capsule_distances, normal_rows
+from controller.kernels import capsule_distances, normal_rows
 from controller.tasks.distance_rows import DistanceRowsTask
 from motionmesh.geometry import segment_closest_points  # noqa: F401  (re-exported)
 

@@ -1,12 +1,14 @@
-"""Compiled kernels of the self-collision task: capsule-pair distances and their rows (eq. 17).
+"""The 200 Hz tick's compiled loops (numba): capsule-pair distances and rows (eq. 17), the
+residual mesh rows (eq. 5-8), points' rows on a link (eq. 16) and the joint step bounds.
 
-The maths is :class:`~controller.tasks.self_collision_task.SelfCollisionTask`'s; here it runs as
-loops compiled by numba, because on HRP-4's 221 capsule pairs the vectorised numpy form spent
-its time in some forty array operations per tick (340 us against 99 us here, measured side by
-side), a third of the whole tick. Results agree with :func:`motionmesh.geometry.
-segment_closest_points` to round-off (tests/test_tasks.py checks both against brute force).
+The maths is each task's (its docstring); here it runs as loops compiled by numba, because in
+numpy the tick spent its time in hundreds of small array operations: on HRP-4's 221 capsule
+pairs the self-collision measure took 340 us against 99 us here, measured side by side, and
+the self-collision and mesh tasks together were half the tick. Results agree with the numpy
+forms to round-off (tests/test_tasks.py and tests/test_cost.py check them against brute force
+and finite differences).
 
-``cache=True``: compiled once per machine into ``__pycache__`` (about 10 s), then loaded.
+``cache=True``: compiled once per machine into ``__pycache__`` (about 20 s), then loaded.
 """
 
 from __future__ import annotations
@@ -156,3 +158,37 @@ def mesh_residual_rows(points, point_jac, n_robot, edges, prototype, sqrt_w, min
                 row -= c0 * point_jac[b, 0, v] + c1 * point_jac[b, 1, v] + c2 * point_jac[b, 2, v]
             jacobian[e, v] = row
     return value
+
+
+@njit(cache=True)
+def point_rows(jac, rotation, offsets, out):  # pragma: no cover - compiled
+    """Translational Jacobians of points rigidly on one link, world-aligned: for each offset o
+    (link frame), out[3k:3k+3] = J_v - [R o]_x J_w, with jac (6, nv) the link's Jacobian."""
+    nv = jac.shape[1]
+    for k in range(offsets.shape[0]):
+        w = np.empty(3)
+        for i in range(3):
+            w[i] = rotation[i, 0] * offsets[k, 0] + rotation[i, 1] * offsets[k, 1] + rotation[i, 2] * offsets[k, 2]
+        for v in range(nv):
+            # [w]_x J_w: (w x column of J_w)
+            out[3 * k + 0, v] = jac[0, v] - (w[1] * jac[5, v] - w[2] * jac[4, v])
+            out[3 * k + 1, v] = jac[1, v] - (w[2] * jac[3, v] - w[0] * jac[5, v])
+            out[3 * k + 2, v] = jac[2, v] - (w[0] * jac[4, v] - w[1] * jac[3, v])
+
+
+@njit(cache=True)
+def joint_step_bounds(angles, lower, upper, previous, max_step, max_change, lb, ub):  # pragma: no cover
+    """lb, ub of :class:`~controller.limits.JointLimits` (its docstring has the maths): the
+    velocity and acceleration window around the previous step, and the position bound with the
+    braking distance clipped into it (acceleration wins); lb <= ub always."""
+    for k in range(len(angles)):
+        c = max_change[k]
+        low = max(previous[k] - c, -max_step[k])
+        high = min(previous[k] + c, max_step[k])
+        low = min(low, high)
+        room_up = upper[k] - angles[k]
+        room_down = angles[k] - lower[k]
+        up = c * (np.sqrt(1.0 + 2.0 * room_up / c) - 1.0) if room_up > 0.0 else room_up
+        down = -(c * (np.sqrt(1.0 + 2.0 * room_down / c) - 1.0) if room_down > 0.0 else room_down)
+        ub[k] = min(max(up, low), high)
+        lb[k] = min(min(max(down, low), high), ub[k])
