@@ -89,3 +89,12 @@ def test_interleaved_runners_each_get_their_ticks_in_rounds(box_model):
     timings = tick.interleaved({"ours": first, "pink": second}, 20, rounds=4)
     assert timings["ours"]["n"] == 20 and timings["pink"]["n"] == 20
     assert first.outcomes() == {"full": 23}  # warm-up included, all both stages
+
+
+def test_bench_without_pink_says_how_to_install_it(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(pink_peer, "pink_available", lambda: False)
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--out", str(out)]) != 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "pip install 'motionmesh[bench]'" in err
+    assert not out.exists()  # nothing half-written
