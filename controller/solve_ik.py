@@ -115,13 +115,16 @@ class PrioritizedIK:
             e.g. self- and environment collision, are stacked row after row by :func:`solve_ik`).
         clock: the budget's clock, s, monotonic (``time.perf_counter``; a lockstep simulation
             or a test injects its own). ``solve_time_s`` is always wall time.
+        n_primary_rows: rows of the primary tasks' row spaces (:func:`primary_row_count`), for
+            stage 2's equality-row form; None: always the null-space basis.
 
     The buffers ``J1`` (m1, n), ``r1``, ``J2`` (m2, n), ``r2``, ``G`` (k, n), ``h`` (k,) may be
     filled in place and passed to :meth:`solve` (what :func:`solve_ik` does).
     """
 
     def __init__(self, n: int, m1: int, m2: int, bounded: np.ndarray, settings: IKSettings = IKSettings(),
-                 n_inequalities: int = 0, clock: Callable[[], float] = time.perf_counter):
+                 n_inequalities: int = 0, clock: Callable[[], float] = time.perf_counter,
+                 n_primary_rows: int | None = None):
         self.n, self.m1, self.m2 = int(n), int(m1), int(m2)
         self.n_ineq = k = int(n_inequalities)
         self.bounded = np.asarray(bounded, dtype=np.int64)
@@ -147,6 +150,8 @@ class PrioritizedIK:
         self._gb = np.zeros((k, n))
         self._h_reached = np.zeros(k)
         self._h2_low = np.zeros(k)
+        #: (m_e, n) independent rows spanning J_1's (``solve_ik`` fills them), or None
+        self.primary_rows = None if n_primary_rows is None else np.zeros((int(n_primary_rows), n))
 
     def _result(self, outcome: str, reason: str, status: str, start: float, iterations, dq=None, dq1=None,
                 shortfall: float = 0.0) -> IKResult:
@@ -157,7 +162,8 @@ class PrioritizedIK:
     def solve(self, J1: np.ndarray, r1: np.ndarray, J2: np.ndarray, r2: np.ndarray,
               lb: np.ndarray, ub: np.ndarray, damping1: float | None = None,
               damping2: float | None = None, G: np.ndarray | None = None,
-              h: np.ndarray | None = None, deadline: float | None = None) -> IKResult:
+              h: np.ndarray | None = None, deadline: float | None = None,
+              primary_rows: np.ndarray | None = None) -> IKResult:
         """Both stages for one tick (see the module docstring).
 
         Args:
@@ -168,6 +174,11 @@ class PrioritizedIK:
                 stages as far as the bounds allow (module docstring).
             deadline: ``clock()`` time by which the tick must be done (default: now + the
                 settings' ``tick_budget_s``).
+            primary_rows: independent rows spanning J_1's row space (COM rows, the soles' frame
+                Jacobians; :func:`solve_ik` stacks them when every primary task has them). With a
+                backend that takes them (DAQP), stage 2 keeps J_1 dq = J_1 dq_1* as equality rows
+                instead of moving in a null-space basis: the same problem without the eigen-
+                decomposition (the basis remains the fallback if that solve fails).
         """
         s = self.settings
         n, k = self.n, self.n_ineq
@@ -208,6 +219,12 @@ class PrioritizedIK:
             return primary_only("budget", f"stage 2 skipped: {spent:.2f} ms of the {s.tick_budget_s * 1e3:.2f} ms "
                                 "budget spent", (first.iterations, 0))
 
+        if primary_rows is not None and hasattr(self.backend, "stage2_rows"):
+            result = self._stage2_rows(J2, r2, lb, ub, G, primary_rows, eps2, dq1, deadline, first, shortfall,
+                                       start, J1)
+            if result is not None:
+                return result
+
         # -- stage 2: the secondary task in the primary's null space, bounds, inequality rows
         basis = self._null_space_basis()
         # cost ||J_2 (dq_1* + B w) - r_2||^2 + eps_2 ||dq_1* + B w||^2 (+ 1 on the unused w)
@@ -246,6 +263,29 @@ class PrioritizedIK:
         if shortfall:
             status += f"; inequalities relaxed by {shortfall:.1e}"
         return self._result(FULL, "", status, start, iterations, dq, dq1, shortfall)
+
+    def _stage2_rows(self, J2, r2, lb, ub, G, E, eps2, dq1, deadline, first, shortfall, start, J1):
+        """Stage 2 with E dq = E dq_1* as equality rows (see :meth:`solve`); None if it failed
+        (the caller then solves in the null-space basis)."""
+        n, k = self.n, self.n_ineq
+        np.matmul(J2.T, J2, out=self._hessian)
+        self._hessian.flat[:: n + 1] += eps2
+        np.matmul(r2, J2, out=self._gradient)
+        np.negative(self._gradient, out=self._gradient)
+        second = self.backend.stage2_rows(self._hessian, self._gradient, E, E @ dq1, lb, ub, G,
+                                          self._h_reached if k else None, deadline - self.clock())
+        if second.status != SOLVED:
+            return None
+        dq = second.x
+        step = dq[self.bounded]
+        excess = max(float(np.max(lb - step, initial=0.0)), float(np.max(step - ub, initial=0.0)))
+        drift = float(np.max(np.abs(J1 @ (dq - dq1)), initial=0.0))  # the primary, kept?
+        below = float(np.max(self._h_reached - G @ dq, initial=0.0)) if k else 0.0
+        if excess > self._bound_tolerance or drift > BOUND_TOLERANCE or below > BOUND_TOLERANCE:
+            return None
+        dq[self.bounded] = np.clip(step, lb, ub)
+        status = SOLVED if not shortfall else f"{SOLVED}; inequalities relaxed by {shortfall:.1e}"
+        return self._result(FULL, "", status, start, (first.iterations, second.iterations), dq, dq1, shortfall)
 
     def _null_space_basis(self) -> np.ndarray:
         """B (n, n): J_1's right singular vectors with s <= tolerance, other columns zero
@@ -348,8 +388,26 @@ def solve_ik(kin, q: np.ndarray, primary: Sequence, secondary: Sequence, limits,
         sources = inequality if isinstance(inequality, (list, tuple)) else (inequality,)
         stack_inequalities(sources, columns, solver.G, solver.h)
         G, h = solver.G, solver.h
+    rows = None
+    if solver.primary_rows is not None:
+        _stack_row_spaces(primary, columns, solver.primary_rows)
+        rows = solver.primary_rows
     return solver.solve(solver.J1, solver.r1, solver.J2, solver.r2, lb, ub,
-                        s.damping_primary + mu1, s.damping_secondary + mu2, G, h, deadline)
+                        s.damping_primary + mu1, s.damping_secondary + mu2, G, h, deadline, rows)
+
+
+def primary_row_count(primary: Sequence) -> int | None:
+    """Rows of the primary tasks' ``row_space()`` together, or None if a task has none."""
+    dims = [getattr(task, "row_space_dim", None) for task in primary]
+    return None if any(d is None for d in dims) else int(sum(dims))
+
+
+def _stack_row_spaces(primary: Sequence, columns: np.ndarray | None, out: np.ndarray) -> None:
+    row = 0
+    for task in primary:
+        rows = task.row_space()
+        _put_columns(rows, columns, out[row:row + len(rows)])
+        row += len(rows)
 
 
 def damped_pinv(jac: np.ndarray, damping: float, rank_tolerance: float = 1e-6) -> np.ndarray:

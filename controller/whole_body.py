@@ -41,7 +41,7 @@ import numpy as np
 
 from controller.limits import JointLimits
 from controller.settings import IKSettings
-from controller.solve_ik import PrioritizedIK, solve_ik
+from controller.solve_ik import PrioritizedIK, primary_row_count, solve_ik
 from controller.tasks import (
     ComTask,
     EnvironmentCollisionTask,
@@ -230,7 +230,8 @@ class _PrioritizedController:
         m2 = sum(t.dim for t in self.secondary)
         self.clock = clock
         self.solver = PrioritizedIK(len(self.columns), m1, m2, self.limits.variable_index, settings,
-                                    n_inequalities=sum(t.dim for t in self.inequalities), clock=clock)
+                                    n_inequalities=sum(t.dim for t in self.inequalities), clock=clock,
+                                    n_primary_rows=primary_row_count(self.primary))
         #: ticks per (outcome, reason) since construction, e.g. {("full", ""): 1150, ("primary", "budget"): 2}
         self.outcome_counts: Counter = Counter()
 

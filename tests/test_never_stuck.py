@@ -137,3 +137,39 @@ def test_a_solver_that_fails_holds_with_its_reason_and_the_controller_goes_on(ro
     assert info.outcome == "full", info.status
     assert np.abs(moved_q - held_q).max() > 0
     assert ctl.outcome_counts["hold", "stage 1: iteration cap"] == 1
+
+
+def test_stage_2_on_the_primarys_rows_equals_the_null_space_form_and_falls_back_to_it(robot, box_model):
+    """Stage 2 keeps J_1 dq = J_1 dq_1* as equality rows (COM rows and the soles' frame
+    Jacobians) instead of a null-space basis: the same steps; and where that solve fails (here:
+    the real DAQP workspace capped at one iteration) the tick takes the basis and stays full."""
+    def run(ctl, ticks=120):
+        q = half_sitting_configuration(robot, ctl.kin.model)
+        ctl.reset(q)
+        qs = []
+        for t in range(ticks):
+            q, info = ctl.step(q, t)
+            assert info.outcome == "full", info.status
+            qs.append(q.copy())
+        return np.array(qs)
+
+    def counting_bases(ctl):
+        calls = []
+        compute = ctl.solver._null_space_basis
+        ctl.solver._null_space_basis = lambda: calls.append(1) or compute()
+        return calls
+
+    rows = MeshIKController(robot, box_model, IKSettings(), clock=lockstep_clock)
+    assert rows.solver.primary_rows.shape == (14, rows.kin.nv)  # COM 2 + two soles x 6
+    rows_bases = counting_bases(rows)
+    basis = MeshIKController(robot, box_model, IKSettings(), clock=lockstep_clock)
+    basis.solver.primary_rows = None
+    reference = run(basis)
+    np.testing.assert_allclose(run(rows), reference, atol=1e-6)
+    assert rows_bases == []  # no tick needed the basis
+    capped = MeshIKController(robot, box_model, IKSettings(), clock=lockstep_clock)
+    run(capped, 1)  # sets the rows workspace up
+    capped.solver.backend._rows_model.settings = {"iter_limit": 1}
+    capped_bases = counting_bases(capped)
+    np.testing.assert_allclose(run(capped), reference, atol=1e-6)
+    assert len(capped_bases) > 100  # the rows' solve failed and the basis took over

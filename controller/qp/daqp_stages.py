@@ -36,6 +36,8 @@ SOFT_WEIGHT = 1.0
 #: rho of the slack's quadratic penalty 1/(2 rho) s^2 (DAQP's default): keeps the relaxed
 #: problem strictly convex in s.
 SOFT_RHO = 1e-6
+#: DAQP's constraint type bits: an equality row.
+_EQUALITY = 5
 _EXIT = {1: SOLVED, 2: RELAXED, -1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration cap",
          -5: "non-convex", -6: "overdetermined initial active set", -7: "time limit"}
 
@@ -65,11 +67,43 @@ class DaqpStages:
                            np.zeros(nb + k, dtype=np.int32))
         self._stage2.settings = {"iter_limit": self.max_iterations}
 
+    def stage2_rows(self, H, f, E, e, lb, ub, G, h, time_limit: float) -> StageSolution:
+        """Stage 2 over dq itself: min 1/2 dq^T H dq + f^T dq, E dq = e (E: independent rows
+        spanning J_1's, so that J_1 dq = J_1 dq_1*), lb <= dq[bounded] <= ub, G dq >= h (hard).
+
+        No null-space basis to compute, and the warm start's working set (bounds, rows) is
+        the one of the last tick. The workspace is set up on the first call (E's row count is
+        the controller's, fixed)."""
+        n, k, m = self.n, self.k, E.shape[0]
+        if getattr(self, "_rows_model", None) is None:
+            self._upper3 = np.full(n + m + k, INFINITY)
+            self._lower3 = np.full(n + m + k, -INFINITY)
+            self._a3 = np.zeros((m + k, n))
+            sense = np.zeros(n + m + k, dtype=np.int32)
+            sense[n:n + m] = _EQUALITY
+            self._rows_model = daqp.Model()
+            self._rows_model.setup(np.eye(n), np.zeros(n), self._a3, self._upper3, self._lower3, sense)
+            self._rows_model.settings = {"iter_limit": self.max_iterations}
+        self._lower3[self.bounded] = lb
+        self._upper3[self.bounded] = ub
+        self._a3[:m] = E
+        self._upper3[n:n + m] = e
+        self._lower3[n:n + m] = e
+        if k:
+            self._a3[m:] = G
+            np.maximum(h, -INFINITY, out=self._lower3[n + m:])
+        self._rows_model.settings = {"time_limit": max(float(time_limit), 0.0)}
+        self._rows_model.update(H=H, f=f, A=self._a3, bupper=self._upper3, blower=self._lower3)
+        x, _, flag, info = self._rows_model.solve()
+        return self._answer(x, flag, info)
+
     def set_iteration_cap(self, iterations: int) -> None:
         """DAQP's iteration cap of both stages (``IKSettings.daqp_max_iter`` at construction)."""
         self.max_iterations = int(iterations)
         self._stage1.settings = {"iter_limit": self.max_iterations}
         self._stage2.settings = {"iter_limit": self.max_iterations}
+        if getattr(self, "_rows_model", None) is not None:
+            self._rows_model.settings = {"iter_limit": self.max_iterations}
 
     @staticmethod
     def _answer(x, flag: int, info: dict) -> StageSolution:

@@ -88,8 +88,16 @@ class ComTask:
         """dp_com,xy/dv (2, nv); also leaves ``kin.data.com[0]`` at q."""
         return pin.jacobianCenterOfMass(kin.model, kin.data, False)[:2]
 
+    #: rows of :meth:`row_space`
+    row_space_dim = 2
+
     def compute(self, kin, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         jac = self.compute_jacobian(kin, q)
+        self._last_jacobian = jac
         np.subtract(self.reference, kin.data.com[0][:2], out=self._error)
         np.multiply(self.gain, self._error, out=self._command)
         return self._command, jac
+
+    def row_space(self) -> np.ndarray:
+        """Rows spanning this task's Jacobian rows at the last ``compute`` (its own 2 rows)."""
+        return self._last_jacobian

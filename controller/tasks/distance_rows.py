@@ -147,6 +147,15 @@ class DistanceRowsTask:
         self._lower[~self.near] = -np.inf
         return self._near_jacobian, self._lower
 
+    @property
+    def row_space_dim(self) -> int | None:
+        """Rows of :meth:`row_space`: none in the inequality form (the equality rows are zero);
+        unknown (None) in the equality form, whose active rows may depend on the others."""
+        return 0 if self.form == "inequality" else None
+
+    def row_space(self) -> np.ndarray:
+        return self._no_rows[:0]
+
     def compute(self, kin, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(r, J) of the task's equality rows (eq. 17); in the inequality form they are zero and
         only the distances and the damper's rows are updated."""

@@ -45,6 +45,7 @@ class FeetTask:
         self._error = np.zeros(self.dim)
         self._command = np.zeros(self.dim)
         self._jacobian = np.zeros((self.dim, kin.nv))
+        self._sole_jacobians = np.zeros((6 * len(self.frame_ids), kin.nv))
 
     def point_positions(self, kin) -> np.ndarray:
         """(6, 3) world positions of the sampling points, m (a reused buffer)."""
@@ -78,9 +79,20 @@ class FeetTask:
         """(18, nv) translational Jacobians of the sampling points, world-aligned."""
         rows = 3 * len(self.points)
         for k, fid in enumerate(self.frame_ids):
-            point_rows(kin.frame_jacobian(fid), kin.frame_placement(fid).rotation, self.points,
+            self._sole_jacobians[6 * k:6 * k + 6] = kin.frame_jacobian(fid)
+            point_rows(self._sole_jacobians[6 * k:6 * k + 6], kin.frame_placement(fid).rotation, self.points,
                        self._jacobian[k * rows:(k + 1) * rows])
         return self._jacobian
+
+    @property
+    def row_space_dim(self) -> int:
+        return 6 * len(self.frame_ids)
+
+    def row_space(self) -> np.ndarray:
+        """Rows spanning the 18 sampling-point rows at the last ``compute``: each sole's 6 x nv
+        frame Jacobian (three non-collinear points on a rigid sole move exactly as its frame),
+        12 independent rows where the 18 have rank 12."""
+        return self._sole_jacobians
 
     def compute(self, kin, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         jac = self.compute_jacobian(kin, q)
