@@ -20,39 +20,43 @@ _EPS = 1e-12
 
 
 @njit(cache=True)
-def _closest_points(p1, q1, p2, q2, out1, out2):  # pragma: no cover - compiled
-    """Closest points of segments p1-q1, p2-q2 (Ericson 5.1.9, as motionmesh.geometry)."""
-    d1 = q1 - p1
-    d2 = q2 - p2
-    r = p1 - p2
-    a = d1 @ d1
-    e = d2 @ d2
-    f = d2 @ r
-    if a <= _EPS and e <= _EPS:
+def _closest_points(w0, w1, a, b, out1, out2):  # pragma: no cover - compiled
+    """Closest points of the axes of capsules a and b (rows of w0, w1), Ericson 5.1.9 as
+    motionmesh.geometry, in scalars (no temporary arrays: this runs for every pair, every tick)."""
+    d1x, d1y, d1z = w1[a, 0] - w0[a, 0], w1[a, 1] - w0[a, 1], w1[a, 2] - w0[a, 2]
+    d2x, d2y, d2z = w1[b, 0] - w0[b, 0], w1[b, 1] - w0[b, 1], w1[b, 2] - w0[b, 2]
+    rx, ry, rz = w0[a, 0] - w0[b, 0], w0[a, 1] - w0[b, 1], w0[a, 2] - w0[b, 2]
+    aa = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    if aa <= _EPS and e <= _EPS:
         s = 0.0
         t = 0.0
-    elif a <= _EPS:
+    elif aa <= _EPS:
         s = 0.0
         t = min(max(f / e, 0.0), 1.0)
     else:
-        c = d1 @ r
+        c = d1x * rx + d1y * ry + d1z * rz
         if e <= _EPS:
             t = 0.0
-            s = min(max(-c / a, 0.0), 1.0)
+            s = min(max(-c / aa, 0.0), 1.0)
         else:
-            b = d1 @ d2
-            denom = a * e - b * b
-            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 1e-12 * max(a * e, _EPS) else 0.0
-            t = (b * s + f) / e
+            bb = d1x * d2x + d1y * d2y + d1z * d2z
+            denom = aa * e - bb * bb
+            s = min(max((bb * f - c * e) / denom, 0.0), 1.0) if denom > 1e-12 * max(aa * e, _EPS) else 0.0
+            t = (bb * s + f) / e
             if t < 0.0:
                 t = 0.0
-                s = min(max(-c / a, 0.0), 1.0)
+                s = min(max(-c / aa, 0.0), 1.0)
             elif t > 1.0:
                 t = 1.0
-                s = min(max((b - c) / a, 0.0), 1.0)
-    for k in range(3):
-        out1[k] = p1[k] + s * d1[k]
-        out2[k] = p2[k] + t * d2[k]
+                s = min(max((bb - c) / aa, 0.0), 1.0)
+    out1[0] = w0[a, 0] + s * d1x
+    out1[1] = w0[a, 1] + s * d1y
+    out1[2] = w0[a, 2] + s * d1z
+    out2[0] = w0[b, 0] + t * d2x
+    out2[1] = w0[b, 1] + t * d2y
+    out2[2] = w0[b, 2] + t * d2z
 
 
 @njit(cache=True)
@@ -80,14 +84,15 @@ def capsule_distances(rot, pos, frame_of, p0, p1, radius, pairs, row_of, w0, w1,
     for k in range(len(pairs)):
         a = pairs[k, 0]
         b = pairs[k, 1]
-        _closest_points(w0[a], w1[a], w0[b], w1[b], x1, x2)
+        _closest_points(w0, w1, a, b, x1, x2)
         d = np.sqrt((x1[0] - x2[0]) ** 2 + (x1[1] - x2[1]) ** 2 + (x1[2] - x2[2]) ** 2) - radius[a] - radius[b]
         r = row_of[k]
         if d < dist[r]:
             dist[r] = d
             best[r] = k
-            closest_a[r] = x1
-            closest_b[r] = x2
+            for i in range(3):
+                closest_a[r, i] = x1[i]
+                closest_b[r, i] = x2[i]
 
 
 @njit(cache=True)
