@@ -19,8 +19,10 @@ the joints and makes them drift, paper sec. II-D): |dq| <= |r| / (2 sqrt(eps)) p
 damping grows with the residual (eps = floor + mu |r|, see :func:`solve_ik`) so that at a
 target out of reach the iteration converges instead of wandering.
 
-The equality J_1 dq = J_1 dq_1* is imposed exactly by solving stage 2 in the primary's
-null space: dq = dq_1* + B w with B the right singular vectors of J_1 whose singular values
+The equality J_1 dq = J_1 dq_1* is kept as equality rows E dq = E dq_1*, E independent rows
+spanning J_1's (the COM's rows, each sole's frame Jacobian; ``primary_rows``), when every
+primary task has them and the backend takes them (DAQP). Otherwise, and whenever that solve
+fails, it is imposed exactly by solving stage 2 in the primary's null space: dq = dq_1* + B w with B the right singular vectors of J_1 whose singular values
 are negligible (``IKSettings.rank_tolerance``; the other columns of B are zero), so that
 only the bounds remain as constraints on w. This is robust when J_1 has redundant or zero
 rows (inactive collision pairs; 18 feet rows of rank 12), where equality rows make an
@@ -50,9 +52,9 @@ import numpy as np
 import scipy.linalg
 
 from controller.qp import RELAXED, SOLVED, STOPPED, make_backend
+from controller.settings import IKSettings
 
 _SYEVD = scipy.linalg.get_lapack_funcs("syevd", dtype=np.float64)
-from controller.settings import IKSettings
 
 #: Outcomes of a tick, best first (module docstring).
 FULL, PRIMARY, HOLD = "full", "primary", "hold"
@@ -131,7 +133,7 @@ class PrioritizedIK:
         self.settings = settings
         self.clock = clock
         self.backend = make_backend(settings.qp_solver, self.n, self.bounded, k, settings)
-        self._bound_tolerance = max(BOUND_TOLERANCE, getattr(self.backend, "_tighten", 0.0))
+        self._bound_tolerance = max(BOUND_TOLERANCE, self.backend.tolerance)
         n = self.n
         self.J1 = np.zeros((m1, n))
         self.r1 = np.zeros(m1)
@@ -248,17 +250,15 @@ class PrioritizedIK:
         # dq_1* + B w keeps the primary exactly whatever stage 2's accuracy; only the bounds
         # and the rows need checking (an ADMM iterate may violate them slightly)
         dq = dq1 + basis @ second.x
-        step = dq[self.bounded]
-        excess = max(float(np.max(lb - step, initial=0.0)), float(np.max(step - ub, initial=0.0)))
+        excess = self._bound_excess(dq, lb, ub)
         if excess > self._bound_tolerance:
             return primary_only("stage 2: bounds exceeded",
                                 f"stage 2: bounds exceeded by {excess:.1e} ({second.detail})", iterations)
-        dq[self.bounded] = np.clip(step, lb, ub)
-        if k:
-            below = float(np.max(self._h_reached - G @ dq, initial=0.0))
-            if below > BOUND_TOLERANCE:
-                return primary_only("stage 2: inequalities violated",
-                                    f"stage 2: inequalities violated by {below:.1e} ({second.detail})", iterations)
+        dq[self.bounded] = np.clip(dq[self.bounded], lb, ub)
+        below = self._row_shortfall(dq, G)
+        if below > BOUND_TOLERANCE:
+            return primary_only("stage 2: inequalities violated",
+                                f"stage 2: inequalities violated by {below:.1e} ({second.detail})", iterations)
         status = SOLVED if second.status == SOLVED else f"solved (stage 2: {second.detail}, feasible iterate kept)"
         if shortfall:
             status += f"; inequalities relaxed by {shortfall:.1e}"
@@ -277,15 +277,22 @@ class PrioritizedIK:
         if second.status != SOLVED:
             return None
         dq = second.x
-        step = dq[self.bounded]
-        excess = max(float(np.max(lb - step, initial=0.0)), float(np.max(step - ub, initial=0.0)))
+        excess, below = self._bound_excess(dq, lb, ub), self._row_shortfall(dq, G)
         drift = float(np.max(np.abs(J1 @ (dq - dq1)), initial=0.0))  # the primary, kept?
-        below = float(np.max(self._h_reached - G @ dq, initial=0.0)) if k else 0.0
         if excess > self._bound_tolerance or drift > BOUND_TOLERANCE or below > BOUND_TOLERANCE:
             return None
-        dq[self.bounded] = np.clip(step, lb, ub)
+        dq[self.bounded] = np.clip(dq[self.bounded], lb, ub)
         status = SOLVED if not shortfall else f"{SOLVED}; inequalities relaxed by {shortfall:.1e}"
         return self._result(FULL, "", status, start, (first.iterations, second.iterations), dq, dq1, shortfall)
+
+    def _bound_excess(self, dq, lb, ub) -> float:
+        """How far a stage-2 step passes its bounds (rad per tick)."""
+        step = dq[self.bounded]
+        return max(float(np.max(lb - step, initial=0.0)), float(np.max(step - ub, initial=0.0)))
+
+    def _row_shortfall(self, dq, G) -> float:
+        """How far a stage-2 step falls below the inequality rows stage 1 reached (``_h_reached``)."""
+        return float(np.max(self._h_reached - G @ dq, initial=0.0)) if self.n_ineq else 0.0
 
     def _null_space_basis(self) -> np.ndarray:
         """B (n, n): J_1's right singular vectors with s <= tolerance, other columns zero

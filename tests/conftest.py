@@ -12,3 +12,23 @@ def tmp_path(tmp_path_factory):
     said. Here the path is ``.../t0/``, ``.../t1/``: only the message's own words can match.
     """
     return tmp_path_factory.mktemp("t", numbered=True)
+
+
+@pytest.fixture(scope="session")
+def robot():
+    """HRP-4's description (read-only, cached)."""
+    from motionmesh.robots.registry import load_robot
+
+    return load_robot("hrp4")
+
+
+@pytest.fixture(scope="session")
+def box_model(tmp_path_factory):
+    """The box model of 3 generated demonstrations at the default learning settings, learned once
+    for the controller's test files (a test that needs other settings defines its own)."""
+    from learning.demos.generate import generate_demonstrations
+    from learning.pipeline import learn
+    from learning.settings import load_learn_settings
+
+    files = generate_demonstrations("box", tmp_path_factory.mktemp("box_demos"), count=3, seed=0)
+    return learn(files, "box", "hrp4", load_learn_settings())

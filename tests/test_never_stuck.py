@@ -10,22 +10,10 @@ import pytest
 from controller.settings import IKSettings
 from controller.solve_ik import lockstep_clock
 from controller.whole_body import JointIKController, MeshIKController
-from learning.demos.generate import generate_demonstrations
-from learning.pipeline import learn
-from learning.settings import load_learn_settings
 from motionmesh.kinematics import RobotKinematics
-from motionmesh.robots.registry import Cylinder, half_sitting_configuration, load_robot
+from motionmesh.robots.registry import Cylinder, half_sitting_configuration
 
 
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot("hrp4")
-
-
-@pytest.fixture(scope="module")
-def box_model(tmp_path_factory):
-    files = generate_demonstrations("box", tmp_path_factory.mktemp("box_demos"), count=3, seed=0)
-    return learn(files, "box", "hrp4", load_learn_settings())
 
 
 def _run(ctl, q, frames):

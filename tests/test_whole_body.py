@@ -9,24 +9,12 @@ from controller.tasks import point_in_polygon
 from controller.tasks.feet_task import SAMPLING_POINTS
 from controller.whole_body import JointIKController, MeshIKController
 from motionmesh.postures import leg_joint_names, sitting_configuration
-from learning.demos.generate import generate_demonstrations
-from learning.pipeline import learn
-from learning.settings import load_learn_settings
 from motionmesh.kinematics import RobotKinematics
 from motionmesh.robots.registry import half_sitting_configuration, load_robot
 
 TICKS = 300
 
 
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot("hrp4")
-
-
-@pytest.fixture(scope="module")
-def box_model(tmp_path_factory):
-    files = generate_demonstrations("box", tmp_path_factory.mktemp("box_demos"), count=3, seed=0)
-    return learn(files, "box", "hrp4", load_learn_settings())
 
 
 def _run(ctl, q, ticks, objects=None):

@@ -49,6 +49,8 @@ class DaqpStages:
         self.n, self.k = int(n), int(n_inequalities)
         self.bounded = np.asarray(bounded, dtype=np.int64)
         self.max_iterations = int(settings.daqp_max_iter)
+        #: how far a solution may pass a bound or row before it is rejected (DAQP's primal tolerance)
+        self.tolerance = 1e-6
         n, k, nb = self.n, self.k, len(self.bounded)
         # stage 1: n simple bounds, then the k rows
         self._upper1 = np.full(n + k, INFINITY)
@@ -66,6 +68,7 @@ class DaqpStages:
         self._stage2.setup(np.eye(n), np.zeros(n), self._a2, self._upper2, self._lower2,
                            np.zeros(nb + k, dtype=np.int32))
         self._stage2.settings = {"iter_limit": self.max_iterations}
+        self._rows_model = None  # stage2_rows' workspace, set up on its first call
 
     def stage2_rows(self, H, f, E, e, lb, ub, G, h, time_limit: float) -> StageSolution:
         """Stage 2 over dq itself: min 1/2 dq^T H dq + f^T dq, E dq = e (E: independent rows
@@ -75,7 +78,7 @@ class DaqpStages:
         the one of the last tick. The workspace is set up on the first call (E's row count is
         the controller's, fixed)."""
         n, k, m = self.n, self.k, E.shape[0]
-        if getattr(self, "_rows_model", None) is None:
+        if self._rows_model is None:
             self._upper3 = np.full(n + m + k, INFINITY)
             self._lower3 = np.full(n + m + k, -INFINITY)
             self._a3 = np.zeros((m + k, n))
@@ -102,7 +105,7 @@ class DaqpStages:
         self.max_iterations = int(iterations)
         self._stage1.settings = {"iter_limit": self.max_iterations}
         self._stage2.settings = {"iter_limit": self.max_iterations}
-        if getattr(self, "_rows_model", None) is not None:
+        if self._rows_model is not None:
             self._rows_model.settings = {"iter_limit": self.max_iterations}
 
     @staticmethod

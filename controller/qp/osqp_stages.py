@@ -82,6 +82,8 @@ class OsqpStages:
         self.n, self.k = int(n), int(n_inequalities)
         self.bounded = np.asarray(bounded, dtype=np.int64)
         self._tighten = TIGHTENING * settings.osqp_eps
+        #: how far an iterate may pass a bound before it is rejected: ADMM's accuracy
+        self.tolerance = max(1e-6, self._tighten)
         n, k, nb = self.n, self.k, len(self.bounded)
         size = n + 1  # + the anchor variable z
         p_rows, p_indptr, self._p_flat = _dense_triu_csc(size)

@@ -24,8 +24,9 @@ def learned_model(scenario: str = "box", robot: str = "hrp4") -> MeshModel:
         return learn(demos, scenario, robot, load_learn_settings(n_states=10))
 
 
-def ping_pong(n_frames: int, ticks: int) -> np.ndarray:
-    """Frame indices 0, 1, ..., n-1, n-2, ..., 1, 0, 1, ...: a long run without jumps."""
+def ping_pong(n_frames: int, ticks: int, start: int = 0) -> np.ndarray:
+    """Frame indices 0, 1, ..., n-1, n-2, ..., 1, 0, 1, ... (ticks ``start`` to ``start + ticks``):
+    a long run without jumps."""
     period = max(2 * n_frames - 2, 1)
-    phase = np.arange(ticks) % period
+    phase = np.arange(start, start + ticks) % period
     return np.where(phase < n_frames, phase, period - phase).astype(np.int64)

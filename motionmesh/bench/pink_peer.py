@@ -73,7 +73,7 @@ class PinkRunner:
     def run(self, ticks: int, timed: bool = True) -> None:
         from pink import solve_ik
 
-        frames = ping_pong(len(self.qs), self._tick + ticks)[self._tick:]
+        frames = ping_pong(len(self.qs), ticks, self._tick)
         durations = np.zeros(ticks)
         target, configuration = self._target, self.configuration
         # pink logs a warning through the root logger whenever q grazes a limit (a gripper sits

@@ -47,12 +47,10 @@ class TickRunner:
         self.durations: list[float] = []
         self._tick = 0
         self._start = Counter(controller.outcome_counts)
-        self._frames = ping_pong(controller.model.n_frames, 1)
         self.run(warmup, timed=False)
 
     def run(self, ticks: int, timed: bool = True) -> None:
-        n_frames = self.controller.model.n_frames
-        frames = ping_pong(n_frames, self._tick + ticks)[self._tick:]
+        frames = ping_pong(self.controller.model.n_frames, ticks, self._tick)
         durations = np.zeros(ticks)
         controller, q = self.controller, self.q
         for k, frame in enumerate(frames):
