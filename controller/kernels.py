@@ -1,5 +1,6 @@
 """The 200 Hz tick's compiled loops (numba): capsule-pair distances and rows (eq. 17), the
-residual mesh rows (eq. 5-8), points' rows on a link (eq. 16) and the joint step bounds.
+residual mesh rows (eq. 5-8) and the joint step bounds (the points' positions and Jacobians
+are :mod:`motionmesh.kinematics`').
 
 The maths is each task's (its docstring); here it runs as loops compiled by numba, because in
 numpy the tick spent its time in hundreds of small array operations: on HRP-4's 221 capsule
@@ -60,24 +61,25 @@ def _closest_points(w0, w1, a, b, out1, out2):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def capsule_distances(rot, pos, frame_of, p0, p1, radius, pairs, row_of, w0, w1, dist, best, closest_a,
+def capsule_distances(joint_placements, joint_of, p0, p1, radius, pairs, row_of, w0, w1, dist, best, closest_a,
                       closest_b):  # pragma: no cover - compiled
     """Per row, the smallest surface distance over its capsule pairs.
 
     Args:
-        rot, pos: (F, 3, 3), (F, 3) world placements of the links carrying capsules.
-        frame_of: (C,) link of each capsule; p0, p1: (C, 3) axis ends in the link frame;
+        joint_placements: (njoints, 4, 4) world placements of the joints
+            (``RobotKinematics.joint_placements``).
+        joint_of: (C,) joint of each capsule; p0, p1: (C, 3) axis ends in that joint's frame;
             radius: (C,).
         pairs: (P, 2) capsule pairs; row_of: (P,) the row of each.
         w0, w1: (C, 3) out: the axis ends in the world.
         dist: (R,) out: distance of each row, m; best: (R,) out: its closest capsule pair;
         closest_a, closest_b: (R, 3) out: that pair's closest axis points.
     """
-    for k in range(len(frame_of)):
-        f = frame_of[k]
+    for k in range(len(joint_of)):
+        h = joint_placements[joint_of[k]]
         for i in range(3):
-            w0[k, i] = pos[f, i] + rot[f, i, 0] * p0[k, 0] + rot[f, i, 1] * p0[k, 1] + rot[f, i, 2] * p0[k, 2]
-            w1[k, i] = pos[f, i] + rot[f, i, 0] * p1[k, 0] + rot[f, i, 1] * p1[k, 1] + rot[f, i, 2] * p1[k, 2]
+            w0[k, i] = h[i, 3] + h[i, 0] * p0[k, 0] + h[i, 1] * p0[k, 1] + h[i, 2] * p0[k, 2]
+            w1[k, i] = h[i, 3] + h[i, 0] * p1[k, 0] + h[i, 1] * p1[k, 1] + h[i, 2] * p1[k, 2]
     dist[:] = np.inf
     x1 = np.empty(3)
     x2 = np.empty(3)
@@ -96,35 +98,36 @@ def capsule_distances(rot, pos, frame_of, p0, p1, radius, pairs, row_of, w0, w1,
 
 
 @njit(cache=True)
-def normal_rows(rows, link_a, link_b, pos, jac, closest_a, closest_b, normal, out):  # pragma: no cover
-    """out[row] = n^T (J_a(c_a) - J_b(c_b)) for the given rows, J_x(c) = J_v - [c - o]_x J_w.
+def normal_rows(rows, J, support, joint_a, joint_b, closest_a, closest_b, normal, out):  # pragma: no cover
+    """out[row] = n^T (J(c_a) - J(c_b)) for the given rows, J(c) the world-aligned Jacobian of
+    the point c fixed on its joint: column v is v_v + w_v x c where the column moves the joint,
+    so n^T J(c)[:, v] = n . v_v + w_v . (c x n).
 
     Args:
-        rows: (k,) rows to fill; link_a, link_b: (R,) link (into pos / jac) of each row's two
-            capsules; pos: (F, 3) link origins; jac: (F, 6, nv) world-aligned link Jacobians
-            (only the links of these rows need to be filled); closest_a, closest_b, normal:
-            (R, 3); out: (R, nv).
+        rows: (k,) rows to fill; joint_a, joint_b: (k,) the joints of each row's two points
+            (joint 0, the universe, for a point that does not move: a static obstacle's);
+        J: (6, nv) pinocchio's world-frame joint Jacobians; support: (njoints, nv) which columns
+            move each joint (``RobotKinematics.joint_jacobians``, ``support``);
+        closest_a, closest_b, normal: (R, 3) world points and unit normals; out: (R, nv).
     """
     nv = out.shape[1]
-    for row in rows:
-        n = normal[row]
-        fa = link_a[row]
-        fb = link_b[row]
-        ma = np.empty(3)
-        mb = np.empty(3)
-        ra = closest_a[row] - pos[fa]
-        rb = closest_b[row] - pos[fb]
-        # (c - o) x n: the moment of the normal about the link origin
-        ma[0] = ra[1] * n[2] - ra[2] * n[1]
-        ma[1] = ra[2] * n[0] - ra[0] * n[2]
-        ma[2] = ra[0] * n[1] - ra[1] * n[0]
-        mb[0] = rb[1] * n[2] - rb[2] * n[1]
-        mb[1] = rb[2] * n[0] - rb[0] * n[2]
-        mb[2] = rb[0] * n[1] - rb[1] * n[0]
+    for k in range(len(rows)):
+        row = rows[k]
+        ja = joint_a[k]
+        jb = joint_b[k]
+        n0, n1, n2 = normal[row, 0], normal[row, 1], normal[row, 2]
+        a0, a1, a2 = closest_a[row, 0], closest_a[row, 1], closest_a[row, 2]
+        b0, b1, b2 = closest_b[row, 0], closest_b[row, 1], closest_b[row, 2]
+        # c x n: the normal's moment about the world origin
+        ma0, ma1, ma2 = a1 * n2 - a2 * n1, a2 * n0 - a0 * n2, a0 * n1 - a1 * n0
+        mb0, mb1, mb2 = b1 * n2 - b2 * n1, b2 * n0 - b0 * n2, b0 * n1 - b1 * n0
         for v in range(nv):
+            linear = n0 * J[0, v] + n1 * J[1, v] + n2 * J[2, v]
             value = 0.0
-            for i in range(3):
-                value += n[i] * (jac[fa, i, v] - jac[fb, i, v]) + ma[i] * jac[fa, 3 + i, v] - mb[i] * jac[fb, 3 + i, v]
+            if support[ja, v]:
+                value += linear + ma0 * J[3, v] + ma1 * J[4, v] + ma2 * J[5, v]
+            if support[jb, v]:
+                value -= linear + mb0 * J[3, v] + mb1 * J[4, v] + mb2 * J[5, v]
             out[row, v] = value
 
 
@@ -166,22 +169,6 @@ def mesh_residual_rows(points, point_jac, n_robot, edges, prototype, sqrt_w, min
 
 
 @njit(cache=True)
-def point_rows(jac, rotation, offsets, out):  # pragma: no cover - compiled
-    """Translational Jacobians of points rigidly on one link, world-aligned: for each offset o
-    (link frame), out[3k:3k+3] = J_v - [R o]_x J_w, with jac (6, nv) the link's Jacobian."""
-    nv = jac.shape[1]
-    for k in range(offsets.shape[0]):
-        w = np.empty(3)
-        for i in range(3):
-            w[i] = rotation[i, 0] * offsets[k, 0] + rotation[i, 1] * offsets[k, 1] + rotation[i, 2] * offsets[k, 2]
-        for v in range(nv):
-            # [w]_x J_w: (w x column of J_w)
-            out[3 * k + 0, v] = jac[0, v] - (w[1] * jac[5, v] - w[2] * jac[4, v])
-            out[3 * k + 1, v] = jac[1, v] - (w[2] * jac[3, v] - w[0] * jac[5, v])
-            out[3 * k + 2, v] = jac[2, v] - (w[0] * jac[4, v] - w[1] * jac[3, v])
-
-
-@njit(cache=True)
 def joint_step_bounds(angles, lower, upper, previous, max_step, max_change, lb, ub):  # pragma: no cover
     """lb, ub of :class:`~controller.limits.JointLimits` (its docstring has the maths): the
     velocity and acceleration window around the previous step, and the position bound with the
@@ -197,3 +184,49 @@ def joint_step_bounds(angles, lower, upper, previous, max_step, max_change, lb, 
         down = -(c * (np.sqrt(1.0 + 2.0 * room_down / c) - 1.0) if room_down > 0.0 else room_down)
         ub[k] = min(max(up, low), high)
         lb[k] = min(min(max(down, low), high), ub[k])
+
+
+@njit(cache=True)
+def mesh_normal_equations(points, n_robot, edges, prototype, sqrt_w, min_length, error, diff, length, laplacian,
+                          gradient):  # pragma: no cover - compiled
+    """The residual mesh task's normal equations on the robot points, without its E rows.
+
+    Each row of :func:`mesh_residual_rows` is c_e^T (J_a - J_b), c_e = sqrt(w_e) / d^_e u_e, so
+    J^T J = Jp^T L Jp and J^T e = Jp^T g over the stacked robot-point Jacobians Jp (3 n_robot,
+    nv), with the weighted edge Laplacian L (3 n_robot, 3 n_robot; blocks +c c^T on the diagonal,
+    -c c^T between an edge's two points) and g (3 n_robot,) (blocks +-e_e c_e); object points have
+    no Jacobian and drop out. Fills ``error`` as :func:`mesh_residual_rows`; returns c_cf.
+    """
+    laplacian[:, :] = 0.0
+    gradient[:] = 0.0
+    value = 0.0
+    for e in range(len(edges)):
+        a = edges[e, 0]
+        b = edges[e, 1]
+        for i in range(3):
+            diff[e, i] = points[a, i] - points[b, i]
+        length[e] = np.sqrt(diff[e, 0] ** 2 + diff[e, 1] ** 2 + diff[e, 2] ** 2)
+        proto = max(prototype[e], min_length)
+        error[e] = -sqrt_w[e] * (length[e] - proto) / proto
+        value += error[e] * error[e]
+        if sqrt_w[e] == 0.0:
+            continue
+        scale = sqrt_w[e] / proto / max(length[e], 1e-12)
+        c = (diff[e, 0] * scale, diff[e, 1] * scale, diff[e, 2] * scale)
+        a_in = a < n_robot
+        b_in = b < n_robot
+        for i in range(3):
+            if a_in:
+                gradient[3 * a + i] += error[e] * c[i]
+            if b_in:
+                gradient[3 * b + i] -= error[e] * c[i]
+            for j in range(3):
+                cc = c[i] * c[j]
+                if a_in:
+                    laplacian[3 * a + i, 3 * a + j] += cc
+                if b_in:
+                    laplacian[3 * b + i, 3 * b + j] += cc
+                if a_in and b_in:
+                    laplacian[3 * a + i, 3 * b + j] -= cc
+                    laplacian[3 * b + i, 3 * a + j] -= cc
+    return value

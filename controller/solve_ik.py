@@ -148,6 +148,7 @@ class PrioritizedIK:
         self._gram = np.zeros((n, n))
         self._free = np.zeros(n, dtype=bool)
         self._h2 = np.zeros((n, n))
+        self._jtr2 = np.zeros(n)
         self._g2 = np.zeros(n)
         self._gb = np.zeros((k, n))
         self._h_reached = np.zeros(k)
@@ -165,7 +166,7 @@ class PrioritizedIK:
               lb: np.ndarray, ub: np.ndarray, damping1: float | None = None,
               damping2: float | None = None, G: np.ndarray | None = None,
               h: np.ndarray | None = None, deadline: float | None = None,
-              primary_rows: np.ndarray | None = None) -> IKResult:
+              primary_rows: np.ndarray | None = None, normal2: tuple | None = None) -> IKResult:
         """Both stages for one tick (see the module docstring).
 
         Args:
@@ -181,6 +182,8 @@ class PrioritizedIK:
                 backend that takes them (DAQP), stage 2 keeps J_1 dq = J_1 dq_1* as equality rows
                 instead of moving in a null-space basis: the same problem without the eigen-
                 decomposition (the basis remains the fallback if that solve fails).
+            normal2: (J_2^T J_2 (n, n), J_2^T r_2 (n,)) given directly (the mesh task forms them
+                without its rows); then J2 and r2 are not read and may be None.
         """
         s = self.settings
         n, k = self.n, self.n_ineq
@@ -221,8 +224,13 @@ class PrioritizedIK:
             return primary_only("budget", f"stage 2 skipped: {spent:.2f} ms of the {s.tick_budget_s * 1e3:.2f} ms "
                                 "budget spent", (first.iterations, 0))
 
+        if normal2 is None:
+            np.matmul(J2.T, J2, out=self._h2)
+            np.matmul(r2, J2, out=self._jtr2)
+            normal2 = (self._h2, self._jtr2)
+        jtj2, jtr2 = normal2
         if primary_rows is not None and hasattr(self.backend, "stage2_rows"):
-            result = self._stage2_rows(J2, r2, lb, ub, G, primary_rows, eps2, dq1, deadline, first, shortfall,
+            result = self._stage2_rows(jtj2, jtr2, lb, ub, G, primary_rows, eps2, dq1, deadline, first, shortfall,
                                        start, J1)
             if result is not None:
                 return result
@@ -230,10 +238,10 @@ class PrioritizedIK:
         # -- stage 2: the secondary task in the primary's null space, bounds, inequality rows
         basis = self._null_space_basis()
         # cost ||J_2 (dq_1* + B w) - r_2||^2 + eps_2 ||dq_1* + B w||^2 (+ 1 on the unused w)
-        np.matmul(J2.T, J2, out=self._h2)
-        np.matmul(basis.T, self._h2 @ basis, out=self._hessian)
+        np.matmul(basis.T, jtj2 @ basis, out=self._hessian)
         self._hessian.flat[:: n + 1] += np.where(self._free, eps2, 1.0)
-        np.matmul(J2.T, J2 @ dq1 - r2, out=self._g2)
+        np.matmul(jtj2, dq1, out=self._g2)
+        self._g2 -= jtr2
         self._g2 += eps2 * dq1
         np.matmul(self._g2, basis, out=self._gradient)
         h2 = None
@@ -264,14 +272,13 @@ class PrioritizedIK:
             status += f"; inequalities relaxed by {shortfall:.1e}"
         return self._result(FULL, "", status, start, iterations, dq, dq1, shortfall)
 
-    def _stage2_rows(self, J2, r2, lb, ub, G, E, eps2, dq1, deadline, first, shortfall, start, J1):
+    def _stage2_rows(self, jtj2, jtr2, lb, ub, G, E, eps2, dq1, deadline, first, shortfall, start, J1):
         """Stage 2 with E dq = E dq_1* as equality rows (see :meth:`solve`); None if it failed
         (the caller then solves in the null-space basis)."""
         n, k = self.n, self.n_ineq
-        np.matmul(J2.T, J2, out=self._hessian)
+        np.copyto(self._hessian, jtj2)
         self._hessian.flat[:: n + 1] += eps2
-        np.matmul(r2, J2, out=self._gradient)
-        np.negative(self._gradient, out=self._gradient)
+        np.negative(jtr2, out=self._gradient)
         second = self.backend.stage2_rows(self._hessian, self._gradient, E, E @ dq1, lb, ub, G,
                                           self._h_reached if k else None, deadline - self.clock())
         if second.status != SOLVED:
@@ -387,7 +394,14 @@ def solve_ik(kin, q: np.ndarray, primary: Sequence, secondary: Sequence, limits,
         The step in the variables; scatter it into v (zeros elsewhere) and integrate.
     """
     mu1 = stack_tasks(kin, q, primary, columns, solver.J1, solver.r1)
-    mu2 = stack_tasks(kin, q, secondary, columns, solver.J2, solver.r2)
+    normal2 = None
+    if len(secondary) == 1 and hasattr(secondary[0], "compute_normal_equations"):
+        # the mesh's E rows are never formed: the QP only needs J_2^T J_2 and J_2^T r_2
+        jtj2, jtr2, residual = secondary[0].compute_normal_equations(kin, q, columns)
+        normal2 = (jtj2, jtr2)
+        mu2 = getattr(secondary[0], "lm_damping", 0.0) * residual
+    else:
+        mu2 = stack_tasks(kin, q, secondary, columns, solver.J2, solver.r2)
     lb, ub = limits.compute_bounds(q)
     s = solver.settings
     G = h = None
@@ -400,7 +414,7 @@ def solve_ik(kin, q: np.ndarray, primary: Sequence, secondary: Sequence, limits,
         _stack_row_spaces(primary, columns, solver.primary_rows)
         rows = solver.primary_rows
     return solver.solve(solver.J1, solver.r1, solver.J2, solver.r2, lb, ub,
-                        s.damping_primary + mu1, s.damping_secondary + mu2, G, h, deadline, rows)
+                        s.damping_primary + mu1, s.damping_secondary + mu2, G, h, deadline, rows, normal2)
 
 
 def primary_row_count(primary: Sequence) -> int | None:

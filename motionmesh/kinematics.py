@@ -4,6 +4,14 @@ Generalised coordinates follow pinocchio's free-flyer convention: q = [base posi
 base quaternion x, y, z, w (4), joints (n)] with nq = 7 + n, and velocities v = [base linear
 velocity (3, base frame), base angular velocity (3, base frame), joint rates (n)], nv = 6 + n.
 Joint angles are always exchanged in ``RobotDescription.joint_names`` order.
+
+Per tick the tasks read every link they need from one snapshot (:meth:`RobotKinematics.update`):
+the placements of the joints that carry their frames (fetched from pinocchio once, about
+1 us each) and pinocchio's joint Jacobians ``data.J``, from which compiled loops give each
+point's position and Jacobian (:func:`place_points`, :func:`point_jacobians`). Reading each
+frame through pinocchio's Python accessors instead cost 77 us for the 24 mesh points alone
+against 32 us for the snapshot and the loops (measured side by side), and the collision and
+feet tasks read 40 more frames.
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from motionmesh.robots.registry import RobotDescription, build_pinocchio_model
 
@@ -41,7 +50,43 @@ class RobotKinematics:
         self.nq = self.model.nq
         self.nv = self.model.nv
         self.n_joints = len(robot.joint_names)
+        model = self.model
+        #: (nframes,) the pinocchio joint each frame rides on, and its placement in that joint
+        self.frame_joint = np.array([f.parentJoint for f in model.frames], dtype=np.int64)
+        self._frame_in_joint = [f.placement.copy() for f in model.frames]
+        #: (njoints, nv) True where a column of v moves joint i (its supporting chain); joint 0,
+        #: the universe, moves with none
+        self.support = np.zeros((model.njoints, self.nv), dtype=np.bool_)
+        for i in range(1, model.njoints):
+            for s in model.supports[i]:
+                if s:
+                    self.support[i, model.idx_vs[s]:model.idx_vs[s] + model.nvs[s]] = True
+        #: (njoints, 4, 4) world placements of the watched joints at the last update
+        self.joint_placements = np.tile(np.eye(4), (model.njoints, 1, 1))
+        self._watched: tuple[int, ...] = ()
+        self._joint_buffers: list = []
+        self.point_joints, self._point_local = self.anchor(self.point_frame_ids, np.zeros((len(self.point_frame_ids), 3)))
         self._point_jac = np.zeros((len(self.point_names), 3, self.nv))
+
+    def anchor(self, frame_ids, points) -> tuple[np.ndarray, np.ndarray]:
+        """Points fixed in frames, re-expressed in the frames' joints, whose placements each
+        :meth:`update` then fetches.
+
+        Args:
+            frame_ids: (k,) pinocchio frame ids.
+            points: (k, 3) each point in its frame, m.
+
+        Returns:
+            (k,) the joint of each point and (k, 3) the point in that joint's frame, m: the
+            arguments of :func:`place_points` and :func:`point_jacobians`.
+        """
+        frame_ids = np.asarray(frame_ids, dtype=np.int64).reshape(-1)
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        joints = self.frame_joint[frame_ids]
+        local = np.array([self._frame_in_joint[f].act(p) for f, p in zip(frame_ids, points)]).reshape(-1, 3)
+        self._watched = tuple(sorted(set(self._watched) | {int(j) for j in joints}))
+        self._joint_buffers = [self.joint_placements[j] for j in self._watched]
+        return joints, local
 
     def _frame_id(self, name: str) -> int:
         if not self.model.existFrame(name):
@@ -73,18 +118,31 @@ class RobotKinematics:
         else:
             pin.forwardKinematics(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
+        placements = self.data.oMi
+        for buffer, joint in zip(self._joint_buffers, self._watched):
+            buffer[...] = placements[joint].homogeneous
+
+    @property
+    def joint_jacobians(self) -> np.ndarray:
+        """(6, nv) pinocchio's ``data.J`` after :meth:`update`: column v is the spatial velocity
+        (linear, angular; world frame, at the world origin) of the joint that owns it, per unit
+        of v; a point p on joint i moves with ``support[i]`` of them as v + w x p."""
+        return self.data.J
 
     def point_positions(self) -> np.ndarray:
-        """(n, 3) world positions of the mesh points, metres."""
-        return np.array([self.data.oMf[fid].translation for fid in self.point_frame_ids])
+        """(n, 3) world positions of the mesh points, metres (a fresh array)."""
+        out = np.empty((len(self.point_frame_ids), 3))
+        place_points(self.joint_placements, self.point_joints, self._point_local, out)
+        return out
 
     def point_jacobians(self) -> np.ndarray:
         """(n, 3, nv) translational Jacobians of the mesh points, world-aligned.
 
         The returned array is reused by the next call (no per-tick allocation).
         """
-        for k, fid in enumerate(self.point_frame_ids):
-            self._point_jac[k] = pin.getFrameJacobian(self.model, self.data, int(fid), _WORLD_ALIGNED)[:3]
+        points = np.empty((len(self.point_frame_ids), 3))
+        place_points(self.joint_placements, self.point_joints, self._point_local, points)
+        point_jacobians(self.data.J, self.support, self.point_joints, points, self._point_jac)
         return self._point_jac
 
     def frame_placement(self, frame_id: int) -> pin.SE3:
@@ -103,6 +161,56 @@ class RobotKinematics:
         joints = rng.uniform(self.robot.lower, self.robot.upper)
         quat = rng.normal(size=4)
         return self.configuration(rng.uniform(-1, 1, 3), quat, joints)
+
+
+@njit(cache=True)
+def place_points(joint_placements, joints, local, out):  # pragma: no cover - compiled
+    """out[k] = oMi[joints[k]] * local[k]: world positions (k, 3), m, of points given in their
+    joints' frames (``RobotKinematics.anchor``), from ``joint_placements`` (njoints, 4, 4)."""
+    for k in range(len(joints)):
+        h = joint_placements[joints[k]]
+        for i in range(3):
+            out[k, i] = h[i, 3] + h[i, 0] * local[k, 0] + h[i, 1] * local[k, 1] + h[i, 2] * local[k, 2]
+
+
+@njit(cache=True)
+def point_jacobians(J, support, joints, points, out):  # pragma: no cover - compiled
+    """out[k] (3, nv): the world-aligned translational Jacobian of the point ``points[k]``
+    (world, m) fixed on joint ``joints[k]``: column v is v_v + w_v x p where the column moves the
+    joint (``support``), else 0; (v_v, w_v) = ``J[:, v]``, pinocchio's world-frame joint
+    Jacobians (``RobotKinematics.joint_jacobians``)."""
+    nv = J.shape[1]
+    for k in range(len(joints)):
+        j = joints[k]
+        px, py, pz = points[k, 0], points[k, 1], points[k, 2]
+        for v in range(nv):
+            if support[j, v]:
+                out[k, 0, v] = J[0, v] + J[4, v] * pz - J[5, v] * py
+                out[k, 1, v] = J[1, v] + J[5, v] * px - J[3, v] * pz
+                out[k, 2, v] = J[2, v] + J[3, v] * py - J[4, v] * px
+            else:
+                out[k, 0, v] = 0.0
+                out[k, 1, v] = 0.0
+                out[k, 2, v] = 0.0
+
+
+@njit(cache=True)
+def frame_rows(J, support, joint, origin, out):  # pragma: no cover - compiled
+    """out (6, nv): the world-aligned Jacobian of a frame at ``origin`` (world, m) on ``joint``,
+    linear rows (v + w x o) first, then angular (w); zero where the column does not move it."""
+    nv = J.shape[1]
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    for v in range(nv):
+        if support[joint, v]:
+            out[0, v] = J[0, v] + J[4, v] * oz - J[5, v] * oy
+            out[1, v] = J[1, v] + J[5, v] * ox - J[3, v] * oz
+            out[2, v] = J[2, v] + J[3, v] * oy - J[4, v] * ox
+            out[3, v] = J[3, v]
+            out[4, v] = J[4, v]
+            out[5, v] = J[5, v]
+        else:
+            for i in range(6):
+                out[i, v] = 0.0
 
 
 def rigid_edges(

@@ -26,7 +26,7 @@ and, for every pair closer than the influence distance d^inf, a hard velocity da
 
 Inactive rows are zero (and h = -inf), so a task has a fixed size for the QP's fixed sparsity.
 
-The row of a pair is built from :func:`normal_rows`: the distance's derivative is the one of
+The row of a pair is built by :func:`controller.kernels.normal_rows`: the distance's derivative is the one of
 its closest points held fixed on their links (envelope theorem), n^T J(p) for each point p.
 """
 
@@ -36,30 +36,6 @@ import numpy as np
 
 #: How eq. 17 enters the prioritized IK (module docstring).
 FORMS = ("equality", "inequality")
-
-
-def normal_rows(kin, frame_ids, link, link_pos: np.ndarray, points: np.ndarray, normals: np.ndarray,
-                jac_buffer: np.ndarray) -> np.ndarray:
-    """n_k^T J(p_k) for points p_k rigidly attached to links: (k, nv).
-
-    J(p) = J_v(link) - [p - o]_x J_w(link) is the world-aligned translational Jacobian of the
-    point p on a link with origin o, so n^T J(p) = n^T J_v + ((p - o) x n)^T J_w.
-
-    Args:
-        kin: the robot's kinematics, updated with Jacobians.
-        frame_ids: pinocchio frame ids of the distinct links (indexable by ``link``).
-        link: (k,) index into ``frame_ids`` of each point's link.
-        link_pos: (n_links, 3) world origins o of those links, m.
-        points: (k, 3) world points p, m.
-        normals: (k, 3) unit normals n.
-        jac_buffer: (n_links, 6, nv) scratch; the used links' Jacobians are written into it
-            (each once per call).
-    """
-    for f in np.unique(link):
-        jac_buffer[f] = kin.frame_jacobian(int(frame_ids[f]))
-    jac = jac_buffer[link]
-    moment = np.cross(points - link_pos[link], normals)
-    return np.einsum("kj,kjv->kv", normals, jac[:, :3]) + np.einsum("kj,kjv->kv", moment, jac[:, 3:])
 
 
 class DistanceRowsTask:

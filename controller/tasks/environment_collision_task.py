@@ -44,7 +44,8 @@ from typing import NamedTuple
 import coal
 import numpy as np
 
-from controller.tasks.distance_rows import DistanceRowsTask, normal_rows
+from controller.kernels import normal_rows
+from controller.tasks.distance_rows import DistanceRowsTask
 
 #: Bodies checked by default (HRP-4's names; :func:`keypoint_bodies` finds any robot's): the
 #: hands and forearms are what reaches tables and shelves in front of the robot (the feet
@@ -176,7 +177,7 @@ class EnvironmentCollisionTask(DistanceRowsTask):
         self.frame_ids = np.array([kin.model.getFrameId(name) for name in links], dtype=np.int64)
         self._link_rot = np.zeros((len(links), 3, 3))
         self._link_pos = np.zeros((len(links), 3))
-        self._link_jac = np.zeros((len(links), 6, kin.nv))
+        self._capsule_joint = kin.frame_joint[self.frame_ids[self._link_of]]
         self._radius = np.array([c.radius for c in self.cylinders], dtype=float)
         self._centre_local = np.zeros((n_cyl, 3))
         self._rot_local = np.zeros((n_cyl, 3, 3))
@@ -216,6 +217,7 @@ class EnvironmentCollisionTask(DistanceRowsTask):
         self.closest_robot = np.zeros((n_rows, 3))
         self.closest_obstacle = np.zeros((n_rows, 3))
         self.normals = np.zeros((n_rows, 3))  # box -> robot
+        self._row_normals = np.zeros((n_rows, 3))  # the rows' normals, a fallback where coal gave none
         self._init_rows(n_rows, kin.nv, self.d_min, form)
 
     def move_obstacle(self, index: int, centre, rotation) -> None:
@@ -268,12 +270,15 @@ class EnvironmentCollisionTask(DistanceRowsTask):
 
     def _fill_near_rows(self, kin, rows: np.ndarray) -> None:
         """n^T J_x(p) for the given rows (within the influence distance; the box does not move)."""
-        normal = self.normals[rows]
-        missing = ~(np.einsum("kj,kj->k", normal, normal) > 0.5)
+        normal = self._row_normals
+        normal[rows] = self.normals[rows]
+        missing = ~(np.einsum("kj,kj->k", normal[rows], normal[rows]) > 0.5)
         for k in np.flatnonzero(missing):
-            normal[k] = self._fallback_normal(int(rows[k]))
-        self._near_jacobian[rows] = normal_rows(kin, self.frame_ids, self._link_of[self.closest_capsule[rows]],
-                                                self._link_pos, self.closest_robot[rows], normal, self._link_jac)
+            normal[rows[k]] = self._fallback_normal(int(rows[k]))
+        joints = self._capsule_joint[self.closest_capsule[rows]]
+        # joint 0 (the universe) for the obstacle's point: the box does not move with v
+        normal_rows(rows, kin.joint_jacobians, kin.support, joints, np.zeros_like(joints), self.closest_robot,
+                    self.closest_obstacle, normal, self._near_jacobian)
 
     def _fallback_normal(self, row: int) -> np.ndarray:
         """A unit normal for a row whose distance came without one (coal 3.0 gave one in every

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.kernels import point_rows
+from motionmesh.kinematics import frame_rows, place_points, point_jacobians
 
 #: Sampling points in each sole frame (m): origin, +0.1 m along x, +0.1 m along z.
 SAMPLING_POINTS = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.0, 0.1]])
@@ -46,14 +46,17 @@ class FeetTask:
         self._command = np.zeros(self.dim)
         self._jacobian = np.zeros((self.dim, kin.nv))
         self._sole_jacobians = np.zeros((6 * len(self.frame_ids), kin.nv))
+        n_soles, n_points = len(self.frame_ids), len(self.points)
+        sole_of_point = np.repeat(np.asarray(self.frame_ids, dtype=np.int64), n_points)
+        # the sampling points and the sole origins in the frames of the joints carrying the soles
+        self._point_joint, self._point_local = kin.anchor(sole_of_point, np.tile(self.points, (n_soles, 1)))
+        self._sole_joint, self._sole_local = kin.anchor(self.frame_ids, np.zeros((n_soles, 3)))
+        self._sole_origin = np.zeros((n_soles, 3))
+        self._point_jac = np.zeros((n_soles * n_points, 3, kin.nv))
 
     def point_positions(self, kin) -> np.ndarray:
         """(6, 3) world positions of the sampling points, m (a reused buffer)."""
-        k = 0
-        for fid in self.frame_ids:
-            placement = kin.frame_placement(fid)
-            self._positions[k:k + len(self.points)] = self.points @ placement.rotation.T + placement.translation
-            k += len(self.points)
+        place_points(kin.joint_placements, self._point_joint, self._point_local, self._positions)
         return self._positions
 
     @property
@@ -77,11 +80,12 @@ class FeetTask:
 
     def compute_jacobian(self, kin, q: np.ndarray) -> np.ndarray:
         """(18, nv) translational Jacobians of the sampling points, world-aligned."""
-        rows = 3 * len(self.points)
-        for k, fid in enumerate(self.frame_ids):
-            self._sole_jacobians[6 * k:6 * k + 6] = kin.frame_jacobian(fid)
-            point_rows(self._sole_jacobians[6 * k:6 * k + 6], kin.frame_placement(fid).rotation, self.points,
-                       self._jacobian[k * rows:(k + 1) * rows])
+        J, support = kin.joint_jacobians, kin.support
+        point_jacobians(J, support, self._point_joint, self.point_positions(kin), self._point_jac)
+        self._jacobian.reshape(-1, 3, self._jacobian.shape[1])[:] = self._point_jac
+        place_points(kin.joint_placements, self._sole_joint, self._sole_local, self._sole_origin)
+        for k in range(len(self.frame_ids)):
+            frame_rows(J, support, self._sole_joint[k], self._sole_origin[k], self._sole_jacobians[6 * k:6 * k + 6])
         return self._jacobian
 
     @property

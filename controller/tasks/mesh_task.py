@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from controller.cost import MIN_PROTOTYPE_LENGTH, DistanceMeshCost
-from controller.kernels import mesh_residual_rows
+from controller.kernels import mesh_normal_equations, mesh_residual_rows
 
 
 class MeshTask:
@@ -103,6 +103,12 @@ class MeshResidualTask(MeshTask):
         self._jacobian = np.zeros((self.dim, kin.nv))
         self._sqrt_w = np.zeros(self.dim)
         self._scale = np.zeros(self.dim)
+        n_coords = 3 * self.n_robot_points
+        self._laplacian = np.zeros((n_coords, n_coords))
+        self._edge_gradient = np.zeros(n_coords)
+        self._coords_by_v = np.zeros((n_coords, kin.nv))
+        self._normal = np.zeros((kin.nv, kin.nv))
+        self._normal_rhs = np.zeros(kin.nv)
 
     def set_target(self, prototype: np.ndarray, weights: np.ndarray, object_points: np.ndarray | None) -> None:
         super().set_target(prototype, weights, object_points)
@@ -122,3 +128,27 @@ class MeshResidualTask(MeshTask):
                                         self.cost._diff, self.cost._length)
         np.multiply(self.gain, self._error, out=self._command)
         return self._command, self._jacobian
+
+    def compute_normal_equations(self, kin, q: np.ndarray, columns: np.ndarray | None = None
+                                 ) -> tuple[np.ndarray, np.ndarray, float]:
+        """(J_2^T J_2, J_2^T r_2, |r_2|) over the ``columns`` of v (all if None), as from
+        :meth:`compute`'s rows but without forming them: Jp^T L Jp with the weighted edge
+        Laplacian (:func:`~controller.kernels.mesh_normal_equations`), 72 x 72 for 24 robot
+        points instead of the E x nv rows (496 x 40 on the box). The arrays are reused."""
+        points = self._update_points(kin)
+        n_coords = 3 * self.n_robot_points
+        self.value = mesh_normal_equations(points, self.n_robot_points, self.edges, self.prototype, self._sqrt_w,
+                                           MIN_PROTOTYPE_LENGTH, self._error, self.cost._diff, self.cost._length,
+                                           self._laplacian, self._edge_gradient)
+        jp = kin.point_jacobians().reshape(n_coords, -1)
+        if columns is not None:
+            jp = jp[:, columns]
+        n = jp.shape[1]
+        by_v = self._coords_by_v[:, :n]
+        normal, rhs = self._normal[:n, :n], self._normal_rhs[:n]
+        np.matmul(self._laplacian, jp, out=by_v)
+        np.matmul(jp.T, by_v, out=normal)
+        np.matmul(self._edge_gradient, jp, out=rhs)
+        rhs *= self.gain
+        np.multiply(self.gain, self._error, out=self._command)
+        return normal, rhs, self.gain * float(np.sqrt(self.value))

@@ -108,15 +108,10 @@ class SelfCollisionTask(DistanceRowsTask):
         #: evaluation (before one: the row's first)
         self.pairs = capsule_pairs[np.argsort(row_of, kind="stable")[self._starts]].copy()
         self.frame_ids = np.array([kin.model.getFrameId(c.link) for c in self.cylinders])
-        # the distinct links carrying capsules, and which one each capsule rides on
-        self._frames, self._frame_of = (lambda u: ([int(f) for f in u[0]], u[1]))(
-            np.unique(self.frame_ids, return_inverse=True))
-        n_frames = len(self._frames)
-        self._frame_rot = np.zeros((n_frames, 3, 3))
-        self._frame_pos = np.zeros((n_frames, 3))
-        self._frame_jac = np.zeros((n_frames, 6, kin.nv))
-        self._p0 = np.array([c.p0 for c in self.cylinders], dtype=float)
-        self._p1 = np.array([c.p1 for c in self.cylinders], dtype=float)
+        # each capsule's axis ends in the frame of the joint that carries it (kin.update fetches
+        # those joints' placements once per tick, shared by every task)
+        self._joint_of, self._p0 = kin.anchor(self.frame_ids, [c.p0 for c in self.cylinders])
+        self._p1 = kin.anchor(self.frame_ids, [c.p1 for c in self.cylinders])[1]
         self._radius = np.array([c.radius for c in self.cylinders], dtype=float)
         self._radius_sum = self._radius[capsule_pairs[:, 0]] + self._radius[capsule_pairs[:, 1]]
         n_cyl = len(self.cylinders)
@@ -126,17 +121,11 @@ class SelfCollisionTask(DistanceRowsTask):
         self.closest_b = np.zeros((n_rows, 3))
         self._best = np.zeros(n_rows, dtype=np.int64)  # per row, its closest capsule pair
         self._normals = np.zeros((n_rows, 3))
-        self._link_a = np.zeros(n_rows, dtype=np.int64)
-        self._link_b = np.zeros(n_rows, dtype=np.int64)
         self._init_rows(n_rows, kin.nv, np.where(self.contact, self.d_min_contact, self.d_min), form)
 
     def _measure(self, kin) -> None:
         """d_i (R,), m, per row from its closest capsule pair (whose indices go to ``pairs``)."""
-        for f, fid in enumerate(self._frames):
-            placement = kin.frame_placement(fid)
-            self._frame_rot[f] = placement.rotation
-            self._frame_pos[f] = placement.translation
-        capsule_distances(self._frame_rot, self._frame_pos, self._frame_of, self._p0, self._p1, self._radius,
+        capsule_distances(kin.joint_placements, self._joint_of, self._p0, self._p1, self._radius,
                           self.capsule_pairs, self._row_of, self._w0, self._w1, self.distances, self._best,
                           self.closest_a, self.closest_b)
         np.take(self.capsule_pairs, self._best, axis=0, out=self.pairs)
@@ -172,9 +161,5 @@ class SelfCollisionTask(DistanceRowsTask):
         crossing = dist < _EPS
         if np.any(crossing):
             self._normals[rows[crossing]] = self._crossing_normals(a[crossing], b[crossing])
-        link_a, link_b = self._frame_of[a], self._frame_of[b]
-        for f in np.union1d(link_a, link_b):
-            self._frame_jac[f] = kin.frame_jacobian(self._frames[f])
-        self._link_a[rows], self._link_b[rows] = link_a, link_b
-        normal_rows(rows, self._link_a, self._link_b, self._frame_pos, self._frame_jac, self.closest_a,
+        normal_rows(rows, kin.joint_jacobians, kin.support, self._joint_of[a], self._joint_of[b], self.closest_a,
                     self.closest_b, self._normals, self._near_jacobian)
