@@ -98,6 +98,28 @@ def capsule_distances(joint_placements, joint_of, p0, p1, radius, pairs, row_of,
 
 
 @njit(cache=True)
+def unit_normals(rows, closest_a, closest_b, eps, normal, crossing):  # pragma: no cover - compiled
+    """normal[row] = (c_a - c_b) / |c_a - c_b| for the given rows; where the two points coincide
+    (closer than eps: crossing axes) crossing[k] is True and the normal is left to the caller.
+    Returns how many rows cross."""
+    count = 0
+    for k in range(len(rows)):
+        row = rows[k]
+        d0 = closest_a[row, 0] - closest_b[row, 0]
+        d1 = closest_a[row, 1] - closest_b[row, 1]
+        d2 = closest_a[row, 2] - closest_b[row, 2]
+        length = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        crossing[k] = length < eps
+        if crossing[k]:
+            count += 1
+            continue
+        normal[row, 0] = d0 / length
+        normal[row, 1] = d1 / length
+        normal[row, 2] = d2 / length
+    return count
+
+
+@njit(cache=True)
 def normal_rows(rows, J, support, joint_a, joint_b, closest_a, closest_b, normal, out):  # pragma: no cover
     """out[row] = n^T (J(c_a) - J(c_b)) for the given rows, J(c) the world-aligned Jacobian of
     the point c fixed on its joint: column v is v_v + w_v x c where the column moves the joint,

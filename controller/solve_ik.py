@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from controller.qp import RELAXED, SOLVED, STOPPED, make_backend
+from controller.qp import RELAXED, SOLVED, STOPPED, as_slice, make_backend
 from controller.settings import IKSettings
 
 _SYEVD = scipy.linalg.get_lapack_funcs("syevd", dtype=np.float64)
@@ -130,6 +130,7 @@ class PrioritizedIK:
         self.n, self.m1, self.m2 = int(n), int(m1), int(m2)
         self.n_ineq = k = int(n_inequalities)
         self.bounded = np.asarray(bounded, dtype=np.int64)
+        self._b = as_slice(self.bounded)  # dq[self._b]: a view where the joints are contiguous
         self.settings = settings
         self.clock = clock
         self.backend = make_backend(settings.qp_solver, self.n, self.bounded, k, settings)
@@ -207,11 +208,11 @@ class PrioritizedIK:
             return self._result(HOLD, f"stage 1: {first.status}", f"stage 1: {first.status} ({first.detail})", start,
                                 (first.iterations, 0))
         dq1 = first.x
-        dq1[self.bounded] = np.clip(dq1[self.bounded], lb, ub)  # exactly feasible for stage 2
+        dq1[self._b] = np.clip(dq1[self._b], lb, ub)  # exactly feasible for stage 2
         shortfall = 0.0
         if k:
             np.matmul(G, dq1, out=self._h_reached)
-            shortfall = float(np.max(h - self._h_reached, initial=0.0))
+            shortfall = float((h - self._h_reached).max(initial=0.0))
             shortfall = shortfall if shortfall > BOUND_TOLERANCE else 0.0  # within the solver's tolerance
             np.minimum(h, self._h_reached, out=self._h_reached)  # what stage 2 must keep
 
@@ -250,8 +251,8 @@ class PrioritizedIK:
             h2 = self._h2_low  # G B w >= h_reached - G dq_1* (<= 0: w = 0 is feasible)
             np.subtract(self._h_reached, G @ dq1, out=h2)
             np.minimum(h2, 0.0, out=h2)
-        second = self.backend.stage2(self._hessian, self._gradient, basis[self.bounded], lb - dq1[self.bounded],
-                                     ub - dq1[self.bounded], self._gb, h2, deadline - self.clock())
+        second = self.backend.stage2(self._hessian, self._gradient, basis[self.bounded], lb - dq1[self._b],
+                                     ub - dq1[self._b], self._gb, h2, deadline - self.clock())
         iterations = (first.iterations, second.iterations)
         if second.status not in (SOLVED, STOPPED):
             return primary_only(f"stage 2: {second.status}", f"stage 2: {second.status} ({second.detail})", iterations)
@@ -262,7 +263,7 @@ class PrioritizedIK:
         if excess > self._bound_tolerance:
             return primary_only("stage 2: bounds exceeded",
                                 f"stage 2: bounds exceeded by {excess:.1e} ({second.detail})", iterations)
-        dq[self.bounded] = np.clip(dq[self.bounded], lb, ub)
+        dq[self._b] = np.clip(dq[self._b], lb, ub)
         below = self._row_shortfall(dq, G)
         if below > BOUND_TOLERANCE:
             return primary_only("stage 2: inequalities violated",
@@ -285,21 +286,21 @@ class PrioritizedIK:
             return None
         dq = second.x
         excess, below = self._bound_excess(dq, lb, ub), self._row_shortfall(dq, G)
-        drift = float(np.max(np.abs(J1 @ (dq - dq1)), initial=0.0))  # the primary, kept?
+        drift = float(np.abs(J1 @ (dq - dq1)).max(initial=0.0))  # the primary, kept?
         if excess > self._bound_tolerance or drift > BOUND_TOLERANCE or below > BOUND_TOLERANCE:
             return None
-        dq[self.bounded] = np.clip(dq[self.bounded], lb, ub)
+        dq[self._b] = np.clip(dq[self._b], lb, ub)
         status = SOLVED if not shortfall else f"{SOLVED}; inequalities relaxed by {shortfall:.1e}"
         return self._result(FULL, "", status, start, (first.iterations, second.iterations), dq, dq1, shortfall)
 
     def _bound_excess(self, dq, lb, ub) -> float:
         """How far a stage-2 step passes its bounds (rad per tick)."""
-        step = dq[self.bounded]
-        return max(float(np.max(lb - step, initial=0.0)), float(np.max(step - ub, initial=0.0)))
+        step = dq[self._b]
+        return max(float((lb - step).max(initial=0.0)), float((step - ub).max(initial=0.0)))
 
     def _row_shortfall(self, dq, G) -> float:
         """How far a stage-2 step falls below the inequality rows stage 1 reached (``_h_reached``)."""
-        return float(np.max(self._h_reached - G @ dq, initial=0.0)) if self.n_ineq else 0.0
+        return float((self._h_reached - G @ dq).max(initial=0.0)) if self.n_ineq else 0.0
 
     def _null_space_basis(self) -> np.ndarray:
         """B (n, n): J_1's right singular vectors with s <= tolerance, other columns zero

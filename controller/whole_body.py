@@ -32,6 +32,7 @@ returned unchanged, ``info.ok = False``: the caller holds). ``StepInfo.outcome``
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -278,7 +279,7 @@ class _PrioritizedController:
 
     def frame_index(self, frame: float) -> int:
         """The model frame at or before ``frame``, clipped into the model's range."""
-        return int(np.clip(np.floor(frame), 0, self.model.n_frames - 1))
+        return int(min(max(float(frame), 0.0), self.model.n_frames - 1.0))  # int() floors at >= 0
 
     def frame_at(self, time_s: float) -> float:
         """The (fractional) model frame at ``time_s`` into the motion: the model's time base
@@ -317,7 +318,7 @@ class _PrioritizedController:
             raise ValueError(f"q must be a ({self.kin.nq},) configuration, got shape {q.shape}")
         position = float(frame)
         frame = self.frame_index(position)
-        if not np.all(np.isfinite(q)):  # a bad measurement: hold, never feed NaN to the solver
+        if not np.isfinite(q).all():  # a bad measurement: hold, never feed NaN to the solver
             nan = float("nan")
             self.outcome_counts["hold", "non-finite state"] += 1
             self.limits.stop()
@@ -358,15 +359,17 @@ class _PrioritizedController:
 
         if self.posture == "standing" and self.constraints:
             com_xy = self.kin.data.com[0][:2]
-            com_error = float(np.linalg.norm(self.com.reference - com_xy))
+            reference = self.com.reference
+            com_error = math.hypot(reference[0] - com_xy[0], reference[1] - com_xy[1])
             com_margin = self._support_margin(com_xy)
-            feet_error = float(np.max(np.linalg.norm(self.feet.last_error.reshape(-1, 3), axis=1)))
+            feet = self.feet.last_error.reshape(-1, 3)
+            feet_error = math.sqrt(float(np.einsum("ij,ij->i", feet, feet).max()))
         else:
             com_error = com_margin = feet_error = float("nan")
         joint_error = float("nan")
         if self._baseline is not None and len(self._variable_joints):
             diff = self._baseline[frame, self._variable_joints] - q[self.kin.joint_q_index[self._variable_joints]]
-            joint_error = float(np.sqrt(np.mean(diff**2)))
+            joint_error = math.sqrt(float(diff @ diff) / len(diff))
         info = StepInfo(
             frame=frame,
             ok=result.ok,
@@ -375,8 +378,8 @@ class _PrioritizedController:
             com_error_m=com_error,
             com_margin_m=com_margin,
             feet_error_m=feet_error,
-            active_pairs=tuple(int(i) for i in self.collision.active_pairs),
-            min_distance_m=float(np.min(self.collision.distances)) if self.collision.dim else float("inf"),
+            active_pairs=tuple(self.collision.active_pairs.tolist()),
+            min_distance_m=float(self.collision.distances.min()) if self.collision.dim else float("inf"),
             joint_error_rad=joint_error,
             solve_time_s=result.solve_time_s,
             step_time_s=time.perf_counter() - start,

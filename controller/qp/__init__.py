@@ -47,3 +47,12 @@ def make_backend(name: str, n: int, bounded: np.ndarray, n_inequalities: int, se
 
         return OsqpStages(n, bounded, n_inequalities, settings)
     raise ValueError(f"unknown QP solver {name!r} (known: daqp, osqp)")
+
+
+def as_slice(indices: np.ndarray):
+    """A slice selecting the same elements as ``indices`` where they are consecutive (a view,
+    no copy), else the indices themselves."""
+    indices = np.asarray(indices, dtype=np.int64)
+    if len(indices) and np.array_equal(indices, np.arange(indices[0], indices[0] + len(indices))):
+        return slice(int(indices[0]), int(indices[0]) + len(indices))
+    return indices

@@ -25,7 +25,7 @@ from __future__ import annotations
 import daqp
 import numpy as np
 
-from controller.qp import RELAXED, SOLVED, StageSolution
+from controller.qp import RELAXED, SOLVED, StageSolution, as_slice
 
 #: DAQP's infinity.
 INFINITY = 1e30
@@ -48,6 +48,7 @@ class DaqpStages:
     def __init__(self, n: int, bounded: np.ndarray, n_inequalities: int, settings):
         self.n, self.k = int(n), int(n_inequalities)
         self.bounded = np.asarray(bounded, dtype=np.int64)
+        self._b = as_slice(self.bounded)
         self.max_iterations = int(settings.daqp_max_iter)
         #: how far a solution may pass a bound or row before it is rejected (DAQP's primal tolerance)
         self.tolerance = 1e-6
@@ -87,8 +88,8 @@ class DaqpStages:
             self._rows_model = daqp.Model()
             self._rows_model.setup(np.eye(n), np.zeros(n), self._a3, self._upper3, self._lower3, sense)
             self._rows_model.settings = {"iter_limit": self.max_iterations}
-        self._lower3[self.bounded] = lb
-        self._upper3[self.bounded] = ub
+        self._lower3[self._b] = lb
+        self._upper3[self._b] = ub
         self._a3[:m] = E
         self._upper3[n:n + m] = e
         self._lower3[n:n + m] = e
@@ -111,15 +112,15 @@ class DaqpStages:
     @staticmethod
     def _answer(x, flag: int, info: dict) -> StageSolution:
         status = _EXIT.get(int(flag), f"exit flag {flag}")
-        if status in (SOLVED, RELAXED) and not np.all(np.isfinite(x)):
+        if status in (SOLVED, RELAXED) and not np.isfinite(x).all():
             status = "non-finite solution"
         return StageSolution(x, status, f"daqp exit flag {flag}", int(info["iterations"]))
 
     def stage1(self, H, f, lb, ub, G, h, time_limit: float) -> StageSolution:
         """min 1/2 dq^T H dq + f^T dq, lb <= dq[bounded] <= ub, G dq >= h (soft)."""
         n = self.n
-        self._lower1[self.bounded] = lb
-        self._upper1[self.bounded] = ub
+        self._lower1[self._b] = lb
+        self._upper1[self._b] = ub
         if self.k:
             np.maximum(h, -INFINITY, out=self._lower1[n:])
         self._stage1.settings = {"time_limit": max(float(time_limit), 0.0)}

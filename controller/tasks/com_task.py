@@ -43,7 +43,7 @@ class SupportMargin:
         self._offsets = np.einsum("ij,ij->i", inward, a)
 
     def __call__(self, point: np.ndarray) -> float:
-        margin = float(np.min(self._normals @ point - self._offsets))
+        margin = float((self._normals @ point - self._offsets).min())
         return margin if margin >= 0 else point_in_polygon(self.polygon, point)
 
 

@@ -42,7 +42,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from controller.kernels import capsule_distances, normal_rows
+from controller.kernels import capsule_distances, normal_rows, unit_normals
 from controller.tasks.distance_rows import DistanceRowsTask
 from motionmesh.geometry import segment_closest_points  # noqa: F401  (re-exported)
 
@@ -121,6 +121,7 @@ class SelfCollisionTask(DistanceRowsTask):
         self.closest_b = np.zeros((n_rows, 3))
         self._best = np.zeros(n_rows, dtype=np.int64)  # per row, its closest capsule pair
         self._normals = np.zeros((n_rows, 3))
+        self._crossing = np.zeros(n_rows, dtype=np.bool_)
         self._init_rows(n_rows, kin.nv, np.where(self.contact, self.d_min_contact, self.d_min), form)
 
     def _measure(self, kin) -> None:
@@ -155,11 +156,8 @@ class SelfCollisionTask(DistanceRowsTask):
     def _fill_near_rows(self, kin, rows: np.ndarray) -> None:
         """n^T (J_a(c_a) - J_b(c_b)) for the given rows (within the influence distance)."""
         a, b = self.pairs[rows, 0], self.pairs[rows, 1]
-        diff = self.closest_a[rows] - self.closest_b[rows]
-        dist = np.linalg.norm(diff, axis=1)
-        self._normals[rows] = diff / np.maximum(dist, _EPS)[:, None]
-        crossing = dist < _EPS
-        if np.any(crossing):
+        crossing = self._crossing[:len(rows)]
+        if unit_normals(rows, self.closest_a, self.closest_b, _EPS, self._normals, crossing):
             self._normals[rows[crossing]] = self._crossing_normals(a[crossing], b[crossing])
         normal_rows(rows, kin.joint_jacobians, kin.support, self._joint_of[a], self._joint_of[b], self.closest_a,
                     self.closest_b, self._normals, self._near_jacobian)
