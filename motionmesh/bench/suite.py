@@ -29,6 +29,8 @@ GOALS = {
 
 def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
     """Every figure, measured in this process one after the other (never in parallel)."""
+    import numpy as np
+
     from motionmesh.bench import learn_bench, physics, pink_peer, scaling, tick
     from motionmesh.bench.box_scene import learned_model
 
@@ -65,6 +67,13 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     scaling_results: dict = {"points": {}, "edges_fraction": {}}
     for (kind, key, edges), timing in timings.items():
         scaling_results[kind][key] = {**timing, "edges": edges}
+    # what an edge costs: the slope of the tick over the point sets' edge counts (21 to 128
+    # points, 210 to 8128 edges), and the share of the full tick the box's edges take
+    edges = np.array([d["edges"] for d in scaling_results["points"].values()], dtype=float)
+    p50 = np.array([d["p50"] for d in scaling_results["points"].values()])
+    slope_ms = float(np.polyfit(edges, p50, 1)[0])
+    scaling_results["edge_cost_us"] = slope_ms * 1e3
+    scaling_results["edges_share_of_tick"] = slope_ms * model.n_edges / results["controller_tick_ms"]["p50"]
     results["scaling"] = scaling_results
     results["learn"] = {}
     for scenario in ("box", "clap"):
@@ -104,6 +113,9 @@ def format_table(results: dict) -> str:
         lines.append(f"    {n:>4} points, {d['edges']:>5} edges   {d['p50']:.3f} ms")
     for f, d in results["scaling"]["edges_fraction"].items():
         lines.append(f"    {float(f):>4.0%} of the edges ({d['edges']:>3})  {d['p50']:.3f} ms")
+    if "edge_cost_us" in results["scaling"]:
+        lines.append(f"    an edge costs {results['scaling']['edge_cost_us'] * 1e3:.0f} ns: the box's "
+                     f"{results['model']['edges']} edges are {results['scaling']['edges_share_of_tick']:.1%} of the tick")
     lines.append("  learning:")
     for scenario, d in results["learn"].items():
         lines.append(f"    {scenario:<5} pipeline {d['pipeline_s']:.2f} s (peak {d['learn_peak_mb']:.0f} MB), learning step "
