@@ -21,26 +21,17 @@ state.base_quaternion_xyzw, state.joint_positions)`` reproduces the robot's link
 from __future__ import annotations
 
 import abc
-import enum
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from motionmesh.errors import MotionMeshError
+from motionmesh.lifecycle import LifecycleError, LifecycleState, require
 
 #: The control period every backend runs at, s (200 Hz, as the paper's mocap and controller).
 DEFAULT_PERIOD_S = 0.005
 
 
-class LifecycleError(MotionMeshError):
-    """A backend call that its lifecycle state does not allow (e.g. ``step()`` before ``activate()``)."""
-
-
-class LifecycleState(enum.Enum):
-    UNCONFIGURED = "unconfigured"
-    INACTIVE = "inactive"
-    ACTIVE = "active"
-    FINALIZED = "finalized"
+__all__ = ["DEFAULT_PERIOD_S", "LifecycleError", "LifecycleState", "RobotBackend", "RobotState"]
 
 
 @dataclass
@@ -187,7 +178,4 @@ class RobotBackend(abc.ABC):
     def _step(self) -> None: ...
 
     def _require(self, allowed, what: str) -> None:
-        allowed = allowed if isinstance(allowed, tuple) else (allowed,)
-        if self._state not in allowed:
-            names = " or ".join(s.value for s in allowed)
-            raise LifecycleError(f"{type(self).__name__}.{what}() needs state {names}, not {self._state.value}")
+        require(self, self._state, allowed, what)

@@ -1,0 +1,62 @@
+"""Zenoh sessions on the embedded defaults (docs/wire.md, "Sessions").
+
+Every service is a Zenoh peer that connects to one endpoint (default
+:data:`DEFAULT_ENDPOINT`, held by ``motionmesh up``'s supervisor) and listens on loopback only,
+on a port the system picks: the peers then find each other through that endpoint (gossip) and
+talk directly, multicast scouting is off, and nothing listens beyond 127.0.0.1. A user's own
+Zenoh config file (JSON5) replaces all of this, e.g. to reach a router on another machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from motionmesh.errors import ConfigError
+
+#: Where the running system's peers meet (``MOTIONMESH_ZENOH_ENDPOINT`` overrides it).
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
+
+
+def default_endpoint() -> str:
+    return os.environ.get("MOTIONMESH_ZENOH_ENDPOINT", DEFAULT_ENDPOINT)
+
+
+def session_config(connect: str | None = None, listen: str | None = LOOPBACK_ANY_PORT,
+                   config_file: str | os.PathLike | None = None):
+    """A ``zenoh.Config``: a peer that connects to ``connect`` (default: :func:`default_endpoint`;
+    "" = to nobody) and listens on ``listen`` (loopback, any port; the supervisor passes the
+    endpoint itself). ``config_file``: a Zenoh JSON5 config used as it is instead."""
+    import zenoh
+
+    if config_file is not None:
+        path = Path(config_file)
+        if not path.is_file():
+            raise ConfigError(f"Zenoh config {path} does not exist")
+        try:
+            return zenoh.Config.from_file(str(path))
+        except Exception as exc:  # zenoh raises its own error type with the parser's message
+            raise ConfigError(f"Zenoh config {path}: {exc}") from None
+    connect = default_endpoint() if connect is None else connect
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("connect/endpoints", json.dumps([connect] if connect else []))
+    config.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("scouting/gossip/enabled", "true")
+    return config
+
+
+def open_session(connect: str | None = None, listen: str | None = LOOPBACK_ANY_PORT,
+                 config_file: str | os.PathLike | None = None):
+    """``zenoh.open`` on :func:`session_config`; a one-line :class:`ConfigError` if it fails
+    (e.g. the endpoint's port is taken)."""
+    import zenoh
+
+    config = session_config(connect, listen, config_file)
+    try:
+        return zenoh.open(config)
+    except Exception as exc:
+        raise ConfigError(f"cannot open a Zenoh session (connect {connect or 'nobody'}, listen {listen}): {exc}") from None
