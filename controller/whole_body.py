@@ -286,6 +286,12 @@ class _PrioritizedController:
         sampled at the robot's rate (a 100 Hz robot steps two frames per tick)."""
         return float(time_s) * self.model.rate_hz
 
+    def planned_object_points(self, frame: float) -> np.ndarray | None:
+        """The model's object points (O, 3) at ``frame`` (interpolated), m; None without an object."""
+        if self.model.object_trajectory is None:
+            return None
+        return self._sample(self.model.object_trajectory, frame)
+
     def _sample(self, table: np.ndarray, frame: float) -> np.ndarray:
         """``table[frame]`` (T, ...), linearly interpolated between frames, clipped to the range."""
         position = min(max(float(frame), 0.0), self.model.n_frames - 1.0)

@@ -49,3 +49,25 @@ def segment_distance(p0, p1, q0, q1) -> np.ndarray:
     shape = p0.shape[:-1]
     c1, c2, _, _ = segment_closest_points(*(x.reshape(-1, 3) for x in (p0, p1, q0, q1)))
     return np.linalg.norm(c1 - c2, axis=-1).reshape(shape)
+
+
+def fit_rotation(local: np.ndarray, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rigid pose (R (3, 3), t (3,)) best mapping points given in a body's frame onto their
+    world positions, world ~ local @ R^T + t, by least squares (Kabsch): marker noise and
+    averaged prototypes do not matter. ``local`` and ``world``: (k, 3), k >= 3 not collinear."""
+    local = np.asarray(local, dtype=float)
+    world = np.asarray(world, dtype=float)
+    local_centre, world_centre = local.mean(axis=0), world.mean(axis=0)
+    h = (local - local_centre).T @ (world - world_centre)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rot, world_centre - rot @ local_centre
+
+
+def quaternion_matrix(quaternion_xyzw) -> np.ndarray:
+    """(3, 3) rotation of a unit quaternion x, y, z, w (normalised here)."""
+    x, y, z, w = np.asarray(quaternion_xyzw, dtype=float) / np.linalg.norm(quaternion_xyzw)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])

@@ -48,6 +48,8 @@ class RobotState:
         base_quaternion_xyzw: (4,) world orientation of the root link's frame.
         object_poses: object name -> (position (3,) m, quaternion xyzw (4,)) in the world
             frame; for the box scene ``"box"`` is the box's centre and orientation.
+        objects_held: whether the robot holds the objects, where the backend knows (a grasp
+            sensor, or contact); None where it does not.
     """
 
     seq: int
@@ -57,6 +59,7 @@ class RobotState:
     base_position: np.ndarray
     base_quaternion_xyzw: np.ndarray
     object_poses: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    objects_held: bool | None = None
 
 
 class RobotBackend(abc.ABC):

@@ -151,7 +151,18 @@ class PyBulletBackend(RobotBackend):
             base_position=np.array(pos),
             base_quaternion_xyzw=np.array(orn),
             object_poses=self.scene_instance.object_poses(),
+            objects_held=self._objects_held(),
         )
+
+    def _objects_held(self) -> bool | None:
+        """The grasp holds the box, or (without a grasp assist) the robot touches it; None
+        without a box."""
+        instance = self.scene_instance
+        if instance.box_body is None:
+            return None
+        if instance.grasp is not None:
+            return bool(instance.grasp.engaged)
+        return instance.robot_touches_box()
 
     def _write(self, joint_position_targets, seq: int | None) -> bool:
         verdict = self.safety.check(joint_position_targets, self._seq if seq is None else seq)

@@ -1,0 +1,279 @@
+"""The controller service's core: one robot state in, one joint command out (no Zenoh, no clock).
+
+:class:`ControllerCore` has the services' lifecycle (:mod:`motionmesh.lifecycle`) and one
+:meth:`~ControllerCore.tick` per state. The run loop (:mod:`controller.service`) owns the
+session: it decodes each state, calls ``tick`` and publishes the command stamped with the
+state's seq (mc_udp's loop), and hands the tick's record to a side thread for telemetry.
+
+A motion, per tick (the robot's clock is the state's ``time_s``; the core keeps none):
+
+* ``idle``: no motion started (or no model): hold the posture measured at activation;
+* ``running``: the first ``settle_s`` move from the measured posture onto the model's first
+  frame, then the model's frames follow the robot's time (a 100 Hz robot steps two 200 Hz
+  frames per tick, :meth:`~controller.whole_body.MeshIKController.frame_at`);
+* ``paused``: hold the reference; the motion's time stands still until ``resume``;
+* ``done``: past the last frame: hold the last reference.
+
+Feedback: the tick integrates its own reference q (the measured state starts it, and
+restarts it), as ``motionmesh reproduce`` does and position-controlled humanoids run
+(mc_rtc's default): feeding the measured floating base back into the differential IK lets the
+contact dynamics excite it. The object's measured pose closes the loop on the task
+(:mod:`controller.object_points`).
+
+Holds, each with its reason in the command's flag and the record: no model, a state that is
+not finite, a solver hold (:mod:`controller.solve_ik`'s fallback chain). A hold keeps the last
+target; the controller's acceleration limits ramp the motion up again afterwards.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.object_points import ObjectPoints
+from controller.settings import IKSettings
+from controller.whole_body import MeshIKController
+from motionmesh.errors import MotionMeshError
+from motionmesh.lifecycle import LifecycleState, require
+from motionmesh.model_artifact import MeshModel
+from motionmesh.robots.registry import load_robot
+from motionmesh.wire import CommandMessage, StateMessage
+
+IDLE, RUNNING, PAUSED, DONE = "idle", "running", "paused", "done"
+ACTIONS = ("start", "pause", "resume", "restart")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The ``[controller]`` section of a service config.
+
+    Attributes:
+        name: this controller's key chunk (``motionmesh/controller/<name>/...``).
+        robot: the robot name whose state it answers (``motionmesh/robot/<robot>/...``).
+        task: the model's task (``motionmesh/models/<robot>/<task>``).
+        settle_s: time to move from the measured posture onto the model's first frame, s
+            (``reproduce``'s default).
+        auto_start: start the motion as soon as a model and a state are there (what ``up``
+            runs); otherwise wait for ``start`` on the control queryable.
+    """
+
+    name: str = "main"
+    robot: str = "hrp4"
+    task: str = "box"
+    settle_s: float = 1.0
+    auto_start: bool = False
+
+
+@dataclass
+class TickRecord:
+    """What one tick did, for telemetry (built on the tick, published by the side thread)."""
+
+    seq: int
+    time_s: float
+    phase: str
+    frame: float
+    c_cf: float
+    compute_s: float
+    iterations: tuple[int, int]
+    outcome: str
+    reason: str
+    model_id: str
+
+
+class ControllerCore:
+    """The pure core of the controller service (module docstring).
+
+    Args:
+        config: the ``[controller]`` section.
+        ik_settings: gains and solver settings (the paper's by default).
+        clock: the solver budget's clock (``time.perf_counter``; lockstep tests may inject
+            :func:`controller.solve_ik.lockstep_clock`).
+    """
+
+    def __init__(self, config: ControllerConfig = ControllerConfig(), ik_settings: IKSettings | None = None,
+                 clock=time.perf_counter):
+        self.config = config
+        self.ik = ik_settings or IKSettings()
+        self.clock = clock
+        self.state = LifecycleState.UNCONFIGURED
+        self.meta: dict | None = None
+        self.robot = None
+        self.phase = IDLE
+        self.controller: MeshIKController | None = None
+        self.model: MeshModel | None = None
+        self._pending_model: tuple[MeshModel, MeshIKController] | None = None
+        self._pending_action: str | None = None
+        self._next: tuple[MeshModel, MeshIKController] | None = None  # another motion, for the next start
+        self._lock = threading.Lock()
+        self._objects: list[ObjectPoints] = []
+        self._q_ref: np.ndarray | None = None
+        self._target: np.ndarray | None = None
+        self._motion_time = 0.0
+        self._last_time: float | None = None
+        self.hold_reason = "no model"
+
+    # -- lifecycle ------------------------------------------------------------------------
+    def configure(self, meta: dict) -> None:
+        """Take the bridge's static facts (its ``meta`` reply): robot, joint order, objects,
+        obstacles. A robot whose joint order differs from our model of it is refused."""
+        require(self, self.state, LifecycleState.UNCONFIGURED, "configure")
+        try:
+            robot = load_robot(meta["robot"])
+            joints = list(meta["joint_names"])
+            objects = [(str(o["name"]), np.asarray(o["points"], dtype=float).reshape(-1, 3))
+                       for o in meta.get("objects", [])]
+            obstacles = [(np.asarray(o["centre"], dtype=float), np.asarray(o["half_extents"], dtype=float),
+                          np.asarray(o.get("rotation", np.eye(3)), dtype=float).reshape(3, 3))
+                         for o in meta.get("obstacles", [])]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise MotionMeshError(f"the bridge's meta is incomplete or malformed: {exc}") from None
+        if joints != list(robot.joint_names):
+            raise MotionMeshError(f"the bridge's {len(joints)} joints are not {robot.name}'s {len(robot.joint_names)} "
+                                  f"in its description's order")
+        self.meta, self.robot = meta, robot
+        self._object_local = objects
+        self._obstacles = obstacles
+        self.state = LifecycleState.INACTIVE
+
+    def activate(self) -> None:
+        require(self, self.state, LifecycleState.INACTIVE, "activate")
+        self.phase = IDLE
+        self._target = None
+        self.state = LifecycleState.ACTIVE
+
+    def deactivate(self) -> None:
+        require(self, self.state, LifecycleState.ACTIVE, "deactivate")
+        self.state = LifecycleState.INACTIVE
+
+    def shutdown(self) -> None:
+        self.state = LifecycleState.FINALIZED
+
+    # -- from other threads -----------------------------------------------------------------
+    def prepare(self, model: MeshModel) -> MeshIKController:
+        """Build the controller for ``model`` (tens of ms: call it off the tick's thread).
+        Raises :class:`MotionMeshError` for a model of another robot or task."""
+        if self.robot is None:
+            raise MotionMeshError("configure the controller before giving it a model")
+        if model.robot != self.robot.name:
+            raise MotionMeshError(f"the model is for {model.robot}, this controller drives {self.robot.name}")
+        if model.scenario != self.config.task:
+            raise MotionMeshError(f"the model's task is {model.scenario!r}, this controller runs {self.config.task!r}")
+        n_objects = sum(k == "object" for k in model.point_kinds)
+        if n_objects and (len(self._object_local) != 1 or len(self._object_local[0][1]) != n_objects):
+            raise MotionMeshError(f"the model has {n_objects} object points, the bridge's objects "
+                                  f"{[(n, len(p)) for n, p in self._object_local]}")
+        return MeshIKController(self.robot, model, self.ik, obstacles=self._obstacles or None,
+                                guard_object=n_objects == 8, clock=self.clock)
+
+    def offer(self, model: MeshModel, controller: MeshIKController | None = None) -> None:
+        """Use ``model`` from the next tick on (a model of another edge set waits for the next
+        start; the same task and edges continue at the same phase)."""
+        controller = controller or self.prepare(model)
+        with self._lock:
+            self._pending_model = (model, controller)
+
+    def request(self, action: str) -> dict:
+        """A control request (``start`` / ``pause`` / ``resume`` / ``restart``), applied at the
+        next tick; the reply says whether it can be."""
+        if action not in ACTIONS:
+            return {"ok": False, "error": f"unknown action {action!r} (one of {', '.join(ACTIONS)})"}
+        if action in ("start", "restart") and self.model is None and self._pending_model is None:
+            return {"ok": False, "error": "no model yet: the controller holds until one is published"}
+        if action == "pause" and self.phase != RUNNING:
+            return {"ok": False, "error": f"nothing to pause: the motion is {self.phase}"}
+        if action == "resume" and self.phase != PAUSED:
+            return {"ok": False, "error": f"nothing to resume: the motion is {self.phase}"}
+        with self._lock:
+            self._pending_action = action
+        return {"ok": True, "phase": self.phase}
+
+    # -- the tick ---------------------------------------------------------------------------
+    def tick(self, state: StateMessage) -> tuple[CommandMessage, TickRecord]:
+        """The command answering ``state`` (its seq echoed) and what the tick did."""
+        start = time.perf_counter()
+        require(self, self.state, LifecycleState.ACTIVE, "tick")
+        joints = state.joint_positions
+        if self._target is None:
+            self._target = np.array(joints, dtype=float)  # hold what is measured until told more
+        dt = 0.0 if self._last_time is None else max(float(state.time_s) - self._last_time, 0.0)
+        self._last_time = float(state.time_s)
+        self._take_pending(state)
+        frame, c_cf, iterations, outcome, reason = 0.0, math.nan, (0, 0), "hold", self.hold_reason
+        finite = bool(np.isfinite(joints).all() and np.isfinite(state.base_position).all()
+                      and np.isfinite(state.base_quaternion_xyzw).all() and np.isfinite(state.object_poses).all())
+        if not finite:
+            reason = "non-finite state"
+        elif self.phase == RUNNING:
+            self._motion_time += dt
+            model = self.model
+            frame = max(self._motion_time - self.config.settle_s, 0.0) * model.rate_hz
+            if frame >= model.n_frames - 1:
+                frame, self.phase = float(model.n_frames - 1), DONE
+            objects, free = self._object_points(state, frame)
+            q_next, info = self.controller.step(self._q_ref, frame, objects, object_free=free)
+            c_cf, iterations, outcome, reason = info.c_cf, info.iterations, info.outcome, info.reason
+            if info.ok:
+                self._q_ref = q_next
+                self._target = self.controller.kin.joint_angles(q_next)
+        elif self.phase in (PAUSED, DONE):
+            reason = self.phase
+        hold = outcome == "hold"
+        model_id = self.model.model_id if self.model is not None else ""
+        command = CommandMessage(state.seq, self._target, model_id, hold)
+        record = TickRecord(state.seq, float(state.time_s), self.phase, frame, c_cf, time.perf_counter() - start,
+                            iterations, outcome, reason, model_id[:16])
+        return command, record
+
+    def _take_pending(self, state: StateMessage) -> None:
+        with self._lock:
+            pending, self._pending_model = self._pending_model, None
+            action, self._pending_action = self._pending_action, None
+        if pending is not None:
+            model, controller = pending
+            same_motion = (self.model is not None and model.scenario == self.model.scenario
+                           and np.array_equal(model.edges, self.model.edges))
+            if self.phase in (RUNNING, PAUSED) and same_motion:
+                # the same phase of the motion, mapped by the models' durations
+                old_duration, new_duration = self.model.n_frames / self.model.rate_hz, model.n_frames / model.rate_hz
+                moving = max(self._motion_time - self.config.settle_s, 0.0)
+                self._motion_time = self.config.settle_s + moving * new_duration / old_duration
+                controller.reset(self._q_ref)
+                controller.limits.previous_step[:] = self.controller.limits.previous_step
+                self.model, self.controller = model, controller
+            elif self.phase in (RUNNING, PAUSED):
+                self._next = (model, controller)  # another motion: it waits for the next start
+            else:
+                self.model, self.controller = model, controller
+                self.hold_reason = "not started"
+        if action is None and self.config.auto_start and self.phase == IDLE and self.model is not None:
+            action = "start"
+        if action in ("start", "restart"):
+            if self._next is not None:
+                (self.model, self.controller), self._next = self._next, None
+            self._start(state)
+        elif action == "pause" and self.phase == RUNNING:
+            self.phase = PAUSED
+        elif action == "resume" and self.phase == PAUSED:
+            self.phase = RUNNING
+
+    def _start(self, state: StateMessage) -> None:
+        """A motion from the measured posture: settle onto the first frame, then the frames."""
+        kin = self.controller.kin
+        q = kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
+        self.controller.reset(q)
+        self._q_ref = q
+        self._motion_time = 0.0
+        self._objects = [ObjectPoints(points) for _, points in self._object_local]
+        self.phase = RUNNING
+
+    def _object_points(self, state: StateMessage, frame: float):
+        """(object points, free) of this tick: one object's points (the model has one)."""
+        if not self._objects or self.controller.n_object_points == 0:
+            return None, False
+        held = bool(state.objects_held)
+        planned = self.controller.planned_object_points(frame)
+        return self._objects[0](state.object_poses[0], held, planned), not held

@@ -1,0 +1,238 @@
+"""``motionmesh controller``: the 200 Hz controller service, a thin loop around :class:`ControllerCore`.
+
+The loop owns the Zenoh session (docs/wire.md):
+
+* the tick thread takes the newest state (a ``RingChannel`` of one: a late tick answers the
+  newest state, never a queue of old ones), runs :meth:`ControllerCore.tick` and publishes the
+  command stamped with the state's seq; nothing else happens on it (no I/O, no logging, one
+  BLAS thread, the GC frozen: :func:`motionmesh.realtime.realtime_loop`);
+* a side thread drains the ticks' records from a bounded deque and publishes the telemetry
+  (10 Hz: the newest tick and the running statistics);
+* models arrive on ``motionmesh/models/<robot>/<task>`` (and ``.../latest`` at start); each
+  controller is built on the model thread and swapped in at a tick boundary;
+* the control queryable takes ``{"action": ...}``;
+* a liveliness token says the controller is up.
+
+A miss is a state that got no command: its seq was skipped because the tick was late.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import queue
+import threading
+import time
+import uuid
+
+import numpy as np
+
+from controller.core import ControllerConfig, ControllerCore, TickRecord
+from motionmesh.errors import MotionMeshError
+from motionmesh.model_artifact import MeshModel, load_model
+from motionmesh.realtime import realtime_loop
+from motionmesh.wire import WireError, decode_json, decode_state, encode_command, encode_json, keys
+from motionmesh.wire.session import open_session
+
+log = logging.getLogger(__name__)
+
+#: How often the side thread publishes telemetry, Hz.
+TELEMETRY_HZ = 10.0
+#: Tick records kept for the running statistics (a minute at 200 Hz).
+STATS_WINDOW = 12000
+
+
+def query_json(session, key: str, payload: dict | None = None, timeout_s: float = 2.0) -> dict | None:
+    """The first JSON reply to a query on ``key``, or None if nobody answered in time."""
+    replies = session.get(key, payload=None if payload is None else encode_json(payload), timeout=timeout_s)
+    for reply in replies:
+        if reply.ok is not None:
+            return decode_json(reply.ok.payload.to_bytes(), f"reply of {key}")
+    return None
+
+
+def wait_for_meta(session, robot: str, timeout_s: float, stop: threading.Event) -> dict:
+    """The bridge's meta, asking until it answers (a controller may start before its robot)."""
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set():
+        meta = query_json(session, keys.robot_meta(robot), timeout_s=1.0)
+        if meta is not None:
+            return meta
+        if time.monotonic() > deadline:
+            raise MotionMeshError(f"no robot bridge for {robot!r} answered within {timeout_s:g} s "
+                                  f"(is `motionmesh bridge` running on the same Zenoh endpoint?)")
+        time.sleep(0.2)
+    raise MotionMeshError("stopped before the robot bridge answered")
+
+
+class Statistics:
+    """Running tick statistics over the last :data:`STATS_WINDOW` ticks (side thread only)."""
+
+    def __init__(self):
+        self.compute_s: collections.deque = collections.deque(maxlen=STATS_WINDOW)
+        self.ticks = 0
+        self.missed = 0
+        self.holds: collections.Counter = collections.Counter()
+        self.outcomes: collections.Counter = collections.Counter()
+
+    def add(self, record: TickRecord) -> None:
+        self.ticks += 1
+        self.compute_s.append(record.compute_s)
+        self.outcomes[record.outcome] += 1
+        if record.outcome == "hold":
+            self.holds[record.reason] += 1
+
+    def summary(self) -> dict:
+        ms = np.asarray(self.compute_s) * 1e3
+        times = ({"tick_ms_p50": float(np.percentile(ms, 50)), "tick_ms_p99": float(np.percentile(ms, 99)),
+                  "tick_ms_max": float(ms.max())} if len(ms) else {})
+        return {"ticks": self.ticks, "missed": self.missed, **times, "holds": dict(self.holds),
+                "outcomes": dict(self.outcomes)}
+
+
+class ControllerService:
+    """The running service: session, threads and the core (module docstring).
+
+    Args:
+        config: the ``[controller]`` section.
+        model_path: a model file to run instead of waiting for the learning service's.
+        connect, zenoh_config: the Zenoh endpoint to join, or a Zenoh config file.
+        meta_timeout_s: how long to wait for the robot bridge's meta.
+        core: a :class:`ControllerCore` to run (tests inject one with a lockstep clock).
+    """
+
+    def __init__(self, config: ControllerConfig = ControllerConfig(), model_path=None, connect: str | None = None,
+                 zenoh_config=None, meta_timeout_s: float = 30.0, core: ControllerCore | None = None):
+        self.config = config
+        self.core = core or ControllerCore(config)
+        self.model_path = model_path
+        self.connect, self.zenoh_config = connect, zenoh_config
+        self.meta_timeout_s = meta_timeout_s
+        self.stop_event = threading.Event()
+        self.records: collections.deque = collections.deque(maxlen=4096)
+        self.stats = Statistics()
+        self._models: queue.Queue = queue.Queue()
+        self._threads: list[threading.Thread] = []
+        self.error: str | None = None
+
+    # -- run ----------------------------------------------------------------------------------
+    def run(self) -> None:
+        """Serve until :meth:`stop`; raises :class:`MotionMeshError` on a setup problem."""
+        config = self.config
+        if self.model_path is not None:
+            model = load_model(self.model_path)  # a bad file is refused before anything connects
+        session = open_session(self.connect, config_file=self.zenoh_config)
+        try:
+            self._token = session.liveliness().declare_token(keys.alive("controller", f"{config.name}-{uuid.uuid4().hex[:8]}"))
+            meta = wait_for_meta(session, config.robot, self.meta_timeout_s, self.stop_event)
+            self.core.configure(meta)
+            self.core.activate()
+            self._expected_joints = len(meta["joint_names"])
+            if self.model_path is not None:
+                self.core.offer(model)
+            else:
+                self._subscribe_models(session)
+            self._control = session.declare_queryable(keys.controller_control(config.name), self._on_control)
+            self._telemetry = session.declare_publisher(keys.controller_telemetry(config.name))
+            self._command = session.declare_publisher(keys.robot_command(config.robot), express=True)
+            import zenoh
+
+            self._states = session.declare_subscriber(keys.robot_state(config.robot), zenoh.handlers.RingChannel(1))
+            for target in (self._telemetry_loop, self._model_loop):
+                thread = threading.Thread(target=target, daemon=True, name=target.__name__)
+                thread.start()
+                self._threads.append(thread)
+            threading.Thread(target=self._close_on_stop, daemon=True).start()
+            self._tick_loop()
+        finally:
+            self.stop_event.set()
+            session.close()
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def _close_on_stop(self) -> None:
+        self.stop_event.wait()
+        try:
+            self._states.undeclare()  # wakes the tick thread's recv
+        except Exception:  # the session may be closed already
+            pass
+
+    def _tick_loop(self) -> None:
+        last_seq = None
+        core, records, publish, expected = self.core, self.records, self._command.put, self._expected_joints
+        with realtime_loop():
+            while not self.stop_event.is_set():
+                try:
+                    sample = self._states.recv()
+                except Exception:  # undeclared on stop, or the session closed
+                    break
+                try:
+                    state = decode_state(sample.payload.to_bytes(), expected)
+                except WireError:
+                    records.append(None)  # counted by the side thread as a bad state
+                    continue
+                if last_seq is not None and state.seq <= last_seq:
+                    continue  # an old or repeated state (a bridge restart resets seq: see below)
+                command, record = core.tick(state)
+                publish(encode_command(command))
+                if last_seq is not None and state.seq > last_seq + 1:
+                    self.stats.missed += state.seq - last_seq - 1
+                last_seq = state.seq
+                records.append(record)
+
+    # -- side threads ---------------------------------------------------------------------------
+    def _telemetry_loop(self) -> None:
+        period = 1.0 / TELEMETRY_HZ
+        bad_states = 0
+        newest = None
+        while not self.stop_event.wait(period):
+            while self.records:
+                record = self.records.popleft()
+                if record is None:
+                    bad_states += 1
+                    continue
+                self.stats.add(record)
+                newest = record
+            message = {"controller": self.config.name, "phase": self.core.phase, **self.stats.summary(),
+                       "bad_states": bad_states, "error": self.error}
+            if newest is not None:
+                message["tick"] = {"seq": newest.seq, "time_s": newest.time_s, "frame": newest.frame,
+                                   "c_cf": None if newest.c_cf != newest.c_cf else newest.c_cf,
+                                   "compute_ms": newest.compute_s * 1e3, "iterations": list(newest.iterations),
+                                   "outcome": newest.outcome, "reason": newest.reason, "model_id": newest.model_id}
+            try:
+                self._telemetry.put(encode_json(message))
+            except Exception:  # closing
+                return
+
+    def _subscribe_models(self, session) -> None:
+        key = keys.model(self.config.robot, self.config.task)
+        self._model_sub = session.declare_subscriber(key, lambda sample: self._models.put(sample.payload.to_bytes()))
+        for reply in session.get(keys.model_latest(self.config.robot, self.config.task), timeout=2.0):
+            if reply.ok is not None:
+                self._models.put(reply.ok.payload.to_bytes())
+
+    def _model_loop(self) -> None:
+        while not self.stop_event.is_set():
+            try:
+                data = self._models.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            try:
+                model = MeshModel.from_bytes(data, "a published model")
+                if self.core.model is not None and model.model_id == self.core.model.model_id:
+                    continue
+                self.core.offer(model)
+                self.error = None
+            except MotionMeshError as exc:
+                self.error = f"model refused: {exc}"
+                log.warning(self.error)
+
+    def _on_control(self, query) -> None:
+        try:
+            request = decode_json(query.payload.to_bytes() if query.payload is not None else b"", "control request")
+            reply = self.core.request(str(request.get("action")))
+        except WireError as exc:
+            reply = {"ok": False, "error": str(exc)}
+        query.reply(query.key_expr, encode_json(reply))

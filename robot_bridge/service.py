@@ -1,0 +1,223 @@
+"""``motionmesh bridge``: the robot bridge service, one backend behind the wire.
+
+The bridge owns the clock, as a robot does. Per period:
+
+1. read the backend's state and publish it (``motionmesh/robot/<robot>/state``, binary);
+2. wait for the command answering it (its seq): until the period's end, less the time the
+   backend's step takes, when paced to the wall clock (hardware in the loop, the default); at
+   most the watchdog period in lockstep (tests: a dead controller cannot stall the robot);
+3. hand the newest command to the backend, whose safety filter clamps, rejects or holds it
+   (:mod:`robot_bridge.safety`), and step one period.
+
+Also: the ``meta`` queryable (joint order, limits, objects with their points, obstacles, the
+backend's kind and period), ``status`` at 10 Hz (mode, counters with their reasons), the
+``estop`` and ``reset`` keys, and a liveliness token. Commands arrive on a Zenoh thread; the
+loop takes only the newest, under a lock.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+
+import numpy as np
+
+from motionmesh.errors import MotionMeshError
+from motionmesh.wire import StateMessage, WireError, decode_command, encode_json, encode_state, keys
+from motionmesh.wire.session import open_session
+
+#: How often status is published, Hz.
+STATUS_HZ = 10.0
+#: Time kept free at the end of each period for the backend's step when paced, s.
+STEP_RESERVE_S = 0.0015
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """The ``[bridge]`` section of a service config.
+
+    Attributes:
+        robot: the robot's name on the wire and its description (``hrp4``, ``jvrc1``).
+        lockstep: wait for each command (at most ``watchdog_periods``) instead of pacing the
+            wall clock; for tests and ``up --lockstep``.
+        duration_s: stop after this much robot time (None: until stopped).
+    """
+
+    robot: str = "hrp4"
+    lockstep: bool = False
+    duration_s: float | None = None
+
+
+def state_message(state, object_names) -> StateMessage:
+    """A backend's :class:`~robot_bridge.backend.RobotState` on the wire (objects in the meta's order)."""
+    poses = np.array([np.concatenate(state.object_poses[name]) for name in object_names]).reshape(-1, 7)
+    return StateMessage(state.seq, state.time_s, state.joint_positions, state.joint_velocities,
+                        state.base_position, state.base_quaternion_xyzw, poses, state.objects_held)
+
+
+class BridgeService:
+    """A backend served on the wire (module docstring).
+
+    Args:
+        backend: a configured and activated :class:`~robot_bridge.backend.RobotBackend`.
+        robot: its :class:`~motionmesh.robots.registry.RobotDescription`.
+        config: the ``[bridge]`` section.
+        objects: the backend's movable objects as {name: (k, 3) points in the object's frame},
+            the meta's ``objects``.
+        obstacles: static boxes [(centre, half extents, rotation)], m, the meta's ``obstacles``.
+        connect, zenoh_config: the Zenoh endpoint to join, or a Zenoh config file.
+    """
+
+    def __init__(self, backend, robot, config: BridgeConfig = BridgeConfig(), objects=None, obstacles=(),
+                 connect: str | None = None, zenoh_config=None):
+        self.backend, self.robot, self.config = backend, robot, config
+        self.objects = {name: np.asarray(points, dtype=float) for name, points in (objects or {}).items()}
+        self.obstacles = list(obstacles)
+        self.connect, self.zenoh_config = connect, zenoh_config
+        self.stop_event = threading.Event()
+        self._lock = threading.Condition()
+        self._newest = None  # the newest decoded command
+        self._estop = self._reset = False
+        self.counts = {"states_sent": 0, "commands_received": 0, "commands_malformed": 0, "commands_applied": 0,
+                       "commands_rejected": 0, "late_commands": 0}
+
+    def meta(self) -> dict:
+        backend, robot = self.backend, self.robot
+        return {"robot": robot.name, "backend": backend.kind, "period_s": backend.period_s,
+                "lockstep": self.config.lockstep, "joint_names": list(backend.joint_names),
+                "lower": list(map(float, robot.lower)), "upper": list(map(float, robot.upper)),
+                "velocity_limit": list(map(float, robot.velocity_limit)),
+                "objects": [{"name": name, "points": points.tolist()} for name, points in self.objects.items()],
+                "obstacles": [{"centre": np.asarray(c).tolist(), "half_extents": np.asarray(h).tolist(),
+                               "rotation": np.asarray(r).tolist()} for c, h, r in self.obstacles]}
+
+    def status(self) -> dict:
+        safety = self.backend.safety
+        return {"robot": self.robot.name, "mode": safety.mode, "seq": int(self._seq),
+                "time_s": float(self._seq * self.backend.period_s), **self.counts,
+                "safety": {k: int(v) for k, v in safety.counts.items()}}
+
+    def stop(self) -> None:
+        self.stop_event.set()
+        with self._lock:
+            self._lock.notify_all()
+
+    # -- Zenoh callbacks --------------------------------------------------------------------------
+    def _on_command(self, sample) -> None:
+        try:
+            command = decode_command(sample.payload.to_bytes(), len(self.backend.joint_names))
+        except WireError:
+            self.counts["commands_malformed"] += 1
+            return
+        with self._lock:
+            self.counts["commands_received"] += 1
+            self._newest = command
+            self._lock.notify_all()
+
+    def _on_meta(self, query) -> None:
+        query.reply(query.key_expr, encode_json(self.meta()))
+
+    def _on_estop(self, sample) -> None:
+        self._estop = True
+
+    def _on_reset(self, sample) -> None:
+        self._reset = True
+
+    # -- run ----------------------------------------------------------------------------------
+    def run(self) -> dict:
+        """Serve until stopped or ``duration_s``; returns the final status."""
+        robot = self.robot.name
+        self._seq = 0
+        session = open_session(self.connect, config_file=self.zenoh_config)
+        try:
+            self._token = session.liveliness().declare_token(keys.alive("bridge", f"{robot}-{uuid.uuid4().hex[:8]}"))
+            declared = [session.declare_queryable(keys.robot_meta(robot), self._on_meta),
+                        session.declare_subscriber(keys.robot_command(robot), self._on_command),
+                        session.declare_subscriber(keys.robot_estop(robot), self._on_estop),
+                        session.declare_subscriber(keys.robot_reset(robot), self._on_reset)]
+            self._state_pub = session.declare_publisher(keys.robot_state(robot), express=True)
+            self._status_pub = session.declare_publisher(keys.robot_status(robot))
+            status_thread = threading.Thread(target=self._status_loop, daemon=True)
+            status_thread.start()
+            self._loop()
+            for entity in declared:
+                entity.undeclare()
+            self._status_pub.put(encode_json(self.status()))
+            return self.status()
+        finally:
+            self.stop_event.set()
+            session.close()
+
+    def _loop(self) -> None:
+        backend, period = self.backend, self.backend.period_s
+        names = list(self.objects)
+        limit = None if self.config.duration_s is None else int(round(self.config.duration_s / period))
+        wait_s = backend.safety.watchdog_periods * period if self.config.lockstep else period - STEP_RESERVE_S
+        while not self.stop_event.is_set() and (limit is None or self.counts["states_sent"] < limit):
+            if self._estop:
+                self._estop = False
+                backend.estop()
+            if self._reset:
+                self._reset = False
+                backend.reset_estop()
+            state = backend.read()
+            self._seq = state.seq
+            deadline = time.monotonic() + wait_s
+            self._state_pub.put(encode_state(state_message(state, names)))
+            self.counts["states_sent"] += 1
+            command = self._wait_for(state.seq, deadline)
+            if command is not None:
+                accepted = backend.write(command.joint_positions, command.seq)
+                self.counts["commands_applied" if accepted else "commands_rejected"] += 1
+            backend.step()
+
+    def _wait_for(self, seq: int, deadline: float):
+        """The command answering ``seq`` if it comes before ``deadline``, else the newest
+        newer one there is (or None)."""
+        with self._lock:
+            while True:
+                command = self._newest
+                if command is not None and command.seq >= seq:
+                    self._newest = None
+                    return command
+                left = deadline - time.monotonic()
+                if left <= 0 or self.stop_event.is_set():
+                    if command is not None and command.seq < seq:
+                        self.counts["late_commands"] += 1
+                        self._newest = None
+                        return command  # late: the safety filter judges its age
+                    return None
+                self._lock.wait(left)
+
+    def _status_loop(self) -> None:
+        while not self.stop_event.wait(1.0 / STATUS_HZ):
+            try:
+                self._status_pub.put(encode_json(self.status()))
+            except Exception:  # closing
+                return
+
+
+def simulated_bridge(model, config: BridgeConfig = BridgeConfig(), object_offset=(0.0, 0.0, 0.0),
+                     connect: str | None = None, zenoh_config=None) -> BridgeService:
+    """The PyBullet backend with the scene of ``model``'s task (the box on its table where the
+    demonstrations had it, moved by ``object_offset``; the robot alone otherwise), configured,
+    activated and served."""
+    from motionmesh.robots.registry import load_robot
+    from robot_bridge.pybullet_backend import PyBulletBackend
+    from robot_bridge.scene import BOX_CORNER_OFFSETS, Scene
+
+    robot = load_robot(config.robot)
+    if model.robot != robot.name:
+        raise MotionMeshError(f"the model is for {model.robot}, the bridge simulates {robot.name}")
+    objects = {}
+    if model.object_trajectory is not None:
+        scene = Scene.reproduction_box(model.object_trajectory[0], object_offset, end_corners=model.object_trajectory[-1])
+        objects = {"box": BOX_CORNER_OFFSETS}
+    else:
+        scene = Scene.free()
+    backend = PyBulletBackend(robot, scene, lockstep=config.lockstep)
+    backend.configure()
+    backend.activate()
+    return BridgeService(backend, robot, config, objects, backend.static_obstacles(), connect, zenoh_config)

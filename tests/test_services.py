@@ -1,0 +1,77 @@
+"""The controller service and the robot bridge over real Zenoh sessions on loopback, in lockstep:
+every state answered by a command echoing its seq, the simulated robot moved by it."""
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from controller.core import ControllerConfig, ControllerCore
+from controller.service import ControllerService
+from controller.solve_ik import lockstep_clock
+from motionmesh.model_artifact import save_model
+from motionmesh.wire import decode_json, keys
+from motionmesh.wire.session import open_session
+from robot_bridge.service import BridgeConfig, simulated_bridge
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+@pytest.fixture()
+def hub():
+    """The supervisor's part: a session holding the endpoint the services join."""
+    endpoint = _free_endpoint()
+    session = open_session(connect="", listen=endpoint)
+    yield endpoint, session
+    session.close()
+
+
+def _run(target, name):
+    errors = []
+
+    def guarded():
+        try:
+            target()
+        except BaseException as exc:  # surfaced by the test
+            errors.append(exc)
+
+    thread = threading.Thread(target=guarded, name=name, daemon=True)
+    thread.start()
+    return thread, errors
+
+
+def test_the_controller_answers_every_state_and_drives_the_simulated_robot(box_model, hub, tmp_path):
+    endpoint, session = hub
+    model_path = save_model(box_model, tmp_path / "box.mmm")
+    periods = 300
+    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=periods * 0.005), connect=endpoint)
+    start = bridge.backend.read().joint_positions.copy()
+    core = ControllerCore(ControllerConfig(auto_start=True, settle_s=0.5), clock=lockstep_clock)
+    controller = ControllerService(core.config, model_path=model_path, connect=endpoint, core=core)
+    telemetry = []
+    session.declare_subscriber(keys.controller_telemetry("main"), lambda s: telemetry.append(decode_json(s.payload.to_bytes())))
+    ctl_thread, ctl_errors = _run(controller.run, "controller")
+    status = {}
+    bridge_thread, bridge_errors = _run(lambda: status.update(bridge.run()), "bridge")
+    bridge_thread.join(120)
+    time.sleep(0.3)
+    controller.stop()
+    ctl_thread.join(10)
+    assert not bridge_errors and not ctl_errors, (bridge_errors, ctl_errors)
+    assert status["states_sent"] == periods
+    # every state but those sent before the controller subscribed got its command, applied
+    assert status["commands_applied"] >= periods - 20 and status["commands_rejected"] == 0
+    assert status["late_commands"] == 0 and status["safety"].get("watchdog", 0) == 0
+    stats = controller.stats.summary()
+    assert stats["ticks"] == status["commands_applied"] and stats["missed"] == 0
+    assert core.phase == "running" and core.model is not None
+    moved = np.abs(bridge.backend.read().joint_positions - start).max()
+    assert moved > 0.02  # the settle onto the model's first frame moved the arms
+    assert telemetry and telemetry[-1]["ticks"] > 0 and telemetry[-1]["tick"]["model_id"] == box_model.model_id[:16]
+    bridge.backend.shutdown()
