@@ -87,3 +87,5 @@ def alive(service: str, instance: str) -> str:
 
 #: every liveliness token (for ``motionmesh status``)
 ALIVE_ALL = f"{ROOT}/alive/**"
+#: what the learning service's ``latest`` queryable serves: every robot's and task's
+MODELS_LATEST_ALL = f"{ROOT}/models/*/*/latest"

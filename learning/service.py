@@ -1,0 +1,165 @@
+"""``motionmesh learning-service``: trains models on request and publishes them (docs/wire.md).
+
+* ``motionmesh/learning/jobs`` (queryable): a job ``{"demos": PATH, "scenario": ..., "robot":
+  ..., "settings": {"n_states": ...}}`` is checked, queued and answered at once with its id;
+  one job trains at a time on a worker thread, and its progress goes to
+  ``motionmesh/learning/progress`` (``{"job", "state": "queued" / "running" / "done" /
+  "failed", "stage", "done", "total", ...}``).
+* Each new model goes into the store (:class:`~learning.model_store.ModelStore`), then out on
+  ``motionmesh/models/<robot>/<task>`` (the artifact's bytes; attachment: a JSON header with its
+  id and version).
+* ``motionmesh/models/<robot>/<task>/latest`` (queryable) answers the store's newest model, so
+  a controller that starts later gets it.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+from learning.model_store import ModelStore
+from motionmesh.errors import MotionMeshError
+from motionmesh.wire import WireError, decode_json, encode_json, keys
+from motionmesh.wire.session import open_session
+
+log = logging.getLogger(__name__)
+
+#: The settings a job may override (``motionmesh learn``'s options).
+JOB_SETTINGS = ("n_states", "n_iter", "min_covar")
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """The ``[learning]`` section of a service config.
+
+    Attributes:
+        store: the model store's folder.
+    """
+
+    store: str = "models"
+
+
+class LearningService:
+    """The running service (module docstring)."""
+
+    def __init__(self, config: LearningConfig = LearningConfig(), connect: str | None = None, zenoh_config=None):
+        self.config = config
+        self.store = ModelStore(config.store)
+        self.connect, self.zenoh_config = connect, zenoh_config
+        self.stop_event = threading.Event()
+        self._jobs: queue.Queue = queue.Queue()
+
+    def run(self) -> None:
+        session = open_session(self.connect, config_file=self.zenoh_config)
+        self._session = session
+        try:
+            self._token = session.liveliness().declare_token(keys.alive("learning", uuid.uuid4().hex[:8]))
+            self._progress = session.declare_publisher(keys.learning_progress())
+            declared = [session.declare_queryable(keys.learning_jobs(), self._on_job),
+                        session.declare_queryable(keys.MODELS_LATEST_ALL, self._on_latest)]
+            worker = threading.Thread(target=self._work, daemon=True, name="learning-worker")
+            worker.start()
+            self.stop_event.wait()
+            for entity in declared:
+                entity.undeclare()
+        finally:
+            self.stop_event.set()
+            session.close()
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    # -- queryables ---------------------------------------------------------------------------
+    def _on_latest(self, query) -> None:
+        parts = str(query.key_expr).split("/")  # motionmesh/models/<robot>/<task>/latest
+        if len(parts) != 5 or "*" in parts[2] or "*" in parts[3]:
+            return  # a wildcard query: nothing to answer
+        model = self.store.latest(parts[2], parts[3])
+        if model is not None:
+            query.reply(query.key_expr, model.to_bytes(), attachment=encode_json(self._header(model)))
+
+    def _on_job(self, query) -> None:
+        try:
+            job = self._check_job(decode_json(query.payload.to_bytes() if query.payload is not None else b"", "job"))
+        except (WireError, MotionMeshError) as exc:
+            query.reply(query.key_expr, encode_json({"ok": False, "error": str(exc)}))
+            return
+        self._jobs.put(job)
+        self._publish_progress(job["job"], state="queued")
+        query.reply(query.key_expr, encode_json({"ok": True, "job": job["job"]}))
+
+    @staticmethod
+    def _check_job(request: dict) -> dict:
+        from learning.demos.loader import find_demonstration_files
+        from motionmesh.config import KNOWN_SCENARIOS
+
+        scenario, robot = request.get("scenario"), request.get("robot", "hrp4")
+        if scenario not in KNOWN_SCENARIOS:
+            raise MotionMeshError(f"unknown scenario {scenario!r} (known: {', '.join(KNOWN_SCENARIOS)})")
+        if robot not in ("hrp4", "jvrc1"):
+            raise MotionMeshError(f"unknown robot {robot!r} (known: hrp4, jvrc1)")
+        demos = request.get("demos")
+        if not isinstance(demos, (str, list)) or not demos:
+            raise MotionMeshError("a job needs 'demos': a folder or a list of demonstration files")
+        paths = [demos] if isinstance(demos, str) else [str(p) for p in demos]
+        if not find_demonstration_files(paths):
+            raise MotionMeshError(f"no demonstration files in {', '.join(paths)}")
+        settings = request.get("settings", {}) or {}
+        unknown = sorted(set(settings) - set(JOB_SETTINGS))
+        if unknown:
+            raise MotionMeshError(f"unknown job settings {unknown} (known: {', '.join(JOB_SETTINGS)})")
+        return {"job": uuid.uuid4().hex[:12], "paths": paths, "scenario": scenario, "robot": robot,
+                "settings": settings}
+
+    # -- the worker ---------------------------------------------------------------------------
+    def _work(self) -> None:
+        while not self.stop_event.is_set():
+            try:
+                job = self._jobs.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            try:
+                model = self._train(job)
+                entry = self.store.add(model)
+                self._session.put(keys.model(model.robot, model.scenario), model.to_bytes(),
+                                  attachment=encode_json(self._header(model, entry["version"])))
+                self._publish_progress(job["job"], state="done", version=entry["version"], model_id=model.model_id)
+            except MotionMeshError as exc:
+                self._publish_progress(job["job"], state="failed", error=str(exc))
+            except Exception as exc:  # noqa: BLE001 - a job never kills the service
+                log.exception("job %s failed", job["job"])
+                self._publish_progress(job["job"], state="failed", error=f"internal error: {type(exc).__name__}: {exc}")
+
+    def _train(self, job: dict):
+        from learning.pipeline import learn
+        from learning.settings import load_learn_settings
+
+        settings = load_learn_settings(**job["settings"])
+
+        def progress(stage: str, total: int):
+            done = [0]
+            self._publish_progress(job["job"], state="running", stage=stage, done=0, total=total)
+
+            def tick(n: int = 1) -> None:
+                done[0] += n
+                if done[0] == total or done[0] % max(total // 20, 1) == 0:
+                    self._publish_progress(job["job"], state="running", stage=stage, done=done[0], total=total)
+            return tick
+
+        return learn([Path(p) for p in job["paths"]], job["scenario"], job["robot"], settings, progress)
+
+    def _header(self, model, version: int | None = None) -> dict:
+        if version is None:
+            entries = self.store.index(model.robot, model.scenario)
+            version = next((e["version"] for e in entries if e.get("model_id") == model.model_id), None)
+        return {"model_id": model.model_id, "robot": model.robot, "task": model.scenario, "version": version}
+
+    def _publish_progress(self, job: str, **fields) -> None:
+        try:
+            self._progress.put(encode_json({"job": job, **fields}))
+        except Exception:  # closing
+            pass

@@ -1,0 +1,108 @@
+"""The learning service's model store and the service over real Zenoh sessions on loopback."""
+
+import os
+import time
+
+import pytest
+
+from learning.model_store import ModelStore
+from learning.service import LearningConfig, LearningService
+from motionmesh.model_artifact import MeshModel
+from motionmesh.wire import decode_json, encode_json, keys
+from motionmesh.wire.session import open_session
+from tests.test_services import _free_endpoint, _run
+
+
+def test_the_store_keeps_every_version_and_answers_the_newest(box_model, tmp_path):
+    store = ModelStore(tmp_path / "store")
+    assert store.latest("hrp4", "box") is None
+    first = store.add(box_model)
+    assert first["version"] == 1 and store.add(box_model) == first  # the same model once
+    assert store.latest("hrp4", "box").model_id == box_model.model_id
+    assert [e["version"] for e in store.index("hrp4", "box")] == [1]
+
+
+def test_a_model_written_without_its_index_entry_is_found_and_a_damaged_one_skipped(box_model, tmp_path):
+    store = ModelStore(tmp_path)
+    store.add(box_model)
+    folder = tmp_path / "hrp4" / "box"
+    # a kill -9 after the model file, before the index: the file is complete, the index old
+    data = bytearray(box_model.to_bytes())
+    (folder / "2-0123456789ab.mmm").write_bytes(bytes(data))
+    assert [e["version"] for e in store.index("hrp4", "box")] == [1, 2]
+    data[100] ^= 0xFF  # and a newest version damaged on disk: the one before it is answered
+    (folder / "3-0123456789ab.mmm").write_bytes(bytes(data))
+    assert store.latest("hrp4", "box").model_id == box_model.model_id
+    # a torn index (not JSON) is rebuilt from the files
+    (folder / "index.json").write_text("[{")
+    assert [e["version"] for e in store.index("hrp4", "box")] == [1, 2, 3]
+
+
+@pytest.fixture()
+def service(tmp_path):
+    endpoint = _free_endpoint()
+    hub = open_session(connect="", listen=endpoint)
+    service = LearningService(LearningConfig(store=str(tmp_path / "store")), connect=endpoint)
+    thread, errors = _run(service.run, "learning")
+    client = open_session(connect=endpoint)
+    time.sleep(0.5)
+    yield service, client
+    service.stop()
+    thread.join(10)
+    assert not errors
+    client.close()
+    hub.close()
+
+
+def _ask(client, key, payload=None):
+    replies = list(client.get(key, payload=payload, timeout=5.0))
+    return [r.ok for r in replies if r.ok is not None]
+
+
+def test_latest_answers_the_stores_newest_model_to_a_late_joiner(service, box_model):
+    learning, client = service
+    assert _ask(client, keys.model_latest("hrp4", "box")) == []
+    learning.store.add(box_model)
+    (sample,) = _ask(client, keys.model_latest("hrp4", "box"))
+    assert MeshModel.from_bytes(sample.payload.to_bytes()).model_id == box_model.model_id
+    header = decode_json(sample.attachment.to_bytes())
+    assert header["model_id"] == box_model.model_id and header["version"] == 1
+
+
+@pytest.mark.parametrize("job, reason", [
+    (b"not json", "not JSON"),
+    ({"scenario": "box"}, "needs 'demos'"),
+    ({"demos": "/nonexistent", "scenario": "box"}, "no such file or folder"),
+    ({"demos": ".", "scenario": "dance"}, "unknown scenario"),
+])
+def test_a_bad_job_is_refused_with_its_reason(service, job, reason):
+    _, client = service
+    payload = job if isinstance(job, bytes) else encode_json(job)
+    (sample,) = _ask(client, keys.learning_jobs(), payload)
+    reply = decode_json(sample.payload.to_bytes())
+    assert reply["ok"] is False and reason in reply["error"]
+
+
+def test_a_job_trains_reports_progress_stores_and_publishes_the_model(service, tmp_path):
+    from learning.demos.generate import generate_demonstrations
+
+    learning, client = service
+    demos = tmp_path / "demos"
+    generate_demonstrations("clap", demos, count=2, seed=3)
+    progress, published = [], []
+    client.declare_subscriber(keys.learning_progress(), lambda s: progress.append(decode_json(s.payload.to_bytes())))
+    client.declare_subscriber(keys.model("hrp4", "clap"), lambda s: published.append(s.payload.to_bytes()))
+    time.sleep(0.3)
+    (sample,) = _ask(client, keys.learning_jobs(), encode_json({"demos": str(demos), "scenario": "clap",
+                                                               "robot": "hrp4", "settings": {"n_states": 4}}))
+    reply = decode_json(sample.payload.to_bytes())
+    assert reply["ok"], reply
+    deadline = time.monotonic() + 120
+    while not any(p.get("state") in ("done", "failed") for p in progress) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    states = [p["state"] for p in progress if p["job"] == reply["job"]]
+    assert states[0] == "queued" and "running" in states and states[-1] == "done", progress[-1]
+    assert published and MeshModel.from_bytes(published[0]).scenario == "clap"
+    model = learning.store.latest("hrp4", "clap")
+    assert model is not None and model.model_id == progress[-1]["model_id"]
+    assert model.hmm.n_states == 4 and os.listdir(tmp_path / "store" / "hrp4" / "clap")
