@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -40,7 +40,7 @@ from controller.whole_body import MeshIKController
 from motionmesh.errors import MotionMeshError
 from motionmesh.lifecycle import LifecycleState, require
 from motionmesh.model_artifact import MeshModel
-from motionmesh.robots.registry import load_robot
+from motionmesh.robots.registry import half_sitting_configuration, load_robot
 from motionmesh.wire import CommandMessage, StateMessage
 
 IDLE, RUNNING, PAUSED, DONE = "idle", "running", "paused", "done"
@@ -57,15 +57,21 @@ class ControllerConfig:
         task: the model's task (``motionmesh/models/<robot>/<task>``).
         settle_s: time to move from the measured posture onto the model's first frame, s
             (``reproduce``'s default).
-        auto_start: start the motion as soon as a model and a state are there (what ``up``
-            runs); otherwise wait for ``start`` on the control queryable.
+        start_at_s: the robot time (the states' ``time_s``) at which the motion starts, what
+            ``up`` runs; None: wait for ``start`` on the control queryable. A controller that
+            first sees the robot after that time (restarted after a crash) joins the motion at
+            the robot's current time, from the measured posture.
+        tick_budget_s: the solver's budget per tick (``IKSettings.tick_budget_s``), s: the 5 ms
+            period less the bridge's step reserve (1.5 ms) and the wire's round trip; the box
+            scene's table and object guard make a tick 0.6 ms slower than the bench's.
     """
 
     name: str = "main"
     robot: str = "hrp4"
     task: str = "box"
     settle_s: float = 1.0
-    auto_start: bool = False
+    start_at_s: float | None = None
+    tick_budget_s: float = 0.003
 
 
 @dataclass
@@ -97,7 +103,7 @@ class ControllerCore:
     def __init__(self, config: ControllerConfig = ControllerConfig(), ik_settings: IKSettings | None = None,
                  clock=time.perf_counter):
         self.config = config
-        self.ik = ik_settings or IKSettings()
+        self.ik = replace(ik_settings or IKSettings(), tick_budget_s=config.tick_budget_s)
         self.clock = clock
         self.state = LifecycleState.UNCONFIGURED
         self.meta: dict | None = None
@@ -106,13 +112,16 @@ class ControllerCore:
         self.controller: MeshIKController | None = None
         self.model: MeshModel | None = None
         self._pending_model: tuple[MeshModel, MeshIKController] | None = None
+        #: the running model's id (sha256 hex; computing it hashes the artifact: tens of ms)
+        self.model_id = ""
         self._pending_action: str | None = None
-        self._next: tuple[MeshModel, MeshIKController] | None = None  # another motion, for the next start
+        self._next: tuple | None = None  # (model, controller, id) of another motion, for the next start
         self._lock = threading.Lock()
         self._objects: list[ObjectPoints] = []
         self._q_ref: np.ndarray | None = None
         self._target: np.ndarray | None = None
         self._motion_time = 0.0
+        self._started = False
         self._last_time: float | None = None
         self.hold_reason = "no model"
 
@@ -166,15 +175,20 @@ class ControllerCore:
         if n_objects and (len(self._object_local) != 1 or len(self._object_local[0][1]) != n_objects):
             raise MotionMeshError(f"the model has {n_objects} object points, the bridge's objects "
                                   f"{[(n, len(p)) for n, p in self._object_local]}")
-        return MeshIKController(self.robot, model, self.ik, obstacles=self._obstacles or None,
-                                guard_object=n_objects == 8, clock=self.clock)
+        controller = MeshIKController(self.robot, model, self.ik, obstacles=self._obstacles or None,
+                                      guard_object=n_objects == 8, clock=self.clock)
+        # one tick here, so that the first real one finds its solvers' workspaces set up
+        q = half_sitting_configuration(self.robot, controller.kin.model)
+        controller.reset(q)
+        controller.step(q, 0.0)
+        return controller
 
     def offer(self, model: MeshModel, controller: MeshIKController | None = None) -> None:
         """Use ``model`` from the next tick on (a model of another edge set waits for the next
         start; the same task and edges continue at the same phase)."""
         controller = controller or self.prepare(model)
         with self._lock:
-            self._pending_model = (model, controller)
+            self._pending_model = (model, controller, model.model_id)  # hashed here, off the tick's thread
 
     def request(self, action: str) -> dict:
         """A control request (``start`` / ``pause`` / ``resume`` / ``restart``), applied at the
@@ -222,7 +236,7 @@ class ControllerCore:
         elif self.phase in (PAUSED, DONE):
             reason = self.phase
         hold = outcome == "hold"
-        model_id = self.model.model_id if self.model is not None else ""
+        model_id = self.model_id
         command = CommandMessage(state.seq, self._target, model_id, hold)
         record = TickRecord(state.seq, float(state.time_s), self.phase, frame, c_cf, time.perf_counter() - start,
                             iterations, outcome, reason, model_id[:16])
@@ -233,7 +247,7 @@ class ControllerCore:
             pending, self._pending_model = self._pending_model, None
             action, self._pending_action = self._pending_action, None
         if pending is not None:
-            model, controller = pending
+            model, controller, _ = pending
             same_motion = (self.model is not None and model.scenario == self.model.scenario
                            and np.array_equal(model.edges, self.model.edges))
             if self.phase in (RUNNING, PAUSED) and same_motion:
@@ -243,30 +257,39 @@ class ControllerCore:
                 self._motion_time = self.config.settle_s + moving * new_duration / old_duration
                 controller.reset(self._q_ref)
                 controller.limits.previous_step[:] = self.controller.limits.previous_step
-                self.model, self.controller = model, controller
+                self._use(pending)
             elif self.phase in (RUNNING, PAUSED):
-                self._next = (model, controller)  # another motion: it waits for the next start
+                self._next = pending  # another motion: it waits for the next start
             else:
-                self.model, self.controller = model, controller
+                self._use(pending)
                 self.hold_reason = "not started"
-        if action is None and self.config.auto_start and self.phase == IDLE and self.model is not None:
-            action = "start"
+        start_at = self.config.start_at_s
+        joined = 0.0
+        if (action is None and start_at is not None and self.phase == IDLE and self.model is not None
+                and not self._started and state.time_s >= start_at):
+            action, joined = "start", float(state.time_s) - start_at
         if action in ("start", "restart"):
             if self._next is not None:
-                (self.model, self.controller), self._next = self._next, None
-            self._start(state)
+                self._use(self._next)
+                self._next = None
+            self._start(state, joined)
         elif action == "pause" and self.phase == RUNNING:
             self.phase = PAUSED
         elif action == "resume" and self.phase == PAUSED:
             self.phase = RUNNING
 
-    def _start(self, state: StateMessage) -> None:
-        """A motion from the measured posture: settle onto the first frame, then the frames."""
+    def _use(self, pending: tuple) -> None:
+        self.model, self.controller, self.model_id = pending
+
+    def _start(self, state: StateMessage, motion_time: float = 0.0) -> None:
+        """A motion from the measured posture, ``motion_time`` s into it (0: settle onto the
+        first frame, then the frames)."""
         kin = self.controller.kin
         q = kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
         self.controller.reset(q)
         self._q_ref = q
-        self._motion_time = 0.0
+        self._motion_time = motion_time
+        self._started = True
         self._objects = [ObjectPoints(points) for _, points in self._object_local]
         self.phase = RUNNING
 

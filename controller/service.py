@@ -38,6 +38,9 @@ log = logging.getLogger(__name__)
 
 #: How often the side thread publishes telemetry, Hz.
 TELEMETRY_HZ = 10.0
+#: A state this many periods older than the newest one answered comes from a bridge that
+#: restarted (its seq counts from 0 again), not from the past.
+RESTART_GAP = 200
 #: Tick records kept for the running statistics (a minute at 200 Hz).
 STATS_WINDOW = 12000
 
@@ -122,6 +125,7 @@ class ControllerService:
         if self.model_path is not None:
             model = load_model(self.model_path)  # a bad file is refused before anything connects
         session = open_session(self.connect, config_file=self.zenoh_config)
+        self._session = session
         try:
             self._token = session.liveliness().declare_token(keys.alive("controller", f"{config.name}-{uuid.uuid4().hex[:8]}"))
             meta = wait_for_meta(session, config.robot, self.meta_timeout_s, self.stop_event)
@@ -147,6 +151,8 @@ class ControllerService:
         finally:
             self.stop_event.set()
             session.close()
+            for thread in self._threads:
+                thread.join(1.0)
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -154,8 +160,8 @@ class ControllerService:
     def _close_on_stop(self) -> None:
         self.stop_event.wait()
         try:
-            self._states.undeclare()  # wakes the tick thread's recv
-        except Exception:  # the session may be closed already
+            self._session.close()  # wakes the tick thread's recv (undeclaring the subscriber does not)
+        except Exception:  # closed already
             pass
 
     def _tick_loop(self) -> None:
@@ -172,9 +178,9 @@ class ControllerService:
                 except WireError:
                     records.append(None)  # counted by the side thread as a bad state
                     continue
-                if last_seq is not None and state.seq <= last_seq:
-                    continue  # an old or repeated state (a bridge restart resets seq: see below)
-                command, record = core.tick(state)
+                if last_seq is not None and last_seq - RESTART_GAP < state.seq < last_seq:
+                    continue  # an old state, overtaken (far older: a restarted bridge counting anew)
+                command, record = core.tick(state)  # a repeated state is answered again (a bridge waiting)
                 publish(encode_command(command))
                 if last_seq is not None and state.seq > last_seq + 1:
                     self.stats.missed += state.seq - last_seq - 1
@@ -221,7 +227,7 @@ class ControllerService:
                 continue
             try:
                 model = MeshModel.from_bytes(data, "a published model")
-                if self.core.model is not None and model.model_id == self.core.model.model_id:
+                if model.model_id == self.core.model_id:
                     continue
                 self.core.offer(model)
                 self.error = None

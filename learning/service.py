@@ -66,6 +66,7 @@ class LearningService:
             self.stop_event.wait()
             for entity in declared:
                 entity.undeclare()
+            worker.join(1.0)  # between jobs it wakes every 0.2 s; a job in training is left to exit with us
         finally:
             self.stop_event.set()
             session.close()

@@ -263,6 +263,27 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_up(args) -> int:
+    from motionmesh.tools.up import UpSettings, run_up
+
+    if args.model and args.demos:
+        raise MotionMeshError("give --demos or --model, not both (--model skips learning)")
+    settings = UpSettings(scenario=args.scenario, robot=args.robot, object_offset=_parse_offset(args.object_offset),
+                          demos=args.demos, model=args.model, duration_s=args.duration, lockstep=args.lockstep,
+                          out=args.out, endpoint=args.endpoint, quiet=args.quiet)
+    path = run_up(settings)
+    summary = json.loads(path.read_text())
+    controller, bridge, task = summary["controller"], summary["bridge"], summary.get("task")
+    print(f"ticks {controller['ticks']}, missed {controller['missed']}, tick p99 {controller['tick_ms_p99']:.2f} ms; "
+          f"commands applied {bridge['commands_applied']}, rejected {bridge['commands_rejected']}, "
+          f"watchdog holds {bridge['watchdog_holds']}")
+    if task:
+        print(f"box lifted {task['object_lifted_m'] * 100:.1f} cm, comes to rest {task['object_final_error_m'] * 100:.1f} cm "
+              f"from where the demonstrations put it{', dropped' if task['object_dropped'] else ''}")
+    print(f"summary: {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="motionmesh",
@@ -385,6 +406,35 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", default="bench.json", metavar="FILE.json",
                        help="where to write the JSON (default: bench.json in the current folder)")
     bench.set_defaults(handler=_cmd_bench)
+
+    from motionmesh.wire.session import DEFAULT_ENDPOINT
+
+    up = sub.add_parser(
+        "up", help="run the whole system: learning service, controller and simulated robot over Zenoh",
+        description="The main job: starts the learning service, the robot bridge (PyBullet) and the controller as "
+                    "separate processes on loopback Zenoh, learns the scenario from generated demonstrations "
+                    "(or --demos; --model skips learning), runs the motion on the simulated robot in real time, "
+                    "restarts a service that dies, and writes DIR/summary.json (metrics, tick and bridge counters, "
+                    "whether the task succeeded) with each service's log in DIR/logs/.",
+        formatter_class=_DefaultsHelpFormatter)
+    up.add_argument("--scenario", choices=SCENARIOS, default="box", help="the task")
+    up.add_argument("--robot", choices=ROBOTS, default="hrp4", help="the robot")
+    up.add_argument("--object-offset", default="0,0,0", metavar="DX,DY,DZ", help="move the box by this much, m")
+    up.add_argument("--demos", default=None, metavar="PATH", help="learn from these demonstrations instead of generated ones")
+    up.add_argument("--model", default=None, metavar="MODEL.mmm", help="run this model (skips learning)")
+    up.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="robot time to run (default: the motion, plus 0.5 s before and 1 s after)")
+    up.add_argument("--lockstep", action="store_true",
+                    help="the simulation waits for each command instead of running in real time")
+    up.add_argument("--out", default=None, metavar="DIR", help="output folder (default: runs/<date-time>/)")
+    up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
+                    help="where the services meet (and any other Zenoh peer may join)")
+    up.add_argument("--quiet", action="store_true", help="no progress lines")
+    up.set_defaults(handler=_cmd_up)
+
+    from motionmesh.tools.services import add_parsers
+
+    add_parsers(sub, _DefaultsHelpFormatter)
     return parser
 
 

@@ -43,11 +43,15 @@ class BridgeConfig:
         lockstep: wait for each command (at most ``watchdog_periods``) instead of pacing the
             wall clock; for tests and ``up --lockstep``.
         duration_s: stop after this much robot time (None: until stopped).
+        wait_for_controller_s: a simulation's clock may wait, this long at most, for a
+            controller with a model (a command carrying a model id) before its first period, so
+            that a run starts when the system is up (``up``); None: start at once, as a robot.
     """
 
     robot: str = "hrp4"
     lockstep: bool = False
     duration_s: float | None = None
+    wait_for_controller_s: float | None = None
 
 
 def state_message(state, object_names) -> StateMessage:
@@ -150,9 +154,25 @@ class BridgeService:
             self.stop_event.set()
             session.close()
 
+    def _wait_for_controller(self, names) -> None:
+        """Publish the first state until a command with a model id answers it."""
+        deadline = time.monotonic() + self.config.wait_for_controller_s
+        state = encode_state(state_message(self.backend.read(), names))
+        while not self.stop_event.is_set():
+            self._state_pub.put(state)
+            with self._lock:
+                self._lock.wait(0.05)
+                command, self._newest = self._newest, None
+            if command is not None and command.model_id:
+                return
+            if time.monotonic() > deadline:
+                raise MotionMeshError(f"no controller with a model answered within {self.config.wait_for_controller_s:g} s")
+
     def _loop(self) -> None:
         backend, period = self.backend, self.backend.period_s
         names = list(self.objects)
+        if self.config.wait_for_controller_s is not None:
+            self._wait_for_controller(names)
         limit = None if self.config.duration_s is None else int(round(self.config.duration_s / period))
         wait_s = backend.safety.watchdog_periods * period if self.config.lockstep else period - STEP_RESERVE_S
         while not self.stop_event.is_set() and (limit is None or self.counts["states_sent"] < limit):

@@ -52,7 +52,7 @@ def test_the_controller_answers_every_state_and_drives_the_simulated_robot(box_m
     periods = 300
     bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=periods * 0.005), connect=endpoint)
     start = bridge.backend.read().joint_positions.copy()
-    core = ControllerCore(ControllerConfig(auto_start=True, settle_s=0.5), clock=lockstep_clock)
+    core = ControllerCore(ControllerConfig(start_at_s=0.0, settle_s=0.5), clock=lockstep_clock)
     controller = ControllerService(core.config, model_path=model_path, connect=endpoint, core=core)
     telemetry = []
     session.declare_subscriber(keys.controller_telemetry("main"), lambda s: telemetry.append(decode_json(s.payload.to_bytes())))

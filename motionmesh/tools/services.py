@@ -1,0 +1,254 @@
+"""The services' command lines (``motionmesh bridge``, ``controller``, ``learning-service``) and
+the operator's (``status``, ``estop``, ``reset``, ``motion``): app layer, so it may import every
+service package.
+
+Each service runs on a worker thread while the main thread waits for SIGINT / SIGTERM, so a
+service blocked waiting for the wire still stops at once.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+
+from motionmesh.errors import MotionMeshError
+from motionmesh.wire import decode_json, encode_json, keys
+
+
+def serve(service, name: str) -> int:
+    """Run ``service.run()`` until it returns or a signal asks it to stop; 0, or 2 with its
+    one-line error."""
+    errors: list[BaseException] = []
+
+    def run():
+        try:
+            service.run()
+        except BaseException as exc:  # surfaced below, on the main thread
+            errors.append(exc)
+        finally:
+            service.stop()
+
+    def on_signal(signum, frame):
+        service.stop()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    worker = threading.Thread(target=run, name=name, daemon=True)
+    worker.start()
+    try:
+        while worker.is_alive():
+            worker.join(0.2)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if errors:
+        raise errors[0]
+    return 0
+
+
+def cmd_bridge(args) -> int:
+    from motionmesh.model_artifact import load_model
+    from robot_bridge.service import BridgeConfig, simulated_bridge
+
+    model = load_model(args.scene_model)
+    config = BridgeConfig(robot=args.robot, lockstep=args.lockstep, duration_s=args.duration,
+                          wait_for_controller_s=args.wait_for_controller)
+    bridge = simulated_bridge(model, config, args.object_offset, connect=args.connect, zenoh_config=args.zenoh_config)
+    try:
+        print(f"bridge: {args.robot} in PyBullet, {'lockstep' if args.lockstep else 'paced to the wall clock'}, "
+              f"on {args.connect or 'the default endpoint'}", flush=True)
+        return serve(bridge, "bridge")
+    finally:
+        bridge.backend.shutdown()
+
+
+def cmd_controller(args) -> int:
+    from controller.core import ControllerConfig
+    from controller.service import ControllerService
+
+    config = ControllerConfig(name=args.name, robot=args.robot, task=args.task, settle_s=args.settle,
+                              start_at_s=args.start_at)
+    service = ControllerService(config, model_path=args.model, connect=args.connect, zenoh_config=args.zenoh_config,
+                                meta_timeout_s=args.wait)
+    print(f"controller {args.name}: {args.robot} / {args.task}, model "
+          f"{args.model or 'from the learning service'}", flush=True)
+    return serve(service, "controller")
+
+
+def cmd_learning_service(args) -> int:
+    from learning.service import LearningConfig, LearningService
+
+    service = LearningService(LearningConfig(store=args.store), connect=args.connect, zenoh_config=args.zenoh_config)
+    print(f"learning service: store {args.store}", flush=True)
+    return serve(service, "learning")
+
+
+def _session(args):
+    from motionmesh.wire.session import open_session
+
+    return open_session(args.connect, config_file=args.zenoh_config)
+
+
+def cmd_status(args) -> int:
+    """Who is alive, the bridge's mode and counters, the controller's phase and statistics."""
+    session = _session(args)
+    try:
+        alive = sorted(str(r.ok.key_expr) for r in session.liveliness().get(keys.ALIVE_ALL, timeout=1.0)
+                       if r.ok is not None)
+        received: dict = {}
+        subs = [session.declare_subscriber(keys.robot_status(args.robot),
+                                           lambda s: received.__setitem__("bridge", decode_json(s.payload.to_bytes()))),
+                session.declare_subscriber(keys.controller_telemetry(args.name),
+                                           lambda s: received.__setitem__("controller", decode_json(s.payload.to_bytes())))]
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline and len(received) < 2:
+            time.sleep(0.05)
+        for sub in subs:
+            sub.undeclare()
+    finally:
+        session.close()
+    print("alive: " + (", ".join(k.split("/", 2)[2] for k in alive) if alive else "nothing"))
+    bridge = received.get("bridge")
+    if bridge:
+        safety = ", ".join(f"{k} {v}" for k, v in bridge.get("safety", {}).items() if v) or "none"
+        print(f"bridge {bridge['robot']}: {bridge['mode']}, t = {bridge['time_s']:.2f} s, states {bridge['states_sent']}, "
+              f"commands applied {bridge['commands_applied']}, rejected {bridge['commands_rejected']}; safety: {safety}")
+    controller = received.get("controller")
+    if controller:
+        tick = controller.get("tick") or {}
+        print(f"controller {controller['controller']}: {controller['phase']}, ticks {controller['ticks']}, missed "
+              f"{controller['missed']}, p99 {controller.get('tick_ms_p99', float('nan')):.2f} ms, holds "
+              f"{controller.get('holds') or 'none'}, model {tick.get('model_id') or 'none'}")
+    return 0
+
+
+def cmd_estop(args) -> int:
+    session = _session(args)
+    try:
+        session.put(keys.robot_estop(args.robot), b"estop")
+        time.sleep(0.2)  # let the sample leave before the session closes
+    finally:
+        session.close()
+    print(f"estop sent to {args.robot}")
+    return 0
+
+
+def cmd_reset(args) -> int:
+    session = _session(args)
+    try:
+        session.put(keys.robot_reset(args.robot), b"reset")
+        time.sleep(0.2)
+    finally:
+        session.close()
+    print(f"reset sent to {args.robot}")
+    return 0
+
+
+def cmd_motion(args) -> int:
+    from controller.service import query_json
+
+    session = _session(args)
+    try:
+        reply = query_json(session, keys.controller_control(args.name), {"action": args.action}, timeout_s=2.0)
+    finally:
+        session.close()
+    if reply is None:
+        raise MotionMeshError(f"no controller {args.name!r} answered (is it running on this endpoint?)")
+    if not reply.get("ok"):
+        raise MotionMeshError(reply.get("error", "refused"))
+    print(f"{args.action}: accepted (the motion was {reply.get('phase')})")
+    return 0
+
+
+def add_parsers(sub, formatter) -> None:
+    """The services' and operators' subcommands."""
+    from motionmesh.wire.session import DEFAULT_ENDPOINT
+
+    def wire_options(parser):
+        group = parser.add_argument_group("Zenoh")
+        group.add_argument("--connect", default=None, metavar="ENDPOINT",
+                           help=f"the endpoint where the system's peers meet (default {DEFAULT_ENDPOINT}, or "
+                                "$MOTIONMESH_ZENOH_ENDPOINT)")
+        group.add_argument("--zenoh-config", default=None, metavar="FILE.json5",
+                           help="a Zenoh config file to use instead (e.g. a router on another machine)")
+
+    def robot_option(parser):
+        parser.add_argument("--robot", default="hrp4", choices=("hrp4", "jvrc1"), help="the robot")
+
+    bridge = sub.add_parser("bridge", help="serve the simulated robot (PyBullet) on the wire",
+                            description="The robot bridge: PyBullet's robot and scene behind the position-control "
+                                        "interface, state out at 200 Hz, commands in through the safety filter.",
+                            formatter_class=formatter)
+    robot_option(bridge)
+    bridge.add_argument("--scene-model", required=True, metavar="MODEL.mmm",
+                        help="a model whose task places the scene (the box on its table where the demonstrations had it)")
+    bridge.add_argument("--object-offset", type=_offset, default=(0.0, 0.0, 0.0), metavar="DX,DY,DZ",
+                        help="move the box by this much, m")
+    bridge.add_argument("--lockstep", action="store_true",
+                        help="wait for each command (at most the watchdog period) instead of pacing the wall clock")
+    bridge.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this much robot time")
+    bridge.add_argument("--wait-for-controller", type=float, default=None, metavar="S",
+                        help="hold the simulation's clock until a controller with a model answers (at most S)")
+    wire_options(bridge)
+    bridge.set_defaults(handler=cmd_bridge)
+
+    ctl = sub.add_parser("controller", help="run the 200 Hz controller service",
+                         description="The controller: answers every robot state with a joint command (the "
+                                     "distance-mesh IK), models from the learning service or a file.",
+                         formatter_class=formatter)
+    robot_option(ctl)
+    ctl.add_argument("--task", default="box", choices=("box", "clap"), help="the model's task")
+    ctl.add_argument("--name", default="main", help="this controller's name on the wire")
+    ctl.add_argument("--model", default=None, metavar="MODEL.mmm",
+                     help="run this model instead of the learning service's newest")
+    ctl.add_argument("--settle", type=float, default=1.0, metavar="S",
+                     help="time to move from the measured posture onto the model's first frame")
+    ctl.add_argument("--start-at", type=float, default=None, metavar="S",
+                     help="start the motion at this robot time (default: on `motionmesh motion start`)")
+    ctl.add_argument("--wait", type=float, default=30.0, metavar="S", help="how long to wait for the robot bridge")
+    wire_options(ctl)
+    ctl.set_defaults(handler=cmd_controller)
+
+    learn = sub.add_parser("learning-service", help="train models on request and publish them",
+                           description="The learning service: training jobs on the wire, a model store on disk, "
+                                       "each new model published, the newest answered to late joiners.",
+                           formatter_class=formatter)
+    learn.add_argument("--store", default="models", metavar="DIR", help="the model store's folder")
+    wire_options(learn)
+    learn.set_defaults(handler=cmd_learning_service)
+
+    status = sub.add_parser("status", help="which services are alive, the robot's mode, the controller's statistics",
+                            formatter_class=formatter)
+    robot_option(status)
+    status.add_argument("--name", default="main", help="the controller's name")
+    wire_options(status)
+    status.set_defaults(handler=cmd_status)
+    for name, handler, text in (("estop", cmd_estop, "stop the robot and hold until reset"),
+                                ("reset", cmd_reset, "leave the estop: hold the measured posture")):
+        parser = sub.add_parser(name, help=text, formatter_class=formatter)
+        robot_option(parser)
+        wire_options(parser)
+        parser.set_defaults(handler=handler)
+    motion = sub.add_parser("motion", help="start, pause, resume or restart the controller's motion",
+                            formatter_class=formatter)
+    motion.add_argument("action", choices=("start", "pause", "resume", "restart"))
+    motion.add_argument("--name", default="main", help="the controller's name")
+    wire_options(motion)
+    motion.set_defaults(handler=cmd_motion)
+
+
+def _offset(text: str) -> tuple[float, float, float]:
+    import argparse
+
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f"expected DX,DY,DZ in metres, got {text!r}")
+    return values
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("use the motionmesh command")

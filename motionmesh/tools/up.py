@@ -1,0 +1,343 @@
+"""``motionmesh up``: the whole system as separate processes on loopback Zenoh, supervised.
+
+The supervisor (this process):
+
+1. holds the one endpoint where the peers meet (``tcp/127.0.0.1:7447`` by default), so any
+   service may die without cutting the others apart;
+2. starts the learning service (its store in ``DIR/models``) and, unless ``--model`` is given,
+   has it learn the scenario from generated demonstrations (or ``--demos``): a job on the wire;
+3. starts the robot bridge (PyBullet, the model's scene) and the controller, which gets the
+   model from the learning service and starts the motion at robot time 0.5 s;
+4. restarts a service that dies (counted in ``summary.json``'s ``restarts``); a restarted
+   controller joins the motion at the robot's current time; the run goes on;
+5. records the robot's states from the wire and, when the bridge's duration is over, writes
+   ``DIR/summary.json``: the reproduction's metrics, the controller's and the bridge's counters,
+   and whether the task succeeded; each service's log is in ``DIR/logs/``.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from motionmesh.errors import MotionMeshError
+from motionmesh.wire import decode_json, decode_state, encode_json, keys
+from motionmesh.wire.session import DEFAULT_ENDPOINT, open_session
+
+#: Robot time at which the controller starts the motion, s (the robot settles on its feet first).
+START_AT_S = 0.5
+#: Robot time after the motion's last frame before the run ends, s.
+TAIL_S = 1.0
+#: How long a stopping service gets before it is killed, s.
+STOP_GRACE_S = 5.0
+
+
+@dataclass
+class UpSettings:
+    """What ``motionmesh up`` varies (each maps to one option)."""
+
+    scenario: str = "box"
+    robot: str = "hrp4"
+    object_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    demos: str | None = None
+    model: str | None = None
+    duration_s: float | None = None
+    lockstep: bool = False
+    out: str | None = None
+    endpoint: str = DEFAULT_ENDPOINT
+    demo_count: int = 5
+    settle_s: float = 1.0
+    quiet: bool = False
+
+
+@dataclass
+class _Service:
+    name: str
+    argv: list[str]
+    log: Path
+    process: subprocess.Popen | None = None
+    restarts: int = 0
+    exits: list = field(default_factory=list)
+
+
+class Supervisor:
+    """Starts, watches and restarts the services (module docstring)."""
+
+    def __init__(self, settings: UpSettings, out: Path):
+        self.settings = settings
+        self.out = out
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+        self.services: dict[str, _Service] = {}
+        self._stopping = False
+
+    def say(self, text: str) -> None:
+        if not self.settings.quiet:
+            print(f"up: {text}", file=sys.stderr, flush=True)
+
+    def start(self, name: str, argv: list[str]) -> None:
+        service = _Service(name, argv, self.out / "logs" / f"{name}.log")
+        self.services[name] = service
+        self._spawn(service)
+
+    def _spawn(self, service: _Service) -> None:
+        log = open(service.log, "ab")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        service.process = subprocess.Popen([sys.executable, "-m", "motionmesh", *service.argv], stdout=log,
+                                           stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+        log.close()
+
+    def watch(self, keep_running: tuple[str, ...]) -> str | None:
+        """Restart the ``keep_running`` services that died; the name of another that exited."""
+        for name, service in self.services.items():
+            code = service.process.poll()
+            if code is None:
+                continue
+            if name in keep_running and not self._stopping:
+                service.exits.append(code)
+                service.restarts += 1
+                self.say(f"{name} exited ({code}); restarting it (see {service.log})")
+                self._spawn(service)
+            else:
+                return name
+        return None
+
+    def stop(self, name: str) -> int | None:
+        service = self.services.get(name)
+        if service is None or service.process is None:
+            return None
+        process = service.process
+        if process.poll() is None:
+            process.send_signal(signal.SIGTERM)
+            try:
+                process.wait(STOP_GRACE_S)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        return process.returncode
+
+    def stop_all(self) -> None:
+        self._stopping = True
+        for name in list(self.services):
+            self.stop(name)
+
+
+class _Recorder:
+    """The run's states, status and telemetry from the wire (Zenoh threads write, the
+    supervisor reads at the end)."""
+
+    def __init__(self, session, robot: str, controller: str = "main"):
+        self.states: list = []
+        self.bridge_status: dict | None = None
+        self.telemetry: dict | None = None
+        self.progress: list[dict] = []
+        self._subs = [
+            session.declare_subscriber(keys.robot_state(robot), self._on_state),
+            session.declare_subscriber(keys.robot_status(robot), lambda s: self._keep("bridge_status", s)),
+            session.declare_subscriber(keys.controller_telemetry(controller), lambda s: self._keep("telemetry", s)),
+            session.declare_subscriber(keys.learning_progress(), lambda s: self.progress.append(decode_json(s.payload.to_bytes()))),
+        ]
+
+    def _on_state(self, sample) -> None:
+        self.states.append(decode_state(sample.payload.to_bytes()))
+
+    def _keep(self, name: str, sample) -> None:
+        setattr(self, name, decode_json(sample.payload.to_bytes()))
+
+
+def default_out() -> Path:
+    return Path("runs") / datetime.datetime.now().strftime("%Y-%m-%d-%H%M%S")
+
+
+def run_up(settings: UpSettings, on_watch=None) -> Path:
+    """The whole run (module docstring); returns the path of ``summary.json``.
+
+    ``on_watch(supervisor, recorder)``: called at every watch while the motion runs (tests)."""
+    from motionmesh.model_artifact import load_model
+
+    out = Path(settings.out) if settings.out else default_out()
+    if out.exists() and any(out.iterdir()):
+        raise MotionMeshError(f"--out {out} is not empty: give a new folder")
+    model = None
+    if settings.model is not None:
+        model = load_model(settings.model)
+        if model.robot != settings.robot or model.scenario != settings.scenario:
+            raise MotionMeshError(f"{settings.model} is a {model.scenario} model for {model.robot}, not "
+                                  f"{settings.scenario} for {settings.robot}")
+    hub = open_session(connect="", listen=settings.endpoint)  # a taken port is a one-line error
+    out.mkdir(parents=True, exist_ok=True)
+    supervisor = Supervisor(settings, out)
+    recorder = _Recorder(hub, settings.robot)
+    wire = ["--connect", settings.endpoint]
+    try:
+        store = out / "models"
+        if model is not None:
+            from learning.model_store import ModelStore
+
+            ModelStore(store).add(model)
+        supervisor.start("learning", ["learning-service", "--store", str(store), *wire])
+        if model is None:
+            model = _learn_on_the_wire(hub, supervisor, recorder, settings, out)
+        model_file = _store_file(store, model)
+        supervisor.say(f"model {model.model_id[:12]}: {model.n_frames / model.rate_hz:.1f} s of motion, "
+                       f"{model.n_edges} edges")
+        duration = settings.duration_s
+        if duration is None:
+            duration = START_AT_S + settings.settle_s + model.n_frames / model.rate_hz + TAIL_S
+        offset = ",".join(f"{v:g}" for v in settings.object_offset)
+        supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
+                                    f"--object-offset={offset}", "--duration", f"{duration:g}",
+                                    "--wait-for-controller", "120",
+                                    *(["--lockstep"] if settings.lockstep else []), *wire])
+        supervisor.start("controller", ["controller", "--robot", settings.robot, "--task", settings.scenario,
+                                        "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle_s:g}", *wire])
+        supervisor.say(f"running {duration:.1f} s of robot time ({'lockstep' if settings.lockstep else 'real time'}); "
+                       f"logs in {out / 'logs'}")
+        while True:
+            ended = supervisor.watch(keep_running=("controller", "learning"))
+            if ended == "bridge":
+                break
+            if on_watch is not None:
+                on_watch(supervisor, recorder)
+            time.sleep(0.1)
+        bridge_code = supervisor.services["bridge"].process.returncode
+        if bridge_code != 0:
+            raise MotionMeshError(f"the robot bridge failed (exit {bridge_code}): see {supervisor.services['bridge'].log}")
+        time.sleep(0.3)  # the last status and telemetry
+    finally:
+        supervisor.stop_all()
+        hub.close()
+    summary = _summary(model, settings, recorder, supervisor)
+    path = out / "summary.json"
+    from motionmesh.atomic_file import write_atomic
+
+    write_atomic(path, json.dumps(summary, indent=2, default=_jsonable) + "\n")
+    return path
+
+
+def _store_file(store: Path, model) -> Path:
+    from learning.model_store import ModelStore
+
+    entries = ModelStore(store).index(model.robot, model.scenario)
+    entry = next(e for e in entries if e.get("model_id") in (model.model_id, None))
+    return store / model.robot / model.scenario / entry["file"]
+
+
+def _learn_on_the_wire(hub, supervisor: Supervisor, recorder: _Recorder, settings: UpSettings, out: Path):
+    """Generated demonstrations (or ``--demos``) learned by the learning service; the model."""
+    from learning.model_store import ModelStore
+
+    demos = settings.demos
+    if demos is None:
+        from learning.demos.generate import generate_demonstrations
+
+        demos = str(out / "demos")
+        supervisor.say(f"generating {settings.demo_count} {settings.scenario} demonstrations in {demos}")
+        generate_demonstrations(settings.scenario, Path(demos), count=settings.demo_count, seed=0, progress=False)
+    job = {"demos": demos, "scenario": settings.scenario, "robot": settings.robot}
+    reply = None
+    deadline = time.monotonic() + 60.0
+    while reply is None and time.monotonic() < deadline:  # the service may still be starting
+        replies = [r.ok for r in hub.get(keys.learning_jobs(), payload=encode_json(job), timeout=2.0) if r.ok is not None]
+        reply = decode_json(replies[0].payload.to_bytes()) if replies else None
+        if reply is None:
+            supervisor.watch(keep_running=("learning",))
+            time.sleep(0.3)
+    if reply is None:
+        raise MotionMeshError(f"the learning service did not answer: see {supervisor.services['learning'].log}")
+    if not reply.get("ok"):
+        raise MotionMeshError(f"the learning service refused the job: {reply.get('error')}")
+    supervisor.say(f"learning {settings.scenario} for {settings.robot} (job {reply['job']})")
+    shown = None
+    while True:
+        mine = [p for p in recorder.progress if p.get("job") == reply["job"]]
+        last = mine[-1] if mine else {}
+        if last.get("state") == "done":
+            return ModelStore(out / "models").latest(settings.robot, settings.scenario)
+        if last.get("state") == "failed":
+            raise MotionMeshError(f"learning failed: {last.get('error')}")
+        if last.get("stage") and last.get("stage") != shown:
+            shown = last["stage"]
+            supervisor.say(f"  {shown}")
+        supervisor.watch(keep_running=("learning",))
+        time.sleep(0.2)
+
+
+def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Supervisor) -> dict:
+    telemetry = recorder.telemetry or {}
+    bridge = recorder.bridge_status or {}
+    summary = {"settings": {"scenario": settings.scenario, "robot": settings.robot,
+                            "object_offset": list(settings.object_offset), "lockstep": settings.lockstep,
+                            "model_id": model.model_id},
+               "controller": {k: telemetry.get(k) for k in ("ticks", "missed", "tick_ms_p50", "tick_ms_p99",
+                                                             "tick_ms_max", "holds", "outcomes")},
+               "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_applied", "commands_rejected",
+                                                     "late_commands", "mode")},
+               "restarts": {name: s.restarts for name, s in supervisor.services.items()}}
+    summary["bridge"]["watchdog_holds"] = (bridge.get("safety") or {}).get("watchdog", 0)
+    summary["task"] = _task(model, recorder.states, settings)
+    summary.update(_robot_metrics(settings.robot, recorder.states))
+    return summary
+
+
+def _robot_metrics(robot_name: str, states) -> dict:
+    """What the robot did, from its measured states (``metrics.json``'s balance, limits and
+    self-collision fields): did it fall, leave its support polygon, slide its feet, pass a
+    limit or hit itself."""
+    from controller.metrics import (capsule_segments, com_margin_min, feet_drift_max, fell, limit_violations,
+                                    peak_joint_speed, self_collisions, support_polygon)
+    from motionmesh.kinematics import RobotKinematics
+    from motionmesh.robots.registry import load_robot
+    from motionmesh.tools.reproduce import FALL_HEIGHT_FRACTION
+
+    if len(states) < 2:
+        return {}
+    robot = load_robot(robot_name)
+    kin = RobotKinematics(robot, ())
+    angles = np.array([s.joint_positions for s in states])
+    dt = float(np.median(np.diff([s.time_s for s in states]))) or 0.005
+    q_all, com, soles, segments = [], [], [], []
+    for state in states:
+        q = kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
+        segments.append(capsule_segments(robot, kin, q))  # also places the frames at q
+        soles.append([kin.frame_placement(f).translation.copy() for f in kin.sole_frame_ids])
+        com.append(kin.center_of_mass(q)[:2])
+        q_all.append(q)
+    kin.update(q_all[0], jacobians=False)
+    support = support_polygon([kin.frame_placement(f) for f in kin.sole_frame_ids], robot.sole_size)
+    heights = np.array([q[2] for q in q_all])
+    radii = np.array([c.radius for c in robot.cylinders])
+    return {"fell": fell(heights, FALL_HEIGHT_FRACTION * heights[0]),
+            "com_margin_min": com_margin_min(np.array(com), support),
+            "feet_drift_max": feet_drift_max(np.array(soles)),
+            "peak_joint_speed": peak_joint_speed(angles, dt),
+            "limit_violations": limit_violations(angles, robot.lower, robot.upper, robot.velocity_limit, dt),
+            "self_collisions": self_collisions(np.array(segments), radii, np.array(robot.collision_pairs))}
+
+
+def _task(model, states, settings: UpSettings) -> dict | None:
+    """Did the box task succeed, as a user judges it: how high the box rose above its start,
+    where it came to rest against where the demonstrations put it (shifted by the offset), and
+    whether it touched the floor."""
+    if model.object_trajectory is None or not states or not len(states[0].object_poses):
+        return None
+    box = np.array([s.object_poses[0][:3] for s in states])
+    planned_end = model.object_trajectory[-1].mean(axis=0) + np.asarray(settings.object_offset, dtype=float)
+    return {"object_lifted_m": float(box[:, 2].max() - box[0, 2]),
+            "object_final_error_m": float(np.linalg.norm(box[-1] - planned_end)),
+            "object_dropped": bool(box[:, 2].min() < 0.15)}
+
+
+def _jsonable(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON")

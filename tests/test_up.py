@@ -1,0 +1,61 @@
+"""``motionmesh up`` end to end: three service processes on loopback Zenoh, supervised, in
+lockstep with a cached model, and its summary."""
+
+import json
+import signal
+
+import pytest
+
+from motionmesh.cli import main
+from motionmesh.model_artifact import save_model
+from motionmesh.tools.up import UpSettings, run_up
+from tests.test_services import _free_endpoint
+
+
+@pytest.fixture(scope="module")
+def model_file(box_model, tmp_path_factory):
+    return save_model(box_model, tmp_path_factory.mktemp("up") / "box.mmm")
+
+
+def test_up_runs_the_services_and_summarises_the_run(model_file, tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["up", "--model", str(model_file), "--lockstep", "--duration", "2.5", "--out", str(out),
+                 "--endpoint", _free_endpoint(), "--quiet"])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert f"summary: {out / 'summary.json'}" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    bridge, controller = summary["bridge"], summary["controller"]
+    assert bridge["states_sent"] == 500
+    assert bridge["commands_applied"] == 500 and bridge["commands_rejected"] == 0 and bridge["watchdog_holds"] == 0
+    assert controller["missed"] == 0 and controller["ticks"] >= 500
+    assert controller["outcomes"].get("full", 0) > 300  # the motion ran (from 0.5 s on)
+    assert summary["restarts"] == {"learning": 0, "bridge": 0, "controller": 0}
+    assert set(summary["task"]) == {"object_lifted_m", "object_final_error_m", "object_dropped"}
+    assert {p.name for p in (out / "logs").iterdir()} == {"learning.log", "bridge.log", "controller.log"}
+
+
+def test_a_dead_controller_is_restarted_and_the_run_goes_on(model_file, tmp_path):
+    killed = []
+
+    def kill_controller_once(supervisor, recorder):
+        if not killed and len(recorder.states) > 300:
+            supervisor.services["controller"].process.send_signal(signal.SIGKILL)
+            killed.append(len(recorder.states))
+
+    settings = UpSettings(model=str(model_file), lockstep=True, duration_s=6.0, out=str(tmp_path / "run"),
+                          endpoint=_free_endpoint(), quiet=True)
+    summary = json.loads(run_up(settings, on_watch=kill_controller_once).read_text())
+    assert killed and summary["restarts"]["controller"] == 1
+    assert summary["bridge"]["states_sent"] == 1200 and summary["bridge"]["commands_rejected"] == 0
+    assert summary["task"]["object_dropped"] is False
+    # the robot stayed standing, on its feet, inside its support polygon and its limits
+    assert summary["fell"] is False and summary["com_margin_min"] > 0 and summary["feet_drift_max"] < 0.02
+    assert summary["self_collisions"] == 0
+
+
+def test_up_refuses_a_model_of_another_task(model_file, tmp_path, capsys):
+    code = main(["up", "--scenario", "clap", "--model", str(model_file), "--out", str(tmp_path / "r"), "--quiet"])
+    assert code == 2
+    assert "is a box model for hrp4, not clap for hrp4" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
