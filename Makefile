@@ -7,7 +7,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo test bench mutation clean
+.PHONY: setup demo up test bench mutation clean
 
 setup: $(STAMP)
 
@@ -22,6 +22,10 @@ demo: $(STAMP)
 	$(VENV)/bin/motionmesh learn --demos $(OUT)/demos --scenario box --robot hrp4 --out $(OUT)/box.mmm
 	$(VENV)/bin/motionmesh model info $(OUT)/box.mmm
 	$(VENV)/bin/motionmesh model plot $(OUT)/box.mmm --out $(OUT)/box_model.png
+
+# The main job: the whole system on the simulated robot (learns, runs, writes runs/<date-time>/summary.json)
+up: $(STAMP)
+	$(VENV)/bin/motionmesh up --scenario box
 
 test: $(STAMP)
 	$(PY) -m pytest -q
