@@ -215,6 +215,8 @@ class ControllerCore:
             self._target = np.array(joints, dtype=float)  # hold what is measured until told more
         dt = 0.0 if self._last_time is None else max(float(state.time_s) - self._last_time, 0.0)
         self._last_time = float(state.time_s)
+        if self.phase == RUNNING:
+            self._motion_time += dt  # first: a model swapped in below continues at this tick's phase
         self._take_pending(state)
         frame, c_cf, iterations, outcome, reason = 0.0, math.nan, (0, 0), "hold", self.hold_reason
         finite = bool(np.isfinite(joints).all() and np.isfinite(state.base_position).all()
@@ -222,7 +224,6 @@ class ControllerCore:
         if not finite:
             reason = "non-finite state"
         elif self.phase == RUNNING:
-            self._motion_time += dt
             model = self.model
             frame = max(self._motion_time - self.config.settle_s, 0.0) * model.rate_hz
             if frame >= model.n_frames - 1:

@@ -32,6 +32,7 @@ import pinocchio as pin
 import pybullet as p
 
 from motionmesh import postures
+from motionmesh.errors import MotionMeshError
 from motionmesh.kinematics import RobotKinematics
 from motionmesh.robots.registry import RobotDescription
 
@@ -266,9 +267,54 @@ class Scene:
             return sitting_configuration(robot)
         return None
 
+    def check(self, robot: RobotDescription, clearance_m: float = 0.01) -> None:
+        """Refuse, with one line, a scene that cannot start safely, before anything moves: the
+        box or its table inside the robot standing in its start posture, or the box below the
+        floor. The robot's capsules (``robot.cylinders``) at the start posture are tested against
+        the box and the table slabs grown by ``clearance_m``."""
+        if self.kind != "box":
+            return
+        from motionmesh.robots.registry import half_sitting_configuration
+
+        kin = RobotKinematics(robot, ())
+        q = half_sitting_configuration(robot, kin.model)
+        kin.update(q, jacobians=False)
+        rot = np.array(p.getMatrixFromQuaternion(list(map(float, self.box_quaternion_xyzw)))).reshape(3, 3)
+        corners = box_corners(self.box_position, self.box_quaternion_xyzw, self.physical_box_size)
+        if corners[:, 2].min() < 0.0:
+            raise SceneError(f"the box's bottom is {-corners[:, 2].min() * 100:.0f} cm below the floor: "
+                             f"move it up (--object-offset)")
+        boxes = [("the box", np.asarray(self.box_position), np.array(self.physical_box_size) / 2, rot)]
+        boxes += [("the table", centre, half, np.eye(3)) for centre, half in self.table_slabs()]
+        for name, centre, half, rotation in boxes:
+            for cylinder in robot.cylinders:
+                placement = kin.frame_placement(kin.model.getFrameId(cylinder.link))
+                ends = [placement.act(np.asarray(end, dtype=float)) for end in (cylinder.p0, cylinder.p1)]
+                depth = _segment_box_penetration(ends[0], ends[1], cylinder.radius + clearance_m, centre, half, rotation)
+                if depth > 0:
+                    body = getattr(cylinder, "body", "") or cylinder.link
+                    raise SceneError(f"{name} starts inside the robot ({body}, {depth * 100:.0f} cm deep): "
+                                     f"move the box away from the robot (--object-offset)")
+
     def spawn(self, client_id: int, robot: RobotDescription, robot_body: int) -> "SceneInstance":
         """Create the scene's bodies in a PyBullet client (the robot is already loaded)."""
         return SceneInstance(self, client_id, robot, robot_body)
+
+
+class SceneError(MotionMeshError):
+    """A scene that cannot start safely."""
+
+
+def _segment_box_penetration(a, b, radius, centre, half, rotation, samples: int = 17) -> float:
+    """How deep a capsule (segment a-b, radius) reaches into an oriented box, m (<= 0: apart),
+    over ``samples`` points along the segment (capsules here are a few cm long)."""
+    deepest = -np.inf
+    for t in np.linspace(0.0, 1.0, samples):
+        local = rotation.T @ (a + t * (b - a) - centre)
+        outside = np.abs(local) - half
+        gap = np.linalg.norm(np.maximum(outside, 0.0)) + min(outside.max(), 0.0)  # signed distance
+        deepest = max(deepest, radius - gap)
+    return float(deepest)
 
 
 # -- sitting ------------------------------------------------------------------------------------

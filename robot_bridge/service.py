@@ -219,24 +219,33 @@ class BridgeService:
                 return
 
 
-def simulated_bridge(model, config: BridgeConfig = BridgeConfig(), object_offset=(0.0, 0.0, 0.0),
-                     connect: str | None = None, zenoh_config=None) -> BridgeService:
-    """The PyBullet backend with the scene of ``model``'s task (the box on its table where the
-    demonstrations had it, moved by ``object_offset``; the robot alone otherwise), configured,
-    activated and served."""
-    from motionmesh.robots.registry import load_robot
-    from robot_bridge.pybullet_backend import PyBulletBackend
+def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0)):
+    """(the scene of ``model``'s task, its objects' points in their frames): the box on its
+    table where the demonstrations had it, moved by ``object_offset``, or the robot alone.
+    A scene that cannot start safely (the box inside the robot, below the floor) is a
+    :class:`~robot_bridge.scene.SceneError` here, before anything moves."""
     from robot_bridge.scene import BOX_CORNER_OFFSETS, Scene
 
-    robot = load_robot(config.robot)
-    if model.robot != robot.name:
-        raise MotionMeshError(f"the model is for {model.robot}, the bridge simulates {robot.name}")
-    objects = {}
     if model.object_trajectory is not None:
         scene = Scene.reproduction_box(model.object_trajectory[0], object_offset, end_corners=model.object_trajectory[-1])
         objects = {"box": BOX_CORNER_OFFSETS}
     else:
-        scene = Scene.free()
+        scene, objects = Scene.free(), {}
+    scene.check(robot)
+    return scene, objects
+
+
+def simulated_bridge(model, config: BridgeConfig = BridgeConfig(), object_offset=(0.0, 0.0, 0.0),
+                     connect: str | None = None, zenoh_config=None) -> BridgeService:
+    """The PyBullet backend with the scene of ``model``'s task (:func:`simulated_scene`),
+    configured, activated and served."""
+    from motionmesh.robots.registry import load_robot
+    from robot_bridge.pybullet_backend import PyBulletBackend
+
+    robot = load_robot(config.robot)
+    if model.robot != robot.name:
+        raise MotionMeshError(f"the model is for {model.robot}, the bridge simulates {robot.name}")
+    scene, objects = simulated_scene(model, robot, object_offset)
     backend = PyBulletBackend(robot, scene, lockstep=config.lockstep)
     backend.configure()
     backend.activate()

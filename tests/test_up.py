@@ -59,3 +59,23 @@ def test_up_refuses_a_model_of_another_task(model_file, tmp_path, capsys):
     assert code == 2
     assert "is a box model for hrp4, not clap for hrp4" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("command", ["up", "reproduce"])
+def test_a_box_inside_the_robot_is_refused_before_anything_moves(command, model_file, tmp_path, capsys):
+    out = tmp_path / "r"
+    extra = ["--physics", "on"] if command == "reproduce" else ["--quiet", "--endpoint", _free_endpoint()]
+    code = main([command, "--model", str(model_file), "--object-offset=-0.3,0,0", "--out", str(out), *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "the box starts inside the robot" in err and "--object-offset" in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_the_scene_check_lets_the_experiments_boxes_through(model_file, robot):
+    from motionmesh.model_artifact import load_model
+    from robot_bridge.service import simulated_scene
+
+    model = load_model(model_file)
+    for offset in [(0.0, 0.0, 0.0), (0.0, 0.1, 0.0), (-0.05, 0.0, 0.0)]:
+        simulated_scene(model, robot, offset)

@@ -405,6 +405,7 @@ def pybullet_backend_factory(robot, model: MeshModel, settings: ReproductionSett
                                        end_corners=model.object_trajectory[-1])
     else:
         scene = Scene.free()
+    scene.check(robot)  # a box inside the robot is refused before anything moves
     backend = PyBulletBackend(robot, scene)
     backend.configure()
     backend.activate()

@@ -163,6 +163,8 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
 
     ``on_watch(supervisor, recorder)``: called at every watch while the motion runs (tests)."""
     from motionmesh.model_artifact import load_model
+    from motionmesh.robots.registry import load_robot
+    from robot_bridge.service import simulated_scene
 
     out = Path(settings.out) if settings.out else default_out()
     if out.exists() and any(out.iterdir()):
@@ -173,6 +175,9 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         if model.robot != settings.robot or model.scenario != settings.scenario:
             raise MotionMeshError(f"{settings.model} is a {model.scenario} model for {model.robot}, not "
                                   f"{settings.scenario} for {settings.robot}")
+    robot = load_robot(settings.robot)
+    if model is not None:
+        simulated_scene(model, robot, settings.object_offset)  # a box inside the robot: refused before anything runs
     hub = open_session(connect="", listen=settings.endpoint)  # a taken port is a one-line error
     out.mkdir(parents=True, exist_ok=True)
     supervisor = Supervisor(settings, out)
@@ -187,6 +192,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         supervisor.start("learning", ["learning-service", "--store", str(store), *wire])
         if model is None:
             model = _learn_on_the_wire(hub, supervisor, recorder, settings, out)
+        simulated_scene(model, robot, settings.object_offset)  # the learned task's scene, checked before it moves
         model_file = _store_file(store, model)
         supervisor.say(f"model {model.model_id[:12]}: {model.n_frames / model.rate_hz:.1f} s of motion, "
                        f"{model.n_edges} edges")

@@ -1,0 +1,176 @@
+"""The controller service's core without the wire: a motion's phases on the robot's clock,
+control requests, holds with their reasons, models swapped at a tick boundary."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controller.core import ControllerConfig, ControllerCore
+from controller.solve_ik import lockstep_clock
+from motionmesh.kinematics import RobotKinematics
+from motionmesh.robots.registry import half_sitting_configuration
+from motionmesh.wire import StateMessage
+from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
+
+PERIOD = 0.005
+
+
+def _meta(robot, with_box=True):
+    return {"robot": robot.name, "joint_names": list(robot.joint_names),
+            "objects": [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}] if with_box else []}
+
+
+class Robot:
+    """States of a robot standing in half-sitting, its clock at ``rate_hz``, the box where the
+    model's first frame has it (the core integrates its own reference: nothing needs to move)."""
+
+    def __init__(self, robot, model, rate_hz=200.0):
+        kin = RobotKinematics(robot, ())
+        q = half_sitting_configuration(robot, kin.model)
+        self.base, self.quat, self.joints = q[:3], q[3:7], kin.joint_angles(q)
+        centre, quat = box_pose_from_corners(model.object_trajectory[0], level=False)
+        self.box = np.concatenate([centre, quat])[None]
+        self.seq, self.dt = 0, 1.0 / rate_hz
+
+    def state(self, joints=None) -> StateMessage:
+        state = StateMessage(self.seq, self.seq * self.dt, self.joints if joints is None else joints,
+                             np.zeros(len(self.joints)), self.base, self.quat, self.box, False)
+        self.seq += 1
+        return state
+
+
+@pytest.fixture()
+def core(robot, box_model):
+    core = ControllerCore(ControllerConfig(settle_s=0.1), clock=lockstep_clock)
+    core.configure(_meta(robot))
+    core.activate()
+    return core
+
+
+def test_without_a_model_it_holds_the_measured_posture_and_says_why(core, robot, box_model):
+    states = Robot(robot, box_model)
+    first = states.state()
+    command, record = core.tick(first)
+    assert command.seq == first.seq and command.hold and record.reason == "no model"
+    np.testing.assert_array_equal(command.joint_positions, first.joint_positions)
+    assert core.request("start") == {"ok": False, "error": "no model yet: the controller holds until one is published"}
+    core.offer(box_model)
+    command, record = core.tick(states.state())
+    assert command.hold and record.reason == "not started" and command.model_id == box_model.model_id
+
+
+def test_start_pause_resume_follow_the_robots_clock(core, robot, box_model):
+    states = Robot(robot, box_model)
+    core.offer(box_model)
+    core.tick(states.state())
+    assert core.request("pause")["ok"] is False  # nothing runs yet
+    assert core.request("dance")["ok"] is False
+    assert core.request("start")["ok"]
+    frames = []
+    for _ in range(60):
+        command, record = core.tick(states.state())
+        frames.append(record.frame)
+    assert record.outcome == "full" and not command.hold and core.phase == "running"
+    # the start's tick is the motion's time 0; 0.1 s settle at frame 0, then a 200 Hz frame per 5 ms state
+    assert max(frames[:21]) < 1e-9 and frames[21] == pytest.approx(1.0) and frames[-1] == pytest.approx(39.0)
+    assert core.request("pause")["ok"]
+    held, _ = core.tick(states.state())
+    for _ in range(10):
+        command, record = core.tick(states.state())
+        np.testing.assert_array_equal(command.joint_positions, held.joint_positions)
+    assert record.reason == "paused" and command.hold
+    assert core.request("resume")["ok"]
+    _, record = core.tick(states.state())
+    assert record.frame == pytest.approx(40.0)  # the motion's time stood still while paused
+
+
+def test_a_robot_at_another_rate_steps_the_models_frames_by_its_time(core, robot, box_model):
+    states = Robot(robot, box_model, rate_hz=100.0)
+    core.offer(box_model)
+    core.tick(states.state())
+    core.request("start")
+    frames = [core.tick(states.state())[1].frame for _ in range(30)]
+    assert frames[-1] - frames[-2] == pytest.approx(2.0)  # two 200 Hz frames per 100 Hz state
+
+
+def test_a_state_that_is_not_finite_is_held(core, robot, box_model):
+    states = Robot(robot, box_model)
+    core.offer(box_model)
+    core.tick(states.state())
+    core.request("start")
+    good, _ = core.tick(states.state())
+    bad = states.joints.copy()
+    bad[3] = np.nan
+    command, record = core.tick(states.state(bad))
+    assert command.hold and record.reason == "non-finite state"
+    np.testing.assert_array_equal(command.joint_positions, good.joint_positions)
+
+
+def _stretched(model, factor):
+    """The same task and edges, ``factor`` times as long (frames repeated by index)."""
+    n = int(round(model.n_frames * factor))
+    index = np.minimum((np.arange(n) / factor).astype(int), model.n_frames - 1)
+    baseline = model.joint_baseline
+    if baseline is not None:
+        baseline = replace(baseline, prototype=baseline.prototype[index], variance=baseline.variance[index])
+    return replace(model, times_s=np.arange(n) / model.rate_hz, prototype=model.prototype[index],
+                   variance=model.variance[index], weights=model.weights[index] * 0.9, joint_baseline=baseline,
+                   object_trajectory=model.object_trajectory[index])
+
+
+def test_a_model_of_the_same_task_and_edges_continues_at_the_same_phase(core, robot, box_model):
+    states = Robot(robot, box_model)
+    core.offer(box_model)
+    core.tick(states.state())
+    core.request("start")
+    for _ in range(120):
+        _, before = core.tick(states.state())
+    slower = _stretched(box_model, 2.0)
+    core.offer(slower)
+    command, after = core.tick(states.state())
+    assert command.model_id == slower.model_id and after.outcome == "full"
+    # 99 frames into the motion, the next tick's phase is frame 100 of 200 Hz: frame 200 of the
+    # twice-as-long model
+    assert before.frame == pytest.approx(99.0) and after.frame == pytest.approx(200.0)
+
+
+def test_a_model_of_other_edges_waits_for_the_next_start(core, robot, box_model):
+    states = Robot(robot, box_model)
+    core.offer(box_model)
+    core.tick(states.state())
+    core.request("start")
+    for _ in range(40):
+        core.tick(states.state())
+    keep = np.ones(box_model.n_edges, dtype=bool)
+    keep[:10] = False
+    other = replace(box_model, edges=box_model.edges[keep], edge_fixed=box_model.edge_fixed[keep],
+                    prototype=box_model.prototype[:, keep], variance=box_model.variance[:, keep],
+                    weights=box_model.weights[:, keep],
+                    hmm=replace(box_model.hmm, means=box_model.hmm.means[:, keep], covars=box_model.hmm.covars[:, keep],
+                                cross_covars=box_model.hmm.cross_covars[:, keep]))
+    core.offer(other)
+    command, _ = core.tick(states.state())
+    assert command.model_id == box_model.model_id  # the running motion keeps its model
+    core.request("restart")
+    command, record = core.tick(states.state())
+    assert command.model_id == other.model_id and record.frame == 0.0
+
+
+def test_a_controller_that_starts_late_joins_the_motion_at_the_robots_time(robot, box_model):
+    core = ControllerCore(ControllerConfig(settle_s=0.1, start_at_s=0.5), clock=lockstep_clock)
+    core.configure(_meta(robot))
+    core.activate()
+    core.offer(box_model)
+    states = Robot(robot, box_model)
+    states.seq = 200  # the robot's clock reads 1.0 s when this controller first sees it
+    _, record = core.tick(states.state())
+    assert core.phase == "running" and record.frame == pytest.approx((1.0 - 0.5 - 0.1) * 200)
+
+
+def test_a_bridge_whose_joints_differ_is_refused(robot):
+    core = ControllerCore()
+    meta = _meta(robot)
+    meta["joint_names"] = meta["joint_names"][::-1]
+    with pytest.raises(Exception, match="not hrp4's 34 in its description's order"):
+        core.configure(meta)
