@@ -50,7 +50,7 @@ def test_the_controller_answers_every_state_and_drives_the_simulated_robot(box_m
     endpoint, session = hub
     model_path = save_model(box_model, tmp_path / "box.mmm")
     periods = 300
-    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=periods * 0.005), connect=endpoint)
+    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=periods * 0.005, wait_for_controller_s=60), connect=endpoint)
     start = bridge.backend.read().joint_positions.copy()
     core = ControllerCore(ControllerConfig(start_at_s=0.0, settle_s=0.5), clock=lockstep_clock)
     controller = ControllerService(core.config, model_path=model_path, connect=endpoint, core=core)
@@ -65,11 +65,11 @@ def test_the_controller_answers_every_state_and_drives_the_simulated_robot(box_m
     ctl_thread.join(10)
     assert not bridge_errors and not ctl_errors, (bridge_errors, ctl_errors)
     assert status["states_sent"] == periods
-    # every state but those sent before the controller subscribed got its command, applied
-    assert status["commands_applied"] >= periods - 20 and status["commands_rejected"] == 0
+    # the clock started when the controller answered with its model: every state got its command
+    assert status["commands_applied"] == periods and status["commands_rejected"] == 0
     assert status["late_commands"] == 0 and status["safety"].get("watchdog", 0) == 0
     stats = controller.stats.summary()
-    assert stats["ticks"] == status["commands_applied"] and stats["missed"] == 0
+    assert stats["ticks"] >= periods and stats["missed"] == 0  # (and the first state, answered while it waited)
     assert core.phase == "running" and core.model is not None
     moved = np.abs(bridge.backend.read().joint_positions - start).max()
     assert moved > 0.02  # the settle onto the model's first frame moved the arms
