@@ -193,6 +193,8 @@ class EnvironmentCollisionTask(DistanceRowsTask):
         self._box_tf = []
         self._box_reach = np.zeros(n_obs)  # the box's circumradius
         self._box_centre = np.zeros((n_obs, 3))
+        self._box_rot = np.array([np.asarray(o.rotation, dtype=float) for o in self.obstacles]).reshape(n_obs, 3, 3)
+        self._box_half = np.array([np.asarray(o.half_extents, dtype=float) for o in self.obstacles]).reshape(n_obs, 3)
         for k, o in enumerate(self.obstacles):
             tf = coal.Transform3s()
             tf.setRotation(o.rotation)
@@ -226,6 +228,7 @@ class EnvironmentCollisionTask(DistanceRowsTask):
         self._box_tf[index].setRotation(rotation)
         self._box_tf[index].setTranslation(centre)
         self._box_centre[index] = centre
+        self._box_rot[index] = rotation
         obstacles = list(self.obstacles)
         obstacles[index] = BoxObstacle(self._box_centre[index].copy(), obstacles[index].half_extents,
                                        np.array(rotation, dtype=float))
@@ -244,9 +247,12 @@ class EnvironmentCollisionTask(DistanceRowsTask):
             self._link_pos[k] = placement.translation
         rot = self._link_rot[self._link_of]
         np.add(np.einsum("kij,kj->ki", rot, self._centre_local), self._link_pos[self._link_of], out=self._cap_centre)
-        # lower bound on each capsule-box distance: centre distance minus both bounding spheres
-        gap = (np.linalg.norm(self._cap_centre[self._pair_cyl] - self._box_centre[self._pair_obs], axis=1)
-               - self._reach[self._pair_cyl] - self._box_reach[self._pair_obs])
+        # lower bound on each capsule-box distance: the capsule's bounding sphere against the box
+        # itself (a wide, thin table slab's own bounding sphere would let every capsule through)
+        offset = self._cap_centre[self._pair_cyl] - self._box_centre[self._pair_obs]
+        local = np.einsum("kji,kj->ki", self._box_rot[self._pair_obs], offset)
+        outside = np.maximum(np.abs(local) - self._box_half[self._pair_obs], 0.0)
+        gap = np.sqrt(np.einsum("ki,ki->k", outside, outside)) - self._reach[self._pair_cyl]
         self._pair_d[:] = np.inf
         placed = set()
         result = self._result
