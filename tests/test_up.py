@@ -54,6 +54,26 @@ def test_a_dead_controller_is_restarted_and_the_run_goes_on(model_file, tmp_path
     assert summary["self_collisions"] == 0
 
 
+def test_a_dead_learning_service_changes_nothing_for_the_running_motion(model_file, tmp_path):
+    killed = []
+
+    def kill_learning_once(supervisor, recorder):
+        if not killed and len(recorder.states) > 200:
+            supervisor.services["learning"].process.send_signal(signal.SIGKILL)
+            killed.append(len(recorder.states))
+
+    settings = UpSettings(model=str(model_file), lockstep=True, duration_s=3.0, out=str(tmp_path / "run"),
+                          endpoint=_free_endpoint(), quiet=True)
+    summary = json.loads(run_up(settings, on_watch=kill_learning_once).read_text())
+    assert killed and summary["restarts"] == {"learning": 1, "bridge": 0, "controller": 0}
+    assert summary["bridge"]["commands_applied"] == summary["bridge"]["states_sent"] == 600
+    controller = summary["controller"]
+    # no hold once the motion started, every tick of the motion solved in full
+    assert controller["missed"] == 0 and set(controller["holds"]) <= {"no model", "not started"}
+    assert controller["outcomes"]["full"] >= 2.5 * 200 - 5
+    assert summary["fell"] is False and summary["bridge"]["watchdog_holds"] == 0
+
+
 def test_up_refuses_a_model_of_another_task(model_file, tmp_path, capsys):
     code = main(["up", "--scenario", "clap", "--model", str(model_file), "--out", str(tmp_path / "r"), "--quiet"])
     assert code == 2
