@@ -98,3 +98,13 @@ def test_bench_without_pink_says_how_to_install_it(tmp_path, capsys, monkeypatch
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "pip install 'motionmesh[bench]'" in err
     assert not out.exists()  # nothing half-written
+
+
+def test_the_wire_benchmarks_round_trip_every_state_through_real_zenoh(box_model):
+    from motionmesh.bench import wire_bench
+
+    floor = wire_bench.floor(50)
+    echo = wire_bench.through_controller(50)
+    full = wire_bench.through_controller(20, box_model)
+    assert floor["n"] == echo["n"] == 50 and full["n"] == 20  # every state answered
+    assert 0 < floor["p50"] <= floor["max"] and 0 < echo["p50"]

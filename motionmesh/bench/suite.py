@@ -21,6 +21,9 @@ GOALS = {
         lambda r: r["manipulability_tick_ms"]["p50"] <= r["pink_daqp_ms"]["p50"],
     "10 % of the edges <= 0.6 x the full tick":
         lambda r: r["scaling"]["edges_fraction"]["0.1"]["p50"] <= 0.6 * r["scaling"]["points"]["32"]["p50"],
+    "zenoh roundtrip p50 <= 1.5 x the bare floor's p50":
+        lambda r: r["zenoh_roundtrip_ms"]["p50"] <= 1.5 * r["zenoh_floor_ms"]["p50"],
+    "zenoh roundtrip p99 <= 1.5 ms": lambda r: r["zenoh_roundtrip_ms"]["p99"] <= 1.5,
     "learn_s <= 1.3 x hmmlearn_s (box)": lambda r: r["learn"]["box"]["learn_s"] <= 1.3 * r["learn"]["box"]["hmmlearn_s"],
     "learn_s <= 1.3 x hmmlearn_s (clap)":
         lambda r: r["learn"]["clap"]["learn_s"] <= 1.3 * r["learn"]["clap"]["hmmlearn_s"],
@@ -79,6 +82,13 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     for scenario in ("box", "clap"):
         say(f"learning: {scenario}")
         results["learn"][scenario] = learn_bench.bench_learning(scenario, repeats=1 if quick else 3)
+    say("the wire: state -> command on loopback Zenoh (floor, through the controller service, with its tick)")
+    from motionmesh.bench import wire_bench
+
+    round_trips = ticks // 4
+    results["zenoh_floor_ms"] = wire_bench.floor(round_trips)
+    results["zenoh_roundtrip_ms"] = wire_bench.through_controller(round_trips)
+    results["zenoh_full_roundtrip_ms"] = wire_bench.through_controller(round_trips, model)
     say("physics")
     results["pybullet_rtf"] = {"period_5ms": physics.real_time_factor(model, 0.005),
                                "period_1ms": physics.real_time_factor(model, 0.001)}
@@ -121,6 +131,10 @@ def format_table(results: dict) -> str:
         lines.append(f"    {scenario:<5} pipeline {d['pipeline_s']:.2f} s (peak {d['learn_peak_mb']:.0f} MB), learning step "
                      f"{d['learn_s']:.2f} s vs bare hmmlearn {d['hmmlearn_s']:.2f} s ({d['n_states']} states, "
                      f"{d['frames']} frames x {d['edges']} edges)")
+    if "zenoh_floor_ms" in results:
+        lines.append(f"  zenoh, state -> command  floor {ms(results['zenoh_floor_ms'])}")
+        lines.append(f"    through the controller  {ms(results['zenoh_roundtrip_ms'])} (its compute left out)")
+        lines.append(f"    with its tick           {ms(results['zenoh_full_roundtrip_ms'])}")
     rtf = results["pybullet_rtf"]
     lines.append(f"  pybullet real-time factor: {rtf['period_5ms']:.1f} at 5 ms steps, {rtf['period_1ms']:.1f} at 1 ms")
     lines.append("  goals:")

@@ -1,0 +1,168 @@
+"""The wire's round trip on loopback: state -> command through the controller service.
+
+Three measurements, side by side in one run, each a robot-side peer that publishes a state
+and waits for the command echoing its seq (as the bridge does), all on one endpoint held by a
+hub session (``up``'s supervisor):
+
+* ``zenoh_floor_ms``: a bare Zenoh ping-pong of the same payloads (a subscriber that answers a
+  command-sized payload from its callback): what Zenoh itself costs;
+* ``zenoh_roundtrip_ms``: through the controller service's real loop (its ring, the state's
+  decoding, the command's encoding and publishing), its compute left out (a core that answers
+  without solving);
+* ``zenoh_full_roundtrip_ms``: through the real tick on the box model.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+
+from motionmesh.realtime import percentiles_ms
+from motionmesh.wire import CommandMessage, StateMessage, encode_command, encode_json, encode_state, keys
+from motionmesh.wire.session import open_session
+
+ROBOT = "bench"
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+class _RobotPeer:
+    """Publishes states, waits for the command answering each (the bridge's side)."""
+
+    def __init__(self, session, states: list[bytes], meta: dict | None = None):
+        self.session, self.states = session, states
+        self._pub = session.declare_publisher(keys.robot_state(ROBOT), express=True)
+        self._answered = threading.Event()
+        self._want = -1
+        self._sub = session.declare_subscriber(keys.robot_command(ROBOT), self._on_command)
+        self._meta = None
+        self._next = 0  # seq keeps counting across calls, as a robot's does
+        if meta is not None:
+            self._meta = session.declare_queryable(keys.robot_meta(ROBOT),
+                                                   lambda q: q.reply(q.key_expr, encode_json(meta)))
+
+    def _on_command(self, sample) -> None:
+        data = sample.payload.to_bytes()
+        seq = int.from_bytes(data[16:24], "little")  # the command's seq (docs/wire.md)
+        if seq == self._want:
+            self._answered.set()
+
+    def roundtrips(self, count: int, timeout_s: float = 1.0) -> list[float]:
+        times = []
+        for _ in range(count):
+            state = self.states[self._next]
+            self._next += 1
+            seq = int.from_bytes(state[16:24], "little")
+            self._answered.clear()
+            self._want = seq
+            start = time.perf_counter()
+            self._pub.put(state)
+            if self._answered.wait(timeout_s):
+                times.append(time.perf_counter() - start)
+        return times
+
+    def close(self) -> None:
+        for entity in (self._sub, self._meta):
+            if entity is not None:
+                entity.undeclare()
+
+
+def _states(n_joints: int, count: int, joints=None, base=None, quat=None, box=None) -> list[bytes]:
+    joints = np.zeros(n_joints) if joints is None else joints
+    return [encode_state(StateMessage(seq, seq * 0.005, joints, np.zeros(n_joints),
+                                      np.zeros(3) if base is None else base,
+                                      np.array([0, 0, 0, 1.0]) if quat is None else quat,
+                                      np.zeros((1, 7)) if box is None else box, False))
+            for seq in range(count)]
+
+
+def floor(count: int, n_joints: int = 34) -> dict:
+    """A bare Zenoh ping-pong of a state and a command-sized answer."""
+    endpoint = _free_endpoint()
+    hub = open_session(connect="", listen=endpoint)
+    robot, echo = open_session(connect=endpoint), open_session(connect=endpoint)
+    try:
+        answer = echo.declare_publisher(keys.robot_command(ROBOT), express=True)
+        template = bytearray(encode_command(CommandMessage(0, np.zeros(n_joints))))
+
+        def on_state(sample):
+            data = sample.payload.to_bytes()
+            template[16:24] = data[16:24]  # echo the seq
+            answer.put(bytes(template))
+
+        sub = echo.declare_subscriber(keys.robot_state(ROBOT), on_state)
+        peer = _RobotPeer(robot, _states(n_joints, count + 100))
+        time.sleep(0.5)
+        peer.roundtrips(100)  # warm up the links
+        times = peer.roundtrips(count)
+        sub.undeclare()
+        peer.close()
+        return percentiles_ms(times)
+    finally:
+        for session in (robot, echo, hub):
+            session.close()
+
+
+def through_controller(count: int, model=None, workdir=None) -> dict:
+    """Through the controller service's loop; ``model`` None: its compute left out (a core
+    that answers each state with its measured posture), else the real tick on ``model``
+    (written to ``workdir`` for the service to load)."""
+    import tempfile
+    from pathlib import Path
+
+    from controller.core import ControllerConfig, ControllerCore, TickRecord
+    from controller.service import ControllerService
+    from motionmesh.kinematics import RobotKinematics
+    from motionmesh.model_artifact import save_model
+    from motionmesh.robots.registry import half_sitting_configuration, load_robot
+    from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
+
+    robot = load_robot("hrp4" if model is None else model.robot)
+    kin = RobotKinematics(robot, ())
+    q = half_sitting_configuration(robot, kin.model)
+    meta = {"robot": robot.name, "joint_names": list(robot.joint_names), "objects": []}
+    box = np.zeros((0, 7))
+    if model is not None and model.object_trajectory is not None:
+        centre, quat = box_pose_from_corners(model.object_trajectory[0], level=False)
+        box = np.concatenate([centre, quat])[None]
+        meta["objects"] = [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}]
+
+    class EchoCore(ControllerCore):
+        """The service's loop without the solve."""
+
+        def tick(self, state):
+            return (CommandMessage(state.seq, state.joint_positions, "", False),
+                    TickRecord(state.seq, state.time_s, "idle", 0.0, float("nan"), 0.0, (0, 0), "hold", "", ""))
+
+    config = ControllerConfig(name="bench", robot=ROBOT, task="box" if model is None else model.scenario,
+                              start_at_s=0.0)
+    model_path = None
+    if model is not None:
+        model_path = Path(workdir or tempfile.mkdtemp()) / "bench-model.mmm"
+        save_model(model, model_path)
+    endpoint = _free_endpoint()
+    hub = open_session(connect="", listen=endpoint)
+    robot_session = open_session(connect=endpoint)
+    peer = _RobotPeer(robot_session, _states(len(robot.joint_names), count + 200, kin.joint_angles(q), q[:3], q[3:7],
+                                             box), meta)
+    service = ControllerService(config, model_path=model_path, connect=endpoint,
+                                core=EchoCore(config) if model is None else ControllerCore(config))
+    thread = threading.Thread(target=service.run, daemon=True)
+    thread.start()
+    try:
+        time.sleep(1.0)
+        peer.roundtrips(200)  # the model is in, the links warm
+        return percentiles_ms(peer.roundtrips(count))
+    finally:
+        service.stop()
+        thread.join(5)
+        peer.close()
+        robot_session.close()
+        hub.close()
