@@ -30,7 +30,7 @@ import numpy as np
 from controller.core import ControllerConfig, ControllerCore, TickRecord
 from motionmesh.errors import MotionMeshError
 from motionmesh.model_artifact import MeshModel, load_model
-from motionmesh.realtime import realtime_loop
+from motionmesh.realtime import raise_priority, realtime_loop
 from motionmesh.wire import WireError, decode_json, decode_state, encode_command, encode_json, keys
 from motionmesh.wire.session import open_session
 
@@ -38,6 +38,9 @@ log = logging.getLogger(__name__)
 
 #: How often the side thread publishes telemetry, Hz.
 TELEMETRY_HZ = 10.0
+#: How often it recomputes the running percentiles (a sort of the window: about a millisecond
+#: with the GIL held, which the tick thread would wait for), Hz.
+STATISTICS_HZ = 1.0
 #: A state this many periods older than the newest one answered comes from a bridge that
 #: restarted (its seq counts from 0 again), not from the past.
 RESTART_GAP = 200
@@ -77,9 +80,12 @@ class Statistics:
         self.missed = 0
         self.holds: collections.Counter = collections.Counter()
         self.outcomes: collections.Counter = collections.Counter()
+        self.worst: TickRecord | None = None
 
     def add(self, record: TickRecord) -> None:
         self.ticks += 1
+        if self.worst is None or record.compute_s > self.worst.compute_s:
+            self.worst = record
         self.compute_s.append(record.compute_s)
         self.outcomes[record.outcome] += 1
         if record.outcome == "hold":
@@ -89,8 +95,11 @@ class Statistics:
         ms = np.asarray(self.compute_s) * 1e3
         times = ({"tick_ms_p50": float(np.percentile(ms, 50)), "tick_ms_p99": float(np.percentile(ms, 99)),
                   "tick_ms_max": float(ms.max())} if len(ms) else {})
+        worst = self.worst
         return {"ticks": self.ticks, "missed": self.missed, **times, "holds": dict(self.holds),
-                "outcomes": dict(self.outcomes)}
+                "outcomes": dict(self.outcomes),
+                "worst_tick": None if worst is None else {"seq": worst.seq, "time_s": worst.time_s, "phase": worst.phase,
+                                                          "ms": worst.compute_s * 1e3, "outcome": worst.outcome}}
 
 
 class ControllerService:
@@ -167,6 +176,7 @@ class ControllerService:
     def _tick_loop(self) -> None:
         last_seq = None
         core, records, publish, expected = self.core, self.records, self._command.put, self._expected_joints
+        self.priority = raise_priority()
         with realtime_loop():
             while not self.stop_event.is_set():
                 try:
@@ -191,7 +201,7 @@ class ControllerService:
     def _telemetry_loop(self) -> None:
         period = 1.0 / TELEMETRY_HZ
         bad_states = 0
-        newest = None
+        newest, summary, summarised = None, self.stats.summary(), time.monotonic()
         while not self.stop_event.wait(period):
             while self.records:
                 record = self.records.popleft()
@@ -200,8 +210,12 @@ class ControllerService:
                     continue
                 self.stats.add(record)
                 newest = record
-            message = {"controller": self.config.name, "phase": self.core.phase, **self.stats.summary(),
-                       "bad_states": bad_states, "error": self.error}
+            if time.monotonic() - summarised >= 1.0 / STATISTICS_HZ or self.stop_event.is_set():
+                summary, summarised = self.stats.summary(), time.monotonic()
+            message = {"controller": self.config.name, "phase": self.core.phase, **summary,
+                       "ticks": self.stats.ticks, "missed": self.stats.missed, "bad_states": bad_states,
+                       "priority": getattr(self, "priority", None),
+                       "error": self.error}
             if newest is not None:
                 message["tick"] = {"seq": newest.seq, "time_s": newest.time_s, "frame": newest.frame,
                                    "c_cf": None if newest.c_cf != newest.c_cf else newest.c_cf,

@@ -1,8 +1,8 @@
 """The PyBullet backend: HRP-4 (or JVRC-1) simulated under position control at 200 Hz.
 
 One :class:`PyBulletBackend` owns one PyBullet client (DIRECT by default, GUI on request):
-ground plane, gravity, time step = the control period (5 ms) with enough solver iterations
-for the robot to stand, the robot loaded by :func:`motionmesh.robots.registry.load_in_pybullet`
+ground plane, gravity, the physics step and solver iterations chosen by measurement
+(:data:`PHYSICS_STEP_S`: 5 ms by default, any divisor of the period on request), the robot loaded by :func:`motionmesh.robots.registry.load_in_pybullet`
 at the origin facing +x (half-sitting, or the scene's initial posture), and the scene
 (:mod:`robot_bridge.scene`). All actuated joints are under ``POSITION_CONTROL`` with the
 URDF's effort limits as the motor force limits, like the real robot's position servos.
@@ -38,8 +38,17 @@ from robot_bridge.safety import SafetyFilter
 from robot_bridge.scene import Scene, SceneInstance
 
 GRAVITY_M_S2 = 9.81
-#: Constraint-solver iterations per step; 50 (PyBullet's default) already stands, 100 keeps
-#: the position servos stiff under the box's load.
+#: The simulation's time step, s: the 5 ms control period (one physics step per period).
+#: Chosen by measurement on the box scene (quiet 2-core machine): the real-time factor with
+#: the robot standing by the table is 4.78 at 5 ms / 100 solver iterations, and at 1 ms
+#: (five physics steps per period) 2.54 / 2.15 / 1.88 / 1.41 / 0.92 with 10 / 20 / 30 / 50 / 100
+#: iterations; but at 1 ms the running services' robot slid its soles 3 cm when the grasp took
+#: the box with 20 or 30 iterations (the bridge's watch tripped) and held them within 1 cm only
+#: from 40 on (factor ~1.5). 5 ms / 100 held them within 1.3 mm, factor 4.8: so 5 ms is the
+#: default, and 1 kHz a config value (``physics_step_s``, ``solver_iterations``).
+PHYSICS_STEP_S = None
+#: Constraint-solver iterations per physics step; 50 (PyBullet's default) already stands, 100
+#: keeps the position servos stiff under the box's load (see :data:`PHYSICS_STEP_S`).
 SOLVER_ITERATIONS = 100
 #: Soft joint limits of this backend: targets are kept this far inside the URDF limits, rad.
 POSITION_MARGIN_RAD = 0.005
@@ -53,7 +62,10 @@ class PyBulletBackend(RobotBackend):
         scene: what to place around the robot (default :meth:`Scene.free`).
         gui: open the PyBullet GUI instead of DIRECT.
         lockstep: see the module docstring.
-        period_s: control period = simulation time step, s.
+        period_s: control period, s.
+        physics_step_s: the simulation's time step, s, dividing the period (None: the period;
+            default :data:`PHYSICS_STEP_S`).
+        solver_iterations: PyBullet's constraint-solver iterations per physics step.
         safety: keyword arguments for :class:`SafetyFilter` (e.g. ``watchdog_periods``);
             ``position_margin_rad`` defaults to :data:`POSITION_MARGIN_RAD`.
         position_gain, velocity_gain: PyBullet's position-servo gains (None = PyBullet's
@@ -75,8 +87,19 @@ class PyBulletBackend(RobotBackend):
         safety: dict | None = None,
         position_gain: float | None = None,
         velocity_gain: float | None = None,
+        physics_step_s: float | None = PHYSICS_STEP_S,
+        solver_iterations: int = SOLVER_ITERATIONS,
     ):
         super().__init__(robot.joint_names, period_s)
+        physics_step_s = period_s if physics_step_s is None else float(physics_step_s)
+        substeps = period_s / physics_step_s if physics_step_s > 0 else 0.0
+        if not physics_step_s > 0 or abs(substeps - round(substeps)) > 1e-9:
+            raise ValueError(f"the physics step must divide the period ({period_s} s), got {physics_step_s}")
+        if int(solver_iterations) < 1:
+            raise ValueError(f"solver_iterations must be >= 1, got {solver_iterations}")
+        self.physics_step_s = physics_step_s
+        self.substeps = int(round(substeps))
+        self.solver_iterations = int(solver_iterations)
         self.robot = robot
         self.scene = scene if scene is not None else Scene.free()
         self.gui = bool(gui)
@@ -101,7 +124,7 @@ class PyBulletBackend(RobotBackend):
         try:
             p.setAdditionalSearchPath(pybullet_data.getDataPath(), **cid)
             p.setGravity(0, 0, -GRAVITY_M_S2, **cid)
-            p.setPhysicsEngineParameter(fixedTimeStep=self.period_s, numSolverIterations=SOLVER_ITERATIONS,
+            p.setPhysicsEngineParameter(fixedTimeStep=self.physics_step_s, numSolverIterations=self.solver_iterations,
                                         numSubSteps=0, **cid)
             self.plane_id = p.loadURDF("plane.urdf", **cid)
             initial = self.scene.initial_configuration(self.robot)
@@ -169,9 +192,10 @@ class PyBulletBackend(RobotBackend):
         return verdict.accepted
 
     def _step(self) -> None:
-        self._apply(self.safety.tick())
-        self.scene_instance.before_step()
-        p.stepSimulation(physicsClientId=self.client_id)
+        self._apply(self.safety.tick())  # the servos hold each target for the whole period
+        for _ in range(self.substeps):
+            self.scene_instance.before_step()  # the grasp's pad forces last one physics step
+            p.stepSimulation(physicsClientId=self.client_id)
         self.scene_instance.after_step()
         self._seq += 1
         self.safety.observe_state(self._seq)
@@ -189,7 +213,8 @@ class PyBulletBackend(RobotBackend):
         self.safety.estop()
 
     def reset_estop(self) -> None:
-        self.safety.reset()
+        """Leave the estop (or a trip): hold the measured posture until the next valid command."""
+        self.safety.reset(posture=self._measured_joints())
 
     # -- helpers ----------------------------------------------------------------------------
     def object_corner_positions(self) -> np.ndarray:

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motionmesh.robots.registry import RobotDescription
+from motionmesh.support import signed_distance_to_polygon, support_polygon
 
 log = logging.getLogger(__name__)
 
@@ -176,6 +177,14 @@ class SafetyFilter:
         self.mode = RUNNING
         return SafetyVerdict(True, limited.copy(), tuple(reasons))
 
+    def trip(self, reason: str, detail: str = "") -> None:
+        """A measured anomaly (:class:`StateWatch`): hold the applied target until :meth:`reset`,
+        like the estop, counted under ``reason``."""
+        if self.mode != STOPPED:
+            self._count(reason, detail)
+        self._pending = None
+        self.mode = STOPPED
+
     def estop(self) -> None:
         """Emergency stop: drop any pending command and hold the applied target until :meth:`reset`."""
         if self.mode != STOPPED:
@@ -254,3 +263,92 @@ class SafetyFilter:
         level = logging.WARNING if self.counts[reason] == 1 else logging.DEBUG
         log.log(level, "%s command safety: %s%s (count %d)", self.robot.name, reason,
                 f" ({detail})" if detail else "", self.counts[reason])
+
+
+@dataclass(frozen=True)
+class TripLimits:
+    """What the robot measures that trips a hold (:class:`StateWatch`); the defaults trip in no
+    run of ``motionmesh experiments`` (there the fingers pressed by the box sit a few mrad past
+    their limits, the base pitches up to 17 degrees while lifting, the soles slide < 3 mm).
+
+    Attributes:
+        joint_beyond_rad: a measured joint this far beyond its hard limit, rad.
+        tilt_deg: the base's z axis this far from the vertical, degrees.
+        sole_slip_m: a sole this far from where it stood at activation, m.
+        com_outside_m: the COM's ground projection this far outside the support polygon, m.
+    """
+
+    joint_beyond_rad: float = 0.05
+    tilt_deg: float = 25.0
+    sole_slip_m: float = 0.03
+    com_outside_m: float = 0.03
+
+
+class StateWatch:
+    """Watches each measured state (not only the commands): a joint beyond its limit, the base
+    tilting, a sole slipping or the COM leaving the support polygon trips the filter's hold
+    (latched like the estop, until reset) with its reason. Tilt, soles and COM need the base
+    pose; a backend without one (``base_pose=False``) leaves them off.
+
+    Args:
+        robot: the robot description (limits, soles).
+        safety: the :class:`SafetyFilter` to trip.
+        limits: the thresholds.
+        base_pose: the backend measures the base pose (the simulator does).
+    """
+
+    REASONS = ("joint_beyond_limit", "base_tilt", "sole_slip", "com_outside_support")
+
+    def __init__(self, robot: RobotDescription, safety: SafetyFilter, limits: TripLimits = TripLimits(),
+                 base_pose: bool = True):
+        from motionmesh.kinematics import RobotKinematics
+
+        self.robot, self.safety, self.limits, self.base_pose = robot, safety, limits, bool(base_pose)
+        self.kin = RobotKinematics(robot, ())
+        self.lower = np.array(robot.lower, dtype=float) - limits.joint_beyond_rad
+        self.upper = np.array(robot.upper, dtype=float) + limits.joint_beyond_rad
+        self._soles0 = None
+        self._support = None
+        self.tripped: str | None = None
+
+    def reset(self) -> None:
+        """Stand where the robot is now: soles and support polygon from the next state."""
+        self._soles0 = None
+        self.tripped = None
+
+    def observe(self, state) -> str | None:
+        """Check one measured state; trip the filter and return the reason, or None."""
+        reason = self._check(state)
+        if reason is not None and self.tripped is None:
+            self.tripped = reason
+            self.safety.trip(reason.split(":")[0], reason)
+        return reason
+
+    def _check(self, state) -> str | None:
+        joints = np.asarray(state.joint_positions, dtype=float)
+        beyond = np.flatnonzero((joints < self.lower) | (joints > self.upper))
+        if len(beyond):
+            name = self.robot.joint_names[int(beyond[0])]
+            return f"joint_beyond_limit: {name} measured at {joints[beyond[0]]:.3f} rad"
+        if not self.base_pose:
+            return None
+        quat = np.asarray(state.base_quaternion_xyzw, dtype=float)
+        x, y, z, w = quat / np.linalg.norm(quat)
+        tilt = float(np.degrees(np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0))))
+        if tilt > self.limits.tilt_deg:
+            return f"base_tilt: {tilt:.0f} degrees"
+        q = self.kin.configuration(state.base_position, quat, joints)
+        self.kin.update(q, jacobians=False)
+        soles = [self.kin.frame_placement(f) for f in self.kin.sole_frame_ids]
+        positions = np.array([sole.translation for sole in soles])
+        if self._soles0 is None:
+            self._soles0 = positions.copy()
+            self._support = support_polygon([sole.homogeneous for sole in soles], self.robot.sole_size)
+        slip = float(np.linalg.norm(positions - self._soles0, axis=1).max())
+        if slip > self.limits.sole_slip_m:
+            return f"sole_slip: {slip * 100:.1f} cm"
+        com = self.kin.center_of_mass(q)[:2]
+        margin = signed_distance_to_polygon(com, self._support)
+        if margin < -self.limits.com_outside_m:
+            return f"com_outside_support: {-margin * 100:.1f} cm outside"
+        return None

@@ -2,12 +2,17 @@
 
 The bridge owns the clock, as a robot does. Per period:
 
-1. read the backend's state and publish it (``motionmesh/robot/<robot>/state``, binary);
-2. wait for the command answering it (its seq): until the period's end, less the time the
-   backend's step takes, when paced to the wall clock (hardware in the loop, the default); at
-   most the watchdog period in lockstep (tests: a dead controller cannot stall the robot);
-3. hand the newest command to the backend, whose safety filter clamps, rejects or holds it
-   (:mod:`robot_bridge.safety`), and step one period.
+1. read the backend's state, watch it (:class:`~robot_bridge.safety.StateWatch`) and publish
+   it (``motionmesh/robot/<robot>/state``, binary);
+2. paced to the wall clock (hardware in the loop, the default), as a robot runs: take the
+   newest command, the answer to the last period's state (its seq), so that the controller has
+   the whole period and the physics steps while it computes; in lockstep (tests) wait for the
+   answer to this state, at most the watchdog period, so that a dead controller cannot stall
+   the robot;
+3. hand it to the backend, whose safety filter clamps, rejects or holds it
+   (:mod:`robot_bridge.safety`), step one period and (paced) sleep to the next. A state that
+   got no command in time is a miss (counted); the filter holds the last target, its watchdog
+   after ``watchdog_periods`` of them.
 
 Also: the ``meta`` queryable (joint order, limits, objects with their points, obstacles, the
 backend's kind and period), ``status`` at 10 Hz (mode, counters with their reasons), the
@@ -17,6 +22,7 @@ loop takes only the newest, under a lock.
 
 from __future__ import annotations
 
+import collections
 import threading
 import time
 import uuid
@@ -27,11 +33,10 @@ import numpy as np
 from motionmesh.errors import MotionMeshError
 from motionmesh.wire import StateMessage, WireError, decode_command, encode_json, encode_state, keys
 from motionmesh.wire.session import open_session
+from robot_bridge.safety import TripLimits
 
 #: How often status is published, Hz.
 STATUS_HZ = 10.0
-#: Time kept free at the end of each period for the backend's step when paced, s.
-STEP_RESERVE_S = 0.0015
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,9 @@ class BridgeConfig:
         lockstep: wait for each command (at most ``watchdog_periods``) instead of pacing the
             wall clock; for tests and ``up --lockstep``.
         duration_s: stop after this much robot time (None: until stopped).
+        trips: what the robot measures that trips a hold (:class:`~robot_bridge.safety.TripLimits`).
+        physics_step_s, solver_iterations: the simulation's step and solver iterations (None:
+            the PyBullet backend's defaults).
         wait_for_controller_s: a simulation's clock may wait, this long at most, for a
             controller with a model (a command carrying a model id) before its first period, so
             that a run starts when the system is up (``up``); None: start at once, as a robot.
@@ -52,6 +60,9 @@ class BridgeConfig:
     lockstep: bool = False
     duration_s: float | None = None
     wait_for_controller_s: float | None = None
+    trips: TripLimits = TripLimits()
+    physics_step_s: float | None = None
+    solver_iterations: int | None = None
 
 
 def state_message(state, object_names) -> StateMessage:
@@ -80,12 +91,17 @@ class BridgeService:
         self.objects = {name: np.asarray(points, dtype=float) for name, points in (objects or {}).items()}
         self.obstacles = list(obstacles)
         self.connect, self.zenoh_config = connect, zenoh_config
+        from robot_bridge.safety import StateWatch
+
+        self.watch = StateWatch(robot, backend.safety, config.trips, base_pose=True)
         self.stop_event = threading.Event()
         self._lock = threading.Condition()
         self._newest = None  # the newest decoded command
+        self._published = {}  # seq -> when its state went out (the newest few), for the latency
+        self.latency_s: collections.deque = collections.deque(maxlen=12000)
         self._estop = self._reset = False
         self.counts = {"states_sent": 0, "commands_received": 0, "commands_malformed": 0, "commands_applied": 0,
-                       "commands_rejected": 0, "late_commands": 0}
+                       "commands_rejected": 0, "late_commands": 0, "missed": 0, "overruns": 0}
 
     def meta(self) -> dict:
         backend, robot = self.backend, self.robot
@@ -97,10 +113,18 @@ class BridgeService:
                 "obstacles": [{"centre": np.asarray(c).tolist(), "half_extents": np.asarray(h).tolist(),
                                "rotation": np.asarray(r).tolist()} for c, h, r in self.obstacles]}
 
-    def status(self) -> dict:
+    def status(self, latency: bool = True) -> dict:
+        """Mode, counters, the safety filter's counts; with ``latency`` also the percentiles of
+        the command's latency (state out to command in), else the last ones computed."""
         safety = self.backend.safety
-        return {"robot": self.robot.name, "mode": safety.mode, "seq": int(self._seq),
-                "time_s": float(self._seq * self.backend.period_s), **self.counts,
+        if latency:
+            ms = np.asarray(self.latency_s) * 1e3
+            self._latency = ({"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)),
+                              "max": float(ms.max())} if len(ms) else None)
+        answer = getattr(self, "_latency", None)
+        return {"robot": self.robot.name, "mode": safety.mode, "tripped": self.watch.tripped, "seq": int(self._seq),
+                "time_s": float(self._seq * self.backend.period_s), **self.counts, "command_latency_ms": answer,
+                "priority": getattr(self, "priority", None),
                 "safety": {k: int(v) for k, v in safety.counts.items()}}
 
     def stop(self) -> None:
@@ -115,6 +139,9 @@ class BridgeService:
         except WireError:
             self.counts["commands_malformed"] += 1
             return
+        sent = self._published.get(command.seq)
+        if sent is not None:
+            self.latency_s.append(time.monotonic() - sent)
         with self._lock:
             self.counts["commands_received"] += 1
             self._newest = command
@@ -174,28 +201,60 @@ class BridgeService:
         if self.config.wait_for_controller_s is not None:
             self._wait_for_controller(names)
         limit = None if self.config.duration_s is None else int(round(self.config.duration_s / period))
-        wait_s = backend.safety.watchdog_periods * period if self.config.lockstep else period - STEP_RESERVE_S
+        lockstep_wait = backend.safety.watchdog_periods * period
+        from motionmesh.realtime import raise_priority
+
+        self.priority = raise_priority()
+        previous = None  # the state published at the last boundary (paced)
+        next_start = time.monotonic()
         while not self.stop_event.is_set() and (limit is None or self.counts["states_sent"] < limit):
+            if not self.config.lockstep:
+                now = time.monotonic()
+                if next_start > now:
+                    time.sleep(next_start - now)
+                elif now - next_start > 10 * period:
+                    self.counts["overruns"] += 1
+                    next_start = now  # fell far behind: do not catch up in a burst
+                next_start += period
             if self._estop:
                 self._estop = False
                 backend.estop()
             if self._reset:
                 self._reset = False
                 backend.reset_estop()
-            state = backend.read()
-            self._seq = state.seq
-            deadline = time.monotonic() + wait_s
-            self._state_pub.put(encode_state(state_message(state, names)))
-            self.counts["states_sent"] += 1
-            command = self._wait_for(state.seq, deadline)
-            if command is not None:
-                accepted = backend.write(command.joint_positions, command.seq)
-                self.counts["commands_applied" if accepted else "commands_rejected"] += 1
+                self.watch.reset()
+            state = self._publish(names)
+            if self.config.lockstep:  # the answer to this state drives this period
+                answered = state
+                command = self._wait_for(state.seq, time.monotonic() + lockstep_wait)
+            else:  # the newest answer, to the last boundary's state, drives this period
+                answered = previous
+                command = self._wait_for(previous.seq, 0.0) if previous is not None else None
+            previous = state
+            if answered is not None:
+                if command is not None and command.seq == answered.seq:
+                    accepted = backend.write(command.joint_positions, command.seq)
+                    self.counts["commands_applied" if accepted else "commands_rejected"] += 1
+                else:
+                    self.counts["missed"] += 1  # that state got no command in time
+                    self.counts["late_commands"] += command is not None
             backend.step()
 
+    def _publish(self, names):
+        """Read, watch and publish the backend's state; returns it."""
+        state = self.backend.read()
+        self._seq = state.seq
+        self.watch.observe(state)  # a measured anomaly holds the robot until reset
+        data = encode_state(state_message(state, names))
+        self._published[state.seq] = time.monotonic()
+        self._published.pop(state.seq - 64, None)
+        self._state_pub.put(data)
+        self.counts["states_sent"] += 1
+        return state
+
     def _wait_for(self, seq: int, deadline: float):
-        """The command answering ``seq`` if it comes before ``deadline``, else the newest
-        newer one there is (or None)."""
+        """The newest command, once one answering ``seq`` (or a newer state) is there or
+        ``deadline`` passed (0: do not wait); None if none came."""
         with self._lock:
             while True:
                 command = self._newest
@@ -204,17 +263,17 @@ class BridgeService:
                     return command
                 left = deadline - time.monotonic()
                 if left <= 0 or self.stop_event.is_set():
-                    if command is not None and command.seq < seq:
-                        self.counts["late_commands"] += 1
-                        self._newest = None
-                        return command  # late: the safety filter judges its age
-                    return None
+                    self._newest = None
+                    return command  # an older state's, or None
                 self._lock.wait(left)
 
     def _status_loop(self) -> None:
+        beat = 0
         while not self.stop_event.wait(1.0 / STATUS_HZ):
+            beat += 1
             try:
-                self._status_pub.put(encode_json(self.status()))
+                status = self.status(latency=beat % int(STATUS_HZ) == 0)  # the percentiles once a second
+                self._status_pub.put(encode_json(status))
             except Exception:  # closing
                 return
 
@@ -246,7 +305,9 @@ def simulated_bridge(model, config: BridgeConfig = BridgeConfig(), object_offset
     if model.robot != robot.name:
         raise MotionMeshError(f"the model is for {model.robot}, the bridge simulates {robot.name}")
     scene, objects = simulated_scene(model, robot, object_offset)
-    backend = PyBulletBackend(robot, scene, lockstep=config.lockstep)
+    physics = {k: v for k, v in (("physics_step_s", config.physics_step_s),
+                                 ("solver_iterations", config.solver_iterations)) if v is not None}
+    backend = PyBulletBackend(robot, scene, lockstep=True, **physics)  # the bridge's loop paces the clock
     backend.configure()
     backend.activate()
     return BridgeService(backend, robot, config, objects, backend.static_obstacles(), connect, zenoh_config)

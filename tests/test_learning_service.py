@@ -45,7 +45,9 @@ def service(tmp_path):
     service = LearningService(LearningConfig(store=str(tmp_path / "store")), connect=endpoint)
     thread, errors = _run(service.run, "learning")
     client = open_session(connect=endpoint)
-    time.sleep(0.5)
+    deadline = time.monotonic() + 20
+    while not _ask(client, keys.learning_jobs(), b"{}", timeout_s=1.0) and time.monotonic() < deadline:
+        pass  # until the service's queryables have reached the client (slow on a loaded machine)
     yield service, client
     service.stop()
     thread.join(10)
@@ -54,8 +56,8 @@ def service(tmp_path):
     hub.close()
 
 
-def _ask(client, key, payload=None):
-    replies = list(client.get(key, payload=payload, timeout=5.0))
+def _ask(client, key, payload=None, timeout_s=5.0):
+    replies = list(client.get(key, payload=payload, timeout=timeout_s))
     return [r.ok for r in replies if r.ok is not None]
 
 

@@ -24,6 +24,8 @@ GOALS = {
     "zenoh roundtrip p50 <= 1.5 x the bare floor's p50":
         lambda r: r["zenoh_roundtrip_ms"]["p50"] <= 1.5 * r["zenoh_floor_ms"]["p50"],
     "zenoh roundtrip p99 <= 1.5 ms": lambda r: r["zenoh_roundtrip_ms"]["p99"] <= 1.5,
+    "pybullet real-time factor >= 2 at 1 kHz (the box scene)": lambda r: r["pybullet_rtf"]["period_1ms"] >= 2.0,
+    "pybullet real-time factor >= 2 at the backend's physics step": lambda r: r["pybullet_rtf"]["period_5ms"] >= 2.0,
     "learn_s <= 1.3 x hmmlearn_s (box)": lambda r: r["learn"]["box"]["learn_s"] <= 1.3 * r["learn"]["box"]["hmmlearn_s"],
     "learn_s <= 1.3 x hmmlearn_s (clap)":
         lambda r: r["learn"]["clap"]["learn_s"] <= 1.3 * r["learn"]["clap"]["hmmlearn_s"],
@@ -90,8 +92,10 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     results["zenoh_roundtrip_ms"] = wire_bench.through_controller(round_trips)
     results["zenoh_full_roundtrip_ms"] = wire_bench.through_controller(round_trips, model)
     say("physics")
+    # the backend's physics (5 ms steps, 100 solver iterations) beside 1 kHz with the 40 that
+    # hold the feet under the grasp (robot_bridge.pybullet_backend.PHYSICS_STEP_S)
     results["pybullet_rtf"] = {"period_5ms": physics.real_time_factor(model, 0.005),
-                               "period_1ms": physics.real_time_factor(model, 0.001)}
+                               "period_1ms": physics.real_time_factor(model, 0.001, solver_iterations=40)}
     results["goals"] = {name: bool(check(results)) for name, check in GOALS.items()}
     return results
 
@@ -136,7 +140,8 @@ def format_table(results: dict) -> str:
         lines.append(f"    through the controller  {ms(results['zenoh_roundtrip_ms'])} (its compute left out)")
         lines.append(f"    with its tick           {ms(results['zenoh_full_roundtrip_ms'])}")
     rtf = results["pybullet_rtf"]
-    lines.append(f"  pybullet real-time factor: {rtf['period_5ms']:.1f} at 5 ms steps, {rtf['period_1ms']:.1f} at 1 ms")
+    lines.append(f"  pybullet real-time factor: {rtf['period_5ms']:.1f} at 5 ms steps (the backend's), "
+                 f"{rtf['period_1ms']:.1f} at 1 ms steps with 40 solver iterations")
     lines.append("  goals:")
     lines += [f"    [{'met' if ok else 'NOT'}] {name}" for name, ok in results["goals"].items()]
     return "\n".join(lines)

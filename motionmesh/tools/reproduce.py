@@ -21,6 +21,7 @@ import numpy as np
 from controller.cost import DistanceMeshCost
 from controller.manipulability import ManipulabilityWeighting, apply as apply_manipulability
 from controller.metrics import (
+    base_tilt_deg,
     c_cf_mean,
     capsule_segments,
     com_margin_min,
@@ -51,6 +52,11 @@ MANIPULABILITY_SCALINGS = ("median", "none", "scale-only")
 #: A base below this fraction of its starting height has fallen (a fallen humanoid's waist
 #: is near the ground; a deep squat keeps it above ~0.7 of its half-sitting height).
 FALL_HEIGHT_FRACTION = 0.6
+#: A base tilted beyond this from the vertical has fallen, degrees (the base pitches up to 17
+#: degrees while lifting the box in PyBullet).
+FALL_TILT_DEG = 20.0
+#: Soles slid farther than this from where they stood: the robot has fallen (or is about to), m.
+FALL_FEET_SLID_M = 0.02
 #: Largest box shift accepted on any axis, m: HRP-4's arms reach well under this from a fixed stance.
 MAX_OBJECT_OFFSET_M = 1.0
 
@@ -286,6 +292,15 @@ def reproduce(
     )
 
 
+def fallen(base_heights, tilt_max_deg: float, com_margin_min: float | None, feet_drift_max: float) -> bool:
+    """The robot fell: its base sank below :data:`FALL_HEIGHT_FRACTION` of its start height, or
+    tilted beyond :data:`FALL_TILT_DEG`, or its COM left the support polygon, or its soles slid
+    beyond :data:`FALL_FEET_SLID_M`."""
+    heights = np.asarray(base_heights, dtype=float)
+    return bool(fell(heights, FALL_HEIGHT_FRACTION * heights[0]) or tilt_max_deg > FALL_TILT_DEG
+                or (com_margin_min is not None and com_margin_min < 0) or feet_drift_max > FALL_FEET_SLID_M)
+
+
 def _manipulability_weights(weights_t: np.ndarray, d_man: np.ndarray, scaling: str) -> np.ndarray:
     """This tick's W_t from f(S_t^-1) and D_man (eq. 21) under ``ReproductionSettings.manipulability_scaling``."""
     if scaling == "scale-only":
@@ -328,7 +343,8 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     self_collisions (frames with two enclosing capsules of a checked pair interpenetrating),
     self_collisions_urdf (checked frames with two of the URDF's real collision shapes interpenetrating:
     every frame on HRP-4, every 20th on a mesh-shaped robot such as JVRC-1),
-    limit_violations (samples), fell, and the settings (with the IK's gains and forms; null for
+    limit_violations (samples), base_tilt_max_deg, fell (:func:`fallen`: sank, tilted, COM outside the
+    support polygon or soles slid), and the settings (with the IK's gains and forms; null for
     an option that had no effect).
     """
     robot = load_robot(model.robot)
@@ -360,7 +376,8 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     out["self_collisions_urdf"] = urdf_self_collisions(robot, rec.q)
     out["limit_violations"] = limit_violations(rec.joint_angles, robot.lower, robot.upper,
                                                robot.velocity_limit, dt)
-    out["fell"] = bool(fell(rec.base_height, FALL_HEIGHT_FRACTION * rec.base_height[0]))
+    out["base_tilt_max_deg"] = float(base_tilt_deg(rec.q).max())
+    out["fell"] = fallen(rec.base_height, out["base_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
     out["solver_failures"] = rec.solver_failures
     out["step_time_median_ms"] = float(np.median(rec.step_time_s) * 1e3)
     settings = asdict(rec.settings)

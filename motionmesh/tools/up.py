@@ -285,9 +285,10 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
                             "object_offset": list(settings.object_offset), "lockstep": settings.lockstep,
                             "model_id": model.model_id},
                "controller": {k: telemetry.get(k) for k in ("ticks", "missed", "tick_ms_p50", "tick_ms_p99",
-                                                             "tick_ms_max", "holds", "outcomes")},
+                                                             "tick_ms_max", "worst_tick", "holds", "outcomes")},
                "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_applied", "commands_rejected",
-                                                     "late_commands", "mode")},
+                                                     "missed", "late_commands", "overruns", "command_latency_ms", "mode",
+                                                     "tripped")},
                "restarts": {name: s.restarts for name, s in supervisor.services.items()}}
     summary["bridge"]["watchdog_holds"] = (bridge.get("safety") or {}).get("watchdog", 0)
     summary["task"] = _task(model, recorder.states, settings)
@@ -299,11 +300,11 @@ def _robot_metrics(robot_name: str, states) -> dict:
     """What the robot did, from its measured states (``metrics.json``'s balance, limits and
     self-collision fields): did it fall, leave its support polygon, slide its feet, pass a
     limit or hit itself."""
-    from controller.metrics import (capsule_segments, com_margin_min, feet_drift_max, fell, limit_violations,
-                                    peak_joint_speed, self_collisions, support_polygon)
+    from controller.metrics import (base_tilt_deg, capsule_segments, com_margin_min, feet_drift_max,
+                                    limit_violations, peak_joint_speed, self_collisions, support_polygon)
     from motionmesh.kinematics import RobotKinematics
     from motionmesh.robots.registry import load_robot
-    from motionmesh.tools.reproduce import FALL_HEIGHT_FRACTION
+    from motionmesh.tools.reproduce import fallen
 
     if len(states) < 2:
         return {}
@@ -322,9 +323,10 @@ def _robot_metrics(robot_name: str, states) -> dict:
     support = support_polygon([kin.frame_placement(f) for f in kin.sole_frame_ids], robot.sole_size)
     heights = np.array([q[2] for q in q_all])
     radii = np.array([c.radius for c in robot.cylinders])
-    return {"fell": fell(heights, FALL_HEIGHT_FRACTION * heights[0]),
-            "com_margin_min": com_margin_min(np.array(com), support),
-            "feet_drift_max": feet_drift_max(np.array(soles)),
+    out = {"com_margin_min": com_margin_min(np.array(com), support), "feet_drift_max": feet_drift_max(np.array(soles)),
+           "base_tilt_max_deg": float(base_tilt_deg(np.array(q_all)).max())}
+    out["fell"] = fallen(heights, out["base_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
+    return {**out,
             "peak_joint_speed": peak_joint_speed(angles, dt),
             "limit_violations": limit_violations(angles, robot.lower, robot.upper, robot.velocity_limit, dt),
             "self_collisions": self_collisions(np.array(segments), radii, np.array(robot.collision_pairs))}
