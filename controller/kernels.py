@@ -252,3 +252,128 @@ def mesh_normal_equations(points, n_robot, edges, prototype, sqrt_w, min_length,
                     laplacian[3 * a + i, 3 * b + j] -= cc
                     laplacian[3 * b + i, 3 * a + j] -= cc
     return value
+
+
+@njit(cache=True)
+def _box_signed_distance(x0, x1, x2, half):  # pragma: no cover - compiled
+    """Signed distance of a point (box frame) to the box of half extents ``half``: the
+    Euclidean distance outside, minus the depth to the nearest face inside."""
+    q0, q1, q2 = abs(x0) - half[0], abs(x1) - half[1], abs(x2) - half[2]
+    o0, o1, o2 = max(q0, 0.0), max(q1, 0.0), max(q2, 0.0)
+    return np.sqrt(o0 * o0 + o1 * o1 + o2 * o2) + min(max(q0, max(q1, q2)), 0.0)
+
+
+#: Golden-section iterations on the capsule's axis: the interval shrinks to 0.618^40 = 4e-9 of
+#: the axis' length.
+_GOLDEN_ITERATIONS = 40
+
+
+@njit(cache=True)
+def capsule_box_distances(joint_placements, joint_of, p0, p1, radius, box_centre, box_rot, box_half, pair_cyl,
+                          pair_obs, row_of, influence, dist, closest_capsule, closest_robot, closest_box,
+                          normals):  # pragma: no cover - compiled
+    """Per row, the smallest signed distance between its capsules and its box (environment
+    collision, eq. 17's form), with the closest points and the unit normal from the box to the
+    robot.
+
+    The signed distance of a point to a box is convex, so along a capsule's axis its minimum
+    is found by golden-section search; the capsule's is that minus its radius (exact while the
+    axis is outside the box; inside, the depth of the axis' deepest point). The robot's closest
+    point is on the capsule's surface, the box's on the box (its nearest face from inside).
+
+    Args:
+        joint_placements: (njoints, 4, 4); joint_of: (C,) each capsule's joint; p0, p1: (C, 3)
+            axis ends in the joint frame; radius: (C,).
+        box_centre, box_rot, box_half: (O, 3), (O, 3, 3), (O, 3) the boxes, world.
+        pair_cyl, pair_obs, row_of: (P,) each capsule-box pair and its row.
+        influence: pairs whose capsule's bounding sphere is farther than this from the box are
+            not measured (their rows stay inf), m.
+        dist (R,), closest_capsule (R,), closest_robot, closest_box, normals (R, 3): out.
+    """
+    dist[:] = np.inf
+    gr = 0.6180339887498949
+    a = np.empty(3)
+    b = np.empty(3)
+    for k in range(len(pair_cyl)):
+        c = pair_cyl[k]
+        o = pair_obs[k]
+        h = joint_placements[joint_of[c]]
+        for i in range(3):
+            a[i] = h[i, 3] + h[i, 0] * p0[c, 0] + h[i, 1] * p0[c, 1] + h[i, 2] * p0[c, 2]
+            b[i] = h[i, 3] + h[i, 0] * p1[c, 0] + h[i, 1] * p1[c, 1] + h[i, 2] * p1[c, 2]
+        rot = box_rot[o]
+        half = box_half[o]
+        # broad phase: the capsule's bounding sphere against the box
+        reach = 0.5 * np.sqrt((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2 + (b[2] - a[2]) ** 2) + radius[c]
+        m0 = m1 = m2 = 0.0
+        for i in range(3):
+            dm = 0.5 * (a[i] + b[i]) - box_centre[o, i]
+            m0 += rot[i, 0] * dm
+            m1 += rot[i, 1] * dm
+            m2 += rot[i, 2] * dm
+        if _box_signed_distance(m0, m1, m2, half) - reach >= influence:
+            continue
+        # both ends in the box's frame
+        la0 = la1 = la2 = lb0 = lb1 = lb2 = 0.0
+        for i in range(3):
+            da = a[i] - box_centre[o, i]
+            db = b[i] - box_centre[o, i]
+            la0 += rot[i, 0] * da
+            la1 += rot[i, 1] * da
+            la2 += rot[i, 2] * da
+            lb0 += rot[i, 0] * db
+            lb1 += rot[i, 1] * db
+            lb2 += rot[i, 2] * db
+        e0, e1, e2 = lb0 - la0, lb1 - la1, lb2 - la2
+        lo, hi = 0.0, 1.0
+        t1 = hi - gr * (hi - lo)
+        t2 = lo + gr * (hi - lo)
+        f1 = _box_signed_distance(la0 + t1 * e0, la1 + t1 * e1, la2 + t1 * e2, half)
+        f2 = _box_signed_distance(la0 + t2 * e0, la1 + t2 * e1, la2 + t2 * e2, half)
+        for _ in range(_GOLDEN_ITERATIONS):
+            if f1 < f2:
+                hi, t2, f2 = t2, t1, f1
+                t1 = hi - gr * (hi - lo)
+                f1 = _box_signed_distance(la0 + t1 * e0, la1 + t1 * e1, la2 + t1 * e2, half)
+            else:
+                lo, t1, f1 = t1, t2, f2
+                t2 = lo + gr * (hi - lo)
+                f2 = _box_signed_distance(la0 + t2 * e0, la1 + t2 * e1, la2 + t2 * e2, half)
+        t = 0.5 * (lo + hi)
+        best = _box_signed_distance(la0 + t * e0, la1 + t * e1, la2 + t * e2, half)
+        for end in (0.0, 1.0):  # the minimum may sit on an end, where the search only nears it
+            f = _box_signed_distance(la0 + end * e0, la1 + end * e1, la2 + end * e2, half)
+            if f < best:
+                best, t = f, end
+        d = best - radius[c]
+        row = row_of[k]
+        if d >= dist[row]:
+            continue
+        dist[row] = d
+        closest_capsule[row] = c
+        x0, x1, x2 = la0 + t * e0, la1 + t * e1, la2 + t * e2
+        q0, q1, q2 = abs(x0) - half[0], abs(x1) - half[1], abs(x2) - half[2]
+        s0 = 1.0 if x0 >= 0 else -1.0
+        s1 = 1.0 if x1 >= 0 else -1.0
+        s2 = 1.0 if x2 >= 0 else -1.0
+        if q0 > 0 or q1 > 0 or q2 > 0:  # outside: from the nearest box point towards the axis'
+            n0, n1, n2 = s0 * max(q0, 0.0), s1 * max(q1, 0.0), s2 * max(q2, 0.0)
+            norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+            n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
+            c0 = min(max(x0, -half[0]), half[0])
+            c1 = min(max(x1, -half[1]), half[1])
+            c2 = min(max(x2, -half[2]), half[2])
+        else:  # inside: out through the nearest face
+            n0 = n1 = n2 = 0.0
+            c0, c1, c2 = x0, x1, x2
+            if q0 >= q1 and q0 >= q2:
+                n0, c0 = s0, s0 * half[0]
+            elif q1 >= q2:
+                n1, c1 = s1, s1 * half[1]
+            else:
+                n2, c2 = s2, s2 * half[2]
+        for i in range(3):
+            n = rot[i, 0] * n0 + rot[i, 1] * n1 + rot[i, 2] * n2
+            normals[row, i] = n
+            closest_box[row, i] = box_centre[o, i] + rot[i, 0] * c0 + rot[i, 1] * c1 + rot[i, 2] * c2
+            closest_robot[row, i] = a[i] + t * (b[i] - a[i]) - radius[c] * n

@@ -136,7 +136,11 @@ def test_metrics_of_a_recording_with_known_faults(box_model, mesh_run):
     assert metrics(box_model, replace(rec, joint_angles=still))["limit_violations"] == 0
     height = rec.base_height.copy()
     height[800] = 0.62 * height[0]  # above the fall line
-    assert metrics(box_model, replace(rec, base_height=height))["fell"] is False
+    # the faulty COM (out of the polygon at frame 500) and soles make it a fall by themselves:
+    # with the run's own, only the height is judged
+    steady = replace(rec, base_height=height, com_xy=mesh_run.com_xy, soles=mesh_run.soles, support=mesh_run.support)
+    assert metrics(box_model, steady)["fell"] is False
+    assert metrics(box_model, replace(rec, base_height=height))["fell"] is True  # the COM left the polygon
 
 
 @pytest.mark.parametrize("shift", [(0.0, 0.10, 0.0), (-0.05, 0.0, 0.0)], ids=["10cm-along", "5cm-closer"])

@@ -14,7 +14,7 @@ import threading
 import time
 
 from motionmesh.errors import MotionMeshError
-from motionmesh.wire import decode_json, encode_json, keys
+from motionmesh.wire import decode_json, keys
 
 
 def serve(service, name: str) -> int:
