@@ -122,6 +122,7 @@ class ControllerCore:
         self._target: np.ndarray | None = None
         self._motion_time = 0.0
         self._started = False
+        self._starting = False
         self._last_time: float | None = None
         self.hold_reason = "no model"
 
@@ -229,11 +230,14 @@ class ControllerCore:
             if frame >= model.n_frames - 1:
                 frame, self.phase = float(model.n_frames - 1), DONE
             objects, free = self._object_points(state, frame)
-            q_next, info = self.controller.step(self._q_ref, frame, objects, object_free=free)
-            c_cf, iterations, outcome, reason = info.c_cf, info.iterations, info.outcome, info.reason
-            if info.ok:
-                self._q_ref = q_next
-                self._target = self.controller.kin.joint_angles(q_next)
+            if self._starting:  # the start's tick only resets (its cost and a step's missed a period)
+                self._starting, reason = False, "starting"
+            else:
+                q_next, info = self.controller.step(self._q_ref, frame, objects, object_free=free)
+                c_cf, iterations, outcome, reason = info.c_cf, info.iterations, info.outcome, info.reason
+                if info.ok:
+                    self._q_ref = q_next
+                    self._target = self.controller.kin.joint_angles(q_next)
         elif self.phase in (PAUSED, DONE):
             reason = self.phase
         hold = outcome == "hold"
@@ -291,6 +295,7 @@ class ControllerCore:
         self._q_ref = q
         self._motion_time = motion_time
         self._started = True
+        self._starting = True
         self._objects = [ObjectPoints(points) for _, points in self._object_local]
         self.phase = RUNNING
 

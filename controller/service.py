@@ -133,6 +133,9 @@ class ControllerService:
         config = self.config
         if self.model_path is not None:
             model = load_model(self.model_path)  # a bad file is refused before anything connects
+        # before the session: Zenoh's threads, which carry the states in and the commands out,
+        # inherit the control priority
+        self.priority = raise_priority()
         session = open_session(self.connect, config_file=self.zenoh_config)
         self._session = session
         try:
@@ -176,7 +179,7 @@ class ControllerService:
     def _tick_loop(self) -> None:
         last_seq = None
         core, records, publish, expected = self.core, self.records, self._command.put, self._expected_joints
-        self.priority = raise_priority()
+        raise_priority()
         with realtime_loop():
             while not self.stop_event.is_set():
                 try:

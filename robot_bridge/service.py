@@ -161,6 +161,9 @@ class BridgeService:
         """Serve until stopped or ``duration_s``; returns the final status."""
         robot = self.robot.name
         self._seq = 0
+        from motionmesh.realtime import raise_priority
+
+        self.priority = raise_priority()  # before the session: Zenoh's threads inherit it
         session = open_session(self.connect, config_file=self.zenoh_config)
         try:
             self._token = session.liveliness().declare_token(keys.alive("bridge", f"{robot}-{uuid.uuid4().hex[:8]}"))
@@ -202,9 +205,6 @@ class BridgeService:
             self._wait_for_controller(names)
         limit = None if self.config.duration_s is None else int(round(self.config.duration_s / period))
         lockstep_wait = backend.safety.watchdog_periods * period
-        from motionmesh.realtime import raise_priority
-
-        self.priority = raise_priority()
         previous = None  # the state published at the last boundary (paced)
         next_start = time.monotonic()
         while not self.stop_event.is_set() and (limit is None or self.counts["states_sent"] < limit):

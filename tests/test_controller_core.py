@@ -67,11 +67,13 @@ def test_start_pause_resume_follow_the_robots_clock(core, robot, box_model):
     assert core.request("pause")["ok"] is False  # nothing runs yet
     assert core.request("dance")["ok"] is False
     assert core.request("start")["ok"]
-    frames = []
+    frames, reasons = [], []
     for _ in range(60):
         command, record = core.tick(states.state())
         frames.append(record.frame)
+        reasons.append(record.reason)
     assert record.outcome == "full" and not command.hold and core.phase == "running"
+    assert reasons[0] == "starting" and reasons[1] == ""  # the start's tick only resets
     # the start's tick is the motion's time 0; 0.1 s settle at frame 0, then a 200 Hz frame per 5 ms state
     assert max(frames[:21]) < 1e-9 and frames[21] == pytest.approx(1.0) and frames[-1] == pytest.approx(39.0)
     assert core.request("pause")["ok"]
