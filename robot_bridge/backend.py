@@ -31,7 +31,7 @@ from motionmesh.lifecycle import LifecycleError, LifecycleState, require
 DEFAULT_PERIOD_S = 0.005
 
 
-__all__ = ["DEFAULT_PERIOD_S", "LifecycleError", "LifecycleState", "RobotBackend", "RobotState"]
+__all__ = ["DEFAULT_PERIOD_S", "BackendDescription", "LifecycleError", "LifecycleState", "RobotBackend", "RobotState"]
 
 
 @dataclass
@@ -60,6 +60,24 @@ class RobotState:
     base_quaternion_xyzw: np.ndarray
     object_poses: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     objects_held: bool | None = None
+
+
+@dataclass
+class BackendDescription:
+    """What a backend knows that does not change while it runs (the bridge's ``meta``).
+
+    Attributes:
+        objects: movable object name -> (k, 3) its points in its own frame, m (for the box,
+            its eight corners ``box_c{k}``); their poses come in every ``RobotState``.
+        obstacles: static boxes the robot must keep off, [(centre (3,), half extents (3,),
+            rotation (3, 3))], world frame, m.
+        base_pose: the backend measures the base's pose (a simulator does; a robot without an
+            IMU and odometry does not), so balance and sole slip can be watched.
+    """
+
+    objects: dict[str, np.ndarray] = field(default_factory=dict)
+    obstacles: list = field(default_factory=list)
+    base_pose: bool = False
 
 
 class RobotBackend(abc.ABC):
@@ -94,6 +112,10 @@ class RobotBackend(abc.ABC):
     @property
     def lifecycle_state(self) -> LifecycleState:
         return self._state
+
+    def description(self) -> BackendDescription:
+        """The backend's static facts (configured); none by default."""
+        return BackendDescription()
 
     # -- lifecycle ------------------------------------------------------------------------
     def configure(self) -> None:

@@ -33,9 +33,9 @@ import pybullet as p
 import pybullet_data
 
 from motionmesh.robots.registry import RobotDescription, load_in_pybullet, pybullet_joint_indices
-from robot_bridge.backend import DEFAULT_PERIOD_S, RobotBackend, RobotState
+from robot_bridge.backend import DEFAULT_PERIOD_S, BackendDescription, RobotBackend, RobotState
 from robot_bridge.safety import SafetyFilter
-from robot_bridge.scene import Scene, SceneInstance
+from robot_bridge.scene import BOX_CORNER_OFFSETS, Scene, SceneInstance
 
 GRAVITY_M_S2 = 9.81
 #: The simulation's time step, s: the 5 ms control period (one physics step per period).
@@ -227,16 +227,11 @@ class PyBulletBackend(RobotBackend):
         (:meth:`robot_bridge.scene.SceneInstance.static_obstacles`)."""
         return self.scene_instance.static_obstacles()
 
-    def object_in_hand(self) -> bool:
-        """Whether the scene's grasp holds the object now (False without a grasp)."""
-        grasp = self.scene_instance.grasp
-        return bool(grasp is not None and grasp.engaged)
-
-    def controller_object_points(self, planned=None) -> np.ndarray:
-        """Object points for the controller: the measured box corners while the box is free,
-        the ``planned`` ones anchored at the grasp while it is held
-        (:meth:`robot_bridge.scene.SceneInstance.controller_object_points`)."""
-        return self.scene_instance.controller_object_points(planned)
+    def description(self) -> BackendDescription:
+        """The box (its demonstrated corners in its frame) when the scene has one, the table's
+        slabs as obstacles, and the base pose measured."""
+        objects = {"box": BOX_CORNER_OFFSETS.copy()} if self.scene_instance.box_body is not None else {}
+        return BackendDescription(objects, self.static_obstacles(), base_pose=True)
 
     def link_position(self, link_name: str) -> np.ndarray:
         """World position (3,) of a link's URDF frame, m (tests, debugging)."""

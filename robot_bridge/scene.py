@@ -695,40 +695,6 @@ class SceneInstance:
             return True
         return bool(p.getContactPoints(self.robot_body, self.box_body, physicsClientId=self.client_id))
 
-    def controller_object_points(self, planned=None) -> np.ndarray:
-        """(8, 3) object points for the controller this tick, m (``box_c{k}`` order).
-
-        The box's measured corners while it is free (so the hands go for the box wherever it
-        really is, before the grasp and after the release; the controller's object guard keeps
-        the hands from pushing it meanwhile). While the grasp holds it, the box's pose is a
-        consequence of the robot's own hands, and feeding it back to the distance mesh closes
-        a positive loop: the hand-object distances the mesh cannot reach (the modelling error)
-        push the hands, the held box moves with them, and the error never shrinks (a physics
-        run did so: the box thrown over the robot's head within a second). So, given the
-        task's ``planned`` corners for this tick (8, 3), it then returns those, moved by the
-        rigid transform that took the planned box onto the real one when the grasp took hold.
-        Without a grasp assist, the same from the robot's first touch on. Without ``planned``:
-        always the measured corners.
-        """
-        real = self.object_corner_positions()
-        if planned is None or not len(real):
-            return real
-        planned = np.asarray(planned, dtype=float)
-        if self.grasp is not None:
-            if not self.grasp.engaged:
-                self._anchor = None  # free: before the grasp and after the release, the real box
-                return real
-        elif self._anchor is None and not self.robot_touches_box():
-            return real
-        if self._anchor is None:
-            rp, rq = box_pose_from_corners(real, level=False)
-            pp, pq = box_pose_from_corners(planned, level=False)
-            rot = (np.array(p.getMatrixFromQuaternion(rq)).reshape(3, 3)
-                   @ np.array(p.getMatrixFromQuaternion(pq)).reshape(3, 3).T)
-            self._anchor = (rot, rp - rot @ pp)
-        rot, shift = self._anchor
-        return planned @ rot.T + shift
-
     def remove(self) -> None:
         """Delete the scene's bodies and constraints from the client."""
         cid = dict(physicsClientId=self.client_id)

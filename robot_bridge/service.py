@@ -79,21 +79,19 @@ class BridgeService:
         backend: a configured and activated :class:`~robot_bridge.backend.RobotBackend`.
         robot: its :class:`~motionmesh.robots.registry.RobotDescription`.
         config: the ``[bridge]`` section.
-        objects: the backend's movable objects as {name: (k, 3) points in the object's frame},
-            the meta's ``objects``.
-        obstacles: static boxes [(centre, half extents, rotation)], m, the meta's ``obstacles``.
         connect, zenoh_config: the Zenoh endpoint to join, or a Zenoh config file.
     """
 
-    def __init__(self, backend, robot, config: BridgeConfig = BridgeConfig(), objects=None, obstacles=(),
-                 connect: str | None = None, zenoh_config=None):
+    def __init__(self, backend, robot, config: BridgeConfig = BridgeConfig(), connect: str | None = None,
+                 zenoh_config=None):
         self.backend, self.robot, self.config = backend, robot, config
-        self.objects = {name: np.asarray(points, dtype=float) for name, points in (objects or {}).items()}
-        self.obstacles = list(obstacles)
+        description = backend.description()
+        self.objects = {name: np.asarray(points, dtype=float) for name, points in description.objects.items()}
+        self.obstacles = list(description.obstacles)
         self.connect, self.zenoh_config = connect, zenoh_config
         from robot_bridge.safety import StateWatch
 
-        self.watch = StateWatch(robot, backend.safety, config.trips, base_pose=True)
+        self.watch = StateWatch(robot, backend.safety, config.trips, base_pose=description.base_pose)
         self.stop_event = threading.Event()
         self._lock = threading.Condition()
         self._newest = None  # the newest decoded command
@@ -279,19 +277,18 @@ class BridgeService:
 
 
 def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0)):
-    """(the scene of ``model``'s task, its objects' points in their frames): the box on its
-    table where the demonstrations had it, moved by ``object_offset``, or the robot alone.
-    A scene that cannot start safely (the box inside the robot, below the floor) is a
-    :class:`~robot_bridge.scene.SceneError` here, before anything moves."""
-    from robot_bridge.scene import BOX_CORNER_OFFSETS, Scene
+    """The scene of ``model``'s task: the box on its table where the demonstrations had it,
+    moved by ``object_offset``, or the robot alone. A scene that cannot start safely (the box
+    inside the robot, below the floor) is a :class:`~robot_bridge.scene.SceneError` here,
+    before anything moves."""
+    from robot_bridge.scene import Scene
 
     if model.object_trajectory is not None:
         scene = Scene.reproduction_box(model.object_trajectory[0], object_offset, end_corners=model.object_trajectory[-1])
-        objects = {"box": BOX_CORNER_OFFSETS}
     else:
-        scene, objects = Scene.free(), {}
+        scene = Scene.free()
     scene.check(robot)
-    return scene, objects
+    return scene
 
 
 def simulated_bridge(model, config: BridgeConfig = BridgeConfig(), object_offset=(0.0, 0.0, 0.0),
@@ -304,10 +301,10 @@ def simulated_bridge(model, config: BridgeConfig = BridgeConfig(), object_offset
     robot = load_robot(config.robot)
     if model.robot != robot.name:
         raise MotionMeshError(f"the model is for {model.robot}, the bridge simulates {robot.name}")
-    scene, objects = simulated_scene(model, robot, object_offset)
+    scene = simulated_scene(model, robot, object_offset)
     physics = {k: v for k, v in (("physics_step_s", config.physics_step_s),
                                  ("solver_iterations", config.solver_iterations)) if v is not None}
     backend = PyBulletBackend(robot, scene, lockstep=True, **physics)  # the bridge's loop paces the clock
     backend.configure()
     backend.activate()
-    return BridgeService(backend, robot, config, objects, backend.static_obstacles(), connect, zenoh_config)
+    return BridgeService(backend, robot, config, connect, zenoh_config)

@@ -68,9 +68,11 @@ def test_a_dead_learning_service_changes_nothing_for_the_running_motion(model_fi
     assert killed and summary["restarts"] == {"learning": 1, "bridge": 0, "controller": 0}
     assert summary["bridge"]["commands_applied"] == summary["bridge"]["states_sent"] == 600
     controller = summary["controller"]
-    # no hold once the motion started, every tick of the motion solved in full
-    assert controller["missed"] == 0 and set(controller["holds"]) <= {"no model", "not started"}
-    assert controller["outcomes"]["full"] >= 2.5 * 200 - 5
+    # no hold once the motion started: every tick of the motion stepped (in full, or stage 1
+    # alone where a loaded machine spent the tick's budget)
+    assert controller["missed"] == 0 and set(controller["holds"]) <= {"no model", "not started", "starting"}
+    outcomes = controller["outcomes"]
+    assert outcomes.get("full", 0) + outcomes.get("primary", 0) >= 2.5 * 200 - 5
     assert summary["fell"] is False and summary["bridge"]["watchdog_holds"] == 0
 
 

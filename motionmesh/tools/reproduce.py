@@ -20,6 +20,7 @@ import numpy as np
 
 from controller.cost import DistanceMeshCost
 from controller.manipulability import ManipulabilityWeighting, apply as apply_manipulability
+from controller.object_points import ObjectPoints
 from controller.metrics import (
     base_tilt_deg,
     c_cf_mean,
@@ -217,7 +218,7 @@ def reproduce(
 
     start = RobotKinematics(robot, ())
     q = sitting_configuration(start) if settings.posture == "sitting" else half_sitting_configuration(robot, start.model)
-    backend, obstacles, guard = None, [], False
+    backend, obstacles, guard, object_points = None, [], False, []
     if settings.physics:
         if backend_factory is None:
             raise MotionMeshError("a physics run needs a robot backend")
@@ -225,10 +226,14 @@ def reproduce(
         # The environment's static geometry as the backend knows it (the table slabs): the
         # controller keeps the hands off it (an extension beyond the paper, whose runs are
         # kinematic without a table). Kinematic runs have no obstacles.
-        obstacles = backend.static_obstacles() if hasattr(backend, "static_obstacles") else []
+        description = backend.description()
+        obstacles = description.obstacles
         # While the object is not held, the hands may touch it but not push it (the object
         # guard, IKSettings.d_min_object); kinematic runs push nothing and have no guard.
-        guard = hasattr(backend, "object_in_hand") and model.object_trajectory is not None
+        guard = bool(description.objects) and model.object_trajectory is not None
+        # the object points the mesh sees: measured while free, planned and anchored while held
+        # (the controller's policy, as the controller service runs it)
+        object_points = [ObjectPoints(points) for points in description.objects.values()][:1]
     controller = make_controller(obstacles, guard_object=guard)
     kin = controller.kin
     if backend is not None:
@@ -240,11 +245,12 @@ def reproduce(
     settle = int(round(settings.settle_s / ik.dt))
     rec = {k: [] for k in ("q", "points", "c_cf", "com", "soles", "base_z", "step_time")}
     failures = 0
-    in_hand = False
+    state = backend.read() if backend is not None else None
     for tick in range(settle + n_frames):
         frame = max(0, tick - settle)
-        objects = _objects(backend, objects_script, frame)
-        q_next, info = controller.step(q, frame, objects, object_free=backend is not None and not in_hand)
+        held = bool(state is not None and state.objects_held)
+        objects = _objects(state, object_points if backend is not None else [], objects_script, frame, held)
+        q_next, info = controller.step(q, frame, objects, object_free=backend is not None and not held)
         failures += not info.ok
         q = q_next
         measured = q
@@ -254,10 +260,10 @@ def reproduce(
             # would let the contact dynamics excite it; the robot's joints track q.
             backend.write(kin.joint_angles(q))
             backend.step()
-            measured = _measured_q(kin, backend.read())
-            in_hand = hasattr(backend, "object_in_hand") and backend.object_in_hand()
-            if hasattr(backend, "object_corner_positions") and len(objects):
-                objects = np.asarray(backend.object_corner_positions(), dtype=float)  # record the real box
+            state = backend.read()
+            measured = _measured_q(kin, state)
+            if object_points and len(objects):  # record the real box
+                objects = object_points[0].measured(np.concatenate(next(iter(state.object_poses.values()))))
         if tick < settle:
             continue
         q_rec = measured
@@ -309,18 +315,17 @@ def _manipulability_weights(weights_t: np.ndarray, d_man: np.ndarray, scaling: s
     return apply_manipulability(weights_t, d_man, normalise=scaling == "median")
 
 
-def _objects(backend, script, frame) -> np.ndarray:
-    if backend is not None and hasattr(backend, "object_corner_positions"):
-        planned = None if script is None else script[min(frame, len(script) - 1)]
-        if hasattr(backend, "controller_object_points"):  # measured while free, the plan while held
-            corners = backend.controller_object_points(planned)
-        else:
-            corners = backend.object_corner_positions()
-        if corners is not None and len(corners):
-            return np.asarray(corners, dtype=float)
-    if script is None:
+def _objects(state, object_points, script, frame, held) -> np.ndarray:
+    """This tick's object points: the measured object's, by the controller's policy
+    (:class:`controller.object_points.ObjectPoints`) against the ``script``'s plan, or the plan
+    itself in a kinematic run."""
+    planned = None if script is None else script[min(frame, len(script) - 1)]
+    if state is not None and object_points and state.object_poses:
+        pose = np.concatenate(next(iter(state.object_poses.values())))
+        return object_points[0](pose, held, planned)
+    if planned is None:
         return np.zeros((0, 3))
-    return script[min(frame, len(script) - 1)]
+    return planned
 
 
 def _measured_q(kin, state) -> np.ndarray:
