@@ -136,11 +136,12 @@ def test_metrics_of_a_recording_with_known_faults(box_model, mesh_run):
     assert metrics(box_model, replace(rec, joint_angles=still))["limit_violations"] == 0
     height = rec.base_height.copy()
     height[800] = 0.62 * height[0]  # above the fall line
-    # the faulty COM (out of the polygon at frame 500) and soles make it a fall by themselves:
-    # with the run's own, only the height is judged
-    steady = replace(rec, base_height=height, com_xy=mesh_run.com_xy, soles=mesh_run.soles, support=mesh_run.support)
+    assert metrics(box_model, replace(rec, base_height=height))["fell"] is False
+    # with physics, a COM out of the polygon (frame 500 of the faulty recording) is a fall too
+    physical = replace(rec, base_height=height, settings=replace(rec.settings, physics=True))
+    assert metrics(box_model, physical)["fell"] is True
+    steady = replace(physical, com_xy=mesh_run.com_xy, soles=mesh_run.soles, support=mesh_run.support)
     assert metrics(box_model, steady)["fell"] is False
-    assert metrics(box_model, replace(rec, base_height=height))["fell"] is True  # the COM left the polygon
 
 
 @pytest.mark.parametrize("shift", [(0.0, 0.10, 0.0), (-0.05, 0.0, 0.0)], ids=["10cm-along", "5cm-closer"])
@@ -534,3 +535,15 @@ def test_hand_depth_while_carried_is_the_hands_offset_along_the_box_depth(box_mo
         placed[:, hands[1]] = centre + depth * x_axis - [0.0, 0.16, 0.0]
         assert hand_depth_while_carried(box_model, replace(mesh_run, points=placed)) == pytest.approx(depth, abs=1e-3)
     assert box_from_corners(points[0, objects]).rotation[0, 0] > 0.9
+
+
+def test_a_simulated_robot_has_fallen_when_it_sinks_tilts_leaves_its_support_or_slides():
+    from motionmesh.tools.reproduce import fallen
+
+    heights = np.full(10, 0.75)
+    assert not fallen(heights, 17.0, 0.05, 0.005)  # lifting the box: the base pitches 17 degrees
+    assert fallen(heights * np.linspace(1.0, 0.5, 10), 0.0, 0.05, 0.0)
+    assert fallen(heights, 21.0, 0.05, 0.0)
+    assert fallen(heights, 0.0, -0.001, 0.0)
+    assert fallen(heights, 0.0, 0.05, 0.021)
+    assert not fallen(heights, 0.0, None, 0.0)  # no support polygon (sitting): not judged

@@ -348,8 +348,8 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     self_collisions (frames with two enclosing capsules of a checked pair interpenetrating),
     self_collisions_urdf (checked frames with two of the URDF's real collision shapes interpenetrating:
     every frame on HRP-4, every 20th on a mesh-shaped robot such as JVRC-1),
-    limit_violations (samples), base_tilt_max_deg, fell (:func:`fallen`: sank, tilted, COM outside the
-    support polygon or soles slid), and the settings (with the IK's gains and forms; null for
+    limit_violations (samples), base_tilt_max_deg, fell (with physics :func:`fallen`: sank, tilted, COM
+    outside the support polygon or soles slid; kinematic: sank), and the settings (with the IK's gains and forms; null for
     an option that had no effect).
     """
     robot = load_robot(model.robot)
@@ -382,7 +382,10 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     out["limit_violations"] = limit_violations(rec.joint_angles, robot.lower, robot.upper,
                                                robot.velocity_limit, dt)
     out["base_tilt_max_deg"] = float(base_tilt_deg(rec.q).max())
-    out["fell"] = fallen(rec.base_height, out["base_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
+    if rec.settings.physics:
+        out["fell"] = fallen(rec.base_height, out["base_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
+    else:  # a kinematic robot cannot topple: only a sunk base is a fall (its waist may bow, its base be held)
+        out["fell"] = bool(fell(rec.base_height, FALL_HEIGHT_FRACTION * rec.base_height[0]))
     out["solver_failures"] = rec.solver_failures
     out["step_time_median_ms"] = float(np.median(rec.step_time_s) * 1e3)
     settings = asdict(rec.settings)
