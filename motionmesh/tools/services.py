@@ -84,17 +84,21 @@ def cmd_learning_service(args) -> int:
     return serve(service, "learning")
 
 
-def _session(args):
+def _session(args, settle_s: float = 0.5):
+    """An operator's session, given ``settle_s`` to find the running peers through the endpoint
+    (gossip) before it speaks: a query sent at once reached only some of them."""
     from motionmesh.wire.session import open_session
 
-    return open_session(args.connect, config_file=args.zenoh_config)
+    session = open_session(args.connect, config_file=args.zenoh_config)
+    time.sleep(settle_s)
+    return session
 
 
 def cmd_status(args) -> int:
     """Who is alive, the bridge's mode and counters, the controller's phase and statistics."""
     session = _session(args)
     try:
-        alive = sorted(str(r.ok.key_expr) for r in session.liveliness().get(keys.ALIVE_ALL, timeout=1.0)
+        alive = sorted(str(r.ok.key_expr) for r in session.liveliness().get(keys.ALIVE_ALL, timeout=1.5)
                        if r.ok is not None)
         received: dict = {}
         subs = [session.declare_subscriber(keys.robot_status(args.robot),
