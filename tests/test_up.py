@@ -101,3 +101,29 @@ def test_the_scene_check_lets_the_experiments_boxes_through(model_file, robot):
     model = load_model(model_file)
     for offset in [(0.0, 0.0, 0.0), (0.0, 0.1, 0.0), (-0.05, 0.0, 0.0)]:
         simulated_scene(model, robot, offset)
+
+
+def test_operators_pause_resume_and_read_the_status_of_a_running_system(model_file, tmp_path, capsys):
+    endpoint = _free_endpoint()
+    said = {}
+
+    def operate(supervisor, recorder):
+        count = len(recorder.states)
+        if count > 250 and "pause" not in said:
+            said["pause"] = main(["motion", "pause", "--connect", endpoint])
+            said["status"] = main(["status", "--connect", endpoint])
+            said["paused_at"] = len(recorder.states)
+        elif "pause" in said and "resume" not in said and count > said["paused_at"] + 40:
+            said["resume"] = main(["motion", "resume", "--connect", endpoint])
+            said["again"] = main(["motion", "resume", "--connect", endpoint])  # nothing to resume
+
+    settings = UpSettings(model=str(model_file), lockstep=True, duration_s=4.0, out=str(tmp_path / "run"),
+                          endpoint=endpoint, quiet=True)
+    summary = json.loads(run_up(settings, on_watch=operate).read_text())
+    out, err = capsys.readouterr()
+    assert said["pause"] == 0 and said["status"] == 0 and said["resume"] == 0 and said["again"] == 2
+    assert "pause: accepted (the motion was running)" in out and "resume: accepted (the motion was paused)" in out
+    assert "alive: bridge/hrp4-" in out and "controller/main-" in out and "learning/" in out
+    assert "controller main: paused" in out or "controller main: running" in out
+    assert "nothing to resume: the motion is running" in err
+    assert summary["controller"]["holds"].get("paused", 0) >= 30  # the robot held while paused
