@@ -117,11 +117,11 @@ def test_operators_pause_resume_and_read_the_status_of_a_running_system(model_fi
             said["resume"] = main(["motion", "resume", "--connect", endpoint])
             said["again"] = main(["motion", "resume", "--connect", endpoint])  # nothing to resume
 
-    settings = UpSettings(model=str(model_file), lockstep=True, duration_s=4.0, out=str(tmp_path / "run"),
+    settings = UpSettings(model=str(model_file), lockstep=True, duration_s=8.0, out=str(tmp_path / "run"),
                           endpoint=endpoint, quiet=True)
     summary = json.loads(run_up(settings, on_watch=operate).read_text())
     out, err = capsys.readouterr()
-    assert said["pause"] == 0 and said["status"] == 0 and said["resume"] == 0 and said["again"] == 2
+    assert said["pause"] == 0 and said["status"] == 0 and said["resume"] == 0 and said["again"] == 2, (said, err)
     assert "pause: accepted (the motion was running)" in out and "resume: accepted (the motion was paused)" in out
     assert "alive: bridge/hrp4-" in out and "controller/main-" in out and "learning/" in out
     assert "controller main: paused" in out or "controller main: running" in out

@@ -149,12 +149,25 @@ def cmd_reset(args) -> int:
     return 0
 
 
+def _wait_for_token(session, key: str, timeout_s: float) -> bool:
+    """Until a liveliness token matching ``key`` is visible from this session (the peer is
+    reachable), at most ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if any(r.ok is not None for r in session.liveliness().get(key, timeout=0.5)):
+            return True
+        time.sleep(0.1)
+    return False
+
+
 def cmd_motion(args) -> int:
     from controller.service import query_json
 
-    session = _session(args)
+    session = _session(args, settle_s=0.0)
     try:
-        reply = query_json(session, keys.controller_control(args.name), {"action": args.action}, timeout_s=2.0)
+        reply = None
+        if _wait_for_token(session, keys.alive_of("controller", args.name), 5.0):
+            reply = query_json(session, keys.controller_control(args.name), {"action": args.action}, timeout_s=3.0)
     finally:
         session.close()
     if reply is None:

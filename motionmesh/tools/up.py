@@ -147,7 +147,10 @@ class _Recorder:
         ]
 
     def _on_state(self, sample) -> None:
-        self.states.append(decode_state(sample.payload.to_bytes()))
+        state = decode_state(sample.payload.to_bytes())
+        if self.states and state.seq <= self.states[-1].seq:
+            return  # the bridge repeats its first state until a controller answers
+        self.states.append(state)
 
     def _keep(self, name: str, sample) -> None:
         setattr(self, name, decode_json(sample.payload.to_bytes()))

@@ -85,6 +85,11 @@ def alive(service: str, instance: str) -> str:
     return f"{ROOT}/alive/{_chunk(service, 'service name')}/{_chunk(instance, 'instance name')}"
 
 
+def alive_of(service: str, name: str) -> str:
+    """The liveliness tokens of the instances of ``service`` named ``name`` (``<name>-<id>``)."""
+    return f"{ROOT}/alive/{_chunk(service, 'service name')}/{_chunk(name, 'instance name')}-$*"
+
+
 #: every liveliness token (for ``motionmesh status``)
 ALIVE_ALL = f"{ROOT}/alive/**"
 #: what the learning service's ``latest`` queryable serves: every robot's and task's
