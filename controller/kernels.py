@@ -154,6 +154,23 @@ def normal_rows(rows, J, support, joint_a, joint_b, closest_a, closest_b, normal
 
 
 @njit(cache=True)
+def _edge_residual(points, edges, e, prototype, sqrt_w, min_length, error, diff, length) -> float:  # pragma: no cover
+    """Edge e's weighted relative error, error[e] = -sqrt(w_e) (|p_a - p_b| - d^_e) / d^_e (with
+    diff[e], length[e] its vector and length); returns the scale sqrt(w_e) / d^_e / |p_a - p_b|
+    of its row c_e = scale diff[e] (0 for an edge of zero weight)."""
+    a = edges[e, 0]
+    b = edges[e, 1]
+    for i in range(3):
+        diff[e, i] = points[a, i] - points[b, i]
+    length[e] = np.sqrt(diff[e, 0] ** 2 + diff[e, 1] ** 2 + diff[e, 2] ** 2)
+    proto = max(prototype[e], min_length)
+    error[e] = -sqrt_w[e] * (length[e] - proto) / proto
+    if sqrt_w[e] == 0.0:
+        return 0.0
+    return sqrt_w[e] / proto / max(length[e], 1e-12)
+
+
+@njit(cache=True)
 def mesh_residual_rows(points, point_jac, n_robot, edges, prototype, sqrt_w, min_length, error, jacobian,
                        diff, length):  # pragma: no cover - compiled
     """The residual distance-mesh task's rows (:class:`~controller.tasks.mesh_task.MeshResidualTask`).
@@ -167,16 +184,11 @@ def mesh_residual_rows(points, point_jac, n_robot, edges, prototype, sqrt_w, min
     for e in range(len(edges)):
         a = edges[e, 0]
         b = edges[e, 1]
-        for i in range(3):
-            diff[e, i] = points[a, i] - points[b, i]
-        length[e] = np.sqrt(diff[e, 0] ** 2 + diff[e, 1] ** 2 + diff[e, 2] ** 2)
-        proto = max(prototype[e], min_length)
-        error[e] = -sqrt_w[e] * (length[e] - proto) / proto
+        scale = _edge_residual(points, edges, e, prototype, sqrt_w, min_length, error, diff, length)
         value += error[e] * error[e]
-        if sqrt_w[e] == 0.0:
+        if scale == 0.0:
             jacobian[e, :] = 0.0
             continue
-        scale = sqrt_w[e] / proto / max(length[e], 1e-12)
         c0 = diff[e, 0] * scale
         c1 = diff[e, 1] * scale
         c2 = diff[e, 2] * scale
@@ -225,15 +237,10 @@ def mesh_normal_equations(points, n_robot, edges, prototype, sqrt_w, min_length,
     for e in range(len(edges)):
         a = edges[e, 0]
         b = edges[e, 1]
-        for i in range(3):
-            diff[e, i] = points[a, i] - points[b, i]
-        length[e] = np.sqrt(diff[e, 0] ** 2 + diff[e, 1] ** 2 + diff[e, 2] ** 2)
-        proto = max(prototype[e], min_length)
-        error[e] = -sqrt_w[e] * (length[e] - proto) / proto
+        scale = _edge_residual(points, edges, e, prototype, sqrt_w, min_length, error, diff, length)
         value += error[e] * error[e]
-        if sqrt_w[e] == 0.0:
+        if scale == 0.0:
             continue
-        scale = sqrt_w[e] / proto / max(length[e], 1e-12)
         c = (diff[e, 0] * scale, diff[e, 1] * scale, diff[e, 2] * scale)
         a_in = a < n_robot
         b_in = b < n_robot

@@ -124,6 +124,7 @@ class ControllerService:
         self.records: collections.deque = collections.deque(maxlen=4096)
         self.stats = Statistics()
         self._models: queue.Queue = queue.Queue()
+        self.priority: str | None = None  # the scheduling the tick's thread got (raise_priority)
         self._threads: list[threading.Thread] = []
         self.error: str | None = None
 
@@ -179,8 +180,7 @@ class ControllerService:
     def _tick_loop(self) -> None:
         last_seq = None
         core, records, publish, expected = self.core, self.records, self._command.put, self._expected_joints
-        raise_priority()
-        with realtime_loop():
+        with realtime_loop():  # on run()'s thread, whose priority was raised before the session
             while not self.stop_event.is_set():
                 try:
                     sample = self._states.recv()
@@ -217,7 +217,7 @@ class ControllerService:
                 summary, summarised = self.stats.summary(), time.monotonic()
             message = {"controller": self.config.name, "phase": self.core.phase, **summary,
                        "ticks": self.stats.ticks, "missed": self.stats.missed, "bad_states": bad_states,
-                       "priority": getattr(self, "priority", None),
+                       "priority": self.priority,
                        "error": self.error}
             if newest is not None:
                 message["tick"] = {"seq": newest.seq, "time_s": newest.time_s, "frame": newest.frame,

@@ -67,6 +67,7 @@ class RobotKinematics:
         self._joint_buffers: list = []
         self.point_joints, self._point_local = self.anchor(self.point_frame_ids, np.zeros((len(self.point_frame_ids), 3)))
         self._point_jac = np.zeros((len(self.point_names), 3, self.nv))
+        self._point_pos = np.zeros((len(self.point_names), 3))
 
     def anchor(self, frame_ids, points) -> tuple[np.ndarray, np.ndarray]:
         """Points fixed in frames, re-expressed in the frames' joints, whose placements each
@@ -121,6 +122,7 @@ class RobotKinematics:
         placements = self.data.oMi
         for buffer, joint in zip(self._joint_buffers, self._watched):
             buffer[...] = placements[joint].homogeneous
+        place_points(self.joint_placements, self.point_joints, self._point_local, self._point_pos)
 
     @property
     def joint_jacobians(self) -> np.ndarray:
@@ -131,18 +133,14 @@ class RobotKinematics:
 
     def point_positions(self) -> np.ndarray:
         """(n, 3) world positions of the mesh points, metres (a fresh array)."""
-        out = np.empty((len(self.point_frame_ids), 3))
-        place_points(self.joint_placements, self.point_joints, self._point_local, out)
-        return out
+        return self._point_pos.copy()
 
     def point_jacobians(self) -> np.ndarray:
         """(n, 3, nv) translational Jacobians of the mesh points, world-aligned.
 
         The returned array is reused by the next call (no per-tick allocation).
         """
-        points = np.empty((len(self.point_frame_ids), 3))
-        place_points(self.joint_placements, self.point_joints, self._point_local, points)
-        point_jacobians(self.data.J, self.support, self.point_joints, points, self._point_jac)
+        point_jacobians(self.data.J, self.support, self.point_joints, self._point_pos, self._point_jac)
         return self._point_jac
 
     def frame_placement(self, frame_id: int) -> pin.SE3:

@@ -94,9 +94,12 @@ class BridgeService:
         self.watch = StateWatch(robot, backend.safety, config.trips, base_pose=description.base_pose)
         self.stop_event = threading.Event()
         self._lock = threading.Condition()
+        self._seq = 0  # the newest state's seq
         self._newest = None  # the newest decoded command
         self._published = {}  # seq -> when its state went out (the newest few), for the latency
         self.latency_s: collections.deque = collections.deque(maxlen=12000)
+        self._latency: dict | None = None  # its last percentiles (status)
+        self.priority: str | None = None  # the scheduling the loop got (raise_priority)
         self._estop = self._reset = False
         self.counts = {"states_sent": 0, "commands_received": 0, "commands_malformed": 0, "commands_applied": 0,
                        "commands_rejected": 0, "late_commands": 0, "missed": 0, "overruns": 0}
@@ -119,10 +122,10 @@ class BridgeService:
             ms = np.asarray(self.latency_s) * 1e3
             self._latency = ({"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)),
                               "max": float(ms.max())} if len(ms) else None)
-        answer = getattr(self, "_latency", None)
+        answer = self._latency
         return {"robot": self.robot.name, "mode": safety.mode, "tripped": self.watch.tripped, "seq": int(self._seq),
                 "time_s": float(self._seq * self.backend.period_s), **self.counts, "command_latency_ms": answer,
-                "priority": getattr(self, "priority", None),
+                "priority": self.priority,
                 "safety": {k: int(v) for k, v in safety.counts.items()}}
 
     def stop(self) -> None:

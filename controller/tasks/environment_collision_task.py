@@ -166,7 +166,6 @@ class EnvironmentCollisionTask(DistanceRowsTask):
         self._link_of = np.array([links.index(c.link) for c in self.cylinders], dtype=np.int64)
         self.frame_ids = np.array([kin.model.getFrameId(name) for name in links], dtype=np.int64)
         capsule_frames = self.frame_ids[self._link_of]
-        self._capsule_joint = kin.frame_joint[capsule_frames]
         self._joint_of, self._p0 = kin.anchor(capsule_frames, [c.p0 for c in self.cylinders])
         self._p1 = kin.anchor(capsule_frames, [c.p1 for c in self.cylinders])[1]
         self._radius = np.array([c.radius for c in self.cylinders], dtype=float)
@@ -213,7 +212,7 @@ class EnvironmentCollisionTask(DistanceRowsTask):
         missing = ~(np.einsum("kj,kj->k", normal[rows], normal[rows]) > 0.5)
         for k in np.flatnonzero(missing):
             normal[rows[k]] = self._fallback_normal(int(rows[k]))
-        joints = self._capsule_joint[self.closest_capsule[rows]]
+        joints = self._joint_of[self.closest_capsule[rows]]
         # joint 0 (the universe) for the obstacle's point: the box does not move with v
         normal_rows(rows, kin.joint_jacobians, kin.support, joints, np.zeros_like(joints), self.closest_robot,
                     self.closest_obstacle, normal, self._near_jacobian)

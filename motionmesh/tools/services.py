@@ -9,7 +9,6 @@ service blocked waiting for the wire still stops at once.
 from __future__ import annotations
 
 import signal
-import sys
 import threading
 import time
 
@@ -54,7 +53,10 @@ def cmd_bridge(args) -> int:
     model = load_model(args.scene_model)
     config = BridgeConfig(robot=args.robot, lockstep=args.lockstep, duration_s=args.duration,
                           wait_for_controller_s=args.wait_for_controller)
-    bridge = simulated_bridge(model, config, args.object_offset, connect=args.connect, zenoh_config=args.zenoh_config)
+    from motionmesh.cli import _parse_offset
+
+    bridge = simulated_bridge(model, config, _parse_offset(args.object_offset), connect=args.connect,
+                              zenoh_config=args.zenoh_config)
     try:
         print(f"bridge: {args.robot} in PyBullet, {'lockstep' if args.lockstep else 'paced to the wall clock'}, "
               f"on {args.connect or 'the default endpoint'}", flush=True)
@@ -127,26 +129,24 @@ def cmd_status(args) -> int:
     return 0
 
 
-def cmd_estop(args) -> int:
+def _send(args, key: str, word: str) -> int:
+    """Put one sample on ``key`` (the bridge's estop and reset take any payload)."""
     session = _session(args)
     try:
-        session.put(keys.robot_estop(args.robot), b"estop")
+        session.put(key, word.encode())
         time.sleep(0.2)  # let the sample leave before the session closes
     finally:
         session.close()
-    print(f"estop sent to {args.robot}")
+    print(f"{word} sent to {args.robot}")
     return 0
+
+
+def cmd_estop(args) -> int:
+    return _send(args, keys.robot_estop(args.robot), "estop")
 
 
 def cmd_reset(args) -> int:
-    session = _session(args)
-    try:
-        session.put(keys.robot_reset(args.robot), b"reset")
-        time.sleep(0.2)
-    finally:
-        session.close()
-    print(f"reset sent to {args.robot}")
-    return 0
+    return _send(args, keys.robot_reset(args.robot), "reset")
 
 
 def _wait_for_token(session, key: str, timeout_s: float) -> bool:
@@ -200,8 +200,7 @@ def add_parsers(sub, formatter) -> None:
     robot_option(bridge)
     bridge.add_argument("--scene-model", required=True, metavar="MODEL.mmm",
                         help="a model whose task places the scene (the box on its table where the demonstrations had it)")
-    bridge.add_argument("--object-offset", type=_offset, default=(0.0, 0.0, 0.0), metavar="DX,DY,DZ",
-                        help="move the box by this much, m")
+    bridge.add_argument("--object-offset", default="0,0,0", metavar="DX,DY,DZ", help="move the box by this much, m")
     bridge.add_argument("--lockstep", action="store_true",
                         help="wait for each command (at most the watchdog period) instead of pacing the wall clock")
     bridge.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this much robot time")
@@ -253,19 +252,3 @@ def add_parsers(sub, formatter) -> None:
     motion.add_argument("--name", default="main", help="the controller's name")
     wire_options(motion)
     motion.set_defaults(handler=cmd_motion)
-
-
-def _offset(text: str) -> tuple[float, float, float]:
-    import argparse
-
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3:
-        raise argparse.ArgumentTypeError(f"expected DX,DY,DZ in metres, got {text!r}")
-    return values
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit("use the motionmesh command")
