@@ -91,13 +91,17 @@ class Statistics:
         if record.outcome == "hold":
             self.holds[record.reason] += 1
 
+    def counts(self) -> dict:
+        """The counts (cheap: every telemetry message carries them up to date)."""
+        return {"ticks": self.ticks, "missed": self.missed, "holds": dict(self.holds), "outcomes": dict(self.outcomes)}
+
     def summary(self) -> dict:
+        """The counts, the tick's percentiles and the worst tick (a sort: once a second)."""
         ms = np.asarray(self.compute_s) * 1e3
         times = ({"tick_ms_p50": float(np.percentile(ms, 50)), "tick_ms_p99": float(np.percentile(ms, 99)),
                   "tick_ms_max": float(ms.max())} if len(ms) else {})
         worst = self.worst
-        return {"ticks": self.ticks, "missed": self.missed, **times, "holds": dict(self.holds),
-                "outcomes": dict(self.outcomes),
+        return {**times, **self.counts(),
                 "worst_tick": None if worst is None else {"seq": worst.seq, "time_s": worst.time_s, "phase": worst.phase,
                                                           "ms": worst.compute_s * 1e3, "outcome": worst.outcome}}
 
@@ -215,8 +219,8 @@ class ControllerService:
                 newest = record
             if time.monotonic() - summarised >= 1.0 / STATISTICS_HZ or self.stop_event.is_set():
                 summary, summarised = self.stats.summary(), time.monotonic()
-            message = {"controller": self.config.name, "phase": self.core.phase, **summary,
-                       "ticks": self.stats.ticks, "missed": self.stats.missed, "bad_states": bad_states,
+            message = {"controller": self.config.name, "phase": self.core.phase, **summary, **self.stats.counts(),
+                       "bad_states": bad_states,
                        "priority": self.priority,
                        "error": self.error}
             if newest is not None:

@@ -152,6 +152,18 @@ class _Recorder:
             return  # the bridge repeats its first state until a controller answers
         self.states.append(state)
 
+    def wait_for_last_tick(self, timeout_s: float) -> bool:
+        """Wait until the controller's telemetry reports the tick of the last state recorded
+        (its counts lag by up to a telemetry period); False if it did not within ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            tick = (self.telemetry or {}).get("tick") or {}
+            sent = (self.bridge_status or {}).get("states_sent")
+            if self.states and tick.get("seq", -1) >= self.states[-1].seq and sent == len(self.states):
+                return True
+            time.sleep(0.05)
+        return False
+
     def _keep(self, name: str, sample) -> None:
         setattr(self, name, decode_json(sample.payload.to_bytes()))
 
@@ -220,7 +232,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         bridge_code = supervisor.services["bridge"].process.returncode
         if bridge_code != 0:
             raise MotionMeshError(f"the robot bridge failed (exit {bridge_code}): see {supervisor.services['bridge'].log}")
-        time.sleep(0.3)  # the last status and telemetry
+        recorder.wait_for_last_tick(timeout_s=3.0)  # the telemetry counted the last state's tick
     finally:
         supervisor.stop_all()
         hub.close()
