@@ -2,6 +2,6 @@
 
 import sys
 
-from motionmesh.cli import main
+from motionmesh.app.cli import main
 
 sys.exit(main())

@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from motionmesh.bench import box_scene, pink_peer, scaling, tick
-from motionmesh.cli import main
+from motionmesh.app.bench import box_scene, pink_peer, scaling, tick
+from motionmesh.app.cli import main
 from motionmesh.distance_mesh import edge_lengths
 
 
@@ -101,7 +101,7 @@ def test_bench_without_pink_says_how_to_install_it(tmp_path, capsys, monkeypatch
 
 
 def test_the_wire_benchmarks_round_trip_every_state_through_real_zenoh(box_model):
-    from motionmesh.bench import wire_bench
+    from motionmesh.app.bench import wire_bench
 
     floor = wire_bench.floor(50)
     echo = wire_bench.through_controller(50)

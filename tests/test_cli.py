@@ -12,7 +12,7 @@ import numpy as np
 import pybullet_data
 import pytest
 
-from motionmesh.cli import main
+from motionmesh.app.cli import main
 from tests.golden import GOLDEN_V1, golden_v1_summary
 
 MOTIONS = Path(pybullet_data.getDataPath()) / "data" / "motions"
@@ -21,7 +21,7 @@ DATA = Path(__file__).parent / "data"
 
 def run(*args):
     """The real console entry point in a subprocess: exit code, stdout, stderr."""
-    proc = subprocess.run([sys.executable, "-m", "motionmesh.cli", *map(str, args)], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "motionmesh.app.cli", *map(str, args)], capture_output=True,
                           text=True, timeout=300, env={**os.environ, "MOTIONMESH_DEBUG": ""})
     return proc.returncode, proc.stdout, proc.stderr
 

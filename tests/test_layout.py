@@ -7,8 +7,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 SERVICES = ("controller", "learning", "robot_bridge")
-#: the app layer: the one place that composes the services (CLI, up, reproduce, experiments, bench)
-APP = ("motionmesh.cli", "motionmesh.__main__", "motionmesh.tools", "motionmesh.bench")
+#: the app layer, one package: the one place that composes the services (CLI, up, reproduce,
+#: experiments, bench)
+APP = ("motionmesh.app", "motionmesh.__main__")
 
 
 def _modules(package: str):

@@ -17,7 +17,7 @@ from learning import pipeline
 from learning.demos.generate import generate_demonstrations
 from learning.settings import load_learn_settings
 from motionmesh.model_artifact import load_model
-from motionmesh.tools import reproduce as rp
+from motionmesh.app import reproduce as rp
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from learning.pipeline import learn_to_file
 from learning.settings import load_learn_settings
 from motionmesh.model_artifact import load_model
 from motionmesh.robots.registry import load_robot
-from motionmesh.tools.reproduce import ReproductionSettings, metrics, reproduce, run_with_reference
+from motionmesh.app.reproduce import ReproductionSettings, metrics, reproduce, run_with_reference
 
 METRIC_KEYS = {"c_cf_mean", "joint_error_cumulative", "hand_object_error_mean", "peak_joint_speed",
                "point_error_mean", "com_margin_min", "feet_drift_max", "self_collisions", "self_collisions_urdf", "limit_violations",
@@ -222,7 +222,7 @@ def test_sitting_keeps_base_and_legs(box_model):
 
 
 def _run(*args):
-    proc = subprocess.run([sys.executable, "-m", "motionmesh.cli", *map(str, args)], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "motionmesh.app.cli", *map(str, args)], capture_output=True,
                           text=True, timeout=600, env={**os.environ, "MOTIONMESH_DEBUG": ""})
     return proc.returncode, proc.stdout, proc.stderr
 
@@ -248,7 +248,7 @@ def test_reproduction_plot_draws_the_recordings_curves(box_model, mesh_run, tmp_
     from dataclasses import replace
 
     from motionmesh import plots
-    from motionmesh.tools.plots import plot_reproduction
+    from motionmesh.app.plots import plot_reproduction
 
     figures = []
     save = plots._save
@@ -307,7 +307,7 @@ def test_cli_bad_options_give_one_line(box_model_path, tmp_path, args, fragment)
 
 
 def test_cli_options_map_onto_the_settings():
-    from motionmesh.cli import _attach_negative_values, _reproduction_settings, build_parser
+    from motionmesh.app.cli import _attach_negative_values, _reproduction_settings, build_parser
 
     argv = ["reproduce", "--model", "m.mmm", "--out", "o", "--method", "joint", "--posture", "sitting",
             "--object-offset", "-0.05,0,0.01", "--edges-fraction", "0.1", "--selection", "simple",
@@ -338,7 +338,7 @@ def test_what_the_model_cannot_do_is_a_user_error(box_model):
     from dataclasses import replace
 
     from motionmesh.errors import MotionMeshError
-    from motionmesh.tools.reproduce import check_model_fits
+    from motionmesh.app.reproduce import check_model_fits
 
     check_model_fits(box_model, ReproductionSettings(method="joint"))
     with pytest.raises(MotionMeshError, match="100 Hz"):
@@ -352,7 +352,7 @@ def test_what_the_model_cannot_do_is_a_user_error(box_model):
 def test_hand_box_error_while_carried_scores_only_the_lifted_frames(box_model, mesh_run):
     from dataclasses import replace
 
-    from motionmesh.tools.experiments import hand_box_error_while_carried
+    from motionmesh.app.experiments import hand_box_error_while_carried
 
     names = list(box_model.point_names)
     hands = [names.index("l_hand"), names.index("r_hand")]
@@ -370,7 +370,7 @@ def test_hand_box_error_while_carried_scores_only_the_lifted_frames(box_model, m
 
 
 def test_hand_edges_kept_counts_edges_at_hands_and_wrists(box_model):
-    from motionmesh.tools.experiments import hand_edges_kept
+    from motionmesh.app.experiments import hand_edges_kept
 
     names = list(box_model.point_names)
     arm = [names.index(n) for n in ("l_hand", "r_hand", "l_wrist", "r_wrist")]
@@ -383,7 +383,7 @@ def test_hand_edges_kept_counts_edges_at_hands_and_wrists(box_model):
 
 def test_findings_say_yes_and_no_from_the_numbers(box_model, mesh_run):
     """The report's verdicts follow the metrics (fabricated here), never the other way round."""
-    from motionmesh.tools.experiments import BOX_OFFSETS, FRACTIONS, Run, _findings
+    from motionmesh.app.experiments import BOX_OFFSETS, FRACTIONS, Run, _findings
 
     clean = dict(fell=False, limit_violations=0, self_collisions=0, self_collisions_urdf=0)
 
@@ -406,7 +406,7 @@ def test_findings_say_yes_and_no_from_the_numbers(box_model, mesh_run):
     runs = [*fig4.values(), *fig5.values(), *fig6.values(), *fig7.values()]
     f = _findings(fig4, laps, fig5, fig6, fig7, runs)
     assert not any("control" in k or "median" in k for k in f)  # without the extra Fig. 6 runs, no such rows
-    from motionmesh.tools.experiments import (CHECK_CONTROL, CHECK_MEDIAN, CHECK_SCALAR_BOX, CHECK_SCALAR_CLAP,
+    from motionmesh.app.experiments import (CHECK_CONTROL, CHECK_MEDIAN, CHECK_SCALAR_BOX, CHECK_SCALAR_CLAP,
                                               CONTROL_LABEL, MEDIAN_LABEL, SCALAR_FORM)
 
     extra = [run(f"box constraints {c} manipulability on, {MEDIAN_LABEL}", peak_joint_speed=3.5) for c in ("off", "on")]
@@ -447,7 +447,7 @@ def test_findings_say_yes_and_no_from_the_numbers(box_model, mesh_run):
 
 
 def test_findings_tables_keep_our_checks_apart_from_the_papers():
-    from motionmesh.tools.experiments import CHECK_MEDIAN, _findings_tables
+    from motionmesh.app.experiments import CHECK_MEDIAN, _findings_tables
 
     lines = _findings_tables({"clap standing: mesh has lower c_cf than joint": (True, "1 vs 2"),
                               CHECK_MEDIAN: (False, "2.6 -> 2.9")})
@@ -461,7 +461,7 @@ def test_findings_tables_keep_our_checks_apart_from_the_papers():
 def test_fastest_joint_row_names_the_peak(box_model, mesh_run):
     from dataclasses import replace
 
-    from motionmesh.tools.experiments import Run, _fastest_joint_row
+    from motionmesh.app.experiments import Run, _fastest_joint_row
 
     angles = mesh_run.joint_angles.copy()
     k = list(load_robot("hrp4").joint_names).index("R_ELBOW_P")
@@ -475,7 +475,7 @@ def test_fastest_joint_row_names_the_peak(box_model, mesh_run):
 
 def test_manipulability_scalings():
     from motionmesh.errors import MotionMeshError
-    from motionmesh.tools.reproduce import _manipulability_weights
+    from motionmesh.app.reproduce import _manipulability_weights
 
     w = np.array([1.0, 2.0, 0.0, 4.0])  # edge 2 left out
     d = np.array([0.1, 0.2, 9.0, 0.4])
@@ -487,7 +487,7 @@ def test_manipulability_scalings():
 
 
 def test_hand_box_row_compares_the_two_robots(box_model, mesh_run):
-    from motionmesh.tools.experiments import Run, _hand_box_row
+    from motionmesh.app.experiments import Run, _hand_box_row
 
     from dataclasses import replace
 
@@ -519,7 +519,7 @@ def test_hand_depth_while_carried_is_the_hands_offset_along_the_box_depth(box_mo
     from dataclasses import replace
 
     from controller.tasks.environment_collision_task import box_from_corners
-    from motionmesh.tools.experiments import hand_depth_while_carried
+    from motionmesh.app.experiments import hand_depth_while_carried
 
     names = list(box_model.point_names)
     hands = [names.index("l_hand"), names.index("r_hand")]
@@ -538,7 +538,7 @@ def test_hand_depth_while_carried_is_the_hands_offset_along_the_box_depth(box_mo
 
 
 def test_a_simulated_robot_has_fallen_when_it_sinks_tilts_leaves_its_support_or_slides():
-    from motionmesh.tools.reproduce import fallen
+    from motionmesh.app.reproduce import fallen
 
     heights = np.full(10, 0.75)
     assert not fallen(heights, 17.0, 0.05, 0.005)  # lifting the box: the base pitches 17 degrees

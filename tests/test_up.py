@@ -6,9 +6,9 @@ import signal
 
 import pytest
 
-from motionmesh.cli import main
+from motionmesh.app.cli import main
 from motionmesh.model_artifact import save_model
-from motionmesh.tools.up import UpSettings, run_up
+from motionmesh.app.up import UpSettings, run_up
 from tests.test_services import _free_endpoint
 
 

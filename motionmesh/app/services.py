@@ -53,7 +53,7 @@ def cmd_bridge(args) -> int:
     model = load_model(args.scene_model)
     config = BridgeConfig(robot=args.robot, lockstep=args.lockstep, duration_s=args.duration,
                           wait_for_controller_s=args.wait_for_controller)
-    from motionmesh.cli import _parse_offset
+    from motionmesh.app.cli import _parse_offset
 
     bridge = simulated_bridge(model, config, _parse_offset(args.object_offset), connect=args.connect,
                               zenoh_config=args.zenoh_config)

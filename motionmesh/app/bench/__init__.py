@@ -10,6 +10,6 @@ alike: compare only within one run.
 
 from __future__ import annotations
 
-from motionmesh.bench.suite import format_table, run_bench
+from motionmesh.app.bench.suite import format_table, run_bench
 
 __all__ = ["format_table", "run_bench"]

@@ -8,7 +8,7 @@ from collections import Counter
 
 import numpy as np
 
-from motionmesh.bench.box_scene import ping_pong
+from motionmesh.app.bench.box_scene import ping_pong
 from motionmesh.realtime import percentiles_ms, realtime_loop
 
 
@@ -28,7 +28,7 @@ def make_controller(model, settings=None, weights=None, manipulability: bool = F
     controller = MeshIKController(robot, model, settings or IKSettings(), weights_override=weights,
                                   clock=time.perf_counter if budget else lockstep_clock)
     if manipulability:
-        from motionmesh.tools.reproduce import _manipulability_weights
+        from motionmesh.app.reproduce import _manipulability_weights
 
         d_man = ManipulabilityWeighting(controller.kin, model.edges, len(controller.kin.point_names))
         controller.weighting = lambda kin, w, objects: _manipulability_weights(

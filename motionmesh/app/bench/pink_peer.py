@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 
-from motionmesh.bench.box_scene import ping_pong
+from motionmesh.app.bench.box_scene import ping_pong
 
 
 def pink_available() -> bool:
@@ -102,6 +102,6 @@ class PinkRunner:
 
 def time_pink(model, solver: str, ticks: int, dt: float = 0.005, warmup: int = 50) -> dict:
     """Percentiles (ms) of pink ticks with the QP solver ``solver`` (``daqp`` or ``osqp``)."""
-    from motionmesh.bench.tick import interleaved
+    from motionmesh.app.bench.tick import interleaved
 
     return interleaved({"pink": PinkRunner(model, solver, dt, warmup)}, ticks, rounds=1)["pink"]

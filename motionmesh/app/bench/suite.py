@@ -36,8 +36,8 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     """Every figure, measured in this process one after the other (never in parallel)."""
     import numpy as np
 
-    from motionmesh.bench import learn_bench, physics, pink_peer, scaling, tick
-    from motionmesh.bench.box_scene import learned_model
+    from motionmesh.app.bench import learn_bench, physics, pink_peer, scaling, tick
+    from motionmesh.app.bench.box_scene import learned_model
 
     if not pink_peer.pink_available():
         raise MotionMeshError("pink is not installed (the tick's peer): pip install 'motionmesh[bench]'")
@@ -85,7 +85,7 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         say(f"learning: {scenario}")
         results["learn"][scenario] = learn_bench.bench_learning(scenario, repeats=1 if quick else 3)
     say("the wire: state -> command on loopback Zenoh (floor, through the controller service, with its tick)")
-    from motionmesh.bench import wire_bench
+    from motionmesh.app.bench import wire_bench
 
     round_trips = ticks // 4
     results["zenoh_floor_ms"] = wire_bench.floor(round_trips)

@@ -20,7 +20,7 @@ import numpy as np
 from controller.settings import IKSettings
 from motionmesh.atomic_file import write_atomic
 from motionmesh.model_artifact import MeshModel
-from motionmesh.tools.reproduce import ReproductionSettings, Recording, controller_weights, metrics, reproduce
+from motionmesh.app.reproduce import ReproductionSettings, Recording, controller_weights, metrics, reproduce
 
 #: Box shifts of Fig. 5 (m): as demonstrated, 10 cm along the table, 5 cm closer.
 BOX_OFFSETS = {"as demonstrated": (0.0, 0.0, 0.0), "10 cm along the table": (0.0, 0.10, 0.0),

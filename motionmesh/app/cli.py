@@ -142,7 +142,7 @@ def _parse_offset(text: str) -> tuple[float, float, float]:
 def _reproduction_settings(args):
     """The command line's options as :class:`ReproductionSettings` (which checks them); an
     option given that would have no effect is an error, not silently ignored."""
-    from motionmesh.tools.reproduce import ReproductionSettings
+    from motionmesh.app.reproduce import ReproductionSettings
 
     if args.manipulability_scaling is not None and args.manipulability != "on":
         raise MotionMeshError("--manipulability-scaling applies with --manipulability on")
@@ -159,8 +159,8 @@ def _reproduction_settings(args):
 
 def _cmd_reproduce(args) -> int:
     from motionmesh.model_artifact import load_model
-    from motionmesh.tools.plots import plot_reproduction
-    from motionmesh.tools.reproduce import metrics, run_with_reference
+    from motionmesh.app.plots import plot_reproduction
+    from motionmesh.app.reproduce import metrics, run_with_reference
 
     model = load_model(Path(args.model))
     if args.robot and args.robot != model.robot:
@@ -215,7 +215,7 @@ def _fmt_m(value) -> str:
 def _cmd_experiments(args) -> int:
     from tqdm import tqdm
 
-    from motionmesh.tools.experiments import run_all
+    from motionmesh.app.experiments import run_all
 
     out = Path(args.out)
     if args.count < 1:
@@ -229,7 +229,7 @@ def _cmd_experiments(args) -> int:
             bar.update(1)
 
         findings = run_all(out, count=args.count, seed=args.seed, progress=step)
-    from motionmesh.tools.experiments import OUR_CHECKS, paper_findings
+    from motionmesh.app.experiments import OUR_CHECKS, paper_findings
 
     paper = paper_findings(findings)
     held = sum(1 for holds, _ in paper.values() if holds)
@@ -244,7 +244,7 @@ def _cmd_bench(args) -> int:
     from tqdm import tqdm
 
     from motionmesh.atomic_file import write_atomic
-    from motionmesh.bench import format_table, run_bench
+    from motionmesh.app.bench import format_table, run_bench
 
     out = Path(args.out)
     if out.exists() and out.is_dir():
@@ -264,7 +264,7 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_up(args) -> int:
-    from motionmesh.tools.up import UpSettings, run_up
+    from motionmesh.app.up import UpSettings, run_up
 
     if args.model and args.demos:
         raise MotionMeshError("give --demos or --model, not both (--model skips learning)")
@@ -432,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--quiet", action="store_true", help="no progress lines")
     up.set_defaults(handler=_cmd_up)
 
-    from motionmesh.tools.services import add_parsers
+    from motionmesh.app.services import add_parsers
 
     add_parsers(sub, _DefaultsHelpFormatter)
     return parser

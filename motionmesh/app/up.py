@@ -301,7 +301,8 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
                "controller": {k: telemetry.get(k) for k in ("ticks", "missed", "tick_ms_p50", "tick_ms_p99",
                                                              "tick_ms_max", "worst_tick", "holds", "outcomes")},
                "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_applied", "commands_rejected",
-                                                     "missed", "late_commands", "overruns", "command_latency_ms", "mode",
+                                                     "missed", "late_commands", "overruns", "command_latency_ms",
+                                                     "loop_lateness_ms", "mode",
                                                      "tripped")},
                "restarts": {name: s.restarts for name, s in supervisor.services.items()}}
     summary["bridge"]["watchdog_holds"] = (bridge.get("safety") or {}).get("watchdog", 0)
@@ -318,7 +319,7 @@ def _robot_metrics(robot_name: str, states) -> dict:
                                     limit_violations, peak_joint_speed, self_collisions, support_polygon)
     from motionmesh.kinematics import RobotKinematics
     from motionmesh.robots.registry import load_robot
-    from motionmesh.tools.reproduce import fallen
+    from motionmesh.app.reproduce import fallen
 
     if len(states) < 2:
         return {}
