@@ -57,3 +57,86 @@ def raise_priority(priority: int = REALTIME_PRIORITY) -> str:
         return "nice -5"
     except (AttributeError, OSError):
         return "normal (no permission to raise it)"
+
+
+class LatenessHistogram:
+    """Durations counted in fixed bins (``bin_s`` wide up to ``max_s``, one overflow bin), so
+    that percentiles over a run of hours cost a fixed few kB and an O(1) add per period."""
+
+    def __init__(self, bin_s: float = 1e-5, max_s: float = 0.1):
+        import numpy as np
+
+        self.bin_s = float(bin_s)
+        self.counts = np.zeros(int(round(max_s / bin_s)) + 1, dtype=np.int64)
+        self.n = 0
+        self.max_s = 0.0
+
+    def add(self, seconds: float) -> None:
+        index = int(seconds / self.bin_s) if seconds > 0 else 0
+        self.counts[min(index, len(self.counts) - 1)] += 1
+        self.n += 1
+        if seconds > self.max_s:
+            self.max_s = seconds
+
+    def percentile_s(self, q: float) -> float:
+        """The upper edge of the bin holding the ``q``-th percentile (within ``bin_s``); the
+        largest value seen if it falls in the overflow bin."""
+        import numpy as np
+
+        if self.n == 0:
+            return float("nan")
+        index = int(np.searchsorted(np.cumsum(self.counts), q / 100.0 * self.n))
+        return self.max_s if index >= len(self.counts) - 1 else min((index + 1) * self.bin_s, self.max_s)
+
+    def summary_ms(self) -> dict:
+        """{"p50", "p99", "max", "n"} in ms (None for the percentiles before any count)."""
+        if self.n == 0:
+            return {"p50": None, "p99": None, "max": None, "n": 0}
+        return {"p50": self.percentile_s(50) * 1e3, "p99": self.percentile_s(99) * 1e3, "max": self.max_s * 1e3,
+                "n": self.n}
+
+
+class PeriodicClock:
+    """Wakes every ``period_s`` on the monotonic clock (absolute deadlines: no drift) and counts
+    how late each wake-up came (:attr:`lateness`). Fallen more than ``overrun_periods`` behind,
+    it restarts from now instead of catching up in a burst (:attr:`overruns`). The robot
+    bridge's paced loop and the benchmark's bare loop are this same clock."""
+
+    def __init__(self, period_s: float, overrun_periods: int = 10):
+        import time
+
+        self.period_s = float(period_s)
+        self.overrun_s = overrun_periods * self.period_s
+        self.lateness = LatenessHistogram()
+        self.overruns = 0
+        self._now = time.monotonic
+        self._sleep = time.sleep
+        self._next: float | None = None
+
+    def wait(self) -> float:
+        """Sleep until the next boundary; returns how late this wake-up is, s (the first call
+        returns at once and starts the clock)."""
+        now = self._now()
+        if self._next is None:
+            self._next = now
+        elif self._next > now:
+            self._sleep(self._next - now)
+            now = self._now()
+        late = now - self._next
+        self.lateness.add(late)
+        if late > self.overrun_s:
+            self.overruns += 1
+            self._next = now
+        self._next += self.period_s
+        return late
+
+
+def bare_loop_lateness(period_s: float, duration_s: float, priority: bool = True) -> dict:
+    """A loop that only sleeps on :class:`PeriodicClock` for ``duration_s``: the floor a
+    service's loop is compared to on the same machine at the same time. Returns the lateness
+    summary (ms), the overruns and the priority it ran at."""
+    label = raise_priority() if priority else "normal"
+    clock = PeriodicClock(period_s)
+    for _ in range(int(round(duration_s / period_s))):
+        clock.wait()
+    return {"lateness_ms": clock.lateness.summary_ms(), "overruns": clock.overruns, "priority": label}

@@ -22,7 +22,6 @@ loop takes only the newest, under a lock.
 
 from __future__ import annotations
 
-import collections
 import threading
 import time
 import uuid
@@ -31,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motionmesh.errors import MotionMeshError
+from motionmesh.realtime import LatenessHistogram, PeriodicClock
 from motionmesh.wire import StateMessage, WireError, decode_command, encode_json, encode_state, keys
 from motionmesh.wire.session import open_session
 from robot_bridge.safety import TripLimits
@@ -97,8 +97,8 @@ class BridgeService:
         self._seq = 0  # the newest state's seq
         self._newest = None  # the newest decoded command
         self._published = {}  # seq -> when its state went out (the newest few), for the latency
-        self.latency_s: collections.deque = collections.deque(maxlen=12000)
-        self._latency: dict | None = None  # its last percentiles (status)
+        self.latency = LatenessHistogram()  # state out -> its command in, over the whole run
+        self.clock: PeriodicClock | None = None  # the paced loop's (its wake-up lateness)
         self.priority: str | None = None  # the scheduling the loop got (raise_priority)
         self._estop = self._reset = False
         self.counts = {"states_sent": 0, "commands_received": 0, "commands_malformed": 0, "commands_applied": 0,
@@ -114,17 +114,16 @@ class BridgeService:
                 "obstacles": [{"centre": np.asarray(c).tolist(), "half_extents": np.asarray(h).tolist(),
                                "rotation": np.asarray(r).tolist()} for c, h, r in self.obstacles]}
 
-    def status(self, latency: bool = True) -> dict:
-        """Mode, counters, the safety filter's counts; with ``latency`` also the percentiles of
-        the command's latency (state out to command in), else the last ones computed."""
+    def status(self) -> dict:
+        """Mode, counters, the safety filter's counts, and over the whole run the percentiles
+        of the command's latency (state out to command in) and of the paced loop's wake-up
+        lateness (None in lockstep)."""
         safety = self.backend.safety
-        if latency:
-            ms = np.asarray(self.latency_s) * 1e3
-            self._latency = ({"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)),
-                              "max": float(ms.max())} if len(ms) else None)
-        answer = self._latency
+        clock = self.clock
         return {"robot": self.robot.name, "mode": safety.mode, "tripped": self.watch.tripped, "seq": int(self._seq),
-                "time_s": float(self._seq * self.backend.period_s), **self.counts, "command_latency_ms": answer,
+                "time_s": float(self._seq * self.backend.period_s), **self.counts,
+                "command_latency_ms": self.latency.summary_ms(),
+                "loop_lateness_ms": None if clock is None or self.config.lockstep else clock.lateness.summary_ms(),
                 "priority": self.priority,
                 "safety": {k: int(v) for k, v in safety.counts.items()}}
 
@@ -142,7 +141,7 @@ class BridgeService:
             return
         sent = self._published.get(command.seq)
         if sent is not None:
-            self.latency_s.append(time.monotonic() - sent)
+            self.latency.add(time.monotonic() - sent)
         with self._lock:
             self.counts["commands_received"] += 1
             self._newest = command
@@ -207,16 +206,11 @@ class BridgeService:
         limit = None if self.config.duration_s is None else int(round(self.config.duration_s / period))
         lockstep_wait = backend.safety.watchdog_periods * period
         previous = None  # the state published at the last boundary (paced)
-        next_start = time.monotonic()
+        clock = self.clock = PeriodicClock(period)
         while not self.stop_event.is_set() and (limit is None or self.counts["states_sent"] < limit):
             if not self.config.lockstep:
-                now = time.monotonic()
-                if next_start > now:
-                    time.sleep(next_start - now)
-                elif now - next_start > 10 * period:
-                    self.counts["overruns"] += 1
-                    next_start = now  # fell far behind: do not catch up in a burst
-                next_start += period
+                clock.wait()
+                self.counts["overruns"] = clock.overruns
             if self._estop:
                 self._estop = False
                 backend.estop()
@@ -269,12 +263,9 @@ class BridgeService:
                 self._lock.wait(left)
 
     def _status_loop(self) -> None:
-        beat = 0
         while not self.stop_event.wait(1.0 / STATUS_HZ):
-            beat += 1
             try:
-                status = self.status(latency=beat % int(STATUS_HZ) == 0)  # the percentiles once a second
-                self._status_pub.put(encode_json(status))
+                self._status_pub.put(encode_json(self.status()))
             except Exception:  # closing
                 return
 
