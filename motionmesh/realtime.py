@@ -109,6 +109,9 @@ class PeriodicClock:
         self.overrun_s = overrun_periods * self.period_s
         self.lateness = LatenessHistogram()
         self.overruns = 0
+        self.wakeups = 0
+        #: the latest wake-up, s, and which one it was (1 = the first)
+        self.worst_s, self.worst_wakeup = 0.0, 0
         self._now = time.monotonic
         self._sleep = time.sleep
         self._next: float | None = None
@@ -124,6 +127,9 @@ class PeriodicClock:
             now = self._now()
         late = now - self._next
         self.lateness.add(late)
+        self.wakeups += 1
+        if late > self.worst_s:
+            self.worst_s, self.worst_wakeup = late, self.wakeups
         if late > self.overrun_s:
             self.overruns += 1
             self._next = now
@@ -135,7 +141,10 @@ def bare_loop_lateness(period_s: float, duration_s: float, priority: bool = True
     """A loop that only sleeps on :class:`PeriodicClock` for ``duration_s``: the floor a
     service's loop is compared to on the same machine at the same time. Returns the lateness
     summary (ms), the overruns and the priority it ran at."""
-    label = raise_priority() if priority else "normal"
+    # one above the services' loops: the floor is what the machine's timers and load give a
+    # sleeping loop, not a wait behind our own real-time threads (at equal SCHED_FIFO priority
+    # it queued behind the bridge's physics and the controller's tick: p50 1.3 ms late)
+    label = raise_priority(REALTIME_PRIORITY + 1) if priority else "normal"
     clock = PeriodicClock(period_s)
     for _ in range(int(round(duration_s / period_s))):
         clock.wait()

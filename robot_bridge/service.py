@@ -22,6 +22,7 @@ loop takes only the newest, under a lock.
 
 from __future__ import annotations
 
+import collections
 import threading
 import time
 import uuid
@@ -30,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motionmesh.errors import MotionMeshError
-from motionmesh.realtime import LatenessHistogram, PeriodicClock
+from motionmesh.realtime import LatenessHistogram, PeriodicClock, raise_priority, realtime_loop
 from motionmesh.wire import StateMessage, WireError, decode_command, encode_json, encode_state, keys
 from motionmesh.wire.session import open_session
 from robot_bridge.safety import TripLimits
@@ -98,7 +99,11 @@ class BridgeService:
         self._newest = None  # the newest decoded command
         self._published = {}  # seq -> when its state went out (the newest few), for the latency
         self.latency = LatenessHistogram()  # state out -> its command in, over the whole run
+        self.physics = LatenessHistogram()  # the backend's step (a period of physics), wall time
+        self.publish = LatenessHistogram()  # read, watch, encode and put a state
         self.clock: PeriodicClock | None = None  # the paced loop's (its wake-up lateness)
+        self.loop_worst: dict | None = None  # the latest wake-up: the state it published, and how late
+        self.missed_seqs: collections.deque = collections.deque(maxlen=32)  # the newest missed states'
         self.priority: str | None = None  # the scheduling the loop got (raise_priority)
         self._estop = self._reset = False
         self.counts = {"states_sent": 0, "commands_received": 0, "commands_malformed": 0, "commands_applied": 0,
@@ -124,6 +129,8 @@ class BridgeService:
                 "time_s": float(self._seq * self.backend.period_s), **self.counts,
                 "command_latency_ms": self.latency.summary_ms(),
                 "loop_lateness_ms": None if clock is None or self.config.lockstep else clock.lateness.summary_ms(),
+                "loop_worst": self.loop_worst, "step_ms": self.physics.summary_ms(),
+                "publish_ms": self.publish.summary_ms(), "missed_seqs": list(self.missed_seqs),
                 "priority": self.priority,
                 "safety": {k: int(v) for k, v in safety.counts.items()}}
 
@@ -161,8 +168,6 @@ class BridgeService:
         """Serve until stopped or ``duration_s``; returns the final status."""
         robot = self.robot.name
         self._seq = 0
-        from motionmesh.realtime import raise_priority
-
         self.priority = raise_priority()  # before the session: Zenoh's threads inherit it
         session = open_session(self.connect, config_file=self.zenoh_config)
         try:
@@ -175,7 +180,8 @@ class BridgeService:
             self._status_pub = session.declare_publisher(keys.robot_status(robot))
             status_thread = threading.Thread(target=self._status_loop, daemon=True)
             status_thread.start()
-            self._loop()
+            with realtime_loop():  # no collection in a period (the controller's tick runs the same way)
+                self._loop()
             for entity in declared:
                 entity.undeclare()
             self._status_pub.put(encode_json(self.status()))
@@ -218,7 +224,11 @@ class BridgeService:
                 self._reset = False
                 backend.reset_estop()
                 self.watch.reset()
+            published = time.perf_counter()
             state = self._publish(names)
+            self.publish.add(time.perf_counter() - published)
+            if not self.config.lockstep and clock.worst_wakeup == clock.wakeups:
+                self.loop_worst = {"seq": int(state.seq), "ms": clock.worst_s * 1e3}
             if self.config.lockstep:  # the answer to this state drives this period
                 answered = state
                 command = self._wait_for(state.seq, time.monotonic() + lockstep_wait)
@@ -232,19 +242,24 @@ class BridgeService:
                     self.counts["commands_applied" if accepted else "commands_rejected"] += 1
                 else:
                     self.counts["missed"] += 1  # that state got no command in time
+                    self.missed_seqs.append(answered.seq)
                     self.counts["late_commands"] += command is not None
+            stepped = time.perf_counter()
             backend.step()
+            self.physics.add(time.perf_counter() - stepped)
 
     def _publish(self, names):
-        """Read, watch and publish the backend's state; returns it."""
+        """Read and publish the backend's state, then watch it; returns it. The watch (0.5 ms:
+        the COM, the soles, the support polygon) comes after the put so that the controller
+        computes meanwhile; a trip still holds the command applied after it."""
         state = self.backend.read()
         self._seq = state.seq
-        self.watch.observe(state)  # a measured anomaly holds the robot until reset
         data = encode_state(state_message(state, names))
         self._published[state.seq] = time.monotonic()
         self._published.pop(state.seq - 64, None)
         self._state_pub.put(data)
         self.counts["states_sent"] += 1
+        self.watch.observe(state)  # a measured anomaly holds the robot until reset
         return state
 
     def _wait_for(self, seq: int, deadline: float):

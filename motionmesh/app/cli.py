@@ -399,10 +399,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Time, side by side in one run: our controller tick on the box (32 points, 496 edges, all "
                     "constraints) over 20,000 ticks, pink's solve_ik with daqp and osqp on the same robot and "
                     "motion, the tick with manipulability weighting, its scaling with points and edges, learning "
-                    "against a bare hmmlearn fit, and PyBullet's real-time factor. Prints a table and writes "
-                    "JSON. Needs the bench extra (pip install 'motionmesh[bench]'). About 5 minutes (1.5 with "
-                    "--quick) on 2 cores; run it on a quiet machine.")
-    bench.add_argument("--quick", action="store_true", help="5,000 ticks per measurement instead of 20,000")
+                    "against a bare hmmlearn fit, the wire's round trip through the controller service, PyBullet's "
+                    "real-time factor, and the robot bridge's 200 Hz loop over 10 minutes of hardware-in-the-loop "
+                    "`up` beside a bare sleep loop. Prints a table and writes JSON. Needs the bench extra (pip "
+                    "install 'motionmesh[bench]'). About 17 minutes (2 with --quick) on 2 cores; run it on a "
+                    "quiet machine.")
+    bench.add_argument("--quick", action="store_true",
+                       help="5,000 ticks per measurement instead of 20,000, and no 10-minute loop")
     bench.add_argument("--out", default="bench.json", metavar="FILE.json",
                        help="where to write the JSON (default: bench.json in the current folder)")
     bench.set_defaults(handler=_cmd_bench)

@@ -160,18 +160,26 @@ def _wait_for_token(session, key: str, timeout_s: float) -> bool:
     return False
 
 
-def cmd_motion(args) -> int:
+def request_motion(connect: str | None, action: str, name: str = "main", zenoh_config=None) -> dict:
+    """Ask controller ``name`` to ``action`` its motion; its reply (``ok``, ``phase`` or
+    ``error``). Raises :class:`MotionMeshError` if no such controller answers."""
     from controller.service import query_json
+    from motionmesh.wire.session import open_session
 
-    session = _session(args, settle_s=0.0)
+    session = open_session(connect, config_file=zenoh_config)
     try:
         reply = None
-        if _wait_for_token(session, keys.alive_of("controller", args.name), 5.0):
-            reply = query_json(session, keys.controller_control(args.name), {"action": args.action}, timeout_s=3.0)
+        if _wait_for_token(session, keys.alive_of("controller", name), 5.0):
+            reply = query_json(session, keys.controller_control(name), {"action": action}, timeout_s=3.0)
     finally:
         session.close()
     if reply is None:
-        raise MotionMeshError(f"no controller {args.name!r} answered (is it running on this endpoint?)")
+        raise MotionMeshError(f"no controller {name!r} answered (is it running on this endpoint?)")
+    return reply
+
+
+def cmd_motion(args) -> int:
+    reply = request_motion(args.connect, args.action, args.name, args.zenoh_config)
     if not reply.get("ok"):
         raise MotionMeshError(reply.get("error", "refused"))
     print(f"{args.action}: accepted (the motion was {reply.get('phase')})")

@@ -302,7 +302,7 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
                                                              "tick_ms_max", "worst_tick", "holds", "outcomes")},
                "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_applied", "commands_rejected",
                                                      "missed", "late_commands", "overruns", "command_latency_ms",
-                                                     "loop_lateness_ms", "mode",
+                                                     "loop_lateness_ms", "loop_worst", "missed_seqs", "step_ms", "publish_ms", "mode",
                                                      "tripped")},
                "restarts": {name: s.restarts for name, s in supervisor.services.items()}}
     summary["bridge"]["watchdog_holds"] = (bridge.get("safety") or {}).get("watchdog", 0)

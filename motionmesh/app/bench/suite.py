@@ -29,7 +29,12 @@ GOALS = {
     "learn_s <= 1.3 x hmmlearn_s (box)": lambda r: r["learn"]["box"]["learn_s"] <= 1.3 * r["learn"]["box"]["hmmlearn_s"],
     "learn_s <= 1.3 x hmmlearn_s (clap)":
         lambda r: r["learn"]["clap"]["learn_s"] <= 1.3 * r["learn"]["clap"]["hmmlearn_s"],
+    "loop: 0 missed states": lambda r: r["loop"]["bridge_missed"] == 0 and r["loop"]["controller_missed"] == 0,
+    "loop: lateness p99 <= the bare loop's p99 + 0.1 ms":
+        lambda r: r["loop"]["loop_lateness_ms"]["p99"] <= r["loop"]["bare_loop_lateness_ms"]["p99"] + 0.1,
 }
+#: the goals of the 10-minute loop, which --quick skips
+LOOP_GOALS = ("loop: 0 missed states", "loop: lateness p99 <= the bare loop's p99 + 0.1 ms")
 
 
 def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
@@ -96,7 +101,15 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     # hold the feet under the grasp (robot_bridge.pybullet_backend.PHYSICS_STEP_S)
     results["pybullet_rtf"] = {"period_5ms": physics.real_time_factor(model, 0.005),
                                "period_1ms": physics.real_time_factor(model, 0.001, solver_iterations=40)}
-    results["goals"] = {name: bool(check(results)) for name, check in GOALS.items()}
+    if not quick:
+        from motionmesh.app.bench import loop_bench
+
+        minutes = loop_bench.DURATION_S / 60
+        say(f"the bridge's 200 Hz loop: {minutes:g} minutes of hardware-in-the-loop up (clap, replayed), "
+            "beside a bare sleep loop")
+        results["loop"] = loop_bench.loop(learned_model("clap"))
+    results["goals"] = {name: bool(check(results)) for name, check in GOALS.items()
+                        if name not in LOOP_GOALS or "loop" in results}
     return results
 
 
@@ -142,6 +155,14 @@ def format_table(results: dict) -> str:
     rtf = results["pybullet_rtf"]
     lines.append(f"  pybullet real-time factor: {rtf['period_5ms']:.1f} at 5 ms steps (the backend's), "
                  f"{rtf['period_1ms']:.1f} at 1 ms steps with 40 solver iterations")
+    if "loop" in results:
+        loop = results["loop"]
+        late, bare = loop["loop_lateness_ms"], loop["bare_loop_lateness_ms"]
+        lines.append(f"  the bridge's loop, {loop['duration_s'] / 60:g} min of up ({loop['motions']} motions): lateness "
+                     f"p50 {late['p50']:.3f}  p99 {late['p99']:.3f}  max {late['max']:.3f} ms; bare loop "
+                     f"p50 {bare['p50']:.3f}  p99 {bare['p99']:.3f}  max {bare['max']:.3f} ms")
+        lines.append(f"    missed: bridge {loop['bridge_missed']} of {loop['states_sent']}, controller "
+                     f"{loop['controller_missed']}; fell {loop['fell']}")
     lines.append("  goals:")
     lines += [f"    [{'met' if ok else 'NOT'}] {name}" for name, ok in results["goals"].items()]
     return "\n".join(lines)

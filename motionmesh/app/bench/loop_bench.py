@@ -1,0 +1,77 @@
+"""``loop``: the robot bridge's 200 Hz loop in a hardware-in-the-loop ``up`` (real time, the
+three services, the box motion replayed for the whole run), beside a bare sleep loop on the
+same :class:`~motionmesh.realtime.PeriodicClock` running at the same time in its own process,
+so that both see the same machine load.
+
+Figures: the bridge's wake-up lateness p50 / p99 (``loop_lateness_ms``), its missed states
+(a state its command did not answer before the next boundary), the controller's missed ticks,
+and the bare loop's lateness. Goal: 0 missed, lateness p99 <= the bare loop's p99 + 0.1 ms.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+#: The hardware-in-the-loop run's length (the issue's figure: 10 minutes).
+DURATION_S = 600.0
+
+_BARE_LOOP = ("import json, sys\nfrom motionmesh.realtime import bare_loop_lateness\n"
+              "print(json.dumps(bare_loop_lateness(0.005, float(sys.argv[1]))))\n")
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+
+
+def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
+    """Run ``up`` in real time for ``duration_s`` of robot time with ``model`` (restarting the
+    motion each time it ends) and the bare loop beside it; the figures (module docstring)."""
+    from motionmesh.app.services import request_motion
+    from motionmesh.app.up import UpSettings, run_up
+    from motionmesh.errors import MotionMeshError
+    from motionmesh.model_artifact import save_model
+
+    with tempfile.TemporaryDirectory() as tmp:
+        model_file = save_model(model, Path(tmp) / "model.mmm")
+        endpoint = _free_endpoint()
+        settings = UpSettings(scenario=model.scenario, robot=model.robot, model=str(model_file),
+                              duration_s=duration_s, out=str(Path(tmp) / "run"), endpoint=endpoint, quiet=True)
+        bare: dict = {}
+        motions = {"started": 0, "restarted": 0}
+
+        def watch(supervisor, recorder):
+            if "process" not in bare:  # the motion's system is up: the floor runs beside it from now
+                motions["started"] = 1
+                left = max(duration_s - (recorder.states[-1].time_s if recorder.states else 0.0) - 1.0, 1.0)
+                bare["process"] = subprocess.Popen([sys.executable, "-c", _BARE_LOOP, f"{left:.1f}"],
+                                                   stdout=subprocess.PIPE, text=True)
+            telemetry = recorder.telemetry or {}
+            if telemetry.get("phase") == "done" and bare.get("restarting") != telemetry.get("ticks"):
+                bare["restarting"] = telemetry.get("ticks")
+                try:
+                    motions["restarted"] += bool(request_motion(endpoint, "restart").get("ok"))
+                except MotionMeshError:
+                    pass  # a controller restarting: asked again at the next watch it reports done
+            if progress is not None and recorder.states:
+                progress(recorder.states[-1].time_s)
+
+        summary = json.loads(run_up(settings, on_watch=watch).read_text())
+        process = bare.get("process")
+        floor = json.loads(process.communicate(timeout=duration_s + 60)[0]) if process is not None else None
+    bridge, controller = summary["bridge"], summary["controller"]
+    return {"duration_s": duration_s, "loop_lateness_ms": bridge.get("loop_lateness_ms"),
+            "bare_loop_lateness_ms": None if floor is None else floor["lateness_ms"],
+            "bare_loop_priority": None if floor is None else floor["priority"],
+            "bridge_missed": bridge.get("missed"), "bridge_overruns": bridge.get("overruns"),
+            "states_sent": bridge.get("states_sent"), "command_latency_ms": bridge.get("command_latency_ms"),
+            "controller_missed": controller.get("missed"), "controller_tick_ms_p99": controller.get("tick_ms_p99"),
+            "motions": 1 + motions["restarted"] if motions["started"] else 0,
+            "ticks_stepped": sum((controller.get("outcomes") or {}).get(k, 0) for k in ("full", "primary")),
+            "tripped": bridge.get("tripped"), "fell": summary.get("fell")}
