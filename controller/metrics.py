@@ -208,6 +208,21 @@ def base_tilt_deg(q) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(zz, -1.0, 1.0)))
 
 
+#: Below this height, m, the box lies on the floor: dropped (the tables' tops stand at 0.7 m).
+BOX_DROPPED_BELOW_M = 0.15
+
+
+def box_task(box_centres, planned_end) -> dict:
+    """Did the box task succeed, as a user judges it: ``object_lifted_m`` how high the box rose
+    above where it started, ``object_final_error_m`` how far from ``planned_end`` (where the
+    demonstrations put it, shifted by the object offset) it came to rest, m, and
+    ``object_dropped`` whether it touched the floor. ``box_centres``: (T, 3) m, the run's."""
+    box = _as(box_centres, 2, "box_centres", (3,))
+    return {"object_lifted_m": float(box[:, 2].max() - box[0, 2]),
+            "object_final_error_m": float(np.linalg.norm(box[-1] - np.asarray(planned_end, dtype=float))),
+            "object_dropped": bool(box[:, 2].min() < BOX_DROPPED_BELOW_M)}
+
+
 def fell(base_heights, threshold: float) -> bool:
     """True if the base (root link) height ever dropped below ``threshold`` (m).
 

@@ -88,12 +88,19 @@ class LatenessHistogram:
         index = int(np.searchsorted(np.cumsum(self.counts), q / 100.0 * self.n))
         return self.max_s if index >= len(self.counts) - 1 else min((index + 1) * self.bin_s, self.max_s)
 
+    def count_over(self, seconds: float) -> int:
+        """How many values were at least ``seconds`` (to within a bin)."""
+        return int(self.counts[min(int(seconds / self.bin_s), len(self.counts) - 1):].sum())
+
     def summary_ms(self) -> dict:
-        """{"p50", "p99", "max", "n"} in ms (None for the percentiles before any count)."""
+        """{"p50", "p99", "max", "n"} in ms (None for the percentiles before any count), and
+        ``over_1ms`` / ``over_2.5ms``: how many reached 1 and 2.5 ms (half the 5 ms period: a
+        stall that long on the command's path makes a miss likely)."""
+        over = {"over_1ms": self.count_over(1e-3), "over_2.5ms": self.count_over(2.5e-3)}
         if self.n == 0:
-            return {"p50": None, "p99": None, "max": None, "n": 0}
+            return {"p50": None, "p99": None, "max": None, "n": 0, **over}
         return {"p50": self.percentile_s(50) * 1e3, "p99": self.percentile_s(99) * 1e3, "max": self.max_s * 1e3,
-                "n": self.n}
+                "n": self.n, **over}
 
 
 class PeriodicClock:

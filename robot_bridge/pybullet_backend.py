@@ -32,6 +32,7 @@ import numpy as np
 import pybullet as p
 import pybullet_data
 
+from motionmesh.errors import MotionMeshError
 from motionmesh.robots.registry import RobotDescription, load_in_pybullet, pybullet_joint_indices
 from robot_bridge.backend import DEFAULT_PERIOD_S, BackendDescription, RobotBackend, RobotState
 from robot_bridge.safety import SafetyFilter
@@ -40,18 +41,38 @@ from robot_bridge.scene import BOX_CORNER_OFFSETS, Scene, SceneInstance
 GRAVITY_M_S2 = 9.81
 #: The simulation's time step, s: the 5 ms control period (one physics step per period).
 #: Chosen by measurement on the box scene (quiet 2-core machine): the real-time factor with
-#: the robot standing by the table is 4.78 at 5 ms / 100 solver iterations, and at 1 ms
-#: (five physics steps per period) 2.54 / 2.15 / 1.88 / 1.41 / 0.92 with 10 / 20 / 30 / 50 / 100
-#: iterations; but at 1 ms the running services' robot slid its soles 3 cm when the grasp took
-#: the box with 20 or 30 iterations (the bridge's watch tripped) and held them within 1 cm only
-#: from 40 on (factor ~1.5). 5 ms / 100 held them within 1.3 mm, factor 4.8: so 5 ms is the
-#: default, and 1 kHz a config value (``physics_step_s``, ``solver_iterations``).
+#: the robot standing by the table is 4.6 at 5 ms / 100 solver iterations, and at 1 ms (five
+#: physics steps per period) 2.71 / 2.35 / 2.23 / 1.57 with 1 / 10 / 20 / 40 iterations: a step
+#: costs 0.29 ms before any iteration (the 36-link multibody and its motors; collision
+#: detection is 0.01 ms), so 1 kHz tops out near 3.4. At 1 ms / 20 iterations `reproduce`
+#: carried the box (lifted 11-13 cm, feet within 6 mm), but the services' lockstep run of the
+#: same model diverged from it at the grasp (0.16 rad within 0.1 s of engaging, from a 0.6 cm
+#: difference at the start) and slid its soles 3 cm (the bridge's watch tripped); from 40
+#: iterations on they held within 1 cm (factor ~1.5). 5 ms / 100 carries the box in every run,
+#: soles within 1.3 mm, factor 4.6: so 5 ms is the default, and 1 kHz a config value
+#: (``physics_step_s``, ``solver_iterations``; ``motionmesh up --physics-step 0.001``).
 PHYSICS_STEP_S = None
 #: Constraint-solver iterations per physics step; 50 (PyBullet's default) already stands, 100
 #: keeps the position servos stiff under the box's load (see :data:`PHYSICS_STEP_S`).
 SOLVER_ITERATIONS = 100
 #: Soft joint limits of this backend: targets are kept this far inside the URDF limits, rad.
 POSITION_MARGIN_RAD = 0.005
+
+
+def check_physics(period_s: float, physics_step_s: float | None, solver_iterations: int | None) -> int:
+    """The substeps per period; a :class:`MotionMeshError` (a ``ValueError``) for a physics
+    step that does not divide the period or fewer than one solver iteration."""
+    step = period_s if physics_step_s is None else float(physics_step_s)
+    substeps = period_s / step if step > 0 else 0.0
+    if not step > 0 or abs(substeps - round(substeps)) > 1e-9:
+        raise PhysicsSettingsError(f"the physics step must divide the {period_s * 1e3:g} ms period, got {step:g} s")
+    if solver_iterations is not None and int(solver_iterations) < 1:
+        raise PhysicsSettingsError(f"the solver iterations must be at least 1, got {solver_iterations}")
+    return int(round(substeps))
+
+
+class PhysicsSettingsError(MotionMeshError, ValueError):
+    """Physics settings the backend cannot run."""
 
 
 class PyBulletBackend(RobotBackend):
@@ -92,13 +113,9 @@ class PyBulletBackend(RobotBackend):
     ):
         super().__init__(robot.joint_names, period_s)
         physics_step_s = period_s if physics_step_s is None else float(physics_step_s)
-        substeps = period_s / physics_step_s if physics_step_s > 0 else 0.0
-        if not physics_step_s > 0 or abs(substeps - round(substeps)) > 1e-9:
-            raise ValueError(f"the physics step must divide the period ({period_s} s), got {physics_step_s}")
-        if int(solver_iterations) < 1:
-            raise ValueError(f"solver_iterations must be >= 1, got {solver_iterations}")
+        substeps = check_physics(period_s, physics_step_s, solver_iterations)
         self.physics_step_s = physics_step_s
-        self.substeps = int(round(substeps))
+        self.substeps = substeps
         self.solver_iterations = int(solver_iterations)
         self.robot = robot
         self.scene = scene if scene is not None else Scene.free()

@@ -75,6 +75,10 @@ def test_the_robot_carries_the_box_to_the_other_side(physics_run):
     # The recorded object points are the simulated box's corners (the metrics score them).
     n_robot = rec.points.shape[1] - 8
     np.testing.assert_allclose(rec.points[-1, n_robot:].mean(axis=0), end, atol=1e-6)
+    # metrics.json's task, as up's summary has it, from the same measured box
+    task = result["task"]
+    assert task["object_lifted_m"] == pytest.approx(box[:, 2].max() - start[2], abs=0.01)
+    assert task["object_dropped"] is False and task["object_final_error_m"] < 0.1
 
 
 def test_the_robot_stays_up_and_inside_its_limits(physics_run):

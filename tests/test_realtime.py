@@ -23,7 +23,16 @@ def test_a_value_beyond_the_histograms_range_is_its_maximum():
     for value in (1e-4, 5.0):
         histogram.add(value)
     assert histogram.percentile_s(100) == 5.0 and histogram.summary_ms()["max"] == 5000.0
-    assert LatenessHistogram().summary_ms() == {"p50": None, "p99": None, "max": None, "n": 0}
+    assert LatenessHistogram().summary_ms() == {"p50": None, "p99": None, "max": None, "n": 0,
+                                                "over_1ms": 0, "over_2.5ms": 0}
+
+
+def test_the_histogram_counts_the_values_over_a_threshold():
+    histogram = LatenessHistogram(bin_s=1e-5)
+    for value in (1e-4, 9e-4, 1.2e-3, 3e-3, 0.5):
+        histogram.add(value)
+    summary = histogram.summary_ms()
+    assert summary["over_1ms"] == 3 and summary["over_2.5ms"] == 2
 
 
 class _FakeTime:

@@ -83,6 +83,15 @@ def test_up_refuses_a_model_of_another_task(model_file, tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.parametrize("flags, said", [(["--physics-step", "0.003"], "the physics step must divide the 5 ms period"),
+                                          (["--solver-iterations", "0"], "the solver iterations must be at least 1")])
+def test_up_refuses_physics_it_cannot_run_before_anything_starts(model_file, tmp_path, capsys, flags, said):
+    code = main(["up", "--model", str(model_file), "--out", str(tmp_path / "r"), "--quiet", *flags])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and said in err
+    assert not (tmp_path / "r").exists()
+
+
 @pytest.mark.parametrize("command", ["up", "reproduce"])
 def test_a_box_inside_the_robot_is_refused_before_anything_moves(command, model_file, tmp_path, capsys):
     out = tmp_path / "r"

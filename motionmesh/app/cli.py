@@ -270,7 +270,8 @@ def _cmd_up(args) -> int:
         raise MotionMeshError("give --demos or --model, not both (--model skips learning)")
     settings = UpSettings(scenario=args.scenario, robot=args.robot, object_offset=_parse_offset(args.object_offset),
                           demos=args.demos, model=args.model, duration_s=args.duration, lockstep=args.lockstep,
-                          out=args.out, endpoint=args.endpoint, quiet=args.quiet)
+                          out=args.out, endpoint=args.endpoint, quiet=args.quiet, physics_step_s=args.physics_step,
+                          solver_iterations=args.solver_iterations)
     path = run_up(settings)
     summary = json.loads(path.read_text())
     controller, bridge, task = summary["controller"], summary["bridge"], summary.get("task")
@@ -433,9 +434,10 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
                     help="where the services meet (and any other Zenoh peer may join)")
     up.add_argument("--quiet", action="store_true", help="no progress lines")
-    up.set_defaults(handler=_cmd_up)
+    from motionmesh.app.services import add_parsers, physics_options
 
-    from motionmesh.app.services import add_parsers
+    physics_options(up)
+    up.set_defaults(handler=_cmd_up)
 
     add_parsers(sub, _DefaultsHelpFormatter)
     return parser

@@ -22,6 +22,7 @@ from controller.cost import DistanceMeshCost
 from controller.manipulability import ManipulabilityWeighting, apply as apply_manipulability
 from controller.object_points import ObjectPoints
 from controller.metrics import (
+    box_task,
     base_tilt_deg,
     c_cf_mean,
     capsule_segments,
@@ -386,6 +387,10 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
         out["fell"] = fallen(rec.base_height, out["base_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
     else:  # a kinematic robot cannot topple: only a sunk base is a fall (its waist may bow, its base be held)
         out["fell"] = bool(fell(rec.base_height, FALL_HEIGHT_FRACTION * rec.base_height[0]))
+    if rec.settings.physics and objects and model.object_trajectory is not None:
+        # the box's centre: the mean of its measured corners (the model's object points)
+        planned_end = model.object_trajectory[-1].mean(axis=0) + np.asarray(rec.settings.object_offset, dtype=float)
+        out["task"] = box_task(rec.points[:, objects].mean(axis=1), planned_end)
     out["solver_failures"] = rec.solver_failures
     out["step_time_median_ms"] = float(np.median(rec.step_time_s) * 1e3)
     settings = asdict(rec.settings)

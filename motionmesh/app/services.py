@@ -52,7 +52,8 @@ def cmd_bridge(args) -> int:
 
     model = load_model(args.scene_model)
     config = BridgeConfig(robot=args.robot, lockstep=args.lockstep, duration_s=args.duration,
-                          wait_for_controller_s=args.wait_for_controller)
+                          wait_for_controller_s=args.wait_for_controller, physics_step_s=args.physics_step,
+                          solver_iterations=args.solver_iterations)
     from motionmesh.app.cli import _parse_offset
 
     bridge = simulated_bridge(model, config, _parse_offset(args.object_offset), connect=args.connect,
@@ -186,6 +187,14 @@ def cmd_motion(args) -> int:
     return 0
 
 
+def physics_options(parser) -> None:
+    """The simulation's step and solver iterations (the PyBullet backend's defaults otherwise)."""
+    parser.add_argument("--physics-step", type=float, default=None, metavar="S",
+                        help="PyBullet's time step, dividing the 5 ms period (default: the backend's)")
+    parser.add_argument("--solver-iterations", type=int, default=None, metavar="N",
+                        help="PyBullet's constraint-solver iterations per step (default: the backend's)")
+
+
 def add_parsers(sub, formatter) -> None:
     """The services' and operators' subcommands."""
     from motionmesh.wire.session import DEFAULT_ENDPOINT
@@ -214,6 +223,7 @@ def add_parsers(sub, formatter) -> None:
     bridge.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this much robot time")
     bridge.add_argument("--wait-for-controller", type=float, default=None, metavar="S",
                         help="hold the simulation's clock until a controller with a model answers (at most S)")
+    physics_options(bridge)
     wire_options(bridge)
     bridge.set_defaults(handler=cmd_bridge)
 

@@ -57,6 +57,8 @@ class UpSettings:
     demo_count: int = 5
     settle_s: float = 1.0
     quiet: bool = False
+    physics_step_s: float | None = None
+    solver_iterations: int | None = None
 
 
 @dataclass
@@ -189,6 +191,10 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         if model.robot != settings.robot or model.scenario != settings.scenario:
             raise MotionMeshError(f"{settings.model} is a {model.scenario} model for {model.robot}, not "
                                   f"{settings.scenario} for {settings.robot}")
+    from robot_bridge.backend import DEFAULT_PERIOD_S
+    from robot_bridge.pybullet_backend import check_physics
+
+    check_physics(DEFAULT_PERIOD_S, settings.physics_step_s, settings.solver_iterations)
     robot = load_robot(settings.robot)
     if model is not None:
         simulated_scene(model, robot, settings.object_offset)  # a box inside the robot: refused before anything runs
@@ -217,7 +223,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
                                     f"--object-offset={offset}", "--duration", f"{duration:g}",
                                     "--wait-for-controller", "120",
-                                    *(["--lockstep"] if settings.lockstep else []), *wire])
+                                    *(["--lockstep"] if settings.lockstep else []), *_physics_flags(settings), *wire])
         supervisor.start("controller", ["controller", "--robot", settings.robot, "--task", settings.scenario,
                                         "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle_s:g}", *wire])
         supervisor.say(f"running {duration:.1f} s of robot time ({'lockstep' if settings.lockstep else 'real time'}); "
@@ -242,6 +248,11 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
 
     write_atomic(path, json.dumps(summary, indent=2, default=_jsonable) + "\n")
     return path
+
+
+def _physics_flags(settings: UpSettings) -> list[str]:
+    flags = [] if settings.physics_step_s is None else ["--physics-step", f"{settings.physics_step_s:g}"]
+    return flags + ([] if settings.solver_iterations is None else ["--solver-iterations", str(settings.solver_iterations)])
 
 
 def _store_file(store: Path, model) -> Path:
@@ -348,16 +359,13 @@ def _robot_metrics(robot_name: str, states) -> dict:
 
 
 def _task(model, states, settings: UpSettings) -> dict | None:
-    """Did the box task succeed, as a user judges it: how high the box rose above its start,
-    where it came to rest against where the demonstrations put it (shifted by the offset), and
-    whether it touched the floor."""
+    """The box task's outcome (:func:`controller.metrics.box_task`) over the whole run."""
+    from controller.metrics import box_task
+
     if model.object_trajectory is None or not states or not len(states[0].object_poses):
         return None
-    box = np.array([s.object_poses[0][:3] for s in states])
     planned_end = model.object_trajectory[-1].mean(axis=0) + np.asarray(settings.object_offset, dtype=float)
-    return {"object_lifted_m": float(box[:, 2].max() - box[0, 2]),
-            "object_final_error_m": float(np.linalg.norm(box[-1] - planned_end)),
-            "object_dropped": bool(box[:, 2].min() < 0.15)}
+    return box_task(np.array([s.object_poses[0][:3] for s in states]), planned_end)
 
 
 def _jsonable(value):

@@ -74,4 +74,6 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
             "controller_missed": controller.get("missed"), "controller_tick_ms_p99": controller.get("tick_ms_p99"),
             "motions": 1 + motions["restarted"] if motions["started"] else 0,
             "ticks_stepped": sum((controller.get("outcomes") or {}).get(k, 0) for k in ("full", "primary")),
+            "loop_worst": bridge.get("loop_worst"), "missed_seqs": bridge.get("missed_seqs"),
+            "step_ms": bridge.get("step_ms"), "publish_ms": bridge.get("publish_ms"),
             "tripped": bridge.get("tripped"), "fell": summary.get("fell")}
