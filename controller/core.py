@@ -36,7 +36,7 @@ import numpy as np
 
 from controller.object_points import ObjectPoints
 from controller.settings import IKSettings
-from controller.whole_body import MeshIKController
+from controller.whole_body import MeshIKController, settle_fraction
 from motionmesh.errors import MotionMeshError
 from motionmesh.lifecycle import LifecycleState, require
 from motionmesh.model_artifact import MeshModel
@@ -233,7 +233,8 @@ class ControllerCore:
             if self._starting:  # the start's tick only resets (its cost and a step's missed a period)
                 self._starting, reason = False, "starting"
             else:
-                q_next, info = self.controller.step(self._q_ref, frame, objects, object_free=free)
+                settle = settle_fraction(self._motion_time, self.config.settle_s)
+                q_next, info = self.controller.step(self._q_ref, frame, objects, object_free=free, settle=settle)
                 c_cf, iterations, outcome, reason = info.c_cf, info.iterations, info.outcome, info.reason
                 if info.ok:
                     self._q_ref = q_next

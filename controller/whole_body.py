@@ -54,6 +54,7 @@ from controller.tasks import (
     SupportMargin,
     support_polygon,
 )
+from motionmesh.distance_mesh import edge_lengths
 from motionmesh.kinematics import RobotKinematics
 from motionmesh.postures import leg_joint_names
 from motionmesh.model_artifact import MeshModel
@@ -115,6 +116,17 @@ class StepInfo:
     outcome: str = "full"
     reason: str = ""
     shortfall_m: float = 0.0
+
+
+def settle_fraction(elapsed_s: float, settle_s: float) -> float:
+    """How far the settle has gone from the start posture's own targets towards the first
+    frame's, 0 to 1: a minimum-jerk ramp 10 u^3 - 15 u^4 + 6 u^5 over ``settle_s`` (u =
+    elapsed / settle). The paper starts on the first frame; a robot starts where it stands, and
+    aiming at the first frame at once drove its hips at 4 rad/s and its ticks to the budget."""
+    if settle_s <= 0.0 or elapsed_s >= settle_s:
+        return 1.0
+    u = max(elapsed_s, 0.0) / settle_s
+    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
 
 
 class _PrioritizedController:
@@ -245,6 +257,7 @@ class _PrioritizedController:
         self._dv = np.zeros(kin.nv)
         self.support = None  # (k, 2) support polygon after reset (standing)
         self.q0 = None
+        self._start_distances = self._start_joints = None  # the settle's start (see step)
 
     def _environment_task(self, obstacles, d_min: float, keypoints) -> EnvironmentCollisionTask:
         """Eq. 17's form between the bodies at ``keypoints`` (the robot's own names) and boxes."""
@@ -258,8 +271,12 @@ class _PrioritizedController:
     def _secondary_tasks(self) -> list:
         raise NotImplementedError
 
-    def _set_secondary_targets(self, frame: float) -> None:
+    def _set_secondary_targets(self, frame: float, settle: float = 1.0) -> None:
         pass
+
+    def _secondary_start(self, q: np.ndarray):
+        """The secondary tasks' own targets at ``q`` (the settle's start); None without any."""
+        return None
 
     # -- the cycle ------------------------------------------------------------------------
     def reset(self, q0: np.ndarray) -> None:
@@ -268,6 +285,7 @@ class _PrioritizedController:
         if q0.shape != (self.kin.nq,) or not np.all(np.isfinite(q0)):
             raise ValueError(f"q0 must be a finite ({self.kin.nq},) configuration")
         self.q0 = q0.copy()
+        self._start_distances = self._start_joints = None  # the settle's start: taken at the next step
         self.limits.stop()  # from standstill: the first steps ramp up within the acceleration limits
         self.kin.update(q0)
         if self.posture == "standing":
@@ -302,7 +320,7 @@ class _PrioritizedController:
         return (1.0 - share) * table[k] + share * table[k + 1]
 
     def step(self, q: np.ndarray, frame: float, object_points: np.ndarray | None = None,
-             object_free: bool = False) -> tuple[np.ndarray, StepInfo]:
+             object_free: bool = False, settle: float = 1.0) -> tuple[np.ndarray, StepInfo]:
         """One tick: the next configuration q (+) dq and what happened.
 
         Args:
@@ -314,6 +332,9 @@ class _PrioritizedController:
                 None = the model's prototype object trajectory at this frame.
             object_free: the object is not held yet (a sensor of the bridge): with
                 ``guard_object`` the hands may touch it but not push it this tick.
+            settle: how far the targets have gone from the start posture's own (the mesh's
+                distances, the joint angles, as at the first step after :meth:`reset`) to the
+                frame's, 0 to 1 (:func:`settle_fraction`); 1 = the frame's.
         """
         if self.q0 is None:
             raise RuntimeError("call reset(q0) before step()")
@@ -345,8 +366,16 @@ class _PrioritizedController:
         weights = self._sample(self.weights, position)
         if self.weighting is not None:
             weights = self.weighting(self.kin, weights, object_points)
-        self.mesh.set_target(self._sample(self.model.prototype, position), weights, object_points)
-        self._set_secondary_targets(position)
+        prototype = self._sample(self.model.prototype, position)
+        if settle < 1.0:
+            if self._start_distances is None:  # the start posture's own mesh, as first measured
+                points = np.vstack([self.kin.point_positions(), object_points]) if len(object_points) else \
+                    self.kin.point_positions()
+                self._start_distances = edge_lengths(points, self.model.edges)
+                self._start_joints = self._secondary_start(q)
+            prototype = (1.0 - settle) * self._start_distances + settle * prototype
+        self.mesh.set_target(prototype, weights, object_points)
+        self._set_secondary_targets(position, settle)
 
         result = solve_ik(self.kin, q, self.primary, self.secondary, self.limits, self.solver,
                           None if self._all_columns else self.columns, inequality=self.inequalities,
@@ -429,5 +458,11 @@ class JointIKController(_PrioritizedController):
         self.posture_task = PostureTask(self.kin, self.settings.tick_gain(self.settings.k_theta))
         return [self.posture_task]
 
-    def _set_secondary_targets(self, frame: float) -> None:
-        self.posture_task.set_target(self._sample(self._baseline, frame))
+    def _secondary_start(self, q: np.ndarray) -> np.ndarray:
+        return np.asarray(q)[self.posture_task.q_index].copy()
+
+    def _set_secondary_targets(self, frame: float, settle: float = 1.0) -> None:
+        target = self._sample(self._baseline, frame)
+        if settle < 1.0:
+            target = (1.0 - settle) * self._start_joints + settle * target
+        self.posture_task.set_target(target)

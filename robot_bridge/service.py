@@ -207,6 +207,10 @@ class BridgeService:
     def _loop(self) -> None:
         backend, period = self.backend, self.backend.period_s
         names = list(self.objects)
+        # the watch's first look builds the support polygon and loads its compiled code (0.5 s
+        # once: the first paced period woke half a second late); it stands anew at the first state
+        self.watch.observe(backend.read())
+        self.watch.reset()
         if self.config.wait_for_controller_s is not None:
             self._wait_for_controller(names)
         limit = None if self.config.duration_s is None else int(round(self.config.duration_s / period))

@@ -349,3 +349,36 @@ def test_guard_and_environment_bodies_are_the_robots_own_hands_and_forearms(robo
     assert len(hands) == 2 and len(forearms) == 2 and not set(hands) & set(forearms)
     bodies = {c.body or c.link for c in robot.cylinders}
     assert set(hands) | set(forearms) <= bodies
+
+
+def test_the_settle_blends_from_the_start_postures_own_mesh_to_the_first_frames(robot, box_model):
+    from controller.whole_body import settle_fraction
+    from motionmesh.distance_mesh import edge_lengths
+
+    ramp = [settle_fraction(t, 1.0) for t in np.linspace(0.0, 1.0, 101)]
+    assert ramp[0] == 0.0 and ramp[-1] == 1.0 and np.all(np.diff(ramp) >= 0)
+    assert ramp[1] < 1e-4 and 1.0 - ramp[-2] < 1e-4  # starts and ends at rest (minimum jerk)
+    assert settle_fraction(2.0, 1.0) == settle_fraction(0.3, 0.0) == 1.0
+
+    ctl = MeshIKController(robot, box_model, IKSettings(), clock=lockstep_clock)
+    q0 = half_sitting_configuration(robot, ctl.kin.model)
+    objects = box_model.object_trajectory[0]
+    ctl.reset(q0)
+    ctl.step(q0, 0, objects, settle=0.0)
+    ctl.kin.update(q0)
+    own = edge_lengths(np.vstack([ctl.kin.point_positions(), objects]), box_model.edges)
+    np.testing.assert_allclose(ctl.mesh.prototype, own, atol=1e-12)  # settle 0: the posture's own mesh
+    ctl.step(q0, 0, objects, settle=0.25)
+    np.testing.assert_allclose(ctl.mesh.prototype, 0.75 * own + 0.25 * box_model.prototype[0], atol=1e-12)
+
+    def travel(settle):
+        """How far the joints went over the first 0.2 s (rad, summed)."""
+        ctl.reset(q0)
+        q = q0.copy()
+        for tick in range(40):
+            q, _ = ctl.step(q, 0, objects, settle=settle(tick))
+        return float(np.abs(ctl.kin.joint_angles(q) - ctl.kin.joint_angles(q0)).sum())
+
+    # aiming at the first frame at once throws the joints there; the ramp has barely begun
+    ramped, at_once = travel(lambda tick: settle_fraction(tick * 0.005, 1.0)), travel(lambda tick: 1.0)
+    assert ramped < 0.3 * at_once, (ramped, at_once)

@@ -40,7 +40,7 @@ from controller.metrics import (
 )
 from controller.settings import IKSettings
 from controller.solve_ik import lockstep_clock
-from controller.whole_body import JointIKController, MeshIKController
+from controller.whole_body import JointIKController, MeshIKController, settle_fraction
 from motionmesh.postures import sitting_configuration
 from learning.edge_selection import select_edges, selected_weights
 from motionmesh.errors import MotionMeshError
@@ -251,7 +251,8 @@ def reproduce(
         frame = max(0, tick - settle)
         held = bool(state is not None and state.objects_held)
         objects = _objects(state, object_points if backend is not None else [], objects_script, frame, held)
-        q_next, info = controller.step(q, frame, objects, object_free=backend is not None and not held)
+        q_next, info = controller.step(q, frame, objects, object_free=backend is not None and not held,
+                                       settle=settle_fraction(tick * ik.dt, settings.settle_s))
         failures += not info.ok
         q = q_next
         measured = q
