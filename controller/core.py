@@ -121,6 +121,7 @@ class ControllerCore:
         self._q_ref: np.ndarray | None = None
         self._target: np.ndarray | None = None
         self._motion_time = 0.0
+        self._settle_from = 0.0  # the motion time the settle's ramp began at
         self._started = False
         self._starting = False
         self._last_time: float | None = None
@@ -233,7 +234,7 @@ class ControllerCore:
             if self._starting:  # the start's tick only resets (its cost and a step's missed a period)
                 self._starting, reason = False, "starting"
             else:
-                settle = settle_fraction(self._motion_time, self.config.settle_s)
+                settle = settle_fraction(self._motion_time - self._settle_from, self.config.settle_s)
                 q_next, info = self.controller.step(self._q_ref, frame, objects, object_free=free, settle=settle)
                 c_cf, iterations, outcome, reason = info.c_cf, info.iterations, info.outcome, info.reason
                 if info.ok:
@@ -295,6 +296,9 @@ class ControllerCore:
         self.controller.reset(q)
         self._q_ref = q
         self._motion_time = motion_time
+        # a late join (a restart mid-motion) ramps from the measured posture onto the running
+        # frames over settle_s, as a start does onto the first frame
+        self._settle_from = motion_time
         self._started = True
         self._starting = True
         self._objects = [ObjectPoints(points) for _, points in self._object_local]

@@ -168,6 +168,19 @@ def test_a_controller_that_starts_late_joins_the_motion_at_the_robots_time(robot
     states.seq = 200  # the robot's clock reads 1.0 s when this controller first sees it
     _, record = core.tick(states.state())
     assert core.phase == "running" and record.frame == pytest.approx((1.0 - 0.5 - 0.1) * 200)
+    # it ramps from the measured posture onto the running frames: its first step aims at the
+    # standing posture's own mesh, not at the frame's
+    from motionmesh.distance_mesh import edge_lengths
+
+    _, record = core.tick(states.state())
+    kin = core.controller.kin
+    kin.update(kin.configuration(states.base, states.quat, states.joints))
+    mesh = core.controller.mesh
+    corners = mesh._points[mesh.n_robot_points:]  # the box corners this tick saw
+    own = edge_lengths(np.vstack([kin.point_positions(), corners]), box_model.edges)
+    frame = box_model.prototype[int(record.frame)]
+    gap_to_own = np.abs(mesh.prototype - own).max()
+    assert gap_to_own < 1e-3 < np.abs(frame - own).max()
 
 
 def test_a_bridge_whose_joints_differ_is_refused(robot):
