@@ -45,11 +45,12 @@ GRAVITY_M_S2 = 9.81
 #: physics steps per period) 2.71 / 2.35 / 2.23 / 1.57 with 1 / 10 / 20 / 40 iterations: a step
 #: costs 0.29 ms before any iteration (the 36-link multibody and its motors; collision
 #: detection is 0.01 ms), so 1 kHz tops out near 3.4. At 1 ms / 20 iterations `reproduce`
-#: carried the box (lifted 11-13 cm, feet within 6 mm), but the services' lockstep run of the
-#: same model diverged from it at the grasp (0.16 rad within 0.1 s of engaging, from a 0.6 cm
-#: difference at the start) and slid its soles 3 cm (the bridge's watch tripped); from 40
-#: iterations on they held within 1 cm (factor ~1.5). 5 ms / 100 carries the box in every run,
-#: soles within 1.3 mm, factor 4.6: so 5 ms is the default, and 1 kHz a config value
+#: carried the box (lifted 11-13 cm, feet within 6 mm), and so does the services' lockstep run
+#: since the settle ramps from the standing posture (lifted 12.4 cm, feet 6 mm; before, its
+#: start's jerk left it 0.6 cm off and it slid its soles 3 cm at the grasp). But in a real-time
+#: ``up`` the other services' load stretched the 1 kHz step to 3.0-3.6 ms per 5 ms period
+#: (factor 1.4-1.7): the bridge missed 36-108 states in 12 s, against 0-2 at 5 ms / 100 (soles
+#: within 3 mm, factor 4.6 quiet). So 5 ms is the default on 2 cores, and 1 kHz a config value
 #: (``physics_step_s``, ``solver_iterations``; ``motionmesh up --physics-step 0.001``).
 PHYSICS_STEP_S = None
 #: Constraint-solver iterations per physics step; 50 (PyBullet's default) already stands, 100

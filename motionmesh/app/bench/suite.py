@@ -97,10 +97,10 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     results["zenoh_roundtrip_ms"] = wire_bench.through_controller(round_trips)
     results["zenoh_full_roundtrip_ms"] = wire_bench.through_controller(round_trips, model)
     say("physics")
-    # the backend's physics (5 ms steps, 100 solver iterations) beside 1 kHz with the 40 that
-    # hold the feet under the grasp (robot_bridge.pybullet_backend.PHYSICS_STEP_S)
+    # the backend's physics (5 ms steps, 100 solver iterations) beside 1 kHz with the 20 that
+    # carry the box in a lockstep up (robot_bridge.pybullet_backend.PHYSICS_STEP_S)
     results["pybullet_rtf"] = {"period_5ms": physics.real_time_factor(model, 0.005),
-                               "period_1ms": physics.real_time_factor(model, 0.001, solver_iterations=40)}
+                               "period_1ms": physics.real_time_factor(model, 0.001, solver_iterations=20)}
     if not quick:
         from motionmesh.app.bench import loop_bench
 
@@ -154,7 +154,7 @@ def format_table(results: dict) -> str:
         lines.append(f"    with its tick           {ms(results['zenoh_full_roundtrip_ms'])}")
     rtf = results["pybullet_rtf"]
     lines.append(f"  pybullet real-time factor: {rtf['period_5ms']:.1f} at 5 ms steps (the backend's), "
-                 f"{rtf['period_1ms']:.1f} at 1 ms steps with 40 solver iterations")
+                 f"{rtf['period_1ms']:.1f} at 1 ms steps with 20 solver iterations")
     if "loop" in results:
         loop = results["loop"]
         late, bare = loop["loop_lateness_ms"], loop["bare_loop_lateness_ms"]
