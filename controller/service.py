@@ -32,6 +32,7 @@ from motionmesh.errors import MotionMeshError
 from motionmesh.model_artifact import MeshModel, load_model
 from motionmesh.realtime import raise_priority, realtime_loop
 from motionmesh.wire import WireError, decode_json, decode_state, encode_command, encode_json, keys
+from motionmesh.wire.queries import wait_for_meta
 from motionmesh.wire.session import open_session
 
 log = logging.getLogger(__name__)
@@ -46,29 +47,6 @@ STATISTICS_HZ = 1.0
 RESTART_GAP = 200
 #: Tick records kept for the running statistics (a minute at 200 Hz).
 STATS_WINDOW = 12000
-
-
-def query_json(session, key: str, payload: dict | None = None, timeout_s: float = 2.0) -> dict | None:
-    """The first JSON reply to a query on ``key``, or None if nobody answered in time."""
-    replies = session.get(key, payload=None if payload is None else encode_json(payload), timeout=timeout_s)
-    for reply in replies:
-        if reply.ok is not None:
-            return decode_json(reply.ok.payload.to_bytes(), f"reply of {key}")
-    return None
-
-
-def wait_for_meta(session, robot: str, timeout_s: float, stop: threading.Event) -> dict:
-    """The bridge's meta, asking until it answers (a controller may start before its robot)."""
-    deadline = time.monotonic() + timeout_s
-    while not stop.is_set():
-        meta = query_json(session, keys.robot_meta(robot), timeout_s=1.0)
-        if meta is not None:
-            return meta
-        if time.monotonic() > deadline:
-            raise MotionMeshError(f"no robot bridge for {robot!r} answered within {timeout_s:g} s "
-                                  f"(is `motionmesh bridge` running on the same Zenoh endpoint?)")
-        time.sleep(0.2)
-    raise MotionMeshError("stopped before the robot bridge answered")
 
 
 class Statistics:

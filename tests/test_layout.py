@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-SERVICES = ("controller", "learning", "robot_bridge")
+SERVICES = ("controller", "learning", "robot_bridge", "recorder")
 #: the app layer, one package: the one place that composes the services (CLI, up, reproduce,
 #: experiments, bench)
 APP = ("motionmesh.app", "motionmesh.__main__")

@@ -4,6 +4,7 @@ lockstep with a cached model, and its summary."""
 import json
 import signal
 
+import numpy as np
 import pytest
 
 from motionmesh.app.cli import main
@@ -30,9 +31,19 @@ def test_up_runs_the_services_and_summarises_the_run(model_file, tmp_path, capsy
     assert bridge["commands_applied"] == 500 and bridge["commands_rejected"] == 0 and bridge["watchdog_holds"] == 0
     assert controller["missed"] == 0 and controller["ticks"] >= 500
     assert controller["outcomes"].get("full", 0) > 300  # the motion ran (from 0.5 s on)
-    assert summary["restarts"] == {"learning": 0, "bridge": 0, "controller": 0}
+    assert summary["restarts"] == {"learning": 0, "recorder": 0, "bridge": 0, "controller": 0}
     assert set(summary["task"]) == {"object_lifted_m", "object_final_error_m", "object_dropped"}
-    assert {p.name for p in (out / "logs").iterdir()} == {"learning.log", "bridge.log", "controller.log"}
+    assert {p.name for p in (out / "logs").iterdir()} == {"learning.log", "recorder.log", "bridge.log", "controller.log"}
+    assert summary["recordings"] == ["run.rrd"] and f"recording: {out / 'run.rrd'}" in printed
+    # the recorder heard the run on the wire: every state, every applied command, the same box
+    from tests.test_recording import read_recording
+
+    recording = read_recording(out / "run.rrd")
+    assert len(recording["/transforms/base"]["Transform3D:translation"]) == 500
+    assert len(recording["/joints/R_KNEE_P/commanded"]["Scalars:scalars"]) >= bridge["commands_applied"] - 2
+    box_z = np.array(recording["/transforms/objects/box"]["Transform3D:translation"]).reshape(-1, 3)[:, 2]
+    assert box_z.max() - box_z[0] == pytest.approx(summary["task"]["object_lifted_m"], abs=1e-9)
+    assert len(recording["/controller/c_cf"]["Scalars:scalars"]) > 10  # telemetry at 10 Hz while it stepped
 
 
 def test_a_dead_controller_is_restarted_and_the_run_goes_on(model_file, tmp_path):
@@ -65,7 +76,7 @@ def test_a_dead_learning_service_changes_nothing_for_the_running_motion(model_fi
     settings = UpSettings(model=str(model_file), lockstep=True, duration_s=3.0, out=str(tmp_path / "run"),
                           endpoint=_free_endpoint(), quiet=True)
     summary = json.loads(run_up(settings, on_watch=kill_learning_once).read_text())
-    assert killed and summary["restarts"] == {"learning": 1, "bridge": 0, "controller": 0}
+    assert killed and summary["restarts"] == {"learning": 1, "recorder": 0, "bridge": 0, "controller": 0}
     assert summary["bridge"]["commands_applied"] == summary["bridge"]["states_sent"] == 600
     controller = summary["controller"]
     # no hold once the motion started: every tick of the motion stepped (in full, or stage 1

@@ -281,6 +281,8 @@ def _cmd_up(args) -> int:
     if task:
         print(f"box lifted {task['object_lifted_m'] * 100:.1f} cm, comes to rest {task['object_final_error_m'] * 100:.1f} cm "
               f"from where the demonstrations put it{', dropped' if task['object_dropped'] else ''}")
+    for name in summary.get("recordings", []):
+        print(f"recording: {path.parent / name} (open it with `rerun {path.parent / name}`)")
     print(f"summary: {path}")
     return 0
 

@@ -79,6 +79,15 @@ def cmd_controller(args) -> int:
     return serve(service, "controller")
 
 
+def cmd_recorder(args) -> int:
+    from recorder.service import RecorderConfig, RecorderService
+
+    service = RecorderService(args.out, RecorderConfig(robot=args.robot, controller=args.controller),
+                              connect=args.connect, zenoh_config=args.zenoh_config)
+    print(f"recorder: {args.robot} to {service.out}, on {args.connect or 'the default endpoint'}", flush=True)
+    return serve(service, "recorder")
+
+
 def cmd_learning_service(args) -> int:
     from learning.service import LearningConfig, LearningService
 
@@ -164,7 +173,7 @@ def _wait_for_token(session, key: str, timeout_s: float) -> bool:
 def request_motion(connect: str | None, action: str, name: str = "main", zenoh_config=None) -> dict:
     """Ask controller ``name`` to ``action`` its motion; its reply (``ok``, ``phase`` or
     ``error``). Raises :class:`MotionMeshError` if no such controller answers."""
-    from controller.service import query_json
+    from motionmesh.wire.queries import query_json
     from motionmesh.wire.session import open_session
 
     session = open_session(connect, config_file=zenoh_config)
@@ -226,6 +235,18 @@ def add_parsers(sub, formatter) -> None:
     physics_options(bridge)
     wire_options(bridge)
     bridge.set_defaults(handler=cmd_bridge)
+
+    recorder = sub.add_parser("recorder", help="record the running system to a rerun file (.rrd)",
+                              description="Listen to the robot's states, the controller's commands and telemetry "
+                                          "and the bridge's status, and write them as a rerun recording (open it "
+                                          "with `rerun FILE.rrd`). Stops cleanly on Ctrl-C.",
+                              formatter_class=formatter)
+    recorder.add_argument("--out", required=True, metavar="FILE.rrd",
+                          help="the recording (an existing one is kept: a new FILE-1.rrd is written beside it)")
+    robot_option(recorder)
+    recorder.add_argument("--controller", default="main", help="the controller whose telemetry to record")
+    wire_options(recorder)
+    recorder.set_defaults(handler=cmd_recorder)
 
     ctl = sub.add_parser("controller", help="run the 200 Hz controller service",
                          description="The controller: answers every robot state with a joint command (the "

@@ -219,6 +219,8 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         duration = settings.duration_s
         if duration is None:
             duration = START_AT_S + settings.settle_s + model.n_frames / model.rate_hz + TAIL_S
+        # first: it waits for the bridge's meta, and hears every state from the first on
+        supervisor.start("recorder", ["recorder", "--robot", settings.robot, "--out", str(out / "run.rrd"), *wire])
         offset = ",".join(f"{v:g}" for v in settings.object_offset)
         supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
                                     f"--object-offset={offset}", "--duration", f"{duration:g}",
@@ -229,7 +231,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         supervisor.say(f"running {duration:.1f} s of robot time ({'lockstep' if settings.lockstep else 'real time'}); "
                        f"logs in {out / 'logs'}")
         while True:
-            ended = supervisor.watch(keep_running=("controller", "learning"))
+            ended = supervisor.watch(keep_running=("controller", "learning", "recorder"))
             if ended == "bridge":
                 break
             if on_watch is not None:
@@ -315,7 +317,8 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
                                                      "missed", "late_commands", "overruns", "command_latency_ms",
                                                      "loop_lateness_ms", "loop_worst", "missed_seqs", "step_ms", "publish_ms", "mode",
                                                      "tripped")},
-               "restarts": {name: s.restarts for name, s in supervisor.services.items()}}
+               "restarts": {name: s.restarts for name, s in supervisor.services.items()},
+               "recordings": sorted(p.name for p in supervisor.out.glob("run*.rrd"))}
     summary["bridge"]["watchdog_holds"] = (bridge.get("safety") or {}).get("watchdog", 0)
     summary["task"] = _task(model, recorder.states, settings)
     summary.update(_robot_metrics(settings.robot, recorder.states))

@@ -1,0 +1,33 @@
+"""Asking the running system on the wire: a JSON query, and the bridge's meta (every service that
+needs the robot's static facts waits for it the same way)."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from motionmesh.errors import MotionMeshError
+from motionmesh.wire import decode_json, encode_json, keys
+
+
+def query_json(session, key: str, payload: dict | None = None, timeout_s: float = 2.0) -> dict | None:
+    """The first JSON reply to a query on ``key``, or None if nobody answered in time."""
+    replies = session.get(key, payload=None if payload is None else encode_json(payload), timeout=timeout_s)
+    for reply in replies:
+        if reply.ok is not None:
+            return decode_json(reply.ok.payload.to_bytes(), f"reply of {key}")
+    return None
+
+
+def wait_for_meta(session, robot: str, timeout_s: float, stop: threading.Event) -> dict:
+    """The bridge's meta, asking until it answers (a controller may start before its robot)."""
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set():
+        meta = query_json(session, keys.robot_meta(robot), timeout_s=1.0)
+        if meta is not None:
+            return meta
+        if time.monotonic() > deadline:
+            raise MotionMeshError(f"no robot bridge for {robot!r} answered within {timeout_s:g} s "
+                                  f"(is `motionmesh bridge` running on the same Zenoh endpoint?)")
+        time.sleep(0.2)
+    raise MotionMeshError("stopped before the robot bridge answered")

@@ -1,0 +1,118 @@
+"""``motionmesh recorder``: listens to the robot's states, the controller's commands and
+telemetry and the bridge's status on the wire, and writes them to a rerun recording
+(:class:`motionmesh.recording.RunRecording`). The rerun work happens here, in its own process:
+the control path never logs.
+
+The loop: Zenoh's threads only put the decoded messages on a queue; one thread feeds the
+recording and flushes its columns. Stopping (Ctrl-C, SIGTERM) writes what is buffered and
+closes the file, which rerun's reader then reads whole.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+from motionmesh.errors import MotionMeshError
+from motionmesh.wire import WireError, decode_command, decode_json, decode_state, keys
+from motionmesh.wire.queries import wait_for_meta
+from motionmesh.wire.session import open_session
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The ``[recorder]`` section.
+
+    Attributes:
+        robot: the robot whose bridge it records.
+        controller: the controller whose telemetry it records.
+        meta_timeout_s: how long to wait for the bridge's meta (its objects), s.
+    """
+
+    robot: str = "hrp4"
+    controller: str = "main"
+    meta_timeout_s: float = 120.0
+
+
+def _fresh(path: Path) -> Path:
+    """``path``, or ``<stem>-1.rrd``, ``-2``, ... if it exists."""
+    candidate, n = path, 0
+    while candidate.exists():
+        n += 1
+        candidate = path.with_name(f"{path.stem}-{n}{path.suffix}")
+    return candidate
+
+
+class RecorderService:
+    """The recorder on the wire (module docstring); ``out``: the ``.rrd`` file to write."""
+
+    def __init__(self, out, config: RecorderConfig = RecorderConfig(), connect: str | None = None,
+                 zenoh_config=None):
+        from motionmesh.robots.registry import load_robot
+
+        self.out = Path(out)
+        if self.out.suffix != ".rrd":
+            raise MotionMeshError(f"--out {self.out}: a rerun recording ends in .rrd")
+        if not self.out.parent.is_dir():
+            raise MotionMeshError(f"--out {self.out}: folder {self.out.parent} does not exist")
+        self.out = _fresh(self.out)  # a restarted recorder starts a new file beside the first
+        self.config = config
+        self.robot = load_robot(config.robot)
+        self.connect, self.zenoh_config = connect, zenoh_config
+        self.stop_event = threading.Event()
+        self._inbox: queue.Queue = queue.Queue()
+        self.bad_messages = 0
+        self.recording = None
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def run(self) -> dict:
+        """Record until stopped; returns what was recorded."""
+        from motionmesh.recording import RunRecording
+
+        session = open_session(self.connect, config_file=self.zenoh_config)
+        try:
+            self._token = session.liveliness().declare_token(keys.alive("recorder", uuid.uuid4().hex[:8]))
+            robot, put = self.config.robot, self._inbox.put
+            subscribers = [
+                session.declare_subscriber(keys.robot_state(robot), lambda s: put(("state", s.payload.to_bytes()))),
+                session.declare_subscriber(keys.robot_command(robot), lambda s: put(("command", s.payload.to_bytes()))),
+                session.declare_subscriber(keys.robot_status(robot), lambda s: put(("status", s.payload.to_bytes()))),
+                session.declare_subscriber(keys.controller_telemetry(self.config.controller),
+                                           lambda s: put(("telemetry", s.payload.to_bytes()))),
+            ]
+            meta = wait_for_meta(session, robot, self.config.meta_timeout_s, self.stop_event)
+            self.recording = RunRecording(self.out, self.robot)
+            self.recording.set_meta(meta)
+            try:
+                while not self.stop_event.is_set() or not self._inbox.empty():
+                    try:
+                        kind, data = self._inbox.get(timeout=0.2)
+                    except queue.Empty:
+                        continue
+                    self._take(kind, data)
+            finally:
+                for subscriber in subscribers:
+                    subscriber.undeclare()
+                self.recording.close()
+        finally:
+            session.close()
+        return {"out": str(self.out), "states": self.recording.states_recorded, "bad_messages": self.bad_messages}
+
+    def _take(self, kind: str, data: bytes) -> None:
+        recording = self.recording
+        try:
+            if kind == "state":
+                recording.add_state(decode_state(data))
+            elif kind == "command":
+                recording.add_command(decode_command(data))
+            elif kind == "status":
+                recording.add_status(decode_json(data, "status"))
+            else:
+                recording.add_telemetry(decode_json(data, "telemetry"))
+        except WireError:
+            self.bad_messages += 1  # a malformed message is counted, never recorded
