@@ -132,6 +132,14 @@ class RunRecording:
             self.rec.log("/events", rr.TextLog(f"bridge: {mode}", level=level))
             self._last_mode = mode
 
+    def add_series(self, entity: str, times_s, values) -> None:
+        """A whole scalar series known at once (``times_s`` (T,) s, ``values`` (T,) or (T, k)),
+        sent as one column: what ``reproduce`` has per frame, e.g. c_cf."""
+        import rerun as rr
+
+        self.rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times_s, dtype=float))],
+                              columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
+
     def flush(self, keep: int = 0) -> None:
         """Send the buffered states (and the commands answering them) as columns, but the
         newest ``keep`` (their commands may still be on the way)."""

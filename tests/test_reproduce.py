@@ -241,6 +241,14 @@ def test_cli_writes_metrics_and_plot(box_model_path, tmp_path):
     image = matplotlib.image.imread(tmp_path / "reproduction.png")
     assert image.shape[:2] == (7 * 110, 12 * 110)
     assert np.mean(image[..., :3].min(axis=-1) < 0.5) > 0.01  # dark pixels: axes, text, curves
+    # the same rerun recording a running system's recorder writes, read back with rerun's reader
+    from tests.test_recording import read_recording
+
+    recording = read_recording(tmp_path / "run.rrd")
+    c_cf = np.array(recording["/controller/c_cf"]["Scalars:scalars"], dtype=float).ravel()
+    assert np.mean(c_cf) == pytest.approx(result["c_cf_mean"], rel=1e-9)
+    box = np.array(recording["/transforms/objects/box"]["Transform3D:translation"]).reshape(-1, 3)
+    assert len(box) == len(c_cf) and f"and {tmp_path / 'run.rrd'}" in out
 
 
 def test_reproduction_plot_draws_the_recordings_curves(box_model, mesh_run, tmp_path, monkeypatch):

@@ -188,7 +188,10 @@ def _cmd_reproduce(args) -> int:
     write_atomic(out / "metrics.json", text)
     plot_reproduction(model, rec, out / "reproduction.png",
                       title=f"{model.scenario} on {model.robot}: {settings.method}, {settings.posture}")
-    print(f"wrote {out / 'metrics.json'} and {out / 'reproduction.png'}: c_cf mean {result['c_cf_mean']:.3g}, "
+    from motionmesh.app.reproduce import record_reproduction
+
+    record_reproduction(model, rec, out / "run.rrd")
+    print(f"wrote {out / 'metrics.json'}, {out / 'reproduction.png'} and {out / 'run.rrd'}: c_cf mean {result['c_cf_mean']:.3g}, "
           f"hand-object error {_fmt_m(result['hand_object_error_mean'])}, peak joint speed "
           f"{result['peak_joint_speed']:.2f} rad/s, fell: {result['fell']}")
     return 0

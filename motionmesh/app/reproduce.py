@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -441,3 +442,31 @@ def pybullet_backend_factory(robot, model: MeshModel, settings: ReproductionSett
     backend.configure()
     backend.activate()
     return backend
+
+
+def record_reproduction(model: MeshModel, rec: Recording, path) -> Path:
+    """Write ``rec`` as the same rerun recording a running system's recorder writes
+    (:class:`motionmesh.recording.RunRecording`): the robot at each frame's measured posture,
+    the box where its recorded corners were, the per-frame c_cf; returns ``path``."""
+    from motionmesh.recording import RunRecording
+    from motionmesh.robots.registry import load_robot
+    from motionmesh.wire import StateMessage
+    from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
+
+    robot = load_robot(model.robot)
+    kin = RobotKinematics(robot, ())
+    n_objects = sum(k == "object" for k in model.point_kinds)
+    recording = RunRecording(path, robot)
+    recording.set_meta({"objects": [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}] if n_objects == 8 else []})
+    joints = kin.joint_angles(rec.q)
+    for frame, q in enumerate(rec.q):
+        poses = np.zeros((0, 7))
+        if n_objects == 8:
+            centre, quat = box_pose_from_corners(rec.points[frame, -8:], level=False)
+            poses = np.concatenate([centre, quat])[None]
+        recording.add_state(StateMessage(frame, float(rec.times_s[frame]), joints[frame], np.zeros(joints.shape[1]),
+                                         q[:3], q[3:7], poses, None))
+    recording.add_series("/controller/c_cf", rec.times_s, rec.c_cf)
+    recording.add_series("/controller/tick_ms", rec.times_s, rec.step_time_s * 1e3)
+    recording.close()
+    return Path(path)
