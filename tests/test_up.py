@@ -147,3 +147,14 @@ def test_operators_pause_resume_and_read_the_status_of_a_running_system(model_fi
     assert "controller main: paused" in out or "controller main: running" in out
     assert "nothing to resume: the motion is running" in err
     assert summary["controller"]["holds"].get("paused", 0) >= 30  # the robot held while paused
+
+
+def test_the_box_moved_along_the_table_is_carried_put_down_and_left_on_it(model_file, tmp_path):
+    # the issue's moved box, end to end on the suite's model (the pads' release after a
+    # put-down is tested on its own in test_physics_reproduction)
+    settings = UpSettings(model=str(model_file), lockstep=True, object_offset=(0.0, 0.1, 0.0),
+                          out=str(tmp_path / "run"), endpoint=_free_endpoint(), quiet=True)
+    summary = json.loads(run_up(settings).read_text())
+    task = summary["task"]
+    assert task["object_lifted_m"] > 0.08 and task["object_dropped"] is False and task["object_final_error_m"] < 0.15
+    assert summary["fell"] is False and summary["limit_violations"] == 0
