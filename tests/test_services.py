@@ -1,7 +1,6 @@
 """The controller service and the robot bridge over real Zenoh sessions on loopback, in lockstep:
 every state answered by a command echoing its seq, the simulated robot moved by it."""
 
-import socket
 import threading
 import time
 
@@ -13,14 +12,10 @@ from controller.service import ControllerService
 from controller.solve_ik import lockstep_clock
 from motionmesh.model_artifact import save_model
 from motionmesh.wire import decode_json, keys
+from motionmesh.wire.session import free_endpoint as _free_endpoint
 from motionmesh.wire.session import open_session
 from robot_bridge.service import BridgeConfig, simulated_bridge
 
-
-def _free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 @pytest.fixture()

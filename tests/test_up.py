@@ -46,14 +46,18 @@ def test_up_runs_the_services_and_summarises_the_run(model_file, tmp_path, capsy
     assert len(recording["/controller/c_cf"]["Scalars:scalars"]) > 10  # telemetry at 10 Hz while it stepped
 
 
+def _kill_once(service: str, after_states: int, killed: list):
+    """An ``on_watch`` that SIGKILLs ``service`` once the run has recorded ``after_states``."""
+    def watch(supervisor, recorder):
+        if not killed and len(recorder.states) > after_states:
+            supervisor.services[service].process.send_signal(signal.SIGKILL)
+            killed.append(len(recorder.states))
+    return watch
+
+
 def test_a_dead_controller_is_restarted_and_the_run_goes_on(model_file, tmp_path):
     killed = []
-
-    def kill_controller_once(supervisor, recorder):
-        if not killed and len(recorder.states) > 300:
-            supervisor.services["controller"].process.send_signal(signal.SIGKILL)
-            killed.append(len(recorder.states))
-
+    kill_controller_once = _kill_once("controller", 300, killed)
     settings = UpSettings(model=str(model_file), lockstep=True, duration_s=6.0, out=str(tmp_path / "run"),
                           endpoint=_free_endpoint(), quiet=True)
     summary = json.loads(run_up(settings, on_watch=kill_controller_once).read_text())
@@ -67,11 +71,7 @@ def test_a_dead_controller_is_restarted_and_the_run_goes_on(model_file, tmp_path
 
 def test_a_dead_learning_service_changes_nothing_for_the_running_motion(model_file, tmp_path):
     killed = []
-
-    def kill_learning_once(supervisor, recorder):
-        if not killed and len(recorder.states) > 200:
-            supervisor.services["learning"].process.send_signal(signal.SIGKILL)
-            killed.append(len(recorder.states))
+    kill_learning_once = _kill_once("learning", 200, killed)
 
     settings = UpSettings(model=str(model_file), lockstep=True, duration_s=3.0, out=str(tmp_path / "run"),
                           endpoint=_free_endpoint(), quiet=True)

@@ -420,11 +420,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     up = sub.add_parser(
         "up", help="run the whole system: learning service, controller and simulated robot over Zenoh",
-        description="The main job: starts the learning service, the robot bridge (PyBullet) and the controller as "
-                    "separate processes on loopback Zenoh, learns the scenario from generated demonstrations "
-                    "(or --demos; --model skips learning), runs the motion on the simulated robot in real time, "
-                    "restarts a service that dies, and writes DIR/summary.json (metrics, tick and bridge counters, "
-                    "whether the task succeeded) with each service's log in DIR/logs/.",
+        description="The main job: starts the learning service, the recorder, the robot bridge (PyBullet) and the "
+                    "controller as separate processes on loopback Zenoh, learns the scenario from generated "
+                    "demonstrations (or --demos; --model skips learning), runs the motion on the simulated robot in "
+                    "real time, restarts a service that dies, and writes DIR/summary.json (metrics, tick and bridge "
+                    "counters, whether the task succeeded), the rerun recording DIR/run.rrd and each service's log "
+                    "in DIR/logs/.",
         formatter_class=_DefaultsHelpFormatter)
     up.add_argument("--scenario", choices=SCENARIOS, default="box", help="the task")
     up.add_argument("--robot", choices=ROBOTS, default="hrp4", help="the robot")

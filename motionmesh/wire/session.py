@@ -20,6 +20,16 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 
 
+def free_endpoint() -> str:
+    """A loopback endpoint on a port free right now (for a supervisor, a bench or a test that
+    must listen on a port nobody else uses)."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
+
+
 def default_endpoint() -> str:
     return os.environ.get("MOTIONMESH_ZENOH_ENDPOINT", DEFAULT_ENDPOINT)
 

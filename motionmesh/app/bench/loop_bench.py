@@ -11,7 +11,6 @@ and the bare loop's lateness. Goal: 0 missed, lateness p99 <= the bare loop's p9
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import tempfile
@@ -24,11 +23,6 @@ _BARE_LOOP = ("import json, sys\nfrom motionmesh.realtime import bare_loop_laten
               "print(json.dumps(bare_loop_lateness(0.005, float(sys.argv[1]))))\n")
 
 
-def _free_endpoint() -> str:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
-
 
 def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
     """Run ``up`` in real time for ``duration_s`` of robot time with ``model`` (restarting the
@@ -37,10 +31,11 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
     from motionmesh.app.up import UpSettings, run_up
     from motionmesh.errors import MotionMeshError
     from motionmesh.model_artifact import save_model
+    from motionmesh.wire.session import free_endpoint
 
     with tempfile.TemporaryDirectory() as tmp:
         model_file = save_model(model, Path(tmp) / "model.mmm")
-        endpoint = _free_endpoint()
+        endpoint = free_endpoint()
         settings = UpSettings(scenario=model.scenario, robot=model.robot, model=str(model_file),
                               duration_s=duration_s, out=str(Path(tmp) / "run"), endpoint=endpoint, quiet=True)
         bare: dict = {}

@@ -14,7 +14,6 @@ hub session (``up``'s supervisor):
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 
@@ -22,15 +21,10 @@ import numpy as np
 
 from motionmesh.realtime import percentiles_ms
 from motionmesh.wire import CommandMessage, StateMessage, encode_command, encode_json, encode_state, keys
-from motionmesh.wire.session import open_session
+from motionmesh.wire.session import free_endpoint, open_session
 
 ROBOT = "bench"
 
-
-def _free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 class _RobotPeer:
@@ -85,7 +79,7 @@ def _states(n_joints: int, count: int, joints=None, base=None, quat=None, box=No
 
 def floor(count: int, n_joints: int = 34) -> dict:
     """A bare Zenoh ping-pong of a state and a command-sized answer."""
-    endpoint = _free_endpoint()
+    endpoint = free_endpoint()
     hub = open_session(connect="", listen=endpoint)
     robot, echo = open_session(connect=endpoint), open_session(connect=endpoint)
     try:
@@ -147,7 +141,7 @@ def through_controller(count: int, model=None, workdir=None) -> dict:
     if model is not None:
         model_path = Path(workdir or tempfile.mkdtemp()) / "bench-model.mmm"
         save_model(model, model_path)
-    endpoint = _free_endpoint()
+    endpoint = free_endpoint()
     hub = open_session(connect="", listen=endpoint)
     robot_session = open_session(connect=endpoint)
     peer = _RobotPeer(robot_session, _states(len(robot.joint_names), count + 200, kin.joint_angles(q), q[:3], q[3:7],
