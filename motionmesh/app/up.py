@@ -239,7 +239,10 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
             time.sleep(0.1)
         bridge_code = supervisor.services["bridge"].process.returncode
         if bridge_code != 0:
-            raise MotionMeshError(f"the robot bridge failed (exit {bridge_code}): see {supervisor.services['bridge'].log}")
+            log = supervisor.services["bridge"].log
+            said = [line for line in log.read_text(errors="replace").splitlines() if line.strip()] if log.exists() else []
+            raise MotionMeshError(f"the robot bridge failed (exit {bridge_code}"
+                                  f"{': ' + said[-1].strip() if said else ''}): see {log}")
         recorder.wait_for_last_tick(timeout_s=3.0)  # the telemetry counted the last state's tick
     finally:
         supervisor.stop_all()
