@@ -118,6 +118,8 @@ class Scene:
         grasp_stiffness_n_m, grasp_damping_n_s_m: the sponge's spring per palm, N/m, N s/m.
         grasp_rot_stiffness_nm_rad, grasp_rot_damping_nms_rad: its torsion spring per palm.
         grasp_max_torque_nm: the sponge's largest torque per palm, N m.
+        grasp_friction: the sponge pads' friction coefficient (their grip is at most this
+            times their squeeze; about 1 for a sponge on rubber).
     """
 
     kind: str = "free"
@@ -141,6 +143,7 @@ class Scene:
     grasp_rot_stiffness_nm_rad: float = 5.0
     grasp_rot_damping_nms_rad: float = 0.1
     grasp_max_torque_nm: float = 1.0
+    grasp_friction: float = 1.0
 
     def __post_init__(self):
         if self.kind not in ("free", "box", "sitting"):
@@ -338,7 +341,7 @@ class GraspAssist:
     means penetration). When both are <= ``engage_m`` it takes hold from the palms' and the
     box's current relative pose (a weld exactly so; the sponge then draws the box, through its
     springs, to midway between the palms); when either exceeds ``release_m`` (hysteresis
-    against chatter) it lets go. How it holds (``mode``):
+    against chatter), or when both palms are ``engage_m`` out of the box (sponge), it lets go. How it holds (``mode``):
 
     * ``"weld"``: a ``JOINT_FIXED`` constraint between the first link of hand 0 and the box,
       force-limited to ``max_force_n``. PyBullet constraint frames are relative to the links'
@@ -346,11 +349,19 @@ class GraspAssist:
     * ``"sponge"``: the compliant pads of the paper's real box, squeezed between the palms.
       At the grasp each palm (the first link of each hand) marks a pad point on the box (its
       centre of mass then, both moved along the line between them until the box's centre is
-      midway: the two squeezed pads push back equally) and the box's orientation relative to
-      it. Per palm, a spring pulls the pad point towards the palm (``stiffness * stretch +
-      damping * relative velocity``, at most ``max_force_n``) and a torsion spring turns the box towards its
-      grasp orientation relative to the palm (at most ``max_torque_nm``); beyond those limits
-      the pad gives (the palm slides on it). :meth:`before_step` applies each to the box and
+      midway: the two squeezed pads push back equally), the pad's inward normal (along that
+      line, towards the other pad) and the box's orientation relative to the palm. Per palm,
+      the pad pushes along the normal as a squeezed sponge does, ``stiffness * depth + damping *
+      normal velocity`` with ``depth`` how deep the palm is in the box (its collisions with the
+      box are off), at most ``max_force_n``, and never pulls (a palm out of the box pushes
+      nothing); across the normal a spring-damper between the palm and its pad point grips, at
+      most ``friction`` times that push, and beyond it the pad slides (its point follows the
+      palm). A torsion spring turns the box towards its grasp orientation relative to the
+      palm, at most ``max_torque_nm`` at the full squeeze and less in proportion. So the box
+      is held, lifted and dragged only while the palms squeeze it, and a grip that opens
+      lets it go wherever the palms move next (a glued pad, which pulled in every direction,
+      dragged a box put down 10 cm along the table off its edge while the hands opened and
+      retreated). :meth:`before_step` applies each to the box and
       the opposite force and torque, at the same point, to the palm, so the robot carries
       the box's weight and feels its inertia. Springs at the pad points, not at the box's
       centre, let a palm turn (a wrist rolling) without swinging the box around. While it
@@ -368,11 +379,14 @@ class GraspAssist:
         stiffness_n_m, damping_n_s_m: the sponge's spring per palm, N/m and N s/m.
         rot_stiffness_nm_rad, rot_damping_nms_rad: its torsion spring per palm, N m/rad, N m s/rad.
         max_torque_nm: the sponge's largest torque per palm, N m.
+        friction: the pads' friction coefficient: the sponge's grip across a pad's normal is
+            at most this times its squeeze (sponge on a palm's rubber grips at about 1).
     """
 
     def __init__(self, client_id: int, box_body: int, hands, engage_m=0.01, release_m=0.02, max_force_n=200.0,
                  mode: str = "weld", stiffness_n_m: float = 600.0, damping_n_s_m: float = 15.0,
-                 rot_stiffness_nm_rad: float = 5.0, rot_damping_nms_rad: float = 0.1, max_torque_nm: float = 1.0):
+                 rot_stiffness_nm_rad: float = 5.0, rot_damping_nms_rad: float = 0.1, max_torque_nm: float = 1.0,
+                 friction: float = 1.0):
         if len(hands) != 2 or not all(hands):
             raise ValueError("GraspAssist needs two non-empty hands")
         if mode not in GRASP_MODES:
@@ -389,13 +403,20 @@ class GraspAssist:
         self.rot_stiffness = float(rot_stiffness_nm_rad)
         self.rot_damping = float(rot_damping_nms_rad)
         self.max_torque_nm = float(max_torque_nm)
+        self.friction = float(friction)
+        if not self.friction >= 0:
+            raise ValueError("the pads' friction must be >= 0")
         self.constraint_id: int | None = None
         self.distances = (np.inf, np.inf)
         self.engagements = 0
         self._holding = False
-        self._rest: list = []  # sponge: per palm (pad point in the box frame, box rotation in the palm frame)
+        # sponge: per palm [pad point (3,) in the box frame, box rotation in the palm frame,
+        # inward normal (3,) in the box frame]; the pad point moves when the pad slides
+        self._rest: list = []
         self._no_collision: set = set()  # (body, link) pairs not colliding with the box
         self.forces: list = []  # sponge: force (3,) N on the box from each palm, last step
+        self.squeeze_n = (0.0, 0.0)  # sponge: each pad's normal force, N, last step
+        self.pads_open = False  # sponge: both palms out of the box by engage_m, last step
 
     @property
     def engaged(self) -> bool:
@@ -417,7 +438,7 @@ class GraspAssist:
         if not self._holding:
             if max(self.distances) <= self.engage_m:
                 self._engage()
-        elif max(self.distances) > self.release_m:
+        elif max(self.distances) > self.release_m or self.pads_open:
             self.release()
         if not self._holding and self._no_collision:
             self._restore_collisions()
@@ -432,24 +453,46 @@ class GraspAssist:
         box_pos = np.array(box_pos)
         box_rot = np.array(p.getMatrixFromQuaternion(box_orn)).reshape(3, 3)
         box_v, box_w = (np.array(v) for v in p.getBaseVelocity(self.box_body, physicsClientId=cid))
-        self.forces = []
-        for (body, link), (pad, rel_rot) in zip((h[0] for h in self.hands), self._rest):
+        self.forces, squeeze, opened = [], [], []
+        for rest, (body, link) in zip(self._rest, (h[0] for h in self.hands)):
+            pad, rel_rot, normal_box = rest
             palm_pos, palm_orn, palm_v, palm_w = self._com_state(body, link)
             pad_pos = box_pos + box_rot @ pad  # the pad point the palm pressed at the grasp
             pad_v = box_v + np.cross(box_w, pad_pos - box_pos)
-            force = self.stiffness * (palm_pos - pad_pos) + self.damping * (palm_v - pad_v)
-            if np.linalg.norm(force) > self.max_force_n:  # the pad gives (slides)
-                force *= self.max_force_n / np.linalg.norm(force)
+            normal = box_rot @ normal_box
+            stretch, rel_v = palm_pos - pad_pos, palm_v - pad_v
+            pressed = float(stretch @ normal)
+            depth = self._palm_depth(body, link)
+            opened.append(depth < -self.engage_m)
+            push = 0.0 if depth <= 0 else \
+                float(np.clip(self.stiffness * depth + self.damping * (rel_v @ normal), 0.0, self.max_force_n))
+            across = stretch - pressed * normal
+            grip = self.stiffness * across + self.damping * (rel_v - (rel_v @ normal) * normal)
+            limit = self.friction * push
+            if np.linalg.norm(grip) > limit:  # the pad slides: its point follows the palm across
+                grip *= limit / np.linalg.norm(grip)
+                rest[0] = box_rot.T @ (palm_pos - pressed * normal - grip / self.stiffness - box_pos)
+            force = push * normal + grip
             palm_rot = np.array(p.getMatrixFromQuaternion(palm_orn)).reshape(3, 3)
             torque = (self.rot_stiffness * pin.log3(palm_rot @ rel_rot @ box_rot.T)
                       + self.rot_damping * (palm_w - box_w))
-            if np.linalg.norm(torque) > self.max_torque_nm:
-                torque *= self.max_torque_nm / np.linalg.norm(torque)
+            torque_limit = self.max_torque_nm * push / self.max_force_n
+            if np.linalg.norm(torque) > torque_limit:
+                torque *= torque_limit / max(np.linalg.norm(torque), 1e-12)
             self.forces.append(force)
+            squeeze.append(push)
             for target, lnk, sign in ((self.box_body, -1, 1.0), (body, link, -1.0)):
                 p.applyExternalForce(target, lnk, (sign * force).tolist(), pad_pos.tolist(), p.WORLD_FRAME,
                                      physicsClientId=cid)
                 p.applyExternalTorque(target, lnk, (sign * torque).tolist(), p.WORLD_FRAME, physicsClientId=cid)
+        self.squeeze_n = tuple(squeeze)
+        self.pads_open = all(opened)
+
+    def _palm_depth(self, body: int, link: int) -> float:
+        """How deep the palm is in the box, m (its collisions with the box are off while it holds):
+        the pad's squeeze; negative: that far from it (-inf beyond ``release_m``)."""
+        pts = p.getClosestPoints(self.box_body, body, self.release_m, -1, link, physicsClientId=self.client_id)
+        return -min(c[8] for c in pts) if pts else -np.inf
 
     def _com_pose(self, body: int, link: int):
         cid = self.client_id
@@ -494,7 +537,7 @@ class GraspAssist:
                 palm_rot = np.array(p.getMatrixFromQuaternion(palm_orn)).reshape(3, 3)
                 # the pad point (the palm's centre of mass) in the box frame, and the box's
                 # orientation relative to the palm
-                self._rest.append((box_rot.T @ (np.array(palm_pos) - np.array(box_pos)), palm_rot.T @ box_rot))
+                self._rest.append([box_rot.T @ (np.array(palm_pos) - np.array(box_pos)), palm_rot.T @ box_rot, None])
                 for body, link in hand:
                     p.setCollisionFilterPair(self.box_body, body, -1, link, 0, physicsClientId=cid)
                     self._no_collision.add((body, link))
@@ -502,12 +545,11 @@ class GraspAssist:
             # the line joining them, however deep the first palm had pushed in. Rest points at
             # the palms' own penetrations would hold a one-sided grip, which the far palm loses
             # after opening by only a couple of centimetres (a box dropped from 8 cm).
-            (pad_a, rot_a), (pad_b, rot_b) = self._rest
+            (pad_a, rot_a, _), (pad_b, rot_b, _) = self._rest
             axis = pad_b - pad_a
-            if np.linalg.norm(axis) > 1e-6:
-                axis /= np.linalg.norm(axis)
-                shift = axis * (axis @ (pad_a + pad_b) / 2)
-                self._rest = [(pad_a - shift, rot_a), (pad_b - shift, rot_b)]
+            axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-6 else np.array([0.0, 1.0, 0.0])
+            shift = axis * (axis @ (pad_a + pad_b) / 2)
+            self._rest = [[pad_a - shift, rot_a, axis], [pad_b - shift, rot_b, -axis]]
         self._holding = True
         self.engagements += 1
 
@@ -525,6 +567,8 @@ class GraspAssist:
             self.constraint_id = None
         self._rest = []
         self._holding = False
+        self.pads_open = False
+        self.squeeze_n = (0.0, 0.0)
 
 
 # -- the live scene -------------------------------------------------------------------------------
@@ -614,7 +658,7 @@ class SceneInstance:
                 [[(self.robot_body, j) for j in left], [(self.robot_body, j) for j in right]],
                 s.grasp_engage_m, s.grasp_release_m, s.grasp_max_force_n, s.grasp_mode,
                 s.grasp_stiffness_n_m, s.grasp_damping_n_s_m, s.grasp_rot_stiffness_nm_rad, s.grasp_rot_damping_nms_rad,
-                s.grasp_max_torque_nm,
+                s.grasp_max_torque_nm, s.grasp_friction,
             )
 
     def _make_seat(self) -> None:

@@ -95,9 +95,10 @@ def test_the_robot_stays_up_and_inside_its_limits(physics_run):
     assert result["hand_object_error_mean"] < 0.03 + 0.02
 
 
-def test_sponge_grasp_needs_both_palms_carries_and_lets_go():
+def test_sponge_grasp_needs_both_palms_and_a_squeeze_carries_and_lets_go():
     """The sponge hold on stand-in palms (spheres moved by constraints): engages only with both
-    palms touching, carries the box with them, and lets it go when one palm leaves."""
+    palms touching, holds nothing until they squeeze (the pads' friction is bounded by their
+    squeeze), carries the box while they do, lets it go as they open, and never pulls it."""
     from robot_bridge.scene import GraspAssist
 
     cid = p.connect(p.DIRECT)
@@ -126,20 +127,36 @@ def test_sponge_grasp_needs_both_palms_carries_and_lets_go():
                 p.stepSimulation(**kw)
                 grasp.update()
 
+        def box_position():
+            return np.array(p.getBasePositionAndOrientation(box, **kw)[0])
+
         run(100, ([0.4, 0.3, 0.72], [0.4, 0.13, 0.72]), ([0.4, -0.3, 0.72], [0.4, -0.3, 0.72]))
         assert not grasp.engaged  # one palm on the box is not a grasp
         run(100, ([0.4, 0.13, 0.72], [0.4, 0.13, 0.72]), ([0.4, -0.3, 0.72], [0.4, -0.13, 0.72]))
         assert grasp.engaged and grasp.engagements == 1
-        z0 = p.getBasePositionAndOrientation(box, **kw)[0][2]
-        run(200, ([0.4, 0.13, 0.72], [0.4, 0.33, 0.87]), ([0.4, -0.13, 0.72], [0.4, 0.07, 0.87]))
-        pos = np.array(p.getBasePositionAndOrientation(box, **kw)[0])
-        assert grasp.engaged and pos[2] - z0 == pytest.approx(0.15, abs=0.01) and pos[1] == pytest.approx(0.2, abs=0.01)
-        run(50, ([0.4, 0.33, 0.87], [0.4, 0.40, 0.87]), ([0.4, 0.07, 0.87], [0.4, 0.07, 0.87]))
+        z0 = box_position()[2]
+        # touching is not squeezing: eased back to where the grasp began (the second palm engaged
+        # 1 cm out and pressed on), palms rising 4 cm slide up the pads and the box stays put
+        run(20, ([0.4, 0.13, 0.72], [0.4, 0.135, 0.72]), ([0.4, -0.13, 0.72], [0.4, -0.135, 0.72]))
+        assert grasp.engaged and max(grasp.squeeze_n) < 1.0
+        run(60, ([0.4, 0.135, 0.72], [0.4, 0.135, 0.76]), ([0.4, -0.135, 0.72], [0.4, -0.135, 0.76]))
+        assert grasp.engaged and box_position()[2] == pytest.approx(z0, abs=0.005)
+        # pressed 1.5 cm into its pads (9 N each, friction 1: 18 N of grip for the 4.9 N box), it is carried
+        run(40, ([0.4, 0.135, 0.76], [0.4, 0.115, 0.76]), ([0.4, -0.135, 0.76], [0.4, -0.115, 0.76]))
+        run(200, ([0.4, 0.115, 0.76], [0.4, 0.315, 0.91]), ([0.4, -0.115, 0.76], [0.4, 0.085, 0.91]))
+        pos = box_position()
+        assert grasp.engaged and pos[2] - z0 == pytest.approx(0.15, abs=0.015) and pos[1] == pytest.approx(0.2, abs=0.01)
+        assert min(grasp.squeeze_n) > 5.0
+        # opening the grip lets go before the palms are clear of the box: nothing holds it up
+        run(20, ([0.4, 0.315, 0.91], [0.4, 0.34, 0.91]), ([0.4, 0.085, 0.91], [0.4, 0.06, 0.91]))
+        run(20, ([0.4, 0.34, 0.91], [0.4, 0.34, 0.91]), ([0.4, 0.06, 0.91], [0.4, 0.06, 0.91]))
+        assert max(grasp.squeeze_n) == 0.0 and box_position()[2] < pos[2] - 0.02
+        run(50, ([0.4, 0.34, 0.91], [0.4, 0.40, 0.91]), ([0.4, 0.06, 0.91], [0.4, 0.06, 0.91]))
         assert not grasp.engaged  # the left palm left: the box falls back onto the table
         for _ in range(200):
             p.stepSimulation(**kw)
             grasp.update()
         assert p.getContactPoints(box, table, **kw)
-        assert p.getBasePositionAndOrientation(box, **kw)[0][2] == pytest.approx(z0, abs=0.01)
+        assert box_position()[2] == pytest.approx(z0, abs=0.01)
     finally:
         p.disconnect(cid)
