@@ -37,7 +37,7 @@ import numpy as np
 from controller.object_points import ObjectPoints
 from controller.settings import IKSettings
 from controller.whole_body import MeshIKController, settle_fraction
-from motionmesh.errors import MotionMeshError
+from motionmesh.errors import ConfigError, MotionMeshError
 from motionmesh.lifecycle import LifecycleState, require
 from motionmesh.model_artifact import MeshModel
 from motionmesh.robots.registry import half_sitting_configuration, load_robot
@@ -72,6 +72,15 @@ class ControllerConfig:
     settle_s: float = 1.0
     start_at_s: float | None = None
     tick_budget_s: float = 0.003
+
+    def __post_init__(self):
+        if not self.settle_s >= 0:
+            raise ConfigError(f"the controller's settle_s must be >= 0, got {self.settle_s}")
+        if self.start_at_s is not None and not self.start_at_s >= 0:
+            raise ConfigError(f"the controller's start_at_s must be >= 0, got {self.start_at_s}")
+        if not 0 < self.tick_budget_s < 0.005:  # the wire's 5 ms period
+            raise ConfigError("the controller's tick_budget_s must be within (0, 0.005) s, "
+                              f"got {self.tick_budget_s}")
 
 
 @dataclass

@@ -6,9 +6,12 @@ points elsewhere (a deployment's own folder, a test's temporary one).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import tomllib
+import types
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +53,66 @@ def read_toml(path: Path) -> dict:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot be read ({exc.strerror})") from None
+
+
+def section_from_toml(path, section: str, config_class):
+    """A service's config object (a dataclass) from the ``[section]`` table of a TOML file.
+
+    Every key is optional (the dataclass's default stands); a nested dataclass field is a
+    sub-table (``[bridge.trips]``). An unknown key, a value of the wrong type or a missing
+    section is one :class:`ConfigError` naming the file and the key: a typo in a safety
+    threshold must not pass as the default.
+    """
+    raw = read_toml(Path(path))
+    if section not in raw or not isinstance(raw[section], dict):
+        raise ConfigError(f"{path}: no [{section}] section (found: {', '.join(sorted(raw)) or 'none'})")
+    return _build(config_class, raw[section], f"{path}: [{section}]")
+
+
+def sections_in_toml(path, known: tuple[str, ...]) -> tuple[str, ...]:
+    """The service sections a TOML file holds, of ``known``; a :class:`ConfigError` for any
+    other top-level key (a misspelt ``[controler]`` would pass silently as the defaults)."""
+    raw = read_toml(Path(path))
+    unknown = sorted(set(raw) - set(known))
+    if unknown:
+        raise ConfigError(f"{path}: unknown section [{unknown[0]}] (known: {', '.join(known)})")
+    return tuple(name for name in known if name in raw)
+
+
+def _build(config_class, table: dict, where: str):
+    hints = typing.get_type_hints(config_class)
+    fields = {f.name: f for f in dataclasses.fields(config_class)}
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(fields)})")
+    values = {}
+    for name, value in table.items():
+        values[name] = _value(hints[name], value, f"{where} {name}")
+    try:
+        return config_class(**values)
+    except ConfigError as exc:  # its own range checks, said with the file
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def _value(hint, value, where: str):
+    """``value`` checked against the annotation ``hint`` (bool, int, float, str, a dataclass, or
+    one of them or None; TOML has no null, so None is only ever the default)."""
+    options = typing.get_args(hint) if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union \
+        else (hint,)
+    options = tuple(o for o in options if o is not type(None))
+    for option in options:
+        if dataclasses.is_dataclass(option) and isinstance(value, dict):
+            return _build(option, value, where)
+        if option is bool and isinstance(value, bool):
+            return value
+        if option is int and isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if option is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if option is str and isinstance(value, str):
+            return value
+    names = " or ".join("a table" if dataclasses.is_dataclass(o) else o.__name__ for o in options)
+    raise ConfigError(f"{where} must be {names}, got {value!r}")
 
 
 @dataclass(frozen=True)

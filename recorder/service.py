@@ -16,6 +16,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
+from motionmesh.errors import ConfigError
 from motionmesh.errors import MotionMeshError
 from motionmesh.wire import WireError, decode_command, decode_json, decode_state, keys
 from motionmesh.wire.queries import wait_for_meta
@@ -35,6 +36,10 @@ class RecorderConfig:
     robot: str = "hrp4"
     controller: str = "main"
     meta_timeout_s: float = 120.0
+
+    def __post_init__(self):
+        if not self.meta_timeout_s > 0:
+            raise ConfigError(f"the recorder's meta_timeout_s must be > 0, got {self.meta_timeout_s}")
 
 
 def _fresh(path: Path) -> Path:

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from motionmesh.errors import ConfigError
 from motionmesh.robots.registry import RobotDescription
 from motionmesh.support import signed_distance_to_polygon, support_polygon
 
@@ -282,6 +283,11 @@ class TripLimits:
     tilt_deg: float = 25.0
     sole_slip_m: float = 0.03
     com_outside_m: float = 0.03
+
+    def __post_init__(self):
+        for name in ("joint_beyond_rad", "tilt_deg", "sole_slip_m", "com_outside_m"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"trip limit {name} must be > 0, got {getattr(self, name)}")
 
 
 class StateWatch:

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motionmesh.errors import MotionMeshError
+from motionmesh.errors import ConfigError, MotionMeshError
 from motionmesh.realtime import LatenessHistogram, PeriodicClock, raise_priority, realtime_loop
 from motionmesh.wire import StateMessage, WireError, decode_command, encode_json, encode_state, keys
 from motionmesh.wire.session import open_session
@@ -64,6 +64,12 @@ class BridgeConfig:
     trips: TripLimits = TripLimits()
     physics_step_s: float | None = None
     solver_iterations: int | None = None
+
+    def __post_init__(self):
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise ConfigError(f"the bridge's duration_s must be > 0, got {self.duration_s}")
+        if self.wait_for_controller_s is not None and not self.wait_for_controller_s >= 0:
+            raise ConfigError(f"the bridge's wait_for_controller_s must be >= 0, got {self.wait_for_controller_s}")
 
 
 def state_message(state, object_names) -> StateMessage:

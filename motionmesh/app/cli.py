@@ -274,7 +274,7 @@ def _cmd_up(args) -> int:
     settings = UpSettings(scenario=args.scenario, robot=args.robot, object_offset=_parse_offset(args.object_offset),
                           demos=args.demos, model=args.model, duration_s=args.duration, lockstep=args.lockstep,
                           out=args.out, endpoint=args.endpoint, quiet=args.quiet, physics_step_s=args.physics_step,
-                          solver_iterations=args.solver_iterations)
+                          solver_iterations=args.solver_iterations, config=args.config)
     path = run_up(settings)
     summary = json.loads(path.read_text())
     controller, bridge, task = summary["controller"], summary["bridge"], summary.get("task")
@@ -440,6 +440,10 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
                     help="where the services meet (and any other Zenoh peer may join)")
     up.add_argument("--quiet", action="store_true", help="no progress lines")
+    up.add_argument("--config", default=None, metavar="FILE.toml",
+                    help="the services' settings: each service reads its own table ([learning], [recorder], "
+                         "[bridge], [controller]; configs/services.toml lists every key); what up sets "
+                         "(robot, task, lockstep, duration, physics) wins over it")
     from motionmesh.app.services import add_parsers, physics_options
 
     physics_options(up)

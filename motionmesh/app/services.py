@@ -8,6 +8,8 @@ service blocked waiting for the wire still stops at once.
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import signal
 import threading
 import time
@@ -46,20 +48,29 @@ def serve(service, name: str) -> int:
     return 0
 
 
+def service_config(args, section: str, config_class, **flags):
+    """The service's config: the ``[section]`` of ``--config`` (or the defaults), then every flag
+    given on the command line (not None) over it."""
+    from motionmesh.config import section_from_toml
+
+    config = section_from_toml(args.config, section, config_class) if args.config else config_class()
+    return dataclasses.replace(config, **{k: v for k, v in flags.items() if v is not None})
+
+
 def cmd_bridge(args) -> int:
     from motionmesh.model_artifact import load_model
     from robot_bridge.service import BridgeConfig, simulated_bridge
 
+    config = service_config(args, "bridge", BridgeConfig, robot=args.robot, lockstep=args.lockstep,
+                            duration_s=args.duration, wait_for_controller_s=args.wait_for_controller,
+                            physics_step_s=args.physics_step, solver_iterations=args.solver_iterations)
     model = load_model(args.scene_model)
-    config = BridgeConfig(robot=args.robot, lockstep=args.lockstep, duration_s=args.duration,
-                          wait_for_controller_s=args.wait_for_controller, physics_step_s=args.physics_step,
-                          solver_iterations=args.solver_iterations)
     from motionmesh.app.cli import _parse_offset
 
     bridge = simulated_bridge(model, config, _parse_offset(args.object_offset), connect=args.connect,
                               zenoh_config=args.zenoh_config)
     try:
-        print(f"bridge: {args.robot} in PyBullet, {'lockstep' if args.lockstep else 'paced to the wall clock'}, "
+        print(f"bridge: {config.robot} in PyBullet, {'lockstep' if config.lockstep else 'paced to the wall clock'}, "
               f"on {args.connect or 'the default endpoint'}", flush=True)
         return serve(bridge, "bridge")
     finally:
@@ -70,11 +81,11 @@ def cmd_controller(args) -> int:
     from controller.core import ControllerConfig
     from controller.service import ControllerService
 
-    config = ControllerConfig(name=args.name, robot=args.robot, task=args.task, settle_s=args.settle,
-                              start_at_s=args.start_at)
+    config = service_config(args, "controller", ControllerConfig, name=args.name, robot=args.robot, task=args.task,
+                            settle_s=args.settle, start_at_s=args.start_at)
     service = ControllerService(config, model_path=args.model, connect=args.connect, zenoh_config=args.zenoh_config,
                                 meta_timeout_s=args.wait)
-    print(f"controller {args.name}: {args.robot} / {args.task}, model "
+    print(f"controller {config.name}: {config.robot} / {config.task}, model "
           f"{args.model or 'from the learning service'}", flush=True)
     return serve(service, "controller")
 
@@ -82,17 +93,18 @@ def cmd_controller(args) -> int:
 def cmd_recorder(args) -> int:
     from recorder.service import RecorderConfig, RecorderService
 
-    service = RecorderService(args.out, RecorderConfig(robot=args.robot, controller=args.controller),
-                              connect=args.connect, zenoh_config=args.zenoh_config)
-    print(f"recorder: {args.robot} to {service.out}, on {args.connect or 'the default endpoint'}", flush=True)
+    config = service_config(args, "recorder", RecorderConfig, robot=args.robot, controller=args.controller)
+    service = RecorderService(args.out, config, connect=args.connect, zenoh_config=args.zenoh_config)
+    print(f"recorder: {config.robot} to {service.out}, on {args.connect or 'the default endpoint'}", flush=True)
     return serve(service, "recorder")
 
 
 def cmd_learning_service(args) -> int:
     from learning.service import LearningConfig, LearningService
 
-    service = LearningService(LearningConfig(store=args.store), connect=args.connect, zenoh_config=args.zenoh_config)
-    print(f"learning service: store {args.store}", flush=True)
+    config = service_config(args, "learning", LearningConfig, store=args.store)
+    service = LearningService(config, connect=args.connect, zenoh_config=args.zenoh_config)
+    print(f"learning service: store {config.store}", flush=True)
     return serve(service, "learning")
 
 
@@ -219,15 +231,24 @@ def add_parsers(sub, formatter) -> None:
     def robot_option(parser):
         parser.add_argument("--robot", default="hrp4", choices=("hrp4", "jvrc1"), help="the robot")
 
+    def config_option(parser, section):
+        parser.add_argument("--config", default=None, metavar="FILE.toml",
+                            help=f"read this service's settings from the [{section}] table of a TOML file "
+                                 "(configs/services.toml lists them all); flags given here win over it")
+
+    def service_robot_option(parser):
+        parser.add_argument("--robot", default=None, choices=("hrp4", "jvrc1"), help="the robot (default: hrp4)")
+
     bridge = sub.add_parser("bridge", help="serve the simulated robot (PyBullet) on the wire",
                             description="The robot bridge: PyBullet's robot and scene behind the position-control "
                                         "interface, state out at 200 Hz, commands in through the safety filter.",
                             formatter_class=formatter)
-    robot_option(bridge)
+    config_option(bridge, "bridge")
+    service_robot_option(bridge)
     bridge.add_argument("--scene-model", required=True, metavar="MODEL.mmm",
                         help="a model whose task places the scene (the box on its table where the demonstrations had it)")
     bridge.add_argument("--object-offset", default="0,0,0", metavar="DX,DY,DZ", help="move the box by this much, m")
-    bridge.add_argument("--lockstep", action="store_true",
+    bridge.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=None,
                         help="wait for each command (at most the watchdog period) instead of pacing the wall clock")
     bridge.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this much robot time")
     bridge.add_argument("--wait-for-controller", type=float, default=None, metavar="S",
@@ -243,8 +264,9 @@ def add_parsers(sub, formatter) -> None:
                               formatter_class=formatter)
     recorder.add_argument("--out", required=True, metavar="FILE.rrd",
                           help="the recording (an existing one is kept: a new FILE-1.rrd is written beside it)")
-    robot_option(recorder)
-    recorder.add_argument("--controller", default="main", help="the controller whose telemetry to record")
+    config_option(recorder, "recorder")
+    service_robot_option(recorder)
+    recorder.add_argument("--controller", default=None, help="the controller whose telemetry to record (default: main)")
     wire_options(recorder)
     recorder.set_defaults(handler=cmd_recorder)
 
@@ -252,13 +274,14 @@ def add_parsers(sub, formatter) -> None:
                          description="The controller: answers every robot state with a joint command (the "
                                      "distance-mesh IK), models from the learning service or a file.",
                          formatter_class=formatter)
-    robot_option(ctl)
-    ctl.add_argument("--task", default="box", choices=("box", "clap"), help="the model's task")
-    ctl.add_argument("--name", default="main", help="this controller's name on the wire")
+    config_option(ctl, "controller")
+    service_robot_option(ctl)
+    ctl.add_argument("--task", default=None, choices=("box", "clap"), help="the model's task (default: box)")
+    ctl.add_argument("--name", default=None, help="this controller's name on the wire (default: main)")
     ctl.add_argument("--model", default=None, metavar="MODEL.mmm",
                      help="run this model instead of the learning service's newest")
-    ctl.add_argument("--settle", type=float, default=1.0, metavar="S",
-                     help="time to move from the measured posture onto the model's first frame")
+    ctl.add_argument("--settle", type=float, default=None, metavar="S",
+                     help="time to move from the measured posture onto the model's first frame (default: 1)")
     ctl.add_argument("--start-at", type=float, default=None, metavar="S",
                      help="start the motion at this robot time (default: on `motionmesh motion start`)")
     ctl.add_argument("--wait", type=float, default=30.0, metavar="S", help="how long to wait for the robot bridge")
@@ -269,7 +292,8 @@ def add_parsers(sub, formatter) -> None:
                            description="The learning service: training jobs on the wire, a model store on disk, "
                                        "each new model published, the newest answered to late joiners.",
                            formatter_class=formatter)
-    learn.add_argument("--store", default="models", metavar="DIR", help="the model store's folder")
+    config_option(learn, "learning")
+    learn.add_argument("--store", default=None, metavar="DIR", help="the model store's folder (default: models)")
     wire_options(learn)
     learn.set_defaults(handler=cmd_learning_service)
 

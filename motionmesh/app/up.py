@@ -59,6 +59,27 @@ class UpSettings:
     quiet: bool = False
     physics_step_s: float | None = None
     solver_iterations: int | None = None
+    config: str | None = None
+
+
+#: A services file's sections and the config object each one builds (``motionmesh up --config``).
+SERVICE_SECTIONS = ("learning", "recorder", "bridge", "controller")
+
+
+def check_services_config(path) -> dict[str, list[str]]:
+    """``--config FILE`` for each service whose section ``path`` holds, every section parsed
+    first so that a bad value is one line before anything starts."""
+    from controller.core import ControllerConfig
+    from learning.service import LearningConfig
+    from motionmesh.config import section_from_toml, sections_in_toml
+    from recorder.service import RecorderConfig
+    from robot_bridge.service import BridgeConfig
+
+    classes = dict(zip(SERVICE_SECTIONS, (LearningConfig, RecorderConfig, BridgeConfig, ControllerConfig)))
+    present = sections_in_toml(path, SERVICE_SECTIONS)
+    for name in present:
+        section_from_toml(path, name, classes[name])
+    return {name: (["--config", str(Path(path).resolve())] if name in present else []) for name in SERVICE_SECTIONS}
 
 
 @dataclass
@@ -185,16 +206,17 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
     out = Path(settings.out) if settings.out else default_out()
     if out.exists() and any(out.iterdir()):
         raise MotionMeshError(f"--out {out} is not empty: give a new folder")
+    from robot_bridge.backend import DEFAULT_PERIOD_S
+    from robot_bridge.pybullet_backend import check_physics
+
+    check_physics(DEFAULT_PERIOD_S, settings.physics_step_s, settings.solver_iterations)
+    configs = check_services_config(settings.config) if settings.config else {name: [] for name in SERVICE_SECTIONS}
     model = None
     if settings.model is not None:
         model = load_model(settings.model)
         if model.robot != settings.robot or model.scenario != settings.scenario:
             raise MotionMeshError(f"{settings.model} is a {model.scenario} model for {model.robot}, not "
                                   f"{settings.scenario} for {settings.robot}")
-    from robot_bridge.backend import DEFAULT_PERIOD_S
-    from robot_bridge.pybullet_backend import check_physics
-
-    check_physics(DEFAULT_PERIOD_S, settings.physics_step_s, settings.solver_iterations)
     robot = load_robot(settings.robot)
     if model is not None:
         simulated_scene(model, robot, settings.object_offset)  # a box inside the robot: refused before anything runs
@@ -209,7 +231,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
             from learning.model_store import ModelStore
 
             ModelStore(store).add(model)
-        supervisor.start("learning", ["learning-service", "--store", str(store), *wire])
+        supervisor.start("learning", ["learning-service", "--store", str(store), *configs["learning"], *wire])
         if model is None:
             model = _learn_on_the_wire(hub, supervisor, recorder, settings, out)
         simulated_scene(model, robot, settings.object_offset)  # the learned task's scene, checked before it moves
@@ -220,14 +242,16 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         if duration is None:
             duration = START_AT_S + settings.settle_s + model.n_frames / model.rate_hz + TAIL_S
         # first: it waits for the bridge's meta, and hears every state from the first on
-        supervisor.start("recorder", ["recorder", "--robot", settings.robot, "--out", str(out / "run.rrd"), *wire])
+        supervisor.start("recorder", ["recorder", "--robot", settings.robot, "--out", str(out / "run.rrd"), *configs["recorder"], *wire])
         offset = ",".join(f"{v:g}" for v in settings.object_offset)
         supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
                                     f"--object-offset={offset}", "--duration", f"{duration:g}",
                                     "--wait-for-controller", "120",
-                                    *(["--lockstep"] if settings.lockstep else []), *_physics_flags(settings), *wire])
+                                    "--lockstep" if settings.lockstep else "--no-lockstep", *_physics_flags(settings),
+                                    *configs["bridge"], *wire])
         supervisor.start("controller", ["controller", "--robot", settings.robot, "--task", settings.scenario,
-                                        "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle_s:g}", *wire])
+                                        "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle_s:g}",
+                                        *configs["controller"], *wire])
         supervisor.say(f"running {duration:.1f} s of robot time ({'lockstep' if settings.lockstep else 'real time'}); "
                        f"logs in {out / 'logs'}")
         while True:
