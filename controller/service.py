@@ -202,7 +202,7 @@ class ControllerService:
                        "priority": self.priority,
                        "error": self.error}
             if newest is not None:
-                message["tick"] = {"seq": newest.seq, "time_s": newest.time_s, "frame": newest.frame,
+                message["tick"] = {"seq": newest.seq, "time_s": newest.time_s, "phase": newest.phase, "frame": newest.frame,
                                    "c_cf": None if newest.c_cf != newest.c_cf else newest.c_cf,
                                    "compute_ms": newest.compute_s * 1e3, "iterations": list(newest.iterations),
                                    "outcome": newest.outcome, "reason": newest.reason, "model_id": newest.model_id}

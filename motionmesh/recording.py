@@ -12,22 +12,42 @@ What it holds, on the ``sim_time`` timeline (the states' ``time_s``):
   ``/transforms/base`` (the measured floating base: frame ``world`` to the URDF's root link);
 * ``/world/objects/<name>``: each object from the bridge's meta as a box in its measured pose;
 * ``/joints/<joint>/measured`` and ``/joints/<joint>/commanded``: rad;
+* ``/world/mesh/weight`` and ``/world/mesh/error``: the distance mesh of the model the
+  controller runs (:meth:`RunRecording.set_model`) on the measured robot and objects, each edge
+  a segment coloured by its weight W_t, or by its relative error against d^_t
+  (:mod:`motionmesh.recording_mesh`), at ``mesh_rate_hz``; the frame t is the controller's,
+  from its telemetry;
+* ``/world/balance/com`` (the COM's ground projection, green inside the support polygon, red
+  outside), ``/world/balance/support`` (the polygon) and ``/balance/com_margin`` (m, > 0
+  inside), per state;
 * ``/controller/c_cf``, ``/controller/tick_ms``, ``/controller/iterations``: from telemetry
   (its newest tick, 10 Hz);
 * ``/events``: text (holds and their reasons, the bridge's mode and trips, models swapped).
+
+A default blueprint (:func:`motionmesh.recording_blueprint.run_blueprint`) goes with it: the 3D
+view beside the controller's series, the joints grouped by limb, the events.
 """
 
 from __future__ import annotations
 
+import bisect
 from pathlib import Path
 
 import numpy as np
+
+from motionmesh import recording_mesh
 
 #: States buffered before their columns are sent (1 s at 200 Hz).
 FLUSH_EVERY = 200
 #: The newest states kept back at a flush: their commands come a period or two later.
 COMMAND_LAG = 10
 TIMELINE = "sim_time"
+#: Mesh layers per second of robot time (two layers of every edge: the heavy part of a file).
+MESH_RATE_HZ = 20.0
+#: The mesh edges' radius, m (one for all: a radius per edge was a seventh of each layer).
+MESH_RADIUS_M = 0.0012
+#: The robot's state rate, Hz (the wire's 5 ms period).
+STATE_RATE_HZ = 200.0
 
 
 class RunRecording:
@@ -37,11 +57,17 @@ class RunRecording:
         path: the ``.rrd`` file (written as the run goes; complete after :meth:`close`).
         robot: the :class:`~motionmesh.robots.registry.RobotDescription` (its URDF and joint order).
         application_id: rerun's application id (the viewer groups recordings by it).
+        flush_every: states buffered before their columns are sent.
+        mesh_rate_hz: mesh layers per second of robot time (at most the state rate).
     """
 
-    def __init__(self, path, robot, application_id: str = "motionmesh", flush_every: int = FLUSH_EVERY):
+    def __init__(self, path, robot, application_id: str = "motionmesh", flush_every: int = FLUSH_EVERY,
+                 mesh_rate_hz: float = MESH_RATE_HZ):
         import rerun as rr
         import rerun.urdf as rru
+
+        from motionmesh.kinematics import RobotKinematics
+        from motionmesh.recording_blueprint import run_blueprint
 
         self.path = Path(path)
         self.robot = robot
@@ -50,6 +76,7 @@ class RunRecording:
         self.rec.save(str(self.path))
         self.rec.log("/", rr.CoordinateFrame("world"), static=True)
         self.rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.rec.send_blueprint(run_blueprint(robot.joint_names))
         urdf = Path(robot.urdf_path)
         self.rec.log_file_from_path(urdf, static=True)
         self.tree = rru.UrdfTree.from_file_path(urdf)
@@ -63,6 +90,15 @@ class RunRecording:
         self._last_mode: str | None = None
         self._last_reason: str | None = None
         self.states_recorded = 0
+        if not 0 < mesh_rate_hz <= STATE_RATE_HZ:
+            raise ValueError(f"mesh_rate_hz must be within (0, {STATE_RATE_HZ:g}], got {mesh_rate_hz}")
+        self.mesh_period_s = 1.0 / float(mesh_rate_hz)
+        self._next_mesh_s = -np.inf
+        self._kin = RobotKinematics(robot, ())  # the COM and the soles
+        self._object_local: list[np.ndarray] = []  # each object's points in its frame, the meta's order
+        self._meshes: dict = {}  # model id -> (MeshColours, kinematics of its robot points)
+        self._ticks: list[tuple[float, float, str, str]] = []  # (time_s, frame, phase, model id), in time order
+        self.mesh_frames_recorded = 0
 
     # -- static facts ---------------------------------------------------------------------
     def set_meta(self, meta: dict) -> None:
@@ -77,6 +113,7 @@ class RunRecording:
             self.rec.log(f"/world/objects/{name}", rr.CoordinateFrame(f"object_{name}"),
                          rr.Boxes3D(centers=[centre], half_sizes=[half], colors=[(230, 180, 50)]), static=True)
             self._objects.append(name)
+            self._object_local.append(points)
         for k, obstacle in enumerate(meta.get("obstacles", [])):
             centre = np.asarray(obstacle["centre"], dtype=float)
             rotation = np.asarray(obstacle.get("rotation", np.eye(3)), dtype=float).reshape(3, 3)
@@ -86,6 +123,21 @@ class RunRecording:
                          rr.Boxes3D(centers=[centre], half_sizes=[obstacle["half_extents"]],
                                     quaternions=[Rotation.from_matrix(rotation).as_quat()], colors=[(140, 100, 60)]),
                          static=True)
+
+    def set_model(self, model) -> None:
+        """A model the controller may run (its mesh layers are drawn while the telemetry names it)."""
+        from motionmesh.kinematics import RobotKinematics
+
+        if model.model_id in self._meshes:
+            return
+        robot_points = [name for name, kind in zip(model.point_names, model.point_kinds) if kind == "robot"]
+        self._meshes[model.model_id] = (recording_mesh.MeshColours(model), RobotKinematics(self.robot, robot_points))
+
+    def add_tick(self, time_s: float, frame: float, phase: str, model_id: str) -> None:
+        """Which frame of which model the controller was at, at robot time ``time_s``."""
+        if self._ticks and time_s < self._ticks[-1][0]:
+            return
+        self._ticks.append((float(time_s), float(frame), str(phase), str(model_id or "")))
 
     # -- the run ----------------------------------------------------------------------------
     def add_state(self, state) -> None:
@@ -109,6 +161,9 @@ class RunRecording:
         tick = telemetry.get("tick") or {}
         if "time_s" not in tick:
             return
+        if tick.get("frame") is not None:
+            self.add_tick(float(tick["time_s"]), float(tick["frame"]), str(tick.get("phase", "")),
+                          str(tick.get("model_id") or ""))
         self.rec.set_time(TIMELINE, duration=float(tick["time_s"]))
         if tick.get("c_cf") is not None:
             self.rec.log("/controller/c_cf", rr.Scalars(float(tick["c_cf"])))
@@ -176,7 +231,77 @@ class RunRecording:
                                       columns=rr.Scalars.columns(scalars=commanded[:, k]))
         newest = int(states[-1].seq)
         self._commands = {seq: c for seq, c in self._commands.items() if seq > newest}  # unanswered ones go
+        self._send_balance(states, index)
+        for state in states:
+            if state.time_s >= self._next_mesh_s - 1e-9:
+                if self._log_mesh(state):
+                    self._next_mesh_s = state.time_s + self.mesh_period_s
         self.states_recorded += n
+
+    def _configuration(self, state) -> np.ndarray:
+        return self._kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
+
+    def _send_balance(self, states, index) -> None:
+        import rerun as rr
+
+        coms, polygons, margins = [], [], []
+        for state in states:
+            com, polygon, margin = recording_mesh.balance(self._kin, self._configuration(state))
+            coms.append([com[0], com[1], 0.0])
+            polygons.append(np.column_stack([np.vstack([polygon, polygon[:1]]), np.zeros(len(polygon) + 1)]))
+            margins.append(margin)
+        margins = np.array(margins)
+        colours = np.where(margins[:, None] >= 0, [[40, 200, 60]], [[230, 40, 40]]).astype(np.uint8)
+        self.rec.send_columns("/world/balance/com", indexes=index,
+                              columns=rr.Points3D.columns(positions=np.array(coms), colors=colours))
+        self.rec.send_columns("/world/balance/support", indexes=index,
+                              columns=rr.LineStrips3D.columns(strips=polygons).partition(lengths=[1] * len(states)))
+        self.rec.send_columns("/balance/com_margin", indexes=index, columns=rr.Scalars.columns(scalars=margins))
+
+    def tick_at(self, time_s: float):
+        """(frame, model id) the controller ran at robot time ``time_s``, or None (no model, not
+        started): the newest tick at or before it, its frame carried on at the model's rate
+        while the motion runs past its settle."""
+        k = bisect.bisect_right(self._ticks, (float(time_s), np.inf)) - 1
+        if k < 0:
+            return None
+        tick_time, frame, phase, model_id = self._ticks[k]
+        # the telemetry names a model by the first 16 digits of its id
+        model_id = next((full for full in self._meshes if model_id and full.startswith(model_id)), None)
+        if model_id is None or phase not in ("running", "paused", "done"):
+            return None
+        mesh = self._meshes[model_id]
+        model = mesh[0].model
+        if phase == "running" and frame > 0:
+            frame = min(frame + (time_s - tick_time) * model.rate_hz, model.n_frames - 1)
+        return frame, model_id
+
+    def _log_mesh(self, state) -> bool:
+        import rerun as rr
+
+        tick = self.tick_at(state.time_s)
+        if tick is None:
+            return False
+        frame, model_id = tick
+        colours, kin = self._meshes[model_id]
+        kin.update(self._configuration(state), jacobians=False)
+        points = [kin.point_positions()]
+        for local, pose in zip(self._object_local, state.object_poses):
+            points.append(recording_mesh.object_world_points(local, pose))
+        points = np.concatenate(points)
+        model = colours.model
+        if len(points) != model.n_points:
+            return False  # the scene's objects are not the model's: nothing honest to draw
+        segments = recording_mesh.edge_segments(points, model.edges)
+        lengths = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1)
+        segments = segments.astype(np.float32)  # the file's heavy part: rerun stores f32 anyway
+        self.rec.set_time(TIMELINE, duration=float(state.time_s))
+        self.rec.log("/world/mesh/weight", rr.LineStrips3D(segments, colors=colours.weight_colours(frame),
+                                                           radii=MESH_RADIUS_M))
+        self.rec.log("/world/mesh/error", rr.LineStrips3D(segments, colors=colours.error_colours(lengths, frame),
+                                                          radii=MESH_RADIUS_M))
+        self.mesh_frames_recorded += 1
+        return True
 
     def close(self) -> None:
         """Flush what is buffered and finish the file."""

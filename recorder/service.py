@@ -3,6 +3,10 @@ telemetry and the bridge's status on the wire, and writes them to a rerun record
 (:class:`motionmesh.recording.RunRecording`). The rerun work happens here, in its own process:
 the control path never logs.
 
+It also takes the models the learning service publishes for the robot and the task (and the
+newest one at start), so that the recording draws the distance mesh of the model the
+controller's telemetry names.
+
 The loop: Zenoh's threads only put the decoded messages on a queue; one thread feeds the
 recording and flushes its columns. Stopping (Ctrl-C, SIGTERM) writes what is buffered and
 closes the file, which rerun's reader then reads whole.
@@ -16,8 +20,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from motionmesh.errors import ConfigError
-from motionmesh.errors import MotionMeshError
+from motionmesh.errors import ConfigError, MotionMeshError
 from motionmesh.wire import WireError, decode_command, decode_json, decode_state, keys
 from motionmesh.wire.queries import wait_for_meta
 from motionmesh.wire.session import open_session
@@ -30,16 +33,23 @@ class RecorderConfig:
     Attributes:
         robot: the robot whose bridge it records.
         controller: the controller whose telemetry it records.
+        task: the task whose models it takes (their meshes are drawn).
         meta_timeout_s: how long to wait for the bridge's meta (its objects), s.
+        mesh_rate_hz: mesh layers per second of robot time: two layers of every edge are the
+            heavy part of a file (20 Hz: a 10-minute box run well under 500 MB).
     """
 
     robot: str = "hrp4"
     controller: str = "main"
+    task: str = "box"
     meta_timeout_s: float = 120.0
+    mesh_rate_hz: float = 20.0
 
     def __post_init__(self):
         if not self.meta_timeout_s > 0:
             raise ConfigError(f"the recorder's meta_timeout_s must be > 0, got {self.meta_timeout_s}")
+        if not 0 < self.mesh_rate_hz <= 200:
+            raise ConfigError(f"the recorder's mesh_rate_hz must be within (0, 200], got {self.mesh_rate_hz}")
 
 
 def _fresh(path: Path) -> Path:
@@ -89,9 +99,14 @@ class RecorderService:
                 session.declare_subscriber(keys.robot_status(robot), lambda s: put(("status", s.payload.to_bytes()))),
                 session.declare_subscriber(keys.controller_telemetry(self.config.controller),
                                            lambda s: put(("telemetry", s.payload.to_bytes()))),
+                session.declare_subscriber(keys.model(robot, self.config.task),
+                                           lambda s: put(("model", s.payload.to_bytes()))),
             ]
             meta = wait_for_meta(session, robot, self.config.meta_timeout_s, self.stop_event)
-            self.recording = RunRecording(self.out, self.robot)
+            for reply in session.get(keys.model_latest(robot, self.config.task), timeout=2.0):
+                if reply.ok is not None:
+                    put(("model", reply.ok.payload.to_bytes()))
+            self.recording = RunRecording(self.out, self.robot, mesh_rate_hz=self.config.mesh_rate_hz)
             self.recording.set_meta(meta)
             try:
                 while not self.stop_event.is_set() or not self._inbox.empty():
@@ -117,7 +132,11 @@ class RecorderService:
                 recording.add_command(decode_command(data))
             elif kind == "status":
                 recording.add_status(decode_json(data, "status"))
+            elif kind == "model":
+                from motionmesh.model_artifact import MeshModel
+
+                recording.set_model(MeshModel.from_bytes(data, "a published model"))
             else:
                 recording.add_telemetry(decode_json(data, "telemetry"))
-        except WireError:
-            self.bad_messages += 1  # a malformed message is counted, never recorded
+        except (WireError, MotionMeshError):
+            self.bad_messages += 1  # a malformed message or model is counted, never recorded

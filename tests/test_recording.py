@@ -99,3 +99,134 @@ def test_the_recorder_refuses_what_it_cannot_write(tmp_path):
         RecorderService(tmp_path / "nowhere" / "run.rrd")
     (tmp_path / "run.rrd").write_bytes(b"")
     assert RecorderService(tmp_path / "run.rrd").out.name == "run-1.rrd"  # a restart keeps the first file
+
+
+def test_mesh_colours_put_a_known_weight_and_a_known_error_where_the_maps_say():
+    from types import SimpleNamespace
+
+    import matplotlib
+
+    from motionmesh.recording_mesh import ERROR_FULL_SCALE, FIXED_EDGE_COLOUR, MeshColours
+
+    weights = np.array([[1.0, 10.0, 100.0, 5.0], [1000.0, 10.0, 1.0, 5.0]])
+    model = SimpleNamespace(edge_fixed=np.array([False, False, False, True]), weights=weights, n_frames=2,
+                            prototype=np.array([[0.5, 0.2, 0.005, 0.3]] * 2))
+    colours = MeshColours(model)
+    assert colours.log_range == (0.0, 3.0)  # over the free edges' weights of every frame
+    viridis = (np.asarray(matplotlib.colormaps["viridis"]([0.0, 1 / 3, 2 / 3, 1.0]))[:, :3] * 255).round()
+    np.testing.assert_array_equal(colours.weight_colours(0)[:3], viridis[[0, 1, 2]])
+    np.testing.assert_array_equal(colours.weight_colours(1.4)[0], viridis[3])  # frame 1.4 is frame 1
+    np.testing.assert_array_equal(colours.weight_colours(0)[3], FIXED_EDGE_COLOUR)
+    # errors: exact, 10 % (half scale) and a 1 mm miss on a 5 mm distance (the floor: 10 %)
+    lengths = np.array([0.5, 0.22, 0.006, 0.3])
+    np.testing.assert_allclose(colours.relative_errors(lengths, 0)[:3], [0.0, 0.1, 0.1])
+    ramp = (np.asarray(matplotlib.colormaps["RdYlGn_r"]([0.0, 0.1 / ERROR_FULL_SCALE]))[:, :3] * 255).round()
+    np.testing.assert_allclose(colours.error_colours(lengths, 0)[:3], ramp[[0, 1, 1]], atol=1)  # 0.1 within float
+    assert colours.error_colours(lengths * 3, 0)[0].tolist() == \
+        (np.asarray(matplotlib.colormaps["RdYlGn_r"](1.0))[:3] * 255).round().tolist()  # beyond full scale: red
+
+
+@pytest.fixture(scope="module")
+def mesh_recording(box_model, tmp_path_factory):
+    """A recording of the box model's mesh on the robot standing in half-sitting with the box at
+    the model's first frame, 2 s at 200 Hz, the controller running from 0.5 s on."""
+    from motionmesh.kinematics import RobotKinematics
+    from motionmesh.robots.registry import half_sitting_configuration, load_robot
+    from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
+
+    robot = load_robot("hrp4")
+    kin = RobotKinematics(robot, ())
+    q = half_sitting_configuration(robot, kin.model)
+    centre, quat = box_pose_from_corners(box_model.object_trajectory[0], level=False)
+    path = tmp_path_factory.mktemp("mesh") / "run.rrd"
+    recording = RunRecording(path, robot)
+    recording.set_meta({"objects": [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}]})
+    recording.set_model(box_model)
+    for seq in range(400):
+        t = seq * 0.005
+        if seq % 20 == 0:  # telemetry at 10 Hz: frames advance at the model's rate once running
+            frame = max(t - 0.5, 0.0) * box_model.rate_hz
+            recording.add_telemetry({"tick": {"time_s": t, "frame": frame, "phase": "running" if t >= 0.5 else "idle",
+                                              "model_id": box_model.model_id, "c_cf": 0.1, "compute_ms": 0.5}})
+        recording.add_state(StateMessage(seq, t, kin.joint_angles(q), np.zeros(kin.n_joints), q[:3], q[3:7],
+                                         np.concatenate([centre, quat])[None], False))
+    recording.close()
+    return path, read_recording(path), recording
+
+
+def test_the_mesh_layers_draw_every_edge_at_20_hz_once_the_controller_runs(box_model, mesh_recording):
+    import matplotlib
+
+    _, data, recording = mesh_recording
+    weight, error = data["/world/mesh/weight"], data["/world/mesh/error"]
+    times = [t.total_seconds() for t in weight["sim_time"]]
+    assert len(times) == 30 and times[0] == pytest.approx(0.5)  # 1.5 s at 20 Hz, from the start on
+    np.testing.assert_allclose(np.diff(times), 0.05)
+    assert recording.mesh_frames_recorded == 30 and len(error["sim_time"]) == 30
+    assert all(len(strips) == box_model.n_edges for strips in weight["LineStrips3D:strips"])
+    # at the row of robot time 1.0 s the controller is at frame 100: read each free edge's colour
+    # back to its place on viridis; it rises with the edge's weight, and sits where the weight
+    # sits on the log scale of the model's free weights; fixed edges are grey
+    row = times.index(pytest.approx(1.0))
+    free = ~np.asarray(box_model.edge_fixed, dtype=bool)
+    w = box_model.weights[100][free]
+    packed = np.asarray(weight["LineStrips3D:colors"][row], dtype=np.int64)  # rerun packs RGBA in a u32
+    rgb = np.stack([packed >> 24 & 255, packed >> 16 & 255, packed >> 8 & 255], axis=1)
+    lut = np.asarray(matplotlib.colormaps["viridis"](np.linspace(0, 1, 1001)))[:, :3] * 255
+    place = np.argmin(((rgb[free][:, None, :] - lut[None]) ** 2).sum(axis=2), axis=1) / 1000
+    all_free = box_model.weights[:, free]
+    lo, hi = np.log10(all_free[all_free > 0].min()), np.log10(all_free.max())
+    np.testing.assert_allclose(place, (np.log10(w) - lo) / (hi - lo), atol=0.01)
+    assert np.all(np.diff(place[np.argsort(w)]) >= -0.005)
+    assert np.all(rgb[~free] == 110)
+    # each strip joins two points 'edge' names: its length is the distance between them
+    strips = np.asarray(weight["LineStrips3D:strips"][row], dtype=float)
+    assert strips.shape == (box_model.n_edges, 2, 3)
+    box = np.array(data["/transforms/objects/box"]["Transform3D:translation"]).reshape(-1, 3)[0]
+    corner_edge = next(k for k, (i, j) in enumerate(box_model.edges)
+                       if box_model.point_kinds[i] == box_model.point_kinds[j] == "object")
+    assert np.linalg.norm(strips[corner_edge].mean(axis=0) - box) < 0.2  # a box edge sits on the box
+
+
+def test_the_com_and_its_support_polygon_are_recorded_per_state(mesh_recording):
+    _, data, _ = mesh_recording
+    com = np.array(data["/world/balance/com"]["Points3D:positions"]).reshape(-1, 3)
+    assert com.shape == (400, 3) and np.all(com[:, 2] == 0)  # on the ground
+    polygon = np.asarray(data["/world/balance/support"]["LineStrips3D:strips"][0][0], dtype=float)
+    assert 4 <= len(polygon) <= 9 and np.allclose(polygon[0], polygon[-1]) and np.allclose(polygon[:, 2], 0)
+    lo, hi = polygon[:, :2].min(axis=0), polygon[:, :2].max(axis=0)
+    assert np.all((lo < com[0, :2]) & (com[0, :2] < hi))  # half-sitting: the COM over the feet
+    margin = _scalars(data["/balance/com_margin"]["Scalars:scalars"])
+    assert len(margin) == 400 and np.all(margin > 0.01)
+
+
+def test_a_recording_carries_its_blueprint_and_rerun_verifies_it(mesh_recording):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path, data, _ = mesh_recording
+    rerun = Path(sys.executable).parent / "rerun"
+    proc = subprocess.run([str(rerun), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120,
+                          env={"RERUN_ANALYTICS": "0", "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0 and "verified without error" in proc.stdout + proc.stderr, proc.stderr
+    # the default layout travels in the file: its views, by the names a user sees
+    assert set(blueprint_view_names(path)) == {
+        "robot and scene", "c_cf (eq. 6)", "tick time, ms", "solver iterations", "COM margin in the support polygon, m",
+        "events", *(f"{limb}: commanded vs measured, rad"
+                    for limb in ("right arm", "left arm", "torso and head", "right leg", "left leg"))}
+
+
+def blueprint_view_names(path) -> list[str]:
+    """The names of the views in a recording's blueprint store (rerun's reader)."""
+    import rerun.chunk as chunk
+
+    reader = chunk.RrdReader(str(path))
+    names = []
+    for store in reader.blueprints():
+        for piece in reader.store(store=store).stream():
+            batch = piece.to_record_batch()
+            for column in batch.schema.names:
+                if column.endswith(":display_name"):
+                    names.extend(v[0] if isinstance(v, list) else v for v in batch.column(column).to_pylist() if v)
+    return names

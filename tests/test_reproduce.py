@@ -249,6 +249,7 @@ def test_cli_writes_metrics_and_plot(box_model_path, tmp_path):
     assert np.mean(c_cf) == pytest.approx(result["c_cf_mean"], rel=1e-9)
     box = np.array(recording["/transforms/objects/box"]["Transform3D:translation"]).reshape(-1, 3)
     assert len(box) == len(c_cf) and f"and {tmp_path / 'run.rrd'}" in out
+    assert len(recording["/world/mesh/weight"]["sim_time"]) == -(-len(c_cf) // 10)  # every 10th frame: 20 Hz
 
 
 def test_reproduction_plot_draws_the_recordings_curves(box_model, mesh_run, tmp_path, monkeypatch):

@@ -44,6 +44,11 @@ def test_up_runs_the_services_and_summarises_the_run(model_file, tmp_path, capsy
     box_z = np.array(recording["/transforms/objects/box"]["Transform3D:translation"]).reshape(-1, 3)[:, 2]
     assert box_z.max() - box_z[0] == pytest.approx(summary["task"]["object_lifted_m"], abs=1e-9)
     assert len(recording["/controller/c_cf"]["Scalars:scalars"]) > 10  # telemetry at 10 Hz while it stepped
+    # the mesh of the model the learning service published, drawn while the controller ran it
+    # (from 0.5 s on, at 20 Hz), and the COM per state
+    mesh = recording["/world/mesh/weight"]
+    assert 35 <= len(mesh["sim_time"]) <= 41 and all(len(s) == 496 for s in mesh["LineStrips3D:strips"])
+    assert len(recording["/world/balance/com"]["Points3D:positions"]) == 500
 
 
 def _kill_once(service: str, after_states: int, killed: list):

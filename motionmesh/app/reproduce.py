@@ -447,7 +447,8 @@ def pybullet_backend_factory(robot, model: MeshModel, settings: ReproductionSett
 def record_reproduction(model: MeshModel, rec: Recording, path) -> Path:
     """Write ``rec`` as the same rerun recording a running system's recorder writes
     (:class:`motionmesh.recording.RunRecording`): the robot at each frame's measured posture,
-    the box where its recorded corners were, the per-frame c_cf; returns ``path``."""
+    the box where its recorded corners were, the model's mesh layers at each frame, the
+    per-frame c_cf; returns ``path``."""
     from motionmesh.recording import RunRecording
     from motionmesh.robots.registry import load_robot
     from motionmesh.wire import StateMessage
@@ -458,8 +459,11 @@ def record_reproduction(model: MeshModel, rec: Recording, path) -> Path:
     n_objects = sum(k == "object" for k in model.point_kinds)
     recording = RunRecording(path, robot)
     recording.set_meta({"objects": [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}] if n_objects == 8 else []})
+    recording.set_model(model)
+    model_id = model.model_id  # a hash of the whole model: once
     joints = kin.joint_angles(rec.q)
     for frame, q in enumerate(rec.q):
+        recording.add_tick(float(rec.times_s[frame]), frame, "running", model_id)
         poses = np.zeros((0, 7))
         if n_objects == 8:
             centre, quat = box_pose_from_corners(rec.points[frame, -8:], level=False)

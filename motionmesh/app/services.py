@@ -93,7 +93,8 @@ def cmd_controller(args) -> int:
 def cmd_recorder(args) -> int:
     from recorder.service import RecorderConfig, RecorderService
 
-    config = service_config(args, "recorder", RecorderConfig, robot=args.robot, controller=args.controller)
+    config = service_config(args, "recorder", RecorderConfig, robot=args.robot, controller=args.controller,
+                            task=args.task)
     service = RecorderService(args.out, config, connect=args.connect, zenoh_config=args.zenoh_config)
     print(f"recorder: {config.robot} to {service.out}, on {args.connect or 'the default endpoint'}", flush=True)
     return serve(service, "recorder")
@@ -267,6 +268,8 @@ def add_parsers(sub, formatter) -> None:
     config_option(recorder, "recorder")
     service_robot_option(recorder)
     recorder.add_argument("--controller", default=None, help="the controller whose telemetry to record (default: main)")
+    recorder.add_argument("--task", default=None, choices=("box", "clap"),
+                          help="the task whose models it draws as the distance mesh (default: box)")
     wire_options(recorder)
     recorder.set_defaults(handler=cmd_recorder)
 

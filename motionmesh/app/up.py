@@ -242,7 +242,8 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         if duration is None:
             duration = START_AT_S + settings.settle_s + model.n_frames / model.rate_hz + TAIL_S
         # first: it waits for the bridge's meta, and hears every state from the first on
-        supervisor.start("recorder", ["recorder", "--robot", settings.robot, "--out", str(out / "run.rrd"), *configs["recorder"], *wire])
+        supervisor.start("recorder", ["recorder", "--robot", settings.robot, "--task", settings.scenario,
+                                      "--out", str(out / "run.rrd"), *configs["recorder"], *wire])
         offset = ",".join(f"{v:g}" for v in settings.object_offset)
         supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
                                     f"--object-offset={offset}", "--duration", f"{duration:g}",
