@@ -11,15 +11,17 @@ What it holds, on the ``sim_time`` timeline (the states' ``time_s``):
   ``/transforms/<joint>`` (each joint's transform, from rerun's ``UrdfJoint``) and
   ``/transforms/base`` (the measured floating base: frame ``world`` to the URDF's root link);
 * ``/world/objects/<name>``: each object from the bridge's meta as a box in its measured pose;
-* ``/joints/<joint>/measured`` and ``/joints/<joint>/commanded``: rad;
+* ``/joints/<limb>/measured`` and ``/joints/<limb>/commanded``: rad, one scalar per joint of
+  the limb in each row (``right_arm``, ``left_arm``, ``torso_and_head``, ``right_leg``,
+  ``left_leg``), each series named ``<joint> measured`` / ``<joint> commanded``;
 * ``/world/mesh/weight`` and ``/world/mesh/error``: the distance mesh of the model the
   controller runs (:meth:`RunRecording.set_model`) on the measured robot and objects, each edge
   a segment coloured by its weight W_t, or by its relative error against d^_t
   (:mod:`motionmesh.recording_mesh`), at ``mesh_rate_hz``; the frame t is the controller's,
   from its telemetry;
 * ``/world/balance/com`` (the COM's ground projection, green inside the support polygon, red
-  outside), ``/world/balance/support`` (the polygon) and ``/balance/com_margin`` (m, > 0
-  inside), per state;
+  outside) and ``/balance/com_margin`` (m, > 0 inside) per state, ``/world/balance/support``
+  (the polygon) whenever it moved a millimetre;
 * ``/controller/c_cf``, ``/controller/tick_ms``, ``/controller/iterations``: from telemetry
   (its newest tick, 10 Hz);
 * ``/events``: text (holds and their reasons, the bridge's mode and trips, models swapped).
@@ -38,7 +40,7 @@ import numpy as np
 from motionmesh import recording_mesh
 
 #: States buffered before their columns are sent (1 s at 200 Hz).
-FLUSH_EVERY = 200
+FLUSH_EVERY = 1000
 #: The newest states kept back at a flush: their commands come a period or two later.
 COMMAND_LAG = 10
 TIMELINE = "sim_time"
@@ -67,7 +69,7 @@ class RunRecording:
         import rerun.urdf as rru
 
         from motionmesh.kinematics import RobotKinematics
-        from motionmesh.recording_blueprint import run_blueprint
+        from motionmesh.recording_blueprint import joint_series_path, joints_by_limb, run_blueprint
 
         self.path = Path(path)
         self.robot = robot
@@ -76,13 +78,27 @@ class RunRecording:
         self.rec.save(str(self.path))
         self.rec.log("/", rr.CoordinateFrame("world"), static=True)
         self.rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        # with named frames (the URDF's links), an entity is drawn only in a frame it names
+        for entity in ("/world/mesh/weight", "/world/mesh/error", "/world/balance/com", "/world/balance/support"):
+            self.rec.log(entity, rr.CoordinateFrame("world"), static=True)
         self.rec.send_blueprint(run_blueprint(robot.joint_names))
+        self._support: np.ndarray | None = None  # the last support polygon logged
+        # one entity per limb and kind, a scalar per joint in each row (an entity per joint cost a
+        # row id and a time per joint and state: 40 % of a file)
+        self._limbs: dict[str, list[int]] = {}
+        for limb, names in joints_by_limb(robot.joint_names).items():
+            path = joint_series_path(limb)
+            self._limbs[path] = [robot.joint_names.index(name) for name in names]
+            for kind, width in (("measured", 1.5), ("commanded", 0.75)):
+                self.rec.log(f"{path}/{kind}", rr.SeriesLines(names=[f"{name} {kind}" for name in names],
+                                                              widths=width), static=True)
         urdf = Path(robot.urdf_path)
         self.rec.log_file_from_path(urdf, static=True)
         self.tree = rru.UrdfTree.from_file_path(urdf)
         self.root_link = self.tree.root_link().name
         by_name = {joint.name: joint for joint in self.tree.joints()}
         self._joints = [(k, by_name[name]) for k, name in enumerate(robot.joint_names) if name in by_name]
+
         self._objects: list[str] = []
         self._states: list = []
         self._commands: dict[int, np.ndarray] = {}
@@ -119,7 +135,7 @@ class RunRecording:
             rotation = np.asarray(obstacle.get("rotation", np.eye(3)), dtype=float).reshape(3, 3)
             from scipy.spatial.transform import Rotation
 
-            self.rec.log(f"/world/obstacles/{k}",
+            self.rec.log(f"/world/obstacles/{k}", rr.CoordinateFrame("world"),
                          rr.Boxes3D(centers=[centre], half_sizes=[obstacle["half_extents"]],
                                     quaternions=[Rotation.from_matrix(rotation).as_quat()], colors=[(140, 100, 60)]),
                          static=True)
@@ -208,11 +224,14 @@ class RunRecording:
         index = [rr.TimeColumn(TIMELINE, duration=times)]
         joints = np.array([s.joint_positions for s in states], dtype=float)
         for k, joint in self._joints:
+            # each row names its frames: the URDF's own static transforms (/tf_static) hold those
+            # frames already, and a second static entity for one frame is refused by the viewer
             self.rec.send_columns(f"/transforms/{joint.name}", indexes=index,
                                   columns=joint.compute_transform_columns(joints[:, k], clamp=False))
-            self.rec.send_columns(f"/joints/{joint.name}/measured", indexes=index,
-                                  columns=rr.Scalars.columns(scalars=joints[:, k]))
+        for path, columns in self._limbs.items():
+            self.rec.send_columns(f"{path}/measured", indexes=index, columns=rr.Scalars.columns(scalars=joints[:, columns]))
         n = len(states)
+        # each row names its frames: the viewer ties a row without them to no frame
         self.rec.send_columns("/transforms/base", indexes=index, columns=rr.Transform3D.columns(
             translation=np.array([s.base_position for s in states], dtype=float),
             quaternion=np.array([s.base_quaternion_xyzw for s in states], dtype=float),
@@ -226,9 +245,9 @@ class RunRecording:
         if answered:
             commanded = np.array([self._commands.pop(int(s.seq)) for s in answered])
             command_index = [rr.TimeColumn(TIMELINE, duration=[s.time_s for s in answered])]
-            for k, joint in self._joints:
-                self.rec.send_columns(f"/joints/{joint.name}/commanded", indexes=command_index,
-                                      columns=rr.Scalars.columns(scalars=commanded[:, k]))
+            for path, columns in self._limbs.items():
+                self.rec.send_columns(f"{path}/commanded", indexes=command_index,
+                                      columns=rr.Scalars.columns(scalars=commanded[:, columns]))
         newest = int(states[-1].seq)
         self._commands = {seq: c for seq, c in self._commands.items() if seq > newest}  # unanswered ones go
         self._send_balance(states, index)
@@ -244,18 +263,24 @@ class RunRecording:
     def _send_balance(self, states, index) -> None:
         import rerun as rr
 
-        coms, polygons, margins = [], [], []
+        coms, polygons, polygon_times, margins = [], [], [], []
         for state in states:
             com, polygon, margin = recording_mesh.balance(self._kin, self._configuration(state))
             coms.append([com[0], com[1], 0.0])
-            polygons.append(np.column_stack([np.vstack([polygon, polygon[:1]]), np.zeros(len(polygon) + 1)]))
             margins.append(margin)
+            # the polygon moves only with the feet: logged when a vertex moved 1 mm or more
+            if self._support is None or self._support.shape != polygon.shape or \
+                    np.abs(self._support - polygon).max() >= 1e-3:
+                self._support = polygon
+                polygons.append(np.column_stack([np.vstack([polygon, polygon[:1]]), np.zeros(len(polygon) + 1)]))
+                polygon_times.append(state.time_s)
         margins = np.array(margins)
         colours = np.where(margins[:, None] >= 0, [[40, 200, 60]], [[230, 40, 40]]).astype(np.uint8)
         self.rec.send_columns("/world/balance/com", indexes=index,
                               columns=rr.Points3D.columns(positions=np.array(coms), colors=colours))
-        self.rec.send_columns("/world/balance/support", indexes=index,
-                              columns=rr.LineStrips3D.columns(strips=polygons).partition(lengths=[1] * len(states)))
+        if polygons:
+            self.rec.send_columns("/world/balance/support", indexes=[rr.TimeColumn(TIMELINE, duration=polygon_times)],
+                                  columns=rr.LineStrips3D.columns(strips=polygons).partition(lengths=[1] * len(polygons)))
         self.rec.send_columns("/balance/com_margin", indexes=index, columns=rr.Scalars.columns(scalars=margins))
 
     def tick_at(self, time_s: float):

@@ -26,26 +26,44 @@ def joints_by_limb(joint_names) -> dict[str, list[str]]:
     return {limb: groups[limb] for limb in sorted(groups, key=lambda g: order.index(g) if g in order else len(order))}
 
 
+#: Where the 3D views look from and at, m (world frame: the robot at the origin facing +x, the
+#: table in front of it): front right, above the table, the whole robot and both places in view.
+EYE_POSITION = (1.6, -1.3, 1.45)
+EYE_TARGET = (0.2, 0.0, 0.75)
+
+
+def joint_series_path(limb: str) -> str:
+    """The entity of a limb's joint series: ``/joints/right_arm``, ``/joints/torso_and_head``."""
+    return "/joints/" + limb.replace(" ", "_")
+
+
 def run_blueprint(joint_names):
-    """A run: the 3D scene (robot, objects, mesh layers, balance) on the left; on the right
+    """A run: the 3D scene (robot, objects, balance) twice on the left, with the mesh coloured
+    by weight above and by relative error below; on the right
     the controller's c_cf, tick time and iterations and the COM margin above, each limb's
     commanded vs measured angles in tabs below, and the events."""
     import rerun.blueprint as rrb
 
-    scene = rrb.Spatial3DView(name="robot and scene", origin="/",
-                              contents=["+ /**", "- /joints/**", "- /controller/**", "- /balance/**", "- /events"])
+    def scene(name, layer, hidden):
+        return rrb.Spatial3DView(
+            name=name, origin="/",
+            contents=["+ /**", "- /joints/**", "- /controller/**", "- /balance/**", "- /events",
+                      "- /*/collision_geometries/**", f"- /world/mesh/{hidden}"],
+            eye_controls=rrb.EyeControls3D(position=EYE_POSITION, look_target=EYE_TARGET, eye_up=(0.0, 0.0, 1.0)))
+
+    scenes = rrb.Vertical(scene("distance mesh: weight W_t (dark low, yellow high)", "weight", "error"),
+                          scene("distance mesh: relative error vs d^_t (green 0, red 20 %)", "error", "weight"))
     controller = rrb.Vertical(
         rrb.TimeSeriesView(name="c_cf (eq. 6)", origin="/controller/c_cf"),
         rrb.TimeSeriesView(name="tick time, ms", origin="/controller/tick_ms"),
         rrb.TimeSeriesView(name="solver iterations", origin="/controller/iterations"),
         rrb.TimeSeriesView(name="COM margin in the support polygon, m", origin="/balance/com_margin"),
     )
-    limbs = rrb.Tabs(*[rrb.TimeSeriesView(name=f"{limb}: commanded vs measured, rad", origin="/joints",
-                                          contents=[f"/joints/{name}/**" for name in names])
-                       for limb, names in joints_by_limb(joint_names).items()])
+    limbs = rrb.Tabs(*[rrb.TimeSeriesView(name=f"{limb}: commanded vs measured, rad", origin=joint_series_path(limb))
+                       for limb in joints_by_limb(joint_names)])
     events = rrb.TextLogView(name="events", origin="/events")
     return rrb.Blueprint(
-        rrb.Horizontal(scene, rrb.Vertical(controller, limbs, events, row_shares=[3, 3, 1]), column_shares=[3, 2]),
+        rrb.Horizontal(scenes, rrb.Vertical(controller, limbs, events, row_shares=[3, 3, 1]), column_shares=[3, 2]),
         collapse_panels=True,
     )
 

@@ -68,15 +68,21 @@ def test_a_run_is_recorded_as_columns_that_read_back_as_the_states_and_commands(
     # the robot from its URDF, moved by its joints and its base
     assert any(e.startswith(f"/{robot.name}/") for e in data) and "/tf_static" in data
     knee = robot.joint_names.index("R_KNEE_P")
-    measured = _scalars(data["/joints/R_KNEE_P/measured"]["Scalars:scalars"])
-    np.testing.assert_allclose(measured, [s.joint_positions[knee] for s in states])
+    leg = [n for n in robot.joint_names if n.startswith("R_") and any(w in n for w in ("HIP", "KNEE", "ANKLE"))]
+    names = data["/joints/right_leg/measured"]["SeriesLines:names"][0]
+    assert names == [f"{n} measured" for n in leg]  # the right leg's six, in the robot's order
+    measured = np.array(data["/joints/right_leg/measured"]["Scalars:scalars"])
+    np.testing.assert_allclose(measured[:, leg.index("R_KNEE_P")], [s.joint_positions[knee] for s in states])
     assert len(data["/transforms/R_KNEE_P"]["Transform3D:quaternion"]) == 300
     base = np.array(data["/transforms/base"]["Transform3D:translation"]).reshape(-1, 3)
     np.testing.assert_allclose(base[:, 2], [s.base_position[2] for s in states])
     assert set(np.ravel(data["/transforms/base"]["Transform3D:child_frame"])) == {"WAIST_LINK"}
     # every command that came, at the time of the state it answers
-    commanded = _scalars(data["/joints/R_KNEE_P/commanded"]["Scalars:scalars"])
-    np.testing.assert_allclose(commanded, [c.joint_positions[knee] for c in commands])
+    commanded = np.array(data["/joints/right_leg/commanded"]["Scalars:scalars"])
+    np.testing.assert_allclose(commanded[:, leg.index("R_KNEE_P")], [c.joint_positions[knee] for c in commands])
+    shoulder = robot.joint_names.index("L_SHOULDER_P")
+    left_arm = np.array(data["/joints/left_arm/measured"]["Scalars:scalars"])
+    np.testing.assert_allclose(left_arm[:, 0], [s.joint_positions[shoulder] for s in states])
     # the box in its measured pose, the table as it was described
     box = np.array(data["/transforms/objects/box"]["Transform3D:translation"]).reshape(-1, 3)
     np.testing.assert_allclose(box[:, 2], 0.85 + 0.001 * np.arange(300))
@@ -212,7 +218,8 @@ def test_a_recording_carries_its_blueprint_and_rerun_verifies_it(mesh_recording)
     assert proc.returncode == 0 and "verified without error" in proc.stdout + proc.stderr, proc.stderr
     # the default layout travels in the file: its views, by the names a user sees
     assert set(blueprint_view_names(path)) == {
-        "robot and scene", "c_cf (eq. 6)", "tick time, ms", "solver iterations", "COM margin in the support polygon, m",
+        "distance mesh: weight W_t (dark low, yellow high)", "distance mesh: relative error vs d^_t (green 0, red 20 %)",
+        "c_cf (eq. 6)", "tick time, ms", "solver iterations", "COM margin in the support polygon, m",
         "events", *(f"{limb}: commanded vs measured, rad"
                     for limb in ("right arm", "left arm", "torso and head", "right leg", "left leg"))}
 
@@ -230,3 +237,58 @@ def blueprint_view_names(path) -> list[str]:
                 if column.endswith(":display_name"):
                     names.extend(v[0] if isinstance(v, list) else v for v in batch.column(column).to_pylist() if v)
     return names
+
+
+
+def _vulkan_driver() -> str | None:
+    """Why a headless viewer cannot render here, or None (a Vulkan ICD, e.g. mesa's lavapipe)."""
+    import glob
+
+    if not any(glob.glob(f"{d}/*.json") for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d")):
+        return "no Vulkan driver (install mesa-vulkan-drivers for lavapipe)"
+    return None
+
+
+def render(path, time_s: float, out, port: int):
+    """A screenshot of a recording at robot time ``time_s``, from rerun's viewer run headless."""
+    import sys
+    import time
+    from pathlib import Path
+
+    import rerun as rr
+
+    viewer = rr.Viewer.spawn(headless=True, port=port, hide_welcome_screen=True,
+                             executable_path=str(Path(sys.executable).parent / "rerun"))
+    try:
+        viewer.open([str(path)])
+        time.sleep(4)  # the viewer loads the file and lays out the blueprint
+        viewer.set_time("sim_time", duration=time_s, play_state="paused")
+        time.sleep(2)
+        viewer.save_screenshot(str(out))
+    finally:
+        viewer.quit()
+
+
+@pytest.mark.skipif(_vulkan_driver() is not None, reason=_vulkan_driver() or "")
+def test_the_viewer_renders_the_mesh_once_the_controller_runs(mesh_recording, tmp_path):
+    """Rendered headless, the weight view shows the distance mesh in colour at 1 s (the controller
+    running) and only the grey robot and the scene at 0.2 s, before it starts."""
+    import matplotlib.image
+
+    from tests.test_services import _free_endpoint
+
+    path, _, _ = mesh_recording
+    port = int(_free_endpoint().rsplit(":", 1)[1])
+    images = {}
+    for t in (0.2, 1.0):
+        render(path, t, tmp_path / f"at_{t}.png", port)
+        images[t] = matplotlib.image.imread(tmp_path / f"at_{t}.png")[..., :3]
+    before, running = images[0.2], images[1.0]
+    assert running.shape[0] >= 700 and running.shape == before.shape
+    top_left = (slice(40, running.shape[0] // 2), slice(0, int(running.shape[1] * 0.58)))  # the weight view
+
+    def coloured(image):  # pixels with a clear hue: the mesh's colours, the box, the tables
+        pixels = image[top_left]
+        return int(np.sum(pixels.max(axis=2) - pixels.min(axis=2) > 0.3))
+
+    assert coloured(running) > coloured(before) + 2000, (coloured(before), coloured(running))

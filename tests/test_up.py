@@ -40,7 +40,7 @@ def test_up_runs_the_services_and_summarises_the_run(model_file, tmp_path, capsy
 
     recording = read_recording(out / "run.rrd")
     assert len(recording["/transforms/base"]["Transform3D:translation"]) == 500
-    assert len(recording["/joints/R_KNEE_P/commanded"]["Scalars:scalars"]) >= bridge["commands_applied"] - 2
+    assert len(recording["/joints/right_leg/commanded"]["Scalars:scalars"]) >= bridge["commands_applied"] - 2
     box_z = np.array(recording["/transforms/objects/box"]["Transform3D:translation"]).reshape(-1, 3)[:, 2]
     assert box_z.max() - box_z[0] == pytest.approx(summary["task"]["object_lifted_m"], abs=1e-9)
     assert len(recording["/controller/c_cf"]["Scalars:scalars"]) > 10  # telemetry at 10 Hz while it stepped
