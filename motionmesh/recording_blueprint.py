@@ -69,16 +69,17 @@ def run_blueprint(joint_names):
 
 
 def model_blueprint():
-    """A model: the prototype mesh in 3D beside the picked edges' variance and weight series."""
+    """A model: the prototype mesh in 3D beside the picked edges' weight, variance and d^_t."""
     import rerun.blueprint as rrb
 
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(name="prototype distance mesh d^_t", origin="/mesh"),
-            rrb.Vertical(rrb.TimeSeriesView(name="weight W_t (eq. 4)", origin="/edges", contents=["/edges/**/weight"]),
-                         rrb.TimeSeriesView(name="variance S_t (eq. 2), m^2", origin="/edges",
-                                            contents=["/edges/**/variance"]),
-                         rrb.TimeSeriesView(name="prototype d^_t, m", origin="/edges", contents=["/edges/**/prototype"])),
+            rrb.Spatial3DView(name="prototype distance mesh d^_t, edges by weight W_t", origin="/mesh",
+                              eye_controls=rrb.EyeControls3D(position=EYE_POSITION, look_target=EYE_TARGET,
+                                                             eye_up=(0.0, 0.0, 1.0))),
+            rrb.Vertical(rrb.TimeSeriesView(name="weight W_t (eq. 4)", origin="/edges/weight"),
+                         rrb.TimeSeriesView(name="variance S_t (eq. 2), m^2", origin="/edges/variance"),
+                         rrb.TimeSeriesView(name="prototype d^_t, m", origin="/edges/prototype")),
             column_shares=[3, 2]),
         collapse_panels=True,
     )

@@ -9,6 +9,9 @@ from motionmesh.wire import CommandMessage, StateMessage
 BOX_POINTS = [[x, y, z] for x in (-0.1, 0.1) for y in (-0.08, 0.08) for z in (-0.05, 0.05)]
 
 
+TIMELINES = ("sim_time", "model_time")
+
+
 def read_recording(path) -> dict:
     """{entity path: {column name: values over all its chunks' rows, in time order}} (static and
     temporal chunks alike), from ``rerun.chunk.RrdReader``."""
@@ -19,11 +22,12 @@ def read_recording(path) -> dict:
         batch = piece.to_record_batch()
         columns = out.setdefault(piece.entity_path, {})
         for name in batch.schema.names:
-            if ":" in name or name == "sim_time":  # the components, and our timeline
+            if ":" in name or name in TIMELINES:  # the components, and our timelines
                 columns.setdefault(name, []).extend(batch.column(name).to_pylist())
     for columns in out.values():  # chunks may arrive out of time order
-        if "sim_time" in columns:
-            order = np.argsort([t.total_seconds() if hasattr(t, "total_seconds") else t for t in columns["sim_time"]],
+        timeline = next((t for t in TIMELINES if t in columns), None)
+        if timeline is not None:
+            order = np.argsort([t.total_seconds() if hasattr(t, "total_seconds") else t for t in columns[timeline]],
                                kind="stable")
             for name in columns:
                 if len(columns[name]) == len(order):

@@ -129,6 +129,41 @@ def _cmd_model_plot(args) -> int:
     return 0
 
 
+def _cmd_model_view(args) -> int:
+    from tqdm import tqdm
+
+    from motionmesh.app.model_view import edge_index, write_model_recording
+    from motionmesh.model_artifact import load_model
+
+    model = load_model(Path(args.model))
+    for name in args.edge or ():
+        edge_index(model, name)  # a bad name is refused before any work
+    frames = -(-model.n_frames // max(int(round(model.rate_hz / args.rate)), 1)) if args.rate > 0 else 0
+    with tqdm(total=frames, desc="frames", unit="frame", disable=args.quiet, leave=False) as bar:
+        result = write_model_recording(model, args.out, args.edge or (), args.rate, progress=bar.update)
+    print(f"wrote {result['out']}: {result['frames']} frames of the prototype mesh, series of "
+          f"{', '.join(result['edges'])} (open it with `motionmesh view {result['out']}`)")
+    return 0
+
+
+def _cmd_view(args) -> int:
+    """Open a recording in rerun's viewer (the ``rerun`` binary rerun-sdk installs)."""
+    import os
+    import subprocess
+
+    path = Path(args.path)
+    if not path.is_file():
+        raise MotionMeshError(f"{path}: no such file")
+    with open(path, "rb") as handle:
+        if handle.read(4) != b"RRF2":
+            raise MotionMeshError(f"{path}: not a rerun recording (.rrd)")
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) and sys.platform.startswith("linux"):
+        raise MotionMeshError(f"no display here (DISPLAY and WAYLAND_DISPLAY are unset): copy {path} to a machine with "
+                              f"one and run `rerun {path.name}` there")
+    viewer = Path(sys.executable).parent / "rerun"
+    return subprocess.call([str(viewer if viewer.exists() else "rerun"), str(path)])
+
+
 def _parse_offset(text: str) -> tuple[float, float, float]:
     try:
         values = tuple(float(v) for v in text.split(","))
@@ -351,6 +386,27 @@ def build_parser() -> argparse.ArgumentParser:
     mplot.add_argument("model", metavar="MODEL")
     mplot.add_argument("--out", required=True, help="PNG file to write")
     mplot.set_defaults(handler=_cmd_model_plot)
+    mview = model_sub.add_parser(
+        "view", help="write a model as a rerun recording: the prototype mesh over time, chosen edges' series",
+        description="The prototype distance mesh d^_t animated over the motion, its points placed by "
+                    "multidimensional scaling of each frame's distances (a model keeps distances, not points) and "
+                    "turned onto the object's trajectory, every edge coloured by its weight W_t; beside it the weight, "
+                    "variance and d^_t of the edges named with --edge (default: the five heaviest).",
+        formatter_class=_DefaultsHelpFormatter)
+    mview.add_argument("model", metavar="MODEL")
+    mview.add_argument("--out", required=True, metavar="FILE.rrd", help="the recording to write")
+    mview.add_argument("--edge", action="append", metavar="A:B",
+                       help="an edge to plot, by its two points' names (e.g. r_hand:box_c3); repeat for more")
+    mview.add_argument("--rate", type=float, default=20.0, metavar="HZ", help="mesh frames per second of motion")
+    mview.add_argument("--quiet", action="store_true", help="no progress bar")
+    mview.set_defaults(handler=_cmd_model_view)
+    view = sub.add_parser("view", help="open a rerun recording (.rrd) in rerun's viewer",
+                          description="Open a recording (a run's run.rrd, a model's or demonstrations' view) in the "
+                                      "rerun viewer that rerun-sdk installs. Needs a display; without one, copy the "
+                                      "file to a machine with one.",
+                          formatter_class=_DefaultsHelpFormatter)
+    view.add_argument("path", metavar="FILE.rrd")
+    view.set_defaults(handler=_cmd_view)
 
     rep = sub.add_parser(
         "reproduce", help="reproduce a learned task on the robot and score it",
