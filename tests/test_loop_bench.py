@@ -20,3 +20,4 @@ def test_the_loop_figure_runs_up_in_real_time_beside_a_bare_loop(clap_model):
     assert bare["n"] > 500 and result["bare_loop_priority"]  # the floor ran beside it, in its own process
     assert result["ticks_stepped"] > 300 and isinstance(result["bridge_missed"], int)  # the motion ran
     assert result["fell"] is False
+    assert 0.5 < result["recording_mb"] < 20  # the run's run.rrd, measured before its folder went

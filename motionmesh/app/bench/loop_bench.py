@@ -57,7 +57,10 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
             if progress is not None and recorder.states:
                 progress(recorder.states[-1].time_s)
 
-        summary = json.loads(run_up(settings, on_watch=watch).read_text())
+        summary_path = run_up(settings, on_watch=watch)
+        summary = json.loads(summary_path.read_text())
+        # the run's recordings (the budget: a 10-minute run under 500 MB)
+        recording_mb = sum((summary_path.parent / name).stat().st_size for name in summary.get("recordings", [])) / 1e6
         process = bare.get("process")
         floor = json.loads(process.communicate(timeout=duration_s + 60)[0]) if process is not None else None
     bridge, controller = summary["bridge"], summary["controller"]
@@ -71,4 +74,4 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
             "ticks_stepped": sum((controller.get("outcomes") or {}).get(k, 0) for k in ("full", "primary")),
             "loop_worst": bridge.get("loop_worst"), "missed_seqs": bridge.get("missed_seqs"),
             "step_ms": bridge.get("step_ms"), "publish_ms": bridge.get("publish_ms"),
-            "tripped": bridge.get("tripped"), "fell": summary.get("fell")}
+            "tripped": bridge.get("tripped"), "fell": summary.get("fell"), "recording_mb": round(recording_mb, 1)}

@@ -32,9 +32,12 @@ GOALS = {
     "loop: 0 missed states": lambda r: r["loop"]["bridge_missed"] == 0 and r["loop"]["controller_missed"] == 0,
     "loop: lateness p99 <= the bare loop's p99 + 0.1 ms":
         lambda r: r["loop"]["loop_lateness_ms"]["p99"] <= r["loop"]["bare_loop_lateness_ms"]["p99"] + 0.1,
+    "loop: its rerun recording <= 500 MB per 10 minutes":
+        lambda r: r["loop"]["recording_mb"] * 600.0 / r["loop"]["duration_s"] <= 500.0,
 }
 #: the goals of the 10-minute loop, which --quick skips
-LOOP_GOALS = ("loop: 0 missed states", "loop: lateness p99 <= the bare loop's p99 + 0.1 ms")
+LOOP_GOALS = ("loop: 0 missed states", "loop: lateness p99 <= the bare loop's p99 + 0.1 ms",
+              "loop: its rerun recording <= 500 MB per 10 minutes")
 
 
 def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
@@ -162,7 +165,7 @@ def format_table(results: dict) -> str:
                      f"p50 {late['p50']:.3f}  p99 {late['p99']:.3f}  max {late['max']:.3f} ms; bare loop "
                      f"p50 {bare['p50']:.3f}  p99 {bare['p99']:.3f}  max {bare['max']:.3f} ms")
         lines.append(f"    missed: bridge {loop['bridge_missed']} of {loop['states_sent']}, controller "
-                     f"{loop['controller_missed']}; fell {loop['fell']}")
+                     f"{loop['controller_missed']}; fell {loop['fell']}; recording {loop['recording_mb']:.0f} MB")
     lines.append("  goals:")
     lines += [f"    [{'met' if ok else 'NOT'}] {name}" for name, ok in results["goals"].items()]
     return "\n".join(lines)
