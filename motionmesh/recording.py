@@ -61,10 +61,12 @@ class RunRecording:
         application_id: rerun's application id (the viewer groups recordings by it).
         flush_every: states buffered before their columns are sent.
         mesh_rate_hz: mesh layers per second of robot time (at most the state rate).
+        blueprint: the layout sent with it (default: a run's,
+            :func:`motionmesh.recording_blueprint.run_blueprint`).
     """
 
     def __init__(self, path, robot, application_id: str = "motionmesh", flush_every: int = FLUSH_EVERY,
-                 mesh_rate_hz: float = MESH_RATE_HZ):
+                 mesh_rate_hz: float = MESH_RATE_HZ, blueprint=None):
         import rerun as rr
         import rerun.urdf as rru
 
@@ -81,7 +83,7 @@ class RunRecording:
         # with named frames (the URDF's links), an entity is drawn only in a frame it names
         for entity in ("/world/mesh/weight", "/world/mesh/error", "/world/balance/com", "/world/balance/support"):
             self.rec.log(entity, rr.CoordinateFrame("world"), static=True)
-        self.rec.send_blueprint(run_blueprint(robot.joint_names))
+        self.rec.send_blueprint(run_blueprint(robot.joint_names) if blueprint is None else blueprint)
         self._support: np.ndarray | None = None  # the last support polygon logged
         # one entity per limb and kind, a scalar per joint in each row (an entity per joint cost a
         # row id and a time per joint and state: 40 % of a file)

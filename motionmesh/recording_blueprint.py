@@ -83,3 +83,20 @@ def model_blueprint():
             column_shares=[3, 2]),
         collapse_panels=True,
     )
+
+
+def demos_blueprint(joint_names):
+    """Demonstrations: the human's keypoints and bones beside the retargeted robot and the
+    object, above the robot's joint angles by limb, the COM margin and the events."""
+    import rerun.blueprint as rrb
+
+    scene = rrb.Spatial3DView(
+        name="retargeted robot, and the human at its left", origin="/",
+        contents=["+ /**", "- /joints/**", "- /balance/**", "- /events", "- /*/collision_geometries/**"],
+        eye_controls=rrb.EyeControls3D(position=(2.4, -0.6, 1.6), look_target=(0.2, 0.5, 0.8), eye_up=(0.0, 0.0, 1.0)))
+    limbs = rrb.Tabs(*[rrb.TimeSeriesView(name=f"{limb}, rad", origin=joint_series_path(limb))
+                       for limb in joints_by_limb(joint_names)])
+    side = rrb.Vertical(limbs, rrb.TimeSeriesView(name="robot's COM margin in its support polygon, m",
+                                                  origin="/balance/com_margin"),
+                        rrb.TextLogView(name="demonstrations", origin="/events"), row_shares=[3, 1, 1])
+    return rrb.Blueprint(rrb.Horizontal(scene, side, column_shares=[3, 2]), collapse_panels=True)

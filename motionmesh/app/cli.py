@@ -71,6 +71,20 @@ def _cmd_demos_info(args) -> int:
     return 0
 
 
+def _cmd_demos_view(args) -> int:
+    from tqdm import tqdm
+
+    from motionmesh.app.demos_view import write_demos_recording
+
+    options = dict(rate_hz=args.rate, units=args.units, up_axis=args.up_axis, name_map=args.name_map)
+    with tqdm(desc="retargeting", unit="frame", disable=args.quiet, leave=False) as bar:
+        result = write_demos_recording(args.paths, args.robot, args.out, progress=bar.update, import_options=options)
+    rows = result["demonstrations"]
+    print(f"wrote {result['out']}: {len(rows)} demonstration{'s' if len(rows) != 1 else ''} "
+          f"({sum(r['frames'] for r in rows)} frames) beside {args.robot} (open it with `motionmesh view {result['out']}`)")
+    return 0
+
+
 def _cmd_learn(args) -> int:
     from learning.pipeline import learn_to_file
     from learning.settings import load_learn_settings
@@ -359,6 +373,18 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--json", action="store_true", help="print a JSON list")
     _add_import_options(info)
     info.set_defaults(handler=_cmd_demos_info)
+    dview = demos_sub.add_parser(
+        "view", help="write demonstrations as a rerun recording: the human beside the retargeted robot",
+        description="Read and retarget demonstrations as `motionmesh learn` does, and record them one after the other: "
+                    "the human's keypoints and bones beside the retargeted robot (its URDF, joint angles by limb, COM "
+                    "margin) and the object, so that you see what the retargeting did to the motion.",
+        formatter_class=_DefaultsHelpFormatter)
+    dview.add_argument("paths", nargs="+", metavar="PATH", help="files or folders")
+    dview.add_argument("--robot", choices=ROBOTS, default="hrp4", help="the robot to retarget onto")
+    dview.add_argument("--out", required=True, metavar="FILE.rrd", help="the recording to write")
+    dview.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_import_options(dview)
+    dview.set_defaults(handler=_cmd_demos_view)
 
     learn = sub.add_parser("learn", help="learn a distance-mesh model from demonstrations",
                            description="Import, retarget onto the robot, build the distance mesh and learn "
