@@ -63,10 +63,12 @@ class RunRecording:
         mesh_rate_hz: mesh layers per second of robot time (at most the state rate).
         blueprint: the layout sent with it (default: a run's,
             :func:`motionmesh.recording_blueprint.run_blueprint`).
+        live_url: also stream to the viewer at this gRPC address as the run goes (e.g.
+            ``rerun+http://127.0.0.1:9876/proxy``, where ``rerun`` listens by default).
     """
 
     def __init__(self, path, robot, application_id: str = "motionmesh", flush_every: int = FLUSH_EVERY,
-                 mesh_rate_hz: float = MESH_RATE_HZ, blueprint=None):
+                 mesh_rate_hz: float = MESH_RATE_HZ, blueprint=None, live_url: str | None = None):
         import rerun as rr
         import rerun.urdf as rru
 
@@ -77,7 +79,10 @@ class RunRecording:
         self.robot = robot
         self.flush_every = int(flush_every)
         self.rec = rr.RecordingStream(application_id)
-        self.rec.save(str(self.path))
+        if live_url:
+            self.rec.set_sinks(rr.FileSink(str(self.path)), rr.GrpcSink(live_url))
+        else:
+            self.rec.save(str(self.path))
         self.rec.log("/", rr.CoordinateFrame("world"), static=True)
         self.rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         # with named frames (the URDF's links), an entity is drawn only in a frame it names

@@ -37,6 +37,8 @@ class RecorderConfig:
         meta_timeout_s: how long to wait for the bridge's meta (its objects), s.
         mesh_rate_hz: mesh layers per second of robot time: two layers of every edge are the
             heavy part of a file (20 Hz: a 10-minute box run well under 500 MB).
+        live_url: also stream to a rerun viewer at this gRPC address while recording (None:
+            the file only).
     """
 
     robot: str = "hrp4"
@@ -44,12 +46,16 @@ class RecorderConfig:
     task: str = "box"
     meta_timeout_s: float = 120.0
     mesh_rate_hz: float = 20.0
+    live_url: str | None = None
 
     def __post_init__(self):
         if not self.meta_timeout_s > 0:
             raise ConfigError(f"the recorder's meta_timeout_s must be > 0, got {self.meta_timeout_s}")
         if not 0 < self.mesh_rate_hz <= 200:
             raise ConfigError(f"the recorder's mesh_rate_hz must be within (0, 200], got {self.mesh_rate_hz}")
+        if self.live_url is not None and not self.live_url.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+            raise ConfigError(f"the recorder's live_url must be a rerun gRPC address (rerun+http://HOST:PORT/proxy), "
+                              f"got {self.live_url!r}")
 
 
 def _fresh(path: Path) -> Path:
@@ -106,7 +112,8 @@ class RecorderService:
             for reply in session.get(keys.model_latest(robot, self.config.task), timeout=2.0):
                 if reply.ok is not None:
                     put(("model", reply.ok.payload.to_bytes()))
-            self.recording = RunRecording(self.out, self.robot, mesh_rate_hz=self.config.mesh_rate_hz)
+            self.recording = RunRecording(self.out, self.robot, mesh_rate_hz=self.config.mesh_rate_hz,
+                                          live_url=self.config.live_url)
             self.recording.set_meta(meta)
             try:
                 while not self.stop_event.is_set() or not self._inbox.empty():

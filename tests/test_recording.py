@@ -296,3 +296,40 @@ def test_the_viewer_renders_the_mesh_once_the_controller_runs(mesh_recording, tm
         return int(np.sum(pixels.max(axis=2) - pixels.min(axis=2) > 0.3))
 
     assert coloured(running) > coloured(before) + 2000, (coloured(before), coloured(running))
+
+
+@pytest.mark.skipif(_vulkan_driver() is not None, reason=_vulkan_driver() or "")
+def test_a_recording_streams_live_to_a_viewer_beside_its_file(box_model, robot, tmp_path):
+    """``live_url``: the same recording reaches a running viewer (headless here) as it is written."""
+    import sys
+    import time
+    from pathlib import Path
+
+    import matplotlib.image
+    import rerun as rr
+
+    from motionmesh.kinematics import RobotKinematics
+    from motionmesh.robots.registry import half_sitting_configuration
+    from tests.test_services import _free_endpoint
+
+    port = int(_free_endpoint().rsplit(":", 1)[1])
+    viewer = rr.Viewer.spawn(headless=True, port=port, hide_welcome_screen=True,
+                             executable_path=str(Path(sys.executable).parent / "rerun"))
+    try:
+        kin = RobotKinematics(robot, ())
+        q = half_sitting_configuration(robot, kin.model)
+        recording = RunRecording(tmp_path / "run.rrd", robot, live_url=f"rerun+http://127.0.0.1:{port}/proxy")
+        for seq in range(100):
+            recording.add_state(StateMessage(seq, seq * 0.005, kin.joint_angles(q), np.zeros(kin.n_joints), q[:3],
+                                             q[3:7], np.zeros((0, 7)), False))
+        recording.close()
+        time.sleep(3)
+        viewer.set_time("sim_time", duration=0.4, play_state="paused")
+        time.sleep(1)
+        viewer.save_screenshot(str(tmp_path / "live.png"))
+    finally:
+        viewer.quit()
+    assert len(read_recording(tmp_path / "run.rrd")["/world/balance/com"]["Points3D:positions"]) == 100  # the file too
+    image = matplotlib.image.imread(tmp_path / "live.png")[..., :3]
+    robot_pixels = np.sum((image.min(axis=2) > 0.6) & (image.max(axis=2) - image.min(axis=2) < 0.1))  # light grey
+    assert robot_pixels > 3000, robot_pixels  # the robot stands in the viewer: the stream arrived

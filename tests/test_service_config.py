@@ -109,3 +109,16 @@ def test_up_refuses_a_bad_file_before_anything_starts(tmp_path):
     with pytest.raises(ConfigError, match="tilt_deg must be float"):
         run_up(UpSettings(out=str(out), config=str(path), model=str(tmp_path / "missing.mmm"), quiet=True))
     assert not out.exists()
+
+
+def test_up_live_refuses_a_bad_address_or_no_display_before_anything_starts(tmp_path, monkeypatch):
+    from motionmesh.errors import MotionMeshError
+
+    out = tmp_path / "run"
+    with pytest.raises(ConfigError, match="live_url must be a rerun gRPC address"):
+        run_up(UpSettings(out=str(out), live="http://127.0.0.1:9876", model=str(tmp_path / "missing.mmm"), quiet=True))
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(MotionMeshError, match="--live: no display here"):
+        run_up(UpSettings(out=str(out), live="spawn", model=str(tmp_path / "missing.mmm"), quiet=True))
+    assert not out.exists()

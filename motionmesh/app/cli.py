@@ -323,7 +323,7 @@ def _cmd_up(args) -> int:
     settings = UpSettings(scenario=args.scenario, robot=args.robot, object_offset=_parse_offset(args.object_offset),
                           demos=args.demos, model=args.model, duration_s=args.duration, lockstep=args.lockstep,
                           out=args.out, endpoint=args.endpoint, quiet=args.quiet, physics_step_s=args.physics_step,
-                          solver_iterations=args.solver_iterations, config=args.config)
+                          solver_iterations=args.solver_iterations, config=args.config, live=args.live)
     path = run_up(settings)
     summary = json.loads(path.read_text())
     controller, bridge, task = summary["controller"], summary["bridge"], summary.get("task")
@@ -522,6 +522,9 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
                     help="where the services meet (and any other Zenoh peer may join)")
     up.add_argument("--quiet", action="store_true", help="no progress lines")
+    up.add_argument("--live", nargs="?", const="spawn", default=None, metavar="URL",
+                    help="also stream the recording to a rerun viewer while the run goes: one opened here (no URL), "
+                         "or one at URL (rerun+http://HOST:9876/proxy)")
     up.add_argument("--config", default=None, metavar="FILE.toml",
                     help="the services' settings: each service reads its own table ([learning], [recorder], "
                          "[bridge], [controller]; configs/services.toml lists every key); what up sets "

@@ -94,7 +94,7 @@ def cmd_recorder(args) -> int:
     from recorder.service import RecorderConfig, RecorderService
 
     config = service_config(args, "recorder", RecorderConfig, robot=args.robot, controller=args.controller,
-                            task=args.task)
+                            task=args.task, live_url=args.live)
     service = RecorderService(args.out, config, connect=args.connect, zenoh_config=args.zenoh_config)
     print(f"recorder: {config.robot} to {service.out}, on {args.connect or 'the default endpoint'}", flush=True)
     return serve(service, "recorder")
@@ -270,6 +270,9 @@ def add_parsers(sub, formatter) -> None:
     recorder.add_argument("--controller", default=None, help="the controller whose telemetry to record (default: main)")
     recorder.add_argument("--task", default=None, choices=("box", "clap"),
                           help="the task whose models it draws as the distance mesh (default: box)")
+    recorder.add_argument("--live", default=None, metavar="URL",
+                          help="also stream to the rerun viewer at this address while recording "
+                               "(rerun+http://127.0.0.1:9876/proxy: a `rerun` started on this machine)")
     wire_options(recorder)
     recorder.set_defaults(handler=cmd_recorder)
 

@@ -60,6 +60,32 @@ class UpSettings:
     physics_step_s: float | None = None
     solver_iterations: int | None = None
     config: str | None = None
+    live: str | None = None
+
+
+#: Where a viewer spawned by ``up --live`` listens (rerun's default gRPC port).
+LIVE_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def live_viewer(live: str | None) -> str | None:
+    """The address the recorder streams to: ``live`` itself, or for ``"spawn"`` a rerun viewer
+    started here (a one-line error where no display exists)."""
+    if live is None or live != "spawn":
+        return live
+    check_display()
+    viewer = Path(sys.executable).parent / "rerun"
+    subprocess.Popen([str(viewer if viewer.exists() else "rerun")], stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL, start_new_session=True)  # the user's window: it outlives the run
+    time.sleep(2.0)  # its server comes up before the recorder connects
+    return LIVE_VIEWER_URL
+
+
+def check_display() -> None:
+    """A one-line error where ``up --live`` could open no viewer window."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise MotionMeshError("--live: no display here to open a viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
+                              "give the address of a viewer elsewhere (--live rerun+http://HOST:9876/proxy), or open "
+                              "run.rrd afterwards")
 
 
 #: A services file's sections and the config object each one builds (``motionmesh up --config``).
@@ -211,6 +237,12 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
 
     check_physics(DEFAULT_PERIOD_S, settings.physics_step_s, settings.solver_iterations)
     configs = check_services_config(settings.config) if settings.config else {name: [] for name in SERVICE_SECTIONS}
+    if settings.live == "spawn":
+        check_display()
+    elif settings.live is not None:
+        from recorder.service import RecorderConfig
+
+        RecorderConfig(live_url=settings.live)  # a bad address: one line before anything starts
     model = None
     if settings.model is not None:
         model = load_model(settings.model)
@@ -242,8 +274,10 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         if duration is None:
             duration = START_AT_S + settings.settle_s + model.n_frames / model.rate_hz + TAIL_S
         # first: it waits for the bridge's meta, and hears every state from the first on
+        url = live_viewer(settings.live)
+        live = ["--live", url] if url else []
         supervisor.start("recorder", ["recorder", "--robot", settings.robot, "--task", settings.scenario,
-                                      "--out", str(out / "run.rrd"), *configs["recorder"], *wire])
+                                      "--out", str(out / "run.rrd"), *configs["recorder"], *live, *wire])
         offset = ",".join(f"{v:g}" for v in settings.object_offset)
         supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
                                     f"--object-offset={offset}", "--duration", f"{duration:g}",
