@@ -23,8 +23,10 @@ What it holds, on the ``sim_time`` timeline (the states' ``time_s``):
   outside) and ``/balance/com_margin`` (m, > 0 inside) per state, ``/world/balance/support``
   (the polygon) whenever it moved a millimetre;
 * ``/controller/c_cf``, ``/controller/tick_ms``, ``/controller/iterations``: from telemetry
-  (its newest tick, 10 Hz);
-* ``/events``: text (holds and their reasons, the bridge's mode and trips, models swapped).
+  (its newest tick, 10 Hz), ``/controller/holds`` (ticks held so far) and
+  ``/bridge/commands_rejected`` (by its safety filter, so far) from telemetry and status;
+* ``/events``: text (holds and their reasons, the bridge's mode and trips, the model the
+  controller runs and each swap, services joining and lost).
 
 A default blueprint (:func:`motionmesh.recording_blueprint.run_blueprint`) goes with it: the 3D
 view beside the controller's series, the joints grouped by limb, the events.
@@ -112,6 +114,7 @@ class RunRecording:
         self._times: dict[int, float] = {}  # seq -> time_s, for the commands answering them
         self._last_mode: str | None = None
         self._last_reason: str | None = None
+        self._last_model = ""
         self.states_recorded = 0
         if not 0 < mesh_rate_hz <= STATE_RATE_HZ:
             raise ValueError(f"mesh_rate_hz must be within (0, {STATE_RATE_HZ:g}], got {mesh_rate_hz}")
@@ -193,6 +196,15 @@ class RunRecording:
         self.rec.log("/controller/tick_ms", rr.Scalars(float(tick.get("compute_ms", np.nan))))
         iterations = tick.get("iterations") or [0, 0]
         self.rec.log("/controller/iterations", rr.Scalars([float(v) for v in iterations]))
+        holds = telemetry.get("holds")
+        if isinstance(holds, dict):
+            self.rec.log("/controller/holds", rr.Scalars(float(sum(v for v in holds.values() if isinstance(v, int)))))
+        model_id = str(tick.get("model_id") or "")
+        if model_id and model_id != self._last_model:
+            self.rec.log("/events", rr.TextLog(f"controller runs model {model_id[:12]}"
+                                               + (f" (was {self._last_model[:12]})" if self._last_model else ""),
+                                               level=rr.TextLogLevel.INFO))
+            self._last_model = model_id
         reason = tick.get("reason") if tick.get("outcome") == "hold" else None
         if reason != self._last_reason:
             text = f"controller holds: {reason}" if reason else f"controller steps ({tick.get('outcome')})"
@@ -203,12 +215,24 @@ class RunRecording:
         """The bridge's status: a text event when its mode changes or it trips."""
         import rerun as rr
 
+        if "commands_rejected" in status:
+            self.rec.set_time(TIMELINE, duration=float(status.get("time_s", 0.0)))
+            self.rec.log("/bridge/commands_rejected", rr.Scalars(float(status["commands_rejected"])))
         mode = f"{status.get('mode')}" + (f" (tripped: {status['tripped']})" if status.get("tripped") else "")
         if mode != self._last_mode:
             self.rec.set_time(TIMELINE, duration=float(status.get("time_s", 0.0)))
             level = rr.TextLogLevel.WARN if status.get("tripped") or status.get("mode") != "running" else rr.TextLogLevel.INFO
             self.rec.log("/events", rr.TextLog(f"bridge: {mode}", level=level))
             self._last_mode = mode
+
+    def add_event(self, text: str, warn: bool = False, time_s: float | None = None) -> None:
+        """A text event at robot time ``time_s`` (default: the newest state's)."""
+        import rerun as rr
+
+        if time_s is None:
+            time_s = self._states[-1].time_s if self._states else (max(self._times.values()) if self._times else 0.0)
+        self.rec.set_time(TIMELINE, duration=float(time_s))
+        self.rec.log("/events", rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO))
 
     def add_series(self, entity: str, times_s, values) -> None:
         """A whole scalar series known at once (``times_s`` (T,) s, ``values`` (T,) or (T, k)),

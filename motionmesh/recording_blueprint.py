@@ -58,6 +58,8 @@ def run_blueprint(joint_names):
         rrb.TimeSeriesView(name="tick time, ms", origin="/controller/tick_ms"),
         rrb.TimeSeriesView(name="solver iterations", origin="/controller/iterations"),
         rrb.TimeSeriesView(name="COM margin in the support polygon, m", origin="/balance/com_margin"),
+        rrb.TimeSeriesView(name="ticks held, commands rejected (so far)", origin="/",
+                           contents=["/controller/holds", "/bridge/commands_rejected"]),
     )
     limbs = rrb.Tabs(*[rrb.TimeSeriesView(name=f"{limb}: commanded vs measured, rad", origin=joint_series_path(limb))
                        for limb in joints_by_limb(joint_names)])

@@ -17,6 +17,8 @@ from __future__ import annotations
 import queue
 import threading
 import uuid
+
+import zenoh
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -107,6 +109,8 @@ class RecorderService:
                                            lambda s: put(("telemetry", s.payload.to_bytes()))),
                 session.declare_subscriber(keys.model(robot, self.config.task),
                                            lambda s: put(("model", s.payload.to_bytes()))),
+                session.liveliness().declare_subscriber(keys.ALIVE_ALL, lambda s: put(
+                    ("alive", (str(s.key_expr), s.kind == zenoh.SampleKind.PUT)))),
             ]
             meta = wait_for_meta(session, robot, self.config.meta_timeout_s, self.stop_event)
             for reply in session.get(keys.model_latest(robot, self.config.task), timeout=2.0):
@@ -139,6 +143,11 @@ class RecorderService:
                 recording.add_command(decode_command(data))
             elif kind == "status":
                 recording.add_status(decode_json(data, "status"))
+            elif kind == "alive":
+                key, joined = data
+                name = key.split("/alive/", 1)[-1]
+                if not name.startswith("recorder/"):
+                    recording.add_event(f"{name} {'joined' if joined else 'lost'}", warn=not joined)
             elif kind == "model":
                 from motionmesh.model_artifact import MeshModel
 

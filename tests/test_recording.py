@@ -223,7 +223,7 @@ def test_a_recording_carries_its_blueprint_and_rerun_verifies_it(mesh_recording)
     # the default layout travels in the file: its views, by the names a user sees
     assert set(blueprint_view_names(path)) == {
         "distance mesh: weight W_t (dark low, yellow high)", "distance mesh: relative error vs d^_t (green 0, red 20 %)",
-        "c_cf (eq. 6)", "tick time, ms", "solver iterations", "COM margin in the support polygon, m",
+        "c_cf (eq. 6)", "ticks held, commands rejected (so far)", "tick time, ms", "solver iterations", "COM margin in the support polygon, m",
         "events", *(f"{limb}: commanded vs measured, rad"
                     for limb in ("right arm", "left arm", "torso and head", "right leg", "left leg"))}
 

@@ -72,6 +72,17 @@ def test_a_dead_controller_is_restarted_and_the_run_goes_on(model_file, tmp_path
     # the robot stayed standing, on its feet, inside its support polygon and its limits
     assert summary["fell"] is False and summary["com_margin_min"] > 0 and summary["feet_drift_max"] < 0.02
     assert summary["self_collisions"] == 0
+    # the recording tells it: the controller lost and joining again, the holds while it was gone
+    from tests.test_recording import read_recording
+
+    recording = read_recording(tmp_path / "run" / "run.rrd")
+    events = [t[0] if isinstance(t, list) else t for t in recording["/events"]["TextLog:text"]]
+    lost = [k for k, e in enumerate(events) if e.startswith("controller/main-") and e.endswith(" lost")]
+    assert lost and any(e.startswith("controller/main-") and e.endswith(" joined") for e in events[lost[0]:]), events
+    assert any(e.startswith("controller runs model ") for e in events)
+    holds = np.asarray(recording["/controller/holds"]["Scalars:scalars"], dtype=float).ravel()
+    assert np.sum(np.diff(holds) < 0) == 1  # a running count per controller: it restarts once, with it
+    assert len(recording["/bridge/commands_rejected"]["Scalars:scalars"]) > 10
 
 
 def test_a_dead_learning_service_changes_nothing_for_the_running_motion(model_file, tmp_path):
