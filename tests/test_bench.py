@@ -108,3 +108,12 @@ def test_the_wire_benchmarks_round_trip_every_state_through_real_zenoh(box_model
     full = wire_bench.through_controller(20, box_model)
     assert floor["n"] == echo["n"] == 50 and full["n"] == 20  # every state answered
     assert 0 < floor["p50"] <= floor["max"] and 0 < echo["p50"]
+
+
+def test_the_recording_figure_writes_a_real_file_of_the_replayed_run(box_model):
+    from motionmesh.app.bench import recording_bench
+
+    result = recording_bench.recording_size(box_model, duration_s=3.0)
+    assert result["states"] == 600 and result["mesh_frames"] == 60  # 20 Hz of mesh layers
+    assert 0.5 < result["mb"] < 10 and result["mb_per_10_min"] == pytest.approx(result["mb"] * 200, rel=0.02)
+    assert result["ms_per_state"] > 0

@@ -29,6 +29,7 @@ GOALS = {
     "learn_s <= 1.3 x hmmlearn_s (box)": lambda r: r["learn"]["box"]["learn_s"] <= 1.3 * r["learn"]["box"]["hmmlearn_s"],
     "learn_s <= 1.3 x hmmlearn_s (clap)":
         lambda r: r["learn"]["clap"]["learn_s"] <= 1.3 * r["learn"]["clap"]["hmmlearn_s"],
+    "a box run's rerun recording <= 500 MB per 10 minutes": lambda r: r["recording"]["mb_per_10_min"] <= 500.0,
     "loop: 0 missed states": lambda r: r["loop"]["bridge_missed"] == 0 and r["loop"]["controller_missed"] == 0,
     "loop: lateness p99 <= the bare loop's p99 + 0.1 ms":
         lambda r: r["loop"]["loop_lateness_ms"]["p99"] <= r["loop"]["bare_loop_lateness_ms"]["p99"] + 0.1,
@@ -104,6 +105,11 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     # carry the box in a lockstep up (robot_bridge.pybullet_backend.PHYSICS_STEP_S)
     results["pybullet_rtf"] = {"period_5ms": physics.real_time_factor(model, 0.005),
                                "period_1ms": physics.real_time_factor(model, 0.001, solver_iterations=20)}
+    from motionmesh.app.bench import recording_bench
+
+    seconds = 60.0 if quick else recording_bench.DURATION_S
+    say(f"the run's rerun recording: {seconds:g} s of the box replayed into the recorder")
+    results["recording"] = recording_bench.recording_size(model, seconds)
     if not quick:
         from motionmesh.app.bench import loop_bench
 
@@ -158,6 +164,10 @@ def format_table(results: dict) -> str:
     rtf = results["pybullet_rtf"]
     lines.append(f"  pybullet real-time factor: {rtf['period_5ms']:.1f} at 5 ms steps (the backend's), "
                  f"{rtf['period_1ms']:.1f} at 1 ms steps with 20 solver iterations")
+    recording = results["recording"]
+    lines.append(f"  rerun recording (box, {recording['duration_s']:g} s replayed): {recording['mb']:.1f} MB, "
+                 f"{recording['mb_per_10_min']:.0f} MB per 10 minutes, {recording['ms_per_state']:.2f} ms per state "
+                 f"in the recorder ({recording['mesh_frames']} mesh frames)")
     if "loop" in results:
         loop = results["loop"]
         late, bare = loop["loop_lateness_ms"], loop["bare_loop_lateness_ms"]
