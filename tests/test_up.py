@@ -170,7 +170,54 @@ def test_the_box_moved_along_the_table_is_carried_put_down_and_left_on_it(model_
     # put-down is tested on its own in test_physics_reproduction)
     settings = UpSettings(model=str(model_file), lockstep=True, object_offset=(0.0, 0.1, 0.0),
                           out=str(tmp_path / "run"), endpoint=_free_endpoint(), quiet=True)
-    summary = json.loads(run_up(settings).read_text())
+    heard = []
+    summary = json.loads(run_up(settings, on_watch=lambda supervisor, recorder: heard.append(recorder)).read_text())
     task = summary["task"]
     assert task["object_lifted_m"] > 0.08 and task["object_dropped"] is False and task["object_final_error_m"] < 0.15
     assert summary["fell"] is False and summary["limit_violations"] == 0
+    # the recording's joint angles are the bridge's states, as up's own subscriber heard them
+    from motionmesh.robots.registry import load_robot
+    from tests.test_recording import read_recording
+
+    states = {round(s.time_s, 4): s for s in heard[-1].states}
+    recording = read_recording(tmp_path / "run" / "run.rrd")
+    times = [round(t.total_seconds(), 4) for t in recording["/joints/right_leg/measured"]["sim_time"]]
+    leg = np.asarray(recording["/joints/right_leg/measured"]["Scalars:scalars"], dtype=float)
+    knee = load_robot("hrp4").joint_names.index("R_KNEE_P")
+    column = [name.split()[0] for name in recording["/joints/right_leg/measured"]["SeriesLines:names"][0]].index("R_KNEE_P")
+    common = [k for k, t in enumerate(times) if t in states]
+    assert len(common) > 1000
+    np.testing.assert_allclose(leg[common, column], [states[times[k]].joint_positions[knee] for k in common])
+
+
+def test_up_live_streams_the_run_to_a_viewer_at_an_address(model_file, tmp_path):
+    """``up --live URL``: the recorder streams the run to the viewer there (run headless here)
+    beside run.rrd; skipped where no Vulkan driver lets a viewer run."""
+    import sys
+    from pathlib import Path
+
+    import matplotlib.image
+    import rerun as rr
+
+    from tests.test_recording import _vulkan_driver
+
+    if _vulkan_driver() is not None:
+        pytest.skip(_vulkan_driver())
+    port = int(_free_endpoint().rsplit(":", 1)[1])
+    viewer = rr.Viewer.spawn(headless=True, port=port, hide_welcome_screen=True,
+                             executable_path=str(Path(sys.executable).parent / "rerun"))
+    try:
+        settings = UpSettings(model=str(model_file), lockstep=True, duration_s=2.0, out=str(tmp_path / "run"),
+                              endpoint=_free_endpoint(), quiet=True, live=f"rerun+http://127.0.0.1:{port}/proxy")
+        summary = json.loads(run_up(settings).read_text())
+        viewer.set_time("sim_time", duration=1.5, play_state="paused")
+        import time
+
+        time.sleep(2)
+        viewer.save_screenshot(str(tmp_path / "live.png"))
+    finally:
+        viewer.quit()
+    assert summary["recordings"] == ["run.rrd"]
+    image = matplotlib.image.imread(tmp_path / "live.png")[..., :3]
+    robot = np.sum((image.min(axis=2) > 0.6) & (image.max(axis=2) - image.min(axis=2) < 0.1))
+    assert robot > 3000, robot  # the robot stands in the viewer's 3D views
