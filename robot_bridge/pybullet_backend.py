@@ -52,6 +52,9 @@ GRAVITY_M_S2 = 9.81
 #: (factor 1.4-1.7): the bridge missed 36-108 states in 12 s, against 0-2 at 5 ms / 100 (soles
 #: within 3 mm, factor 4.6 quiet). So 5 ms is the default on 2 cores, and 1 kHz a config value
 #: (``physics_step_s``, ``solver_iterations``; ``motionmesh up --physics-step 0.001``).
+#: With the friction-bounded sponge (2026-12-19, lockstep up, the 5-demo model, 4 box places)
+#: 5 ms / 100 carried all four with 0-3 limit samples and none fell; 1 ms / 20 carried them with
+#: 10-19 limit samples each and one tilted past 20 degrees (fell); 1 ms / 10 had 72-325.
 PHYSICS_STEP_S = None
 #: Constraint-solver iterations per physics step; 50 (PyBullet's default) already stands, 100
 #: keeps the position servos stiff under the box's load (see :data:`PHYSICS_STEP_S`).
