@@ -453,6 +453,22 @@ def test_findings_say_yes_and_no_from_the_numbers(box_model, mesh_run):
     fig7[("box", 0.05, "spring")].metrics["self_collisions_urdf"] = 1
     f = _findings(fig4, laps, fig5, fig6, fig7, runs)
     assert f["no reproduction falls, violates a limit or self-collides"] == (False, "box0.05spring")
+    # the physics runs: carried means lifted > 8 cm, put down within 10 cm, never dropped
+    from motionmesh.app.experiments import CHECK_PHYSICS, PHYSICS_LABEL
+
+    assert CHECK_PHYSICS not in f  # without the physics runs, no such row
+    fig7[("box", 0.05, "spring")].metrics["self_collisions_urdf"] = 0
+    task = {"object_lifted_m": 0.14, "object_final_error_m": 0.05, "object_dropped": False}
+    physics = [run(f"box {label} mesh, {PHYSICS_LABEL}", task=dict(task)) for label in BOX_OFFSETS]
+    runs += physics
+    f = _findings(fig4, laps, fig5, fig6, fig7, runs)
+    assert f[CHECK_PHYSICS][0] and "10 cm along the table: lifted 14.0 cm, rests 5.0 cm off" in f[CHECK_PHYSICS][1]
+    for key, value in (("object_dropped", True), ("object_final_error_m", 0.12), ("object_lifted_m", 0.05)):
+        physics[1].metrics["task"] = {**task, key: value}
+        assert not _findings(fig4, laps, fig5, fig6, fig7, runs)[CHECK_PHYSICS][0], key
+    physics[1].metrics.update(task=dict(task), fell=True)  # a physics run that falls is not clean
+    assert _findings(fig4, laps, fig5, fig6, fig7, runs)["no reproduction falls, violates a limit or self-collides"] \
+        == (False, f"box 10 cm along the table mesh, {PHYSICS_LABEL}")
 
 
 def test_findings_tables_keep_our_checks_apart_from_the_papers():
