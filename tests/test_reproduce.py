@@ -572,3 +572,12 @@ def test_a_simulated_robot_has_fallen_when_it_sinks_tilts_leaves_its_support_or_
     assert fallen(heights, 0.0, -0.001, 0.0)
     assert fallen(heights, 0.0, 0.05, 0.021)
     assert not fallen(heights, 0.0, None, 0.0)  # no support polygon (sitting): not judged
+
+
+def test_an_experiment_runs_the_box_on_the_simulated_robot(box_model):
+    """The report's physics runs go through the robot bridge's backend (a run without one is refused)."""
+    from motionmesh.app.experiments import PHYSICS_LABEL, Experiments
+
+    run = Experiments({"box": box_model}).run(f"box as demonstrated mesh, {PHYSICS_LABEL}", "box", physics=True)
+    task = run.metrics["task"]
+    assert task["object_lifted_m"] > 0.08 and task["object_dropped"] is False and run.metrics["fell"] is False
