@@ -144,20 +144,24 @@ def peak_joint_speed(theta, dt: float) -> float:
     return float(curve.max()) if curve.size else 0.0
 
 
-def limit_violations(theta, lower, upper, velocity_limit, dt: float, tol: float = 1e-9) -> int:
+def limit_violations(theta, lower, upper, velocity_limit, dt: float, tol: float = 1e-9,
+                     position_tol: float | None = None) -> int:
     """Number of samples beyond the joint limits.
 
-    Counts (frame, joint) entries with theta < lower - tol or theta > upper + tol (T x n
-    position samples) plus (step, joint) entries whose finite-difference speed exceeds
-    velocity_limit + tol/dt ((T - 1) x n velocity samples). theta (T, n) rad; lower, upper
-    (n,) rad; velocity_limit (n,) rad/s; dt s.
+    Counts (frame, joint) entries with theta < lower - p or theta > upper + p (T x n position
+    samples; p = ``position_tol``, default ``tol``) plus (step, joint) entries whose
+    finite-difference speed exceeds velocity_limit + tol/dt ((T - 1) x n velocity samples).
+    theta (T, n) rad; lower, upper (n,) rad; velocity_limit (n,) rad/s; dt s. A measured joint
+    pressed by contact sits within the simulator's limit-constraint error past its limit:
+    ``position_tol`` leaves that out of the count.
     """
     th = _as(theta, 2, "theta")
     lower, upper, vmax = (np.asarray(x, dtype=float) for x in (lower, upper, velocity_limit))
     n = th.shape[1]
     if lower.shape != (n,) or upper.shape != (n,) or vmax.shape != (n,):
         raise ValueError(f"limits must have shape ({n},)")
-    position = int(np.count_nonzero((th < lower - tol) | (th > upper + tol)))
+    slack = tol if position_tol is None else float(position_tol)
+    position = int(np.count_nonzero((th < lower - slack) | (th > upper + slack)))
     if th.shape[0] < 2:
         return position
     if not dt > 0:

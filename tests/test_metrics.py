@@ -399,6 +399,12 @@ def test_limit_violations_boundaries_with_and_without_tolerance():
     # two frames, one joint: one velocity sample; one frame: position samples only
     assert m.limit_violations(np.array([[0.0], [0.1]]), [-1.0], [1.0], [1.0], dt) == 1
     assert m.limit_violations(np.array([[2.0]]), [-1.0], [1.0], [1.0], 0.0) == 1  # dt unused for one frame
+    # position_tol widens the position limits only (a measured joint pressed by contact)
+    pressed = np.array([[1.0011], [1.0011], [1.0031]])  # 1.1 mrad past, still; then 3.1 mrad past (0.4 rad/s)
+    assert m.limit_violations(pressed, [-1.0], [1.0], [0.3], dt) == 3 + 1
+    assert m.limit_violations(pressed, [-1.0], [1.0], [0.3], dt, position_tol=0.002) == 1 + 1  # the speed still counts
+    assert m.limit_violations(-pressed, [-1.0], [1.0], [1.0], dt, position_tol=0.002) == 1
+    assert m.limit_violations(pressed, [-1.0], [1.0], [1.0], dt, position_tol=0.0) == 3
 
 
 def test_joint_speed_curve_sizes():

@@ -301,6 +301,14 @@ def reproduce(
     )
 
 
+#: How far past a position limit a measured joint of a physics run may sit before it counts as
+#: a violation, rad: PyBullet's joint-limit constraints let a joint pressed by contact sit past
+#: its limit by the solver's error (the box on HRP-4's finger L_HAND_J0: up to 1.1 mrad, its
+#: command at 5 mrad inside); a controller's own violation goes further. Commands are checked
+#: against the limits exactly (kinematic runs, the safety filter).
+MEASURED_LIMIT_TOL_RAD = 0.002
+
+
 def fallen(base_heights, tilt_max_deg: float, com_margin_min: float | None, feet_drift_max: float) -> bool:
     """The robot fell: its base sank below :data:`FALL_HEIGHT_FRACTION` of its start height, or
     tilted beyond :data:`FALL_TILT_DEG`, or its COM left the support polygon, or its soles slid
@@ -382,8 +390,9 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     segments = np.array([capsule_segments(robot, kin, q) for q in rec.q])
     out["self_collisions"] = self_collisions(segments, radii, np.array(robot.collision_pairs))
     out["self_collisions_urdf"] = urdf_self_collisions(robot, rec.q)
-    out["limit_violations"] = limit_violations(rec.joint_angles, robot.lower, robot.upper,
-                                               robot.velocity_limit, dt)
+    out["limit_violations"] = limit_violations(
+        rec.joint_angles, robot.lower, robot.upper, robot.velocity_limit, dt,
+        position_tol=MEASURED_LIMIT_TOL_RAD if rec.settings.physics else None)
     out["base_tilt_max_deg"] = float(base_tilt_deg(rec.q).max())
     if rec.settings.physics:
         out["fell"] = fallen(rec.base_height, out["base_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
