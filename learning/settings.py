@@ -48,8 +48,20 @@ class LearnSettings:
 
 def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
     """Settings from ``learning.toml`` (or ``path``), then ``overrides`` that are not None."""
-    raw = read_toml(path or config_dir() / "learning.toml")
+    source = path or config_dir() / "learning.toml"
+    raw = read_toml(source)
     hmm, weights, ret = raw.get("hmm", {}), raw.get("weights", {}), raw.get("retarget", {})
+    # every table and key is checked: a misspelt key (n_state = 8) must not learn with the default
+    tables = {"hmm": ("n_states", "n_iter", "min_covar", "time_base"), "weights": ("exponent", "dynamic_range"),
+              "retarget": tuple(f.name for f in fields(RetargetSettings))}
+    for table in raw:
+        if table not in tables:
+            raise ConfigError(f"{source}: unknown table [{table}] (known: {', '.join(tables)})")
+        if not isinstance(raw[table], dict):
+            raise ConfigError(f"{source}: [{table}] must be a table")
+        unknown = sorted(set(raw[table]) - set(tables[table]))
+        if unknown:
+            raise ConfigError(f"{source}: unknown key {unknown[0]!r} in [{table}] (known: {', '.join(tables[table])})")
     try:
         retarget = RetargetSettings(**{k: type(getattr(RetargetSettings(), k))(v) for k, v in ret.items()})
         settings = LearnSettings(

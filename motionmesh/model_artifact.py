@@ -103,6 +103,10 @@ def _f8(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=_DTYPES[_F8])
 
 
+#: How far a stored probability vector may sum from 1 (float64 round-off over K terms, stored as text-free f8).
+PROBABILITY_TOLERANCE = 1e-6
+
+
 @dataclass(eq=False, kw_only=True)
 class HMMParams:
     """A left-right HMM and its per-state spatio-temporal Gaussians (eq. 1), K states, D dims.
@@ -172,6 +176,16 @@ class HMMParams:
         for name in _HMM_ARRAYS:
             if not np.isfinite(getattr(self, name)).all():
                 raise ModelFileError(f"inconsistent {what} HMM: {name} contains NaN or inf")
+        # probabilities and variances GMR divides by or takes the log of (eq. 2)
+        for name, rows in (("startprob", self.startprob[None]), ("transmat", self.transmat)):
+            if (rows < 0).any() or not np.allclose(rows.sum(axis=-1), 1.0, atol=PROBABILITY_TOLERANCE):
+                raise ModelFileError(f"inconsistent {what} HMM: {name} is not a probability distribution "
+                                     f"(entries >= 0, {'each row summing' if rows.shape[0] > 1 else 'summing'} to 1)")
+        if (self.weights < 0).any() or not self.weights.sum() > 0:  # GMR's priors: normalised where used
+            raise ModelFileError(f"inconsistent {what} HMM: weights must be >= 0, not all 0")
+        for name in ("covars", "time_vars"):
+            if not (getattr(self, name) > 0).all():
+                raise ModelFileError(f"inconsistent {what} HMM: {name} must be > 0 (GMR divides by them)")
         if self.time_base not in ("normalized", "absolute"):
             raise ModelFileError(f"inconsistent {what} HMM: unknown time base {self.time_base!r}")
         if not (math.isfinite(self.duration_s) and self.duration_s >= 0):

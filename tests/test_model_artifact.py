@@ -573,6 +573,21 @@ def test_constructor_rejects_inconsistent_models():
         bad = m.variance.copy()
         bad[0, 0] = np.nan
         replace(m, variance=bad)
+    # probabilities and variances GMR divides by or takes the log of
+    hmm = m.hmm
+    leaky = hmm.transmat.copy()
+    leaky[0] *= 0.9
+    for bad_hmm, words in ((replace(hmm, transmat=leaky), "transmat is not a probability distribution"),
+                           (replace(hmm, transmat=np.abs(hmm.transmat) * 0 + np.eye(hmm.n_states) * 2 - 1 / hmm.n_states),
+                            "transmat is not a probability distribution"),
+                           (replace(hmm, startprob=hmm.startprob * 0.5), "startprob is not a probability distribution"),
+                           (replace(hmm, time_vars=hmm.time_vars * 0), "time_vars must be > 0"),
+                           (replace(hmm, covars=-hmm.covars), "covars must be > 0"),
+                           (replace(hmm, weights=hmm.weights * 0), "weights must be >= 0, not all 0"),
+                           (replace(hmm, weights=-hmm.weights), "weights must be >= 0, not all 0")):
+        with pytest.raises(ModelFileError, match=rf"\Ainconsistent distance-mesh HMM: {words}"):
+            replace(m, hmm=bad_hmm)
+    replace(m, hmm=replace(hmm, weights=hmm.weights * 3))  # GMR's priors need not sum to 1
     with pytest.raises(ModelFileError, match=r"\Amodel metadata is not JSON-serialisable: "):
         replace(m, metadata={"when": object()}).to_bytes()
     with pytest.raises(ModelFileError, match=r"\Acannot write schema version 9 \(supported: 1\)\Z"):

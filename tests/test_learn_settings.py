@@ -1,0 +1,39 @@
+"""Learning settings from TOML (``configs/learning.toml``, ``motionmesh learn --config``): every
+table and key is checked, so a misspelt key never learns with the default."""
+
+import pytest
+
+from learning.settings import LearnSettings, load_learn_settings
+from motionmesh.errors import ConfigError
+
+
+def write(tmp_path, text):
+    path = tmp_path / "learning.toml"
+    path.write_text(text)
+    return path
+
+
+def test_the_shipped_file_is_the_defaults():
+    assert load_learn_settings() == LearnSettings()
+
+
+def test_a_file_sets_what_it_names(tmp_path):
+    settings = load_learn_settings(write(tmp_path, "[hmm]\nn_states = 8\n[weights]\nexponent = 1.0\n"
+                                                   "[retarget]\ndamping = 0.01\n"))
+    assert (settings.n_states, settings.weight_exponent, settings.retarget.damping) == (8, 1.0, 0.01)
+    assert settings.n_iter == LearnSettings().n_iter
+
+
+@pytest.mark.parametrize("text, words", [
+    ("[hmm]\nn_state = 8\n", "unknown key 'n_state' in [hmm] (known: n_states,"),
+    ("[weights]\nexponant = 1.0\n", "unknown key 'exponant' in [weights]"),
+    ("[retarget]\ndamp = 0.1\n", "unknown key 'damp' in [retarget]"),
+    ("[hmms]\nn_states = 8\n", "unknown table [hmms] (known: hmm, weights, retarget)"),
+    ("hmm = 3\n", "[hmm] must be a table"),
+    ("[hmm]\nn_iter = 0\n", "n_iter >= 1"),
+    ("[hmm]\ntime_base = \"warped\"\n", "time_base must be 'normalized' or 'absolute'"),
+])
+def test_bad_files_are_one_clear_error(tmp_path, text, words):
+    with pytest.raises(ConfigError) as error:
+        load_learn_settings(write(tmp_path, text))
+    assert words in str(error.value) and "\n" not in str(error.value)
