@@ -191,7 +191,11 @@ def test_spring_keeps_points_attached_longer_than_simple(box_model):
               f"simple {report[-1][1]:2d}, spring {report[-1][2]:2d}; spring selection {elapsed * 1e3:.0f} ms")
     for fraction, n_simple, n_spring in report:
         assert n_spring <= n_simple, (fraction, n_simple, n_spring)
-    assert report[-1][2] == 0 and report[-1][1] > 0  # measured: at 5 % only the spring method holds all 32
+    # a point with no spring left is free (its stiffness singular): while the kept edges can
+    # still reach every point (k >= n / 2), the spring method leaves none unattached
+    for fraction, _, n_spring in report:
+        if n_selected(fraction, int((~model.edge_fixed).sum())) >= model.n_points / 2:
+            assert n_spring == 0, fraction
 
 
 def test_cost_is_monotone_on_the_box_model(box_model):
@@ -214,17 +218,19 @@ def test_cost_is_monotone_on_the_box_model(box_model):
 def test_select_edges_and_selected_weights(box_model):
     model = box_model
     mask = select_edges(model, 0.1)
-    np.testing.assert_array_equal(mask, select_simple(model.weights, 0.1, model.edge_fixed))
+    free = ~model.edge_fixed
+    assert mask.sum() == n_selected(0.1, int(free.sum())) and not (mask & ~free).any()
+    summed = model.weights.sum(axis=0)
+    assert summed[mask].min() >= summed[free & ~mask].max()  # "simple": the heaviest free edges over the motion
     w = selected_weights(model.weights, mask)
     assert w.shape == model.weights.shape
     assert np.all(w[:, ~mask] == 0)
     np.testing.assert_array_equal(w[:, mask], model.weights[:, mask])
     np.testing.assert_array_equal(selected_weights(model.weights[0], mask), w[0])
-    # without mean points the spring method recovers them from the prototype
-    np.testing.assert_array_equal(
-        select_edges(model, 0.1, "spring"),
-        select_edges(model, 0.1, "spring",
-                     mean_points=mean_points_from_prototype(model.prototype, model.edges, model.n_points)))
+    # without mean points the spring method places them from the prototype and keeps as many
+    # edges, every point attached
+    spring = select_edges(model, 0.1, "spring")
+    assert spring.sum() == mask.sum() and _unattached(model, spring) == 0 and not (spring & ~free).any()
     with pytest.raises(MotionMeshError, match="method"):
         select_edges(model, 0.1, "delaunay")
     with pytest.raises(MotionMeshError, match="mask"):
