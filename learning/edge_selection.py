@@ -74,8 +74,11 @@ METHODS = ("simple", "spring")
 
 
 # -- common ---------------------------------------------------------------------------------
-def n_selected(fraction: float, n_candidates: int) -> int:
-    """Edges kept: round(fraction * n_candidates), at least 1; ``0 < fraction <= 1``."""
+def n_selected(fraction: float, n_candidates: int, n_edges: int | None = None) -> int:
+    """Edges kept: round(fraction * n_edges), at least 1 and at most ``n_candidates``;
+    ``0 < fraction <= 1``. ``n_edges`` (default ``n_candidates``): the whole mesh, as the paper
+    counts its fractions (5 % of the box's 496 edges: 25), though only the ``n_candidates``
+    edges in the cost can be kept."""
     if isinstance(fraction, bool) or not isinstance(fraction, numbers.Real):
         raise MotionMeshError(f"fraction must be a number in (0, 1], got {fraction!r}")
     f = float(fraction)
@@ -83,7 +86,8 @@ def n_selected(fraction: float, n_candidates: int) -> int:
         raise MotionMeshError(f"fraction must be in (0, 1], got {fraction!r}")
     if n_candidates < 1:
         raise MotionMeshError("no edges to select from: every edge is left out of the cost")
-    return min(n_candidates, max(1, int(math.floor(f * n_candidates + 0.5))))
+    total = n_candidates if n_edges is None else int(n_edges)
+    return min(n_candidates, max(1, int(math.floor(f * total + 0.5))))
 
 
 def _weights_2d(weights) -> np.ndarray:
@@ -124,7 +128,8 @@ def select_simple(weights: np.ndarray, fraction: float, edge_fixed: np.ndarray |
 
     Args:
         weights: (T, E) W_t (or (E,)), dimensionless, >= 0.
-        fraction: share of the non-fixed edges to keep, 0 < fraction <= 1.
+        fraction: share of all the edges to keep (of the mesh's E, as the paper counts), among
+            the non-fixed ones, 0 < fraction <= 1.
         edge_fixed: (E,) bool, edges left out of the cost (never selected).
 
     Returns:
@@ -133,7 +138,7 @@ def select_simple(weights: np.ndarray, fraction: float, edge_fixed: np.ndarray |
     w = _weights_2d(weights)
     cand = _candidates(edge_fixed, w.shape[1])
     idx = np.flatnonzero(cand)
-    k = n_selected(fraction, len(idx))
+    k = n_selected(fraction, len(idx), w.shape[1])
     summed = w.sum(axis=0)[idx]
     keep = idx[np.argsort(-summed, kind="stable")[:k]]
     mask = np.zeros(w.shape[1], dtype=bool)
@@ -306,7 +311,8 @@ def select_spring(weights: np.ndarray, prototype: np.ndarray, edges: np.ndarray,
         edges: (E, 2) point index pairs.
         mean_points: (n, 3) the points' mean positions over the motion (m; any frame), for the
             spring directions.
-        fraction: share of the non-fixed edges to keep, 0 < fraction <= 1.
+        fraction: share of all the edges to keep (of the mesh's E, as the paper counts), among
+            the non-fixed ones, 0 < fraction <= 1.
         edge_fixed: (E,) bool, edges left out of the cost (never springs, never selected).
         regularisation: isotropic stiffness added to every K_i, relative to the median spring.
 
@@ -318,7 +324,7 @@ def select_spring(weights: np.ndarray, prototype: np.ndarray, edges: np.ndarray,
     if edges.ndim != 2 or edges.shape != (w.shape[1], 2):
         raise MotionMeshError(f"edges must be ({w.shape[1]}, 2), got shape {edges.shape}")
     cand = _candidates(edge_fixed, w.shape[1])
-    k = n_selected(fraction, int(cand.sum()))
+    k = n_selected(fraction, int(cand.sum()), len(cand))
     if not (math.isfinite(regularisation) and regularisation > 0):
         raise MotionMeshError(f"regularisation must be positive, got {regularisation!r}")
     stiffness = spring_stiffness(w, prototype)

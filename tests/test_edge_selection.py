@@ -63,12 +63,20 @@ def test_exact_count_and_fixed_edges_never_selected(method, fraction):
         mask = select_simple(weights, fraction, fixed)
     else:
         mask = select_spring(weights, prototype, edges, mean_points, fraction, fixed)
-    expected = max(1, int(np.floor(fraction * n_cand + 0.5)))
+    # the fraction is of the whole mesh (as the paper counts), kept among the candidates
+    expected = min(n_cand, max(1, int(np.floor(fraction * len(edges) + 0.5))))
     assert mask.dtype == bool and mask.shape == (len(edges),)
-    assert mask.sum() == expected == n_selected(fraction, n_cand)
+    assert mask.sum() == expected == n_selected(fraction, n_cand, len(edges))
     assert not np.any(mask & fixed)
     if fraction == 1.0:
         np.testing.assert_array_equal(mask, ~fixed)
+
+
+def test_fractions_count_the_whole_mesh_as_the_paper_does():
+    # the box: 496 edges, 58 of them fixed: 5 % is 25 edges (the paper's count), not 22 of 438
+    assert n_selected(0.05, 438, 496) == 25 and n_selected(0.05, 438) == 22
+    assert n_selected(1.0, 438, 496) == 438  # never more than the candidates
+    assert n_selected(1e-6, 438, 496) == 1
 
 
 def test_nothing_to_select_is_an_error():
@@ -194,7 +202,7 @@ def test_spring_keeps_points_attached_longer_than_simple(box_model):
     # a point with no spring left is free (its stiffness singular): while the kept edges can
     # still reach every point (k >= n / 2), the spring method leaves none unattached
     for fraction, _, n_spring in report:
-        if n_selected(fraction, int((~model.edge_fixed).sum())) >= model.n_points / 2:
+        if n_selected(fraction, int((~model.edge_fixed).sum()), model.n_edges) >= model.n_points / 2:
             assert n_spring == 0, fraction
 
 
@@ -205,7 +213,7 @@ def test_cost_is_monotone_on_the_box_model(box_model):
     cand = ~model.edge_fixed
     stiffness = np.where(cand, stiffness / np.median(stiffness[cand]), 0.0)
     directions = spring_directions(mean_points, model.edges)
-    n_keep = n_selected(0.05, int(cand.sum()))
+    n_keep = n_selected(0.05, int(cand.sum()), len(cand))
     start = time.perf_counter()
     result = greedy_spring_removal(stiffness, directions, model.edges, model.n_points, cand, n_keep)
     print(f"\ngreedy removal {int(cand.sum())} -> {n_keep} springs: {(time.perf_counter() - start) * 1e3:.0f} ms")
@@ -219,7 +227,7 @@ def test_select_edges_and_selected_weights(box_model):
     model = box_model
     mask = select_edges(model, 0.1)
     free = ~model.edge_fixed
-    assert mask.sum() == n_selected(0.1, int(free.sum())) and not (mask & ~free).any()
+    assert mask.sum() == round(0.1 * model.n_edges) and not (mask & ~free).any()  # 10 % of all 496: 50
     summed = model.weights.sum(axis=0)
     assert summed[mask].min() >= summed[free & ~mask].max()  # "simple": the heaviest free edges over the motion
     w = selected_weights(model.weights, mask)
