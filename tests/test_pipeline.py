@@ -150,3 +150,17 @@ def test_deepmimic_clips_learn(tmp_path):
     assert model.n_edges == 210
     assert np.all(np.isfinite(model.prototype)) and np.all(model.variance > 0)
     assert [d["format"] for d in model.metadata["demonstrations"]] == ["deepmimic"] * 4
+    # real human motion on a 1.5 m robot: distances between touching and a body's length apart,
+    # the motion as long as the clips are on average, the feet moving apart and together (walk,
+    # run and kick) by far more than the hands' fixed links
+    rows = model.metadata["demonstrations"]
+    mean_s = np.mean([(row["frames"] - 1) / row["rate_hz"] for row in rows])
+    assert abs(model.n_frames / model.rate_hz - mean_s) < 0.05, (model.n_frames, mean_s)
+    assert 0.0 < model.prototype.min() and model.prototype.max() < 1.6
+
+    def swing(a, b):
+        i, j = sorted((model.point_names.index(a), model.point_names.index(b)))
+        k = np.flatnonzero((model.edges[:, 0] == i) & (model.edges[:, 1] == j))[0]
+        return np.ptp(model.prototype[:, k])
+
+    assert swing("l_ankle", "r_ankle") > 0.2 and swing("l_wrist", "l_hand") < 0.01
