@@ -74,6 +74,10 @@ class ControllerConfig:
     tick_budget_s: float = 0.003
 
     def __post_init__(self):
+        from motionmesh.config import KNOWN_SCENARIOS
+
+        if self.task not in KNOWN_SCENARIOS:
+            raise ConfigError(f"the controller's task must be one of {', '.join(KNOWN_SCENARIOS)}, got {self.task!r}")
         if not self.settle_s >= 0:
             raise ConfigError(f"the controller's settle_s must be >= 0, got {self.settle_s}")
         if self.start_at_s is not None and not self.start_at_s >= 0:

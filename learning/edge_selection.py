@@ -2,8 +2,9 @@
 
 Two methods pick one subset for the whole motion (the paper: recomputing it per time step
 makes the mesh, and so the motion, discontinuous); edges left out of the cost
-(``edge_fixed``) are never selected, and ``fraction`` counts only the other ("candidate")
-edges: round(fraction * N) of them are kept, at least one.
+(``edge_fixed``) are never selected, and ``fraction`` counts the whole mesh as the paper
+does: round(fraction * E) of the E edges are kept, at least one and at most the non-fixed
+("candidate") ones (on the box's 496 edges, 438 free: 5 % keeps 25; above 88 % every free edge).
 
 * **simple** (:func:`select_simple`): the edges with the largest weights summed over time.
 * **spring** (:func:`select_spring`, eq. 23-28): every edge j = (a, b) is a spring of stiffness
@@ -87,6 +88,8 @@ def n_selected(fraction: float, n_candidates: int, n_edges: int | None = None) -
     if n_candidates < 1:
         raise MotionMeshError("no edges to select from: every edge is left out of the cost")
     total = n_candidates if n_edges is None else int(n_edges)
+    if total < n_candidates:
+        raise MotionMeshError(f"{n_candidates} candidate edges out of a mesh of {total}")
     return min(n_candidates, max(1, int(math.floor(f * total + 0.5))))
 
 

@@ -7,6 +7,7 @@ points elsewhere (a deployment's own folder, a test's temporary one).
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import sys
 import tomllib
@@ -108,6 +109,8 @@ def _value(hint, value, where: str):
         if option is int and isinstance(value, int) and not isinstance(value, bool):
             return value
         if option is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not math.isfinite(value):  # TOML's inf would silently switch a threshold off
+                raise ConfigError(f"{where} must be finite, got {value!r}")
             return float(value)
         if option is str and isinstance(value, str):
             return value

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from motionmesh import recording_mesh
+from motionmesh.errors import MotionMeshError
 
 #: States buffered before their columns are sent (1 s at 200 Hz).
 FLUSH_EVERY = 1000
@@ -77,6 +78,8 @@ class RunRecording:
         from motionmesh.kinematics import RobotKinematics
         from motionmesh.recording_blueprint import joint_series_path, joints_by_limb, run_blueprint
 
+        if not 0 < mesh_rate_hz <= STATE_RATE_HZ:
+            raise MotionMeshError(f"mesh_rate_hz must be within (0, {STATE_RATE_HZ:g}], got {mesh_rate_hz}")
         self.path = Path(path)
         self.robot = robot
         self.flush_every = int(flush_every)
@@ -116,9 +119,7 @@ class RunRecording:
         self._last_reason: str | None = None
         self._last_model = ""
         self.states_recorded = 0
-        if not 0 < mesh_rate_hz <= STATE_RATE_HZ:
-            raise ValueError(f"mesh_rate_hz must be within (0, {STATE_RATE_HZ:g}], got {mesh_rate_hz}")
-        self.mesh_period_s = 1.0 / float(mesh_rate_hz)
+        self.mesh_period_s = 1.0 / float(mesh_rate_hz)  # checked above, before the file opened
         self._next_mesh_s = -np.inf
         self._kin = RobotKinematics(robot, ())  # the COM and the soles
         self._object_local: list[np.ndarray] = []  # each object's points in its frame, the meta's order
@@ -167,9 +168,13 @@ class RunRecording:
 
     # -- the run ----------------------------------------------------------------------------
     def add_state(self, state) -> None:
-        """A measured :class:`~motionmesh.wire.StateMessage` (repeated seqs are dropped)."""
+        """A measured :class:`~motionmesh.wire.StateMessage` (repeated seqs are dropped); a
+        ``ValueError`` for one that does not fit the robot or the meta's objects."""
         if self._states and state.seq <= self._states[-1].seq:
             return
+        if len(state.joint_positions) != len(self.robot.joint_names) or len(state.object_poses) != len(self._objects):
+            raise ValueError(f"a state of {len(state.joint_positions)} joints and {len(state.object_poses)} objects, "
+                             f"for {len(self.robot.joint_names)} and {len(self._objects)}")
         self._states.append(state)
         self._times[int(state.seq)] = float(state.time_s)
         if len(self._states) >= self.flush_every + COMMAND_LAG:

@@ -51,6 +51,10 @@ class RecorderConfig:
     live_url: str | None = None
 
     def __post_init__(self):
+        from motionmesh.config import KNOWN_SCENARIOS
+
+        if self.task not in KNOWN_SCENARIOS:
+            raise ConfigError(f"the recorder's task must be one of {', '.join(KNOWN_SCENARIOS)}, got {self.task!r}")
         if not self.meta_timeout_s > 0:
             raise ConfigError(f"the recorder's meta_timeout_s must be > 0, got {self.meta_timeout_s}")
         if not 0 < self.mesh_rate_hz <= 200:
@@ -154,5 +158,7 @@ class RecorderService:
                 recording.set_model(MeshModel.from_bytes(data, "a published model"))
             else:
                 recording.add_telemetry(decode_json(data, "telemetry"))
-        except (WireError, MotionMeshError):
-            self.bad_messages += 1  # a malformed message or model is counted, never recorded
+        except (WireError, MotionMeshError, TypeError, ValueError, KeyError):
+            # a malformed message or model, or one whose fields are not what they should be (any
+            # Zenoh peer may publish on the endpoint): counted, never recorded, never fatal
+            self.bad_messages += 1

@@ -341,7 +341,7 @@ class GraspAssist:
     means penetration). When both are <= ``engage_m`` it takes hold from the palms' and the
     box's current relative pose (a weld exactly so; the sponge then draws the box, through its
     springs, to midway between the palms); when either exceeds ``release_m`` (hysteresis
-    against chatter), or when both palms are ``engage_m`` out of the box (sponge), it lets go. How it holds (``mode``):
+    against chatter), or when both palms are ``release_m`` out of the box (sponge), it lets go. How it holds (``mode``):
 
     * ``"weld"``: a ``JOINT_FIXED`` constraint between the first link of hand 0 and the box,
       force-limited to ``max_force_n``. PyBullet constraint frames are relative to the links'
@@ -406,6 +406,8 @@ class GraspAssist:
         self.friction = float(friction)
         if not self.friction >= 0:
             raise ValueError("the pads' friction must be >= 0")
+        if not (self.stiffness > 0 and self.max_force_n > 0):
+            raise ValueError("the grasp's stiffness and force limit must be > 0")
         self.constraint_id: int | None = None
         self.distances = (np.inf, np.inf)
         self.engagements = 0
@@ -416,7 +418,7 @@ class GraspAssist:
         self._no_collision: set = set()  # (body, link) pairs not colliding with the box
         self.forces: list = []  # sponge: force (3,) N on the box from each palm, last step
         self.squeeze_n = (0.0, 0.0)  # sponge: each pad's normal force, N, last step
-        self.pads_open = False  # sponge: both palms out of the box by engage_m, last step
+        self.pads_open = False  # sponge: both palms out of the box by release_m, last step
 
     @property
     def engaged(self) -> bool:
@@ -463,7 +465,7 @@ class GraspAssist:
             stretch, rel_v = palm_pos - pad_pos, palm_v - pad_v
             pressed = float(stretch @ normal)
             depth = self._palm_depth(body, link)
-            opened.append(depth < -self.engage_m)
+            opened.append(depth < -self.release_m)  # past the release distance: hysteresis against re-engaging
             push = 0.0 if depth <= 0 else \
                 float(np.clip(self.stiffness * depth + self.damping * (rel_v @ normal), 0.0, self.max_force_n))
             across = stretch - pressed * normal

@@ -47,7 +47,7 @@ def test_each_demonstration_follows_the_last_with_the_human_beside_the_robot(dem
     bones = np.asarray(data["/human/bones"]["LineStrips3D:strips"][0], dtype=float)
     assert len(bones) >= 15
     for segment in bones:
-        assert min(np.linalg.norm(first - end, axis=1).min() for end in segment) < 1e-5
+        assert max(np.linalg.norm(first - end, axis=1).min() for end in segment) < 1e-5  # both ends
     # the box's 12 edges beside each
     assert all(len(s) == 12 for s in data["/human/object"]["LineStrips3D:strips"][:5])
     assert len(data["/robot_object"]["LineStrips3D:strips"]) == sum(frames)

@@ -333,3 +333,29 @@ def test_a_recording_streams_live_to_a_viewer_beside_its_file(box_model, robot, 
     image = matplotlib.image.imread(tmp_path / "live.png")[..., :3]
     robot_pixels = np.sum((image.min(axis=2) > 0.6) & (image.max(axis=2) - image.min(axis=2) < 0.1))  # light grey
     assert robot_pixels > 3000, robot_pixels  # the robot stands in the viewer: the stream arrived
+
+
+def test_the_recorder_counts_messages_it_cannot_record_and_goes_on(robot, tmp_path):
+    """Any Zenoh peer may publish on the endpoint: a message whose fields are wrong is counted
+    and dropped, never fatal to the recorder."""
+    from motionmesh.wire import encode_json, encode_state
+    from recorder.service import RecorderService
+
+    service = RecorderService(tmp_path / "run.rrd")
+    service.recording = RunRecording(service.out, robot)
+    service.recording.set_meta({"objects": [{"name": "box", "points": BOX_POINTS}]})
+    n = len(robot.joint_names)
+    good = StateMessage(0, 0.0, np.zeros(n), np.zeros(n), [0, 0, 0.75], [0, 0, 0, 1.0], np.array([[0.4, 0, 0.85, 0, 0, 0, 1.0]]),
+                        False)
+    no_box = StateMessage(1, 0.005, np.zeros(n), np.zeros(n), [0, 0, 0.75], [0, 0, 0, 1.0], np.zeros((0, 7)), False)
+    for kind, data in (("status", encode_json({"mode": "running", "time_s": "soon"})),
+                       ("telemetry", encode_json({"tick": {"time_s": 0.1, "iterations": 3}})),
+                       ("telemetry", encode_json({"tick": {"time_s": None}})),
+                       ("state", encode_state(no_box)),
+                       ("model", b"not a model")):
+        service._take(kind, data)
+    assert service.bad_messages == 5
+    service._take("state", encode_state(good))
+    assert service.bad_messages == 5
+    service.recording.close()
+    assert len(read_recording(service.out)["/transforms/base"]["Transform3D:translation"]) == 1

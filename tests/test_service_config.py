@@ -34,7 +34,7 @@ def write(tmp_path, text: str) -> Path:
 def test_the_shipped_file_holds_every_service_and_says_its_defaults(section):
     # configs/services.toml documents the defaults: it must build exactly the default object
     assert section_from_toml(SHIPPED, section, CLASSES[section]) == CLASSES[section]()
-    assert set(check_services_config(SHIPPED)) == set(SERVICE_SECTIONS)
+    assert check_services_config(SHIPPED)[section] == ["--config", str(SHIPPED)]  # the file has the section
 
 
 def test_a_table_sets_what_it_names_and_nested_tables_set_nested_configs(tmp_path):
@@ -58,6 +58,8 @@ def test_a_table_sets_what_it_names_and_nested_tables_set_nested_configs(tmp_pat
     ('[recorder]\nmeta_timeout_s = 0\n', ["meta_timeout_s must be > 0"]),
     ('[controler]\nname = "a"\n', ["unknown section [controler]"]),
     ('[bridge\nrobot = 1\n', ["not valid TOML"]),
+    ('[bridge.trips]\ntilt_deg = inf\n', ["tilt_deg must be finite"]),
+    ('[bridge]\nphysics_step_s = 0.003\n', ["[bridge]", "must divide the 5 ms period"]),
 ])
 def test_bad_files_name_the_file_and_the_key(tmp_path, text, words):
     path = write(tmp_path, text)

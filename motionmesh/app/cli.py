@@ -527,8 +527,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "or one at URL (rerun+http://HOST:9876/proxy)")
     up.add_argument("--config", default=None, metavar="FILE.toml",
                     help="the services' settings: each service reads its own table ([learning], [recorder], "
-                         "[bridge], [controller]; configs/services.toml lists every key); what up sets "
-                         "(robot, task, lockstep, duration, physics) wins over it")
+                         "[bridge], [controller]; configs/services.toml lists every key); what up sets itself "
+                         "wins over it: the robot, task and controller name, lockstep, duration, physics, the "
+                         "settle and start times, the wait for the controller and the model store")
     from motionmesh.app.services import add_parsers, physics_options
 
     physics_options(up)

@@ -125,7 +125,10 @@ def write_model_recording(model, out, edge_names=(), rate_hz: float = VIEW_RATE_
                                    ("prototype", model.prototype[:, k])):
                 rec.send_columns(f"/edges/{series}/{entity}", indexes=index, columns=rr.Scalars.columns(scalars=values))
         rec.flush()
-    finally:
+    except BaseException:
         rec.disconnect()
-    tmp.replace(out)  # whole, or not at all
+        tmp.unlink(missing_ok=True)  # whole, or not at all
+        raise
+    rec.disconnect()
+    tmp.replace(out)
     return {"out": str(out), "frames": len(frames), "edges": [names[k] for k in picked]}

@@ -88,6 +88,9 @@ def check_display() -> None:
                               "run.rrd afterwards")
 
 
+#: The controller's name in the system ``up`` runs: its own recorder and the recorder service
+#: listen to this one's telemetry, whatever a config file names it.
+CONTROLLER_NAME = "main"
 #: A services file's sections and the config object each one builds (``motionmesh up --config``).
 SERVICE_SECTIONS = ("learning", "recorder", "bridge", "controller")
 
@@ -98,13 +101,22 @@ def check_services_config(path) -> dict[str, list[str]]:
     from controller.core import ControllerConfig
     from learning.service import LearningConfig
     from motionmesh.config import section_from_toml, sections_in_toml
+    from motionmesh.errors import ConfigError
     from recorder.service import RecorderConfig
     from robot_bridge.service import BridgeConfig
 
     classes = dict(zip(SERVICE_SECTIONS, (LearningConfig, RecorderConfig, BridgeConfig, ControllerConfig)))
+    from robot_bridge.backend import DEFAULT_PERIOD_S
+    from robot_bridge.pybullet_backend import check_physics
+
     present = sections_in_toml(path, SERVICE_SECTIONS)
     for name in present:
-        section_from_toml(path, name, classes[name])
+        config = section_from_toml(path, name, classes[name])
+        if name == "bridge":
+            try:
+                check_physics(DEFAULT_PERIOD_S, config.physics_step_s, config.solver_iterations)
+            except MotionMeshError as exc:
+                raise ConfigError(f"{path}: [bridge]: {exc}") from None
     return {name: (["--config", str(Path(path).resolve())] if name in present else []) for name in SERVICE_SECTIONS}
 
 
@@ -183,7 +195,7 @@ class _Recorder:
     """The run's states, status and telemetry from the wire (Zenoh threads write, the
     supervisor reads at the end)."""
 
-    def __init__(self, session, robot: str, controller: str = "main"):
+    def __init__(self, session, robot: str, controller: str = CONTROLLER_NAME):
         self.states: list = []
         self.bridge_status: dict | None = None
         self.telemetry: dict | None = None
@@ -277,6 +289,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         url = live_viewer(settings.live)
         live = ["--live", url] if url else []
         supervisor.start("recorder", ["recorder", "--robot", settings.robot, "--task", settings.scenario,
+                                      "--controller", CONTROLLER_NAME,
                                       "--out", str(out / "run.rrd"), *configs["recorder"], *live, *wire])
         offset = ",".join(f"{v:g}" for v in settings.object_offset)
         supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
@@ -284,7 +297,8 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
                                     "--wait-for-controller", "120",
                                     "--lockstep" if settings.lockstep else "--no-lockstep", *_physics_flags(settings),
                                     *configs["bridge"], *wire])
-        supervisor.start("controller", ["controller", "--robot", settings.robot, "--task", settings.scenario,
+        supervisor.start("controller", ["controller", "--name", CONTROLLER_NAME, "--robot", settings.robot,
+                                        "--task", settings.scenario,
                                         "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle_s:g}",
                                         *configs["controller"], *wire])
         supervisor.say(f"running {duration:.1f} s of robot time ({'lockstep' if settings.lockstep else 'real time'}); "
@@ -395,7 +409,7 @@ def _robot_metrics(robot_name: str, states) -> dict:
                                     limit_violations, peak_joint_speed, self_collisions, support_polygon)
     from motionmesh.kinematics import RobotKinematics
     from motionmesh.robots.registry import load_robot
-    from motionmesh.app.reproduce import fallen
+    from motionmesh.app.reproduce import MEASURED_LIMIT_TOL_RAD, fallen
 
     if len(states) < 2:
         return {}
@@ -419,7 +433,8 @@ def _robot_metrics(robot_name: str, states) -> dict:
     out["fell"] = fallen(heights, out["base_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
     return {**out,
             "peak_joint_speed": peak_joint_speed(angles, dt),
-            "limit_violations": limit_violations(angles, robot.lower, robot.upper, robot.velocity_limit, dt),
+            "limit_violations": limit_violations(angles, robot.lower, robot.upper, robot.velocity_limit, dt,
+                                                 position_tol=MEASURED_LIMIT_TOL_RAD),  # measured, as reproduce's
             "self_collisions": self_collisions(np.array(segments), radii, np.array(robot.collision_pairs))}
 
 
