@@ -55,6 +55,25 @@ MESH_RADIUS_M = 0.0012
 STATE_RATE_HZ = 200.0
 
 
+def recording_path(out) -> Path:
+    """``out`` as a recording to write: a one-line :class:`MotionMeshError` unless it ends in
+    ``.rrd`` and its folder exists (the recorder, ``model view``, ``demos view``)."""
+    out = Path(out)
+    if out.suffix != ".rrd":
+        raise MotionMeshError(f"--out {out}: a rerun recording ends in .rrd")
+    if not out.parent.is_dir():
+        raise MotionMeshError(f"--out {out}: folder {out.parent} does not exist")
+    return out
+
+
+def display_missing() -> bool:
+    """No display to open a viewer window on (Linux without DISPLAY or WAYLAND_DISPLAY)."""
+    import os
+    import sys
+
+    return sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 class RunRecording:
     """One run's recording, written to ``path``.
 

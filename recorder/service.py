@@ -80,12 +80,9 @@ class RecorderService:
                  zenoh_config=None):
         from motionmesh.robots.registry import load_robot
 
-        self.out = Path(out)
-        if self.out.suffix != ".rrd":
-            raise MotionMeshError(f"--out {self.out}: a rerun recording ends in .rrd")
-        if not self.out.parent.is_dir():
-            raise MotionMeshError(f"--out {self.out}: folder {self.out.parent} does not exist")
-        self.out = _fresh(self.out)  # a restarted recorder starts a new file beside the first
+        from motionmesh.recording import recording_path
+
+        self.out = _fresh(recording_path(out))  # a restarted recorder starts a new file beside the first
         self.config = config
         self.robot = load_robot(config.robot)
         self.connect, self.zenoh_config = connect, zenoh_config

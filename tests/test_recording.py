@@ -253,16 +253,30 @@ def _vulkan_driver() -> str | None:
     return None
 
 
-def render(path, time_s: float, out, port: int):
-    """A screenshot of a recording at robot time ``time_s``, from rerun's viewer run headless."""
+def headless_viewer(port: int):
+    """rerun's viewer (the binary rerun-sdk installs) run headless, listening on ``port``."""
     import sys
-    import time
     from pathlib import Path
 
     import rerun as rr
 
-    viewer = rr.Viewer.spawn(headless=True, port=port, hide_welcome_screen=True,
-                             executable_path=str(Path(sys.executable).parent / "rerun"))
+    return rr.Viewer.spawn(headless=True, port=port, hide_welcome_screen=True,
+                           executable_path=str(Path(sys.executable).parent / "rerun"))
+
+
+def light_grey_pixels(png) -> int:
+    """Pixels of a screenshot in the robot's light grey (bright, without hue)."""
+    import matplotlib.image
+
+    image = matplotlib.image.imread(png)[..., :3]
+    return int(np.sum((image.min(axis=2) > 0.6) & (image.max(axis=2) - image.min(axis=2) < 0.1)))
+
+
+def render(path, time_s: float, out, port: int):
+    """A screenshot of a recording at robot time ``time_s``, from rerun's viewer run headless."""
+    import time
+
+    viewer = headless_viewer(port)
     try:
         viewer.open([str(path)])
         time.sleep(4)  # the viewer loads the file and lays out the blueprint
@@ -301,20 +315,14 @@ def test_the_viewer_renders_the_mesh_once_the_controller_runs(mesh_recording, tm
 @pytest.mark.skipif(_vulkan_driver() is not None, reason=_vulkan_driver() or "")
 def test_a_recording_streams_live_to_a_viewer_beside_its_file(box_model, robot, tmp_path):
     """``live_url``: the same recording reaches a running viewer (headless here) as it is written."""
-    import sys
     import time
-    from pathlib import Path
-
-    import matplotlib.image
-    import rerun as rr
 
     from motionmesh.kinematics import RobotKinematics
     from motionmesh.robots.registry import half_sitting_configuration
     from tests.test_services import _free_endpoint
 
     port = int(_free_endpoint().rsplit(":", 1)[1])
-    viewer = rr.Viewer.spawn(headless=True, port=port, hide_welcome_screen=True,
-                             executable_path=str(Path(sys.executable).parent / "rerun"))
+    viewer = headless_viewer(port)
     try:
         kin = RobotKinematics(robot, ())
         q = half_sitting_configuration(robot, kin.model)
@@ -330,8 +338,7 @@ def test_a_recording_streams_live_to_a_viewer_beside_its_file(box_model, robot, 
     finally:
         viewer.quit()
     assert len(read_recording(tmp_path / "run.rrd")["/world/balance/com"]["Points3D:positions"]) == 100  # the file too
-    image = matplotlib.image.imread(tmp_path / "live.png")[..., :3]
-    robot_pixels = np.sum((image.min(axis=2) > 0.6) & (image.max(axis=2) - image.min(axis=2) < 0.1))  # light grey
+    robot_pixels = light_grey_pixels(tmp_path / "live.png")
     assert robot_pixels > 3000, robot_pixels  # the robot stands in the viewer: the stream arrived
 
 

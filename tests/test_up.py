@@ -193,31 +193,23 @@ def test_the_box_moved_along_the_table_is_carried_put_down_and_left_on_it(model_
 def test_up_live_streams_the_run_to_a_viewer_at_an_address(model_file, tmp_path):
     """``up --live URL``: the recorder streams the run to the viewer there (run headless here)
     beside run.rrd; skipped where no Vulkan driver lets a viewer run."""
-    import sys
-    from pathlib import Path
+    import time
 
-    import matplotlib.image
-    import rerun as rr
-
-    from tests.test_recording import _vulkan_driver
+    from tests.test_recording import _vulkan_driver, headless_viewer, light_grey_pixels
 
     if _vulkan_driver() is not None:
         pytest.skip(_vulkan_driver())
     port = int(_free_endpoint().rsplit(":", 1)[1])
-    viewer = rr.Viewer.spawn(headless=True, port=port, hide_welcome_screen=True,
-                             executable_path=str(Path(sys.executable).parent / "rerun"))
+    viewer = headless_viewer(port)
     try:
         settings = UpSettings(model=str(model_file), lockstep=True, duration_s=2.0, out=str(tmp_path / "run"),
                               endpoint=_free_endpoint(), quiet=True, live=f"rerun+http://127.0.0.1:{port}/proxy")
         summary = json.loads(run_up(settings).read_text())
         viewer.set_time("sim_time", duration=1.5, play_state="paused")
-        import time
-
         time.sleep(2)
         viewer.save_screenshot(str(tmp_path / "live.png"))
     finally:
         viewer.quit()
     assert summary["recordings"] == ["run.rrd"]
-    image = matplotlib.image.imread(tmp_path / "live.png")[..., :3]
-    robot = np.sum((image.min(axis=2) > 0.6) & (image.max(axis=2) - image.min(axis=2) < 0.1))
+    robot = light_grey_pixels(tmp_path / "live.png")
     assert robot > 3000, robot  # the robot stands in the viewer's 3D views

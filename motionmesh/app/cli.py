@@ -162,7 +162,6 @@ def _cmd_model_view(args) -> int:
 
 def _cmd_view(args) -> int:
     """Open a recording in rerun's viewer (the ``rerun`` binary rerun-sdk installs)."""
-    import os
     import subprocess
 
     path = Path(args.path)
@@ -171,7 +170,9 @@ def _cmd_view(args) -> int:
     with open(path, "rb") as handle:
         if handle.read(4) != b"RRF2":
             raise MotionMeshError(f"{path}: not a rerun recording (.rrd)")
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) and sys.platform.startswith("linux"):
+    from motionmesh.recording import display_missing
+
+    if display_missing():
         raise MotionMeshError(f"no display here (DISPLAY and WAYLAND_DISPLAY are unset): copy {path} to a machine with "
                               f"one and run `rerun {path.name}` there")
     viewer = Path(sys.executable).parent / "rerun"

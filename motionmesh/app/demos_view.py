@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from motionmesh.errors import MotionMeshError
+from motionmesh.recording import recording_path
 
 #: Where the human is drawn, relative to the robot (world frame, m): beside it, to its left.
 HUMAN_SHIFT_M = (0.0, 1.0, 0.0)
@@ -53,11 +54,7 @@ def write_demos_recording(paths, robot_name: str, out, progress=None, import_opt
     from motionmesh.robots.registry import load_robot
     from motionmesh.wire import StateMessage
 
-    out = Path(out)
-    if out.suffix != ".rrd":
-        raise MotionMeshError(f"--out {out}: a rerun recording ends in .rrd")
-    if not out.parent.is_dir():
-        raise MotionMeshError(f"--out {out}: folder {out.parent} does not exist")
+    out = recording_path(out)
     files = find_demonstration_files([str(p) for p in paths])
     if not files:
         raise MotionMeshError(f"no demonstration files in {', '.join(map(str, paths))}")

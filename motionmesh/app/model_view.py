@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from motionmesh.errors import MotionMeshError
+from motionmesh.recording import recording_path
 from motionmesh.recording_mesh import MeshColours, edge_segments
 
 TIMELINE = "model_time"
@@ -82,11 +83,7 @@ def write_model_recording(model, out, edge_names=(), rate_hz: float = VIEW_RATE_
 
     from motionmesh.recording_blueprint import model_blueprint
 
-    out = Path(out)
-    if out.suffix != ".rrd":
-        raise MotionMeshError(f"--out {out}: a rerun recording ends in .rrd")
-    if not out.parent.is_dir():
-        raise MotionMeshError(f"--out {out}: folder {out.parent} does not exist")
+    out = recording_path(out)
     if not 0 < rate_hz <= model.rate_hz:
         raise MotionMeshError(f"--rate must be within (0, {model.rate_hz:g}] Hz, got {rate_hz:g}")
     picked = [edge_index(model, name) for name in edge_names] or heaviest_edges(model)

@@ -82,7 +82,9 @@ def live_viewer(live: str | None) -> str | None:
 
 def check_display() -> None:
     """A one-line error where ``up --live`` could open no viewer window."""
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    from motionmesh.recording import display_missing
+
+    if display_missing():
         raise MotionMeshError("--live: no display here to open a viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
                               "give the address of a viewer elsewhere (--live rerun+http://HOST:9876/proxy), or open "
                               "run.rrd afterwards")
