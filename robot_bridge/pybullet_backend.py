@@ -61,6 +61,8 @@ PHYSICS_STEP_S = None
 SOLVER_ITERATIONS = 100
 #: Soft joint limits of this backend: targets are kept this far inside the URDF limits, rad.
 POSITION_MARGIN_RAD = 0.005
+#: A link this close to the floor at load stands on it (gets a friction anchor), m.
+SOLE_CONTACT_M = 0.005
 
 
 def check_physics(period_s: float, physics_step_s: float | None, solver_iterations: int | None) -> int:
@@ -77,6 +79,22 @@ def check_physics(period_s: float, physics_step_s: float | None, solver_iteratio
 
 class PhysicsSettingsError(MotionMeshError, ValueError):
     """Physics settings the backend cannot run."""
+
+
+def anchor_soles(body_id: int, floor_id: int, client_id: int, within_m: float = SOLE_CONTACT_M) -> list[int]:
+    """Give friction anchors to the links standing on the floor (those within ``within_m`` of it
+    at load); return their indices.
+
+    PyBullet's friction is solved at the velocity level, so a sole that stands still under a
+    moving body creeps: measured 0.1 mm per clap motion, 3 cm over a 10-minute real-time loop
+    (a ``sole_slip`` trip). An anchor holds the contact point where it first touched; the hands
+    and the box keep plain friction.
+    """
+    cid = dict(physicsClientId=client_id)
+    links = sorted({point[3] for point in p.getClosestPoints(body_id, floor_id, within_m, **cid)})
+    for link in links:
+        p.changeDynamics(body_id, link, frictionAnchor=1, **cid)
+    return links
 
 
 class PyBulletBackend(RobotBackend):
@@ -137,6 +155,7 @@ class PyBulletBackend(RobotBackend):
         self._seq = 0
         self._deadline: float | None = None
         self._com_to_link = None  # (pos, orn): inverse of the root link's inertial frame
+        self.anchored_links: list[int] = []  # the links standing on the floor (anchor_soles)
 
     # -- lifecycle ------------------------------------------------------------------------
     def _on_configure(self) -> None:
@@ -162,6 +181,7 @@ class PyBulletBackend(RobotBackend):
             inertial_pos, inertial_orn = p.getDynamicsInfo(self.body_id, -1, **cid)[3:5]
             self._com_to_link = p.invertTransform(inertial_pos, inertial_orn)
             self.scene_instance = self.scene.spawn(self.client_id, self.robot, self.body_id)
+            self.anchored_links = anchor_soles(self.body_id, self.plane_id, self.client_id)
             # Hold the loaded posture from the first step on, even before activation.
             self._apply(self._measured_joints())
         except Exception:

@@ -121,6 +121,26 @@ def test_stands_two_seconds_holding_the_last_command(backend, hrp4):
     assert status["mode"] == HOLDING and status["counts"]["watchdog"] == 1
 
 
+def test_standing_soles_do_not_creep_under_a_swaying_upper_body(backend, hrp4):
+    """The friction anchors on the soles (``anchor_soles``): 6 s of chest and shoulders
+    swinging, then 1 s still; without the anchors the soles creep 0.1-0.2 mm here."""
+    cid = dict(physicsClientId=backend.client_id)
+    anchored = [p.getJointInfo(backend.body_id, link, **cid)[12].decode() for link in backend.anchored_links]
+    assert sorted(anchored) == ["L_ANKLE_R_LINK", "R_ANKLE_R_LINK"]
+    names = list(hrp4.joint_names)
+    swaying = [names.index(n) for n in ("R_SHOULDER_Y", "L_SHOULDER_Y", "CHEST_Y")]
+    soles0 = [backend.link_position(f) for f in hrp4.sole_frames]
+    posture = np.array(hrp4.half_sitting, dtype=float)
+    for k in range(1400):
+        target = posture.copy()
+        if k < 1200:
+            target[swaying] += 0.15 * np.sin(2 * np.pi * k * backend.period_s)
+        assert backend.write(target, backend.read().seq)
+        backend.step()
+    for f, before in zip(hrp4.sole_frames, soles0):
+        assert np.linalg.norm(backend.link_position(f) - before) < 5e-5
+
+
 # -- frames ------------------------------------------------------------------------------------------
 def test_base_pose_is_the_root_link_frame(backend, hrp4):
     """read()'s base pose is pinocchio's free-flyer: link positions agree to < 1 mm."""

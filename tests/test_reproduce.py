@@ -581,3 +581,31 @@ def test_an_experiment_runs_the_box_on_the_simulated_robot(box_model):
     run = Experiments({"box": box_model}).run(f"box as demonstrated mesh, {PHYSICS_LABEL}", "box", physics=True)
     task = run.metrics["task"]
     assert task["object_lifted_m"] > 0.08 and task["object_dropped"] is False and run.metrics["fell"] is False
+
+
+def test_the_report_header_states_the_settings_it_ran_with():
+    """Every setting in the header is a number from the code (no unformatted placeholder)."""
+    from controller.settings import IKSettings
+    from motionmesh.app.experiments import report_header
+
+    header = "\n".join(report_header(5, 0))
+    ik = IKSettings()
+    assert "{" not in header and "}" not in header
+    assert f"K_cf = {ik.k_cf}," in header and f"K_theta = {ik.k_theta} " in header
+    assert "5 ms steps, 100 solver iterations, friction anchors on the soles" in header
+
+
+def test_the_report_names_what_moved_field_by_field():
+    """A nested metric (the physics runs' ``task``) moves by its fields, each against the 2 %
+    tolerance; flags and runs that came or went are named too."""
+    from motionmesh.app.experiments import metric_changes
+
+    before = {"box": {"fell": False, "peak_joint_speed": 3.0, "task": {"object_lifted_m": 0.150, "object_final_error_m": 0.020,
+                                                                       "object_dropped": False}},
+              "gone": {"fell": False}}
+    after = {"box": {"fell": True, "peak_joint_speed": 3.01, "task": {"object_lifted_m": 0.151, "object_final_error_m": 0.018,
+                                                                      "object_dropped": False}},
+             "new": {"fell": False}}
+    assert metric_changes(before, after) == [("box", "fell", False, True),
+                                             ("box", "task.object_final_error_m", 0.020, 0.018),
+                                             ("gone", "(run)", "present", "absent"), ("new", "(run)", "absent", "present")]
