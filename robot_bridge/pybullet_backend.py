@@ -55,6 +55,13 @@ GRAVITY_M_S2 = 9.81
 #: With the friction-bounded sponge (2026-12-19, lockstep up, the 5-demo model, 4 box places)
 #: 5 ms / 100 carried all four with 0-3 limit samples and none fell; 1 ms / 20 carried them with
 #: 10-19 limit samples each and one tilted past 20 degrees (fell); 1 ms / 10 had 72-325.
+#: With the soles anchored (:func:`anchor_soles`, 2026-12-19) 1 ms / 20 carries all four and
+#: none falls, but the measured arms overshoot their speed limits by 0.01-0.07 rad/s (10-22
+#: samples a run; 0 at 5 ms / 100). Carrying the box in a lockstep ``reproduce``, the whole
+#: backend step per 5 ms period costs (p50) 1.98 ms at 5 ms / 100 (real-time factor 2.5),
+#: 3.57 ms at 1 ms / 20 (1.4) and 2.77 ms at 1 ms / 10 (1.8): ``stepSimulation`` alone takes
+#: 0.59 / 0.46 ms per 1 ms step with the box's contacts, so no iteration count reaches a factor
+#: of 2 at 1 kHz on these 2 cores.
 PHYSICS_STEP_S = None
 #: Constraint-solver iterations per physics step; 50 (PyBullet's default) already stands, 100
 #: keeps the position servos stiff under the box's load (see :data:`PHYSICS_STEP_S`).
