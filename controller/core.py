@@ -198,12 +198,15 @@ class ControllerCore:
         controller.step(q, 0.0)
         return controller
 
-    def offer(self, model: MeshModel, controller: MeshIKController | None = None) -> None:
+    def offer(self, model: MeshModel, controller: MeshIKController | None = None, model_id: str | None = None) -> None:
         """Use ``model`` from the next tick on (a model of another edge set waits for the next
-        start; the same task and edges continue at the same phase)."""
+        start; the same task and edges continue at the same phase). ``model_id``: its id where
+        the caller has it (:func:`~motionmesh.model_artifact.artifact_id`); else hashed here,
+        off the tick's thread."""
         controller = controller or self.prepare(model)
+        model_id = model_id or model.model_id
         with self._lock:
-            self._pending_model = (model, controller, model.model_id)  # hashed here, off the tick's thread
+            self._pending_model = (model, controller, model_id)
 
     def request(self, action: str) -> dict:
         """A control request (``start`` / ``pause`` / ``resume`` / ``restart``), applied at the

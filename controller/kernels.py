@@ -20,6 +20,15 @@ from numba import njit
 _EPS = 1e-12
 
 
+def warm_up() -> None:
+    """Initialise numba (its typing context: about 200 ms, tens of them holding the GIL) with
+    one call of the smallest kernel; a service calls it before its tick thread runs, so that
+    the first model prepared beside the ticks does not stall them (measured: the worst wait
+    of a 200 Hz thread fell from 53 ms to 5 ms)."""
+    z = np.zeros(1)
+    joint_step_bounds(z, z - 1.0, z + 1.0, z, z + 1.0, z + 1.0, np.empty(1), np.empty(1))
+
+
 @njit(cache=True)
 def _closest_points(w0, w1, a, b, out1, out2):  # pragma: no cover - compiled
     """Closest points of the axes of capsules a and b (rows of w0, w1), Ericson 5.1.9 as

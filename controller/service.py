@@ -28,8 +28,9 @@ import uuid
 import numpy as np
 
 from controller.core import ControllerConfig, ControllerCore, TickRecord
+from controller.kernels import warm_up
 from motionmesh.errors import MotionMeshError
-from motionmesh.model_artifact import MeshModel, load_model
+from motionmesh.model_artifact import MeshModel, artifact_id, load_model
 from motionmesh.realtime import raise_priority, realtime_loop
 from motionmesh.wire import WireError, decode_json, decode_state, encode_command, encode_json, keys
 from motionmesh.wire.queries import wait_for_meta
@@ -47,6 +48,8 @@ STATISTICS_HZ = 1.0
 RESTART_GAP = 200
 #: Tick records kept for the running statistics (a minute at 200 Hz).
 STATS_WINDOW = 12000
+#: Where the newest misses began, kept for telemetry (where to look in a run's logs).
+MISSES_KEPT = 20
 
 
 class Statistics:
@@ -56,6 +59,7 @@ class Statistics:
         self.compute_s: collections.deque = collections.deque(maxlen=STATS_WINDOW)
         self.ticks = 0
         self.missed = 0
+        self.missed_at: collections.deque = collections.deque(maxlen=MISSES_KEPT)  # (first seq, states)
         self.holds: collections.Counter = collections.Counter()
         self.outcomes: collections.Counter = collections.Counter()
         self.worst: TickRecord | None = None
@@ -69,9 +73,17 @@ class Statistics:
         if record.outcome == "hold":
             self.holds[record.reason] += 1
 
+    def note_states(self, last_seq: int | None, seq: int) -> None:
+        """Count the states between ``last_seq`` and ``seq`` (answered in turn) as missed: the
+        ring kept only the newest while a tick ran late (tick thread; a deque append)."""
+        if last_seq is not None and seq > last_seq + 1:
+            self.missed += seq - last_seq - 1
+            self.missed_at.append((last_seq + 1, seq - last_seq - 1))
+
     def counts(self) -> dict:
         """The counts (cheap: every telemetry message carries them up to date)."""
-        return {"ticks": self.ticks, "missed": self.missed, "holds": dict(self.holds), "outcomes": dict(self.outcomes)}
+        return {"ticks": self.ticks, "missed": self.missed, "missed_at": [list(gap) for gap in self.missed_at],
+                "holds": dict(self.holds), "outcomes": dict(self.outcomes)}
 
     def summary(self) -> dict:
         """The counts, the tick's percentiles and the worst tick (a sort: once a second)."""
@@ -123,6 +135,7 @@ class ControllerService:
         self._session = session
         try:
             self._token = session.liveliness().declare_token(keys.alive("controller", f"{config.name}-{uuid.uuid4().hex[:8]}"))
+            warm_up()  # numba's first call holds the GIL for tens of ms: not while ticking
             meta = wait_for_meta(session, config.robot, self.meta_timeout_s, self.stop_event)
             self.core.configure(meta)
             self.core.activate()
@@ -177,8 +190,7 @@ class ControllerService:
                     continue  # an old state, overtaken (far older: a restarted bridge counting anew)
                 command, record = core.tick(state)  # a repeated state is answered again (a bridge waiting)
                 publish(encode_command(command))
-                if last_seq is not None and state.seq > last_seq + 1:
-                    self.stats.missed += state.seq - last_seq - 1
+                self.stats.note_states(last_seq, state.seq)
                 last_seq = state.seq
                 records.append(record)
 
@@ -225,10 +237,10 @@ class ControllerService:
             except queue.Empty:
                 continue
             try:
-                model = MeshModel.from_bytes(data, "a published model")
-                if model.model_id == self.core.model_id:
+                model_id = artifact_id(data)
+                if model_id == self.core.model_id:
                     continue
-                self.core.offer(model)
+                self.core.offer(MeshModel.from_bytes(data, "a published model"), model_id=model_id)
                 self.error = None
             except MotionMeshError as exc:
                 self.error = f"model refused: {exc}"

@@ -442,6 +442,13 @@ class MeshModel:
         return _decode(bytes(data), source)
 
 
+def artifact_id(data: bytes) -> str:
+    """The :attr:`MeshModel.model_id` of an artifact's bytes, read from its trailing sha256
+    (:meth:`MeshModel.from_bytes` checks it) instead of encoding the model again (tens of ms,
+    much of it holding the GIL)."""
+    return bytes(data[-_DIGEST_SIZE:]).hex()
+
+
 def _encode(model: MeshModel) -> bytes:
     """Encode without validating (tests use it to craft inconsistent but checksummed files)."""
     arrays = model._arrays()
@@ -527,7 +534,8 @@ def _decode(data: bytes, source: str) -> MeshModel:
     expected = None if payload is None else header_end + payload + _DIGEST_SIZE
     if expected is not None and n < expected:
         raise ModelFileError(f"{source}: truncated model file: expected {expected} bytes, file has {n}")
-    if hashlib.sha256(data[:-_DIGEST_SIZE]).digest() != data[-_DIGEST_SIZE:]:
+    # a view, not a 14 MB copy: hashlib hashes it without the GIL, a copy would hold it
+    if hashlib.sha256(memoryview(data)[:-_DIGEST_SIZE]).digest() != data[-_DIGEST_SIZE:]:
         raise ModelFileError(f"{source}: checksum mismatch: the model file is corrupted or was modified")
     if expected is None:
         raise ModelFileError(f"{source}: inconsistent model file: malformed header")

@@ -6,21 +6,31 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import sys
 
 from threadpoolctl import threadpool_limits
 
 
+#: The interpreter's thread switch interval in a 200 Hz loop, s: a thread that wants the GIL
+#: waits up to this long for one running Python (the default 5 ms is a whole period; a model
+#: prepared beside the ticks delayed them 5.1 ms at the default, 0.7 ms at 0.2 ms).
+SWITCH_INTERVAL_S = 0.0002
+
+
 @contextlib.contextmanager
 def realtime_loop():
-    """One BLAS thread (a second one only contends with the other services on 2 cores) and no
-    garbage collection during the block."""
+    """One BLAS thread (a second one only contends with the other services on 2 cores), no
+    garbage collection and a short GIL switch interval during the block."""
     with threadpool_limits(limits=1):
         gc.collect()
         gc.freeze()
         gc.disable()
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
             yield
         finally:
+            sys.setswitchinterval(switch)
             gc.enable()
             gc.unfreeze()
 

@@ -25,6 +25,7 @@ from motionmesh.model_artifact import (
     HMMParams,
     JointBaseline,
     MeshModel,
+    artifact_id,
     load_model,
     save_model,
     training_metadata,
@@ -316,8 +317,8 @@ def test_golden_file_loads_to_the_hand_chosen_values(version):
         got, want = _model_array(m, name), _expected(arrays, name)
         assert got.dtype == want.dtype and got.shape == want.shape, name
         assert (got == want).all(), name
-    # The id is the file's trailing sha256.
-    assert m.model_id == data[-32:].hex() == hashlib.sha256(data[:-32]).hexdigest()
+    # The id is the file's trailing sha256, and artifact_id reads it from the bytes.
+    assert m.model_id == data[-32:].hex() == hashlib.sha256(data[:-32]).hexdigest() == artifact_id(data)
 
 
 def test_independent_reader_reads_our_encoding():

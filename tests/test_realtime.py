@@ -65,3 +65,15 @@ def test_the_clock_keeps_absolute_deadlines_and_counts_lateness_and_overruns():
     stalled = fake.now
     clock.wait()
     assert fake.now == pytest.approx(stalled + 0.005 + 2e-5)
+
+
+def test_a_realtime_loop_freezes_the_collector_and_shortens_the_gil_switch_then_restores_both():
+    import gc
+    import sys
+
+    from motionmesh.realtime import SWITCH_INTERVAL_S, realtime_loop
+
+    before = sys.getswitchinterval()
+    with realtime_loop():
+        assert not gc.isenabled() and sys.getswitchinterval() == pytest.approx(SWITCH_INTERVAL_S)
+    assert gc.isenabled() and sys.getswitchinterval() == pytest.approx(before)

@@ -70,3 +70,16 @@ def test_the_controller_answers_every_state_and_drives_the_simulated_robot(box_m
     assert moved > 0.02  # the settle onto the model's first frame moved the arms
     assert telemetry and telemetry[-1]["ticks"] > 0 and telemetry[-1]["tick"]["model_id"] == box_model.model_id[:16]
     bridge.backend.shutdown()
+
+
+def test_the_controller_counts_the_states_it_never_answered_and_says_where():
+    """A state the ring dropped while a tick ran late is a miss; telemetry names where they began."""
+    from controller.service import MISSES_KEPT, Statistics
+
+    stats = Statistics()
+    for last, seq in ((None, 0), (0, 1), (1, 4), (4, 5), (5, 5), (5, 9)):
+        stats.note_states(last, seq)
+    assert stats.counts()["missed"] == 5 and stats.counts()["missed_at"] == [[2, 2], [6, 3]]
+    for k in range(MISSES_KEPT + 5):
+        stats.note_states(100 + 2 * k, 102 + 2 * k)
+    assert len(stats.counts()["missed_at"]) == MISSES_KEPT and stats.counts()["missed_at"][-1] == [149, 1]

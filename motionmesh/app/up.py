@@ -389,7 +389,7 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
     summary = {"settings": {"scenario": settings.scenario, "robot": settings.robot,
                             "object_offset": list(settings.object_offset), "lockstep": settings.lockstep,
                             "model_id": model.model_id},
-               "controller": {k: telemetry.get(k) for k in ("ticks", "missed", "tick_ms_p50", "tick_ms_p99",
+               "controller": {k: telemetry.get(k) for k in ("ticks", "missed", "missed_at", "tick_ms_p50", "tick_ms_p99",
                                                              "tick_ms_max", "worst_tick", "holds", "outcomes")},
                "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_applied", "commands_rejected",
                                                      "missed", "late_commands", "overruns", "command_latency_ms",
