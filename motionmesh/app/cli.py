@@ -324,7 +324,8 @@ def _cmd_up(args) -> int:
     settings = UpSettings(scenario=args.scenario, robot=args.robot, object_offset=_parse_offset(args.object_offset),
                           demos=args.demos, model=args.model, duration_s=args.duration, lockstep=args.lockstep,
                           out=args.out, endpoint=args.endpoint, quiet=args.quiet, physics_step_s=args.physics_step,
-                          solver_iterations=args.solver_iterations, config=args.config, live=args.live)
+                          solver_iterations=args.solver_iterations, config=args.config, live=args.live,
+                          zenoh_config=args.zenoh_config)
     path = run_up(settings)
     summary = json.loads(path.read_text())
     controller, bridge, task = summary["controller"], summary["bridge"], summary.get("task")
@@ -522,6 +523,9 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--out", default=None, metavar="DIR", help="output folder (default: runs/<date-time>/)")
     up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
                     help="where the services meet (and any other Zenoh peer may join)")
+    up.add_argument("--zenoh-config", default=None, metavar="FILE.json5",
+                    help="meet through a Zenoh router instead of holding --endpoint: every service and up "
+                         "itself open their sessions on this file (configs/zenoh/client.json5)")
     up.add_argument("--quiet", action="store_true", help="no progress lines")
     up.add_argument("--live", nargs="?", const="spawn", default=None, metavar="URL",
                     help="also stream the recording to a rerun viewer while the run goes: one opened here (no URL), "

@@ -109,6 +109,12 @@ def cmd_learning_service(args) -> int:
     return serve(service, "learning")
 
 
+def cmd_router(args) -> int:
+    from motionmesh.wire.session import Router
+
+    return serve(Router(args.listen, args.zenoh_config), "router")
+
+
 def _session(args, settle_s: float = 0.5):
     """An operator's session, given ``settle_s`` to find the running peers through the endpoint
     (gossip) before it speaks: a query sent at once reached only some of them."""
@@ -302,6 +308,18 @@ def add_parsers(sub, formatter) -> None:
     learn.add_argument("--store", default=None, metavar="DIR", help="the model store's folder (default: models)")
     wire_options(learn)
     learn.set_defaults(handler=cmd_learning_service)
+
+    router = sub.add_parser("router", help="run a Zenoh router the services meet through (across machines)",
+                            description="A Zenoh router in this process (for users without zenohd). Services reach "
+                                        "it as clients, each with --zenoh-config configs/zenoh/client.json5 (its "
+                                        "endpoint edited to this router's), and then talk only through it. Stops "
+                                        "cleanly on Ctrl-C.",
+                            formatter_class=formatter)
+    router.add_argument("--listen", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
+                        help="where it listens (loopback; tcp/0.0.0.0:7447 opens it to other machines)")
+    router.add_argument("--zenoh-config", default=None, metavar="FILE.json5",
+                        help="a Zenoh router config file to use instead (listen endpoints, access control)")
+    router.set_defaults(handler=cmd_router)
 
     status = sub.add_parser("status", help="which services are alive, the robot's mode, the controller's statistics",
                             formatter_class=formatter)

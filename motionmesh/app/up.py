@@ -3,7 +3,8 @@
 The supervisor (this process):
 
 1. holds the one endpoint where the peers meet (``tcp/127.0.0.1:7447`` by default), so any
-   service may die without cutting the others apart;
+   service may die without cutting the others apart (with ``--zenoh-config``, a router holds
+   it and every process, up too, is its client);
 2. starts the learning service (its store in ``DIR/models``) and, unless ``--model`` is given,
    has it learn the scenario from generated demonstrations (or ``--demos``): a job on the wire;
 3. starts the robot bridge (PyBullet, the model's scene) and the controller, which gets the
@@ -61,6 +62,7 @@ class UpSettings:
     solver_iterations: int | None = None
     config: str | None = None
     live: str | None = None
+    zenoh_config: str | None = None
 
 
 #: Where a viewer spawned by ``up --live`` listens (rerun's default gRPC port).
@@ -266,11 +268,16 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
     robot = load_robot(settings.robot)
     if model is not None:
         simulated_scene(model, robot, settings.object_offset)  # a box inside the robot: refused before anything runs
-    hub = open_session(connect="", listen=settings.endpoint)  # a taken port is a one-line error
+    if settings.zenoh_config is not None:  # through a router: up is one more client of it
+        zenoh_config = str(Path(settings.zenoh_config).resolve())
+        hub = open_session(config_file=zenoh_config)
+        wire = ["--zenoh-config", zenoh_config]
+    else:
+        hub = open_session(connect="", listen=settings.endpoint)  # a taken port is a one-line error
+        wire = ["--connect", settings.endpoint]
     out.mkdir(parents=True, exist_ok=True)
     supervisor = Supervisor(settings, out)
     recorder = _Recorder(hub, settings.robot)
-    wire = ["--connect", settings.endpoint]
     try:
         store = out / "models"
         if model is not None:

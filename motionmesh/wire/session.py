@@ -70,3 +70,54 @@ def open_session(connect: str | None = None, listen: str | None = LOOPBACK_ANY_P
         return zenoh.open(config)
     except Exception as exc:
         raise ConfigError(f"cannot open a Zenoh session (connect {connect or 'nobody'}, listen {listen}): {exc}") from None
+
+
+def router_config(listen: str = DEFAULT_ENDPOINT, config_file: str | os.PathLike | None = None):
+    """A ``zenoh.Config`` for a Zenoh router (``motionmesh router``) listening on ``listen``
+    (loopback by default: ``tcp/0.0.0.0:7447`` opens it to other machines), or ``config_file``
+    used as it is. Services reach it as clients (``configs/zenoh/client.json5``): each talks to
+    the router only, never to another service directly."""
+    import zenoh
+
+    if config_file is not None:
+        return session_config(config_file=config_file)
+    config = zenoh.Config()
+    config.insert_json5("mode", '"router"')
+    config.insert_json5("listen/endpoints", json.dumps([listen]))
+    config.insert_json5("connect/endpoints", "[]")
+    config.insert_json5("scouting/multicast/enabled", "false")
+    # its admin space, read-only: who is connected (``@/<router id>/router``: sessions, whatami)
+    config.insert_json5("adminspace", '{"enabled": true, "permissions": {"read": true, "write": false}}')
+    return config
+
+
+class Router:
+    """A Zenoh router in this process, until :meth:`stop` (zenoh-python's router mode: for users
+    without ``zenohd``)."""
+
+    def __init__(self, listen: str = DEFAULT_ENDPOINT, config_file: str | os.PathLike | None = None):
+        import threading
+
+        self.listen, self.config_file = listen, config_file
+        self.config = router_config(listen, config_file)  # a bad file: one line before anything opens
+        self.stop_event = threading.Event()
+        self.zid: str | None = None
+
+    def run(self) -> None:
+        import zenoh
+
+        try:
+            session = zenoh.open(self.config)
+        except Exception as exc:
+            where = self.config_file or self.listen
+            reason = str(exc).split(" at /")[0]  # without the Rust source line
+            raise ConfigError(f"cannot start a Zenoh router on {where}: {reason}") from None
+        try:
+            self.zid = str(session.info.zid())
+            print(f"router {self.zid} listening on {self.config_file or self.listen}", flush=True)
+            self.stop_event.wait()
+        finally:
+            session.close()
+
+    def stop(self) -> None:
+        self.stop_event.set()
