@@ -7,6 +7,7 @@ COPY motionmesh ./motionmesh
 COPY learning ./learning
 COPY controller ./controller
 COPY robot_bridge ./robot_bridge
+COPY recorder ./recorder
 COPY configs ./configs
 RUN pip install --no-cache-dir -e .
 ENTRYPOINT ["motionmesh"]
