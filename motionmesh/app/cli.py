@@ -523,9 +523,11 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--out", default=None, metavar="DIR", help="output folder (default: runs/<date-time>/)")
     up.add_argument("--endpoint", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
                     help="where the services meet (and any other Zenoh peer may join)")
-    up.add_argument("--zenoh-config", default=None, metavar="FILE.json5",
+    up.add_argument("--zenoh-config", default=None, metavar="FILE.json5|DIR",
                     help="meet through a Zenoh router instead of holding --endpoint: every service and up "
-                         "itself open their sessions on this file (configs/zenoh/client.json5)")
+                         "itself open their sessions on this file (configs/zenoh/client.json5), or each on "
+                         "DIR/<name>.json5 (up, learning, recorder, bridge, controller: configs/zenoh/acl/, "
+                         "one user each under access control)")
     up.add_argument("--quiet", action="store_true", help="no progress lines")
     up.add_argument("--live", nargs="?", const="spawn", default=None, metavar="URL",
                     help="also stream the recording to a rerun viewer while the run goes: one opened here (no URL), "

@@ -233,6 +233,24 @@ class _Recorder:
         setattr(self, name, decode_json(sample.payload.to_bytes()))
 
 
+#: The processes of a run, each with its own Zenoh session (and, under access control, its own
+#: identity: ``configs/zenoh/acl/<name>.json5``).
+ZENOH_IDENTITIES = ("up", "learning", "recorder", "bridge", "controller")
+
+
+def service_zenoh_configs(path: str) -> dict[str, str]:
+    """The Zenoh config file of each process in :data:`ZENOH_IDENTITIES`: ``path`` for all, or,
+    for a folder, its ``<name>.json5`` each (``configs/zenoh/acl/``: one user per service); a
+    missing or unreadable one is a one-line error before anything starts."""
+    from motionmesh.wire.session import session_config
+
+    folder = Path(path)
+    files = {name: folder / f"{name}.json5" if folder.is_dir() else folder for name in ZENOH_IDENTITIES}
+    for file in set(files.values()):
+        session_config(config_file=file)  # a ConfigError naming the file
+    return {name: str(file.resolve()) for name, file in files.items()}
+
+
 def default_out() -> Path:
     return Path("runs") / datetime.datetime.now().strftime("%Y-%m-%d-%H%M%S")
 
@@ -269,12 +287,12 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
     if model is not None:
         simulated_scene(model, robot, settings.object_offset)  # a box inside the robot: refused before anything runs
     if settings.zenoh_config is not None:  # through a router: up is one more client of it
-        zenoh_config = str(Path(settings.zenoh_config).resolve())
-        hub = open_session(config_file=zenoh_config)
-        wire = ["--zenoh-config", zenoh_config]
+        zenoh_configs = service_zenoh_configs(settings.zenoh_config)
+        hub = open_session(config_file=zenoh_configs["up"])
+        wire = {name: ["--zenoh-config", path] for name, path in zenoh_configs.items()}
     else:
         hub = open_session(connect="", listen=settings.endpoint)  # a taken port is a one-line error
-        wire = ["--connect", settings.endpoint]
+        wire = {name: ["--connect", settings.endpoint] for name in ZENOH_IDENTITIES}
     out.mkdir(parents=True, exist_ok=True)
     supervisor = Supervisor(settings, out)
     recorder = _Recorder(hub, settings.robot)
@@ -284,7 +302,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
             from learning.model_store import ModelStore
 
             ModelStore(store).add(model)
-        supervisor.start("learning", ["learning-service", "--store", str(store), *configs["learning"], *wire])
+        supervisor.start("learning", ["learning-service", "--store", str(store), *configs["learning"], *wire["learning"]])
         if model is None:
             model = _learn_on_the_wire(hub, supervisor, recorder, settings, out)
         simulated_scene(model, robot, settings.object_offset)  # the learned task's scene, checked before it moves
@@ -299,17 +317,17 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         live = ["--live", url] if url else []
         supervisor.start("recorder", ["recorder", "--robot", settings.robot, "--task", settings.scenario,
                                       "--controller", CONTROLLER_NAME,
-                                      "--out", str(out / "run.rrd"), *configs["recorder"], *live, *wire])
+                                      "--out", str(out / "run.rrd"), *configs["recorder"], *live, *wire["recorder"]])
         offset = ",".join(f"{v:g}" for v in settings.object_offset)
         supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
                                     f"--object-offset={offset}", "--duration", f"{duration:g}",
                                     "--wait-for-controller", "120",
                                     "--lockstep" if settings.lockstep else "--no-lockstep", *_physics_flags(settings),
-                                    *configs["bridge"], *wire])
+                                    *configs["bridge"], *wire["bridge"]])
         supervisor.start("controller", ["controller", "--name", CONTROLLER_NAME, "--robot", settings.robot,
                                         "--task", settings.scenario,
                                         "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle_s:g}",
-                                        *configs["controller"], *wire])
+                                        *configs["controller"], *wire["controller"]])
         supervisor.say(f"running {duration:.1f} s of robot time ({'lockstep' if settings.lockstep else 'real time'}); "
                        f"logs in {out / 'logs'}")
         while True:
@@ -398,7 +416,8 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
                             "model_id": model.model_id},
                "controller": {k: telemetry.get(k) for k in ("ticks", "missed", "missed_at", "tick_ms_p50", "tick_ms_p99",
                                                              "tick_ms_max", "worst_tick", "holds", "outcomes")},
-               "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_applied", "commands_rejected",
+               "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_received", "commands_malformed",
+                                                     "commands_applied", "commands_rejected",
                                                      "missed", "late_commands", "overruns", "command_latency_ms",
                                                      "loop_lateness_ms", "loop_worst", "missed_seqs", "step_ms", "publish_ms", "mode",
                                                      "tripped")},
