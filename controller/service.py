@@ -31,7 +31,7 @@ from controller.core import ControllerConfig, ControllerCore, TickRecord
 from controller.kernels import warm_up
 from motionmesh.errors import MotionMeshError
 from motionmesh.model_artifact import MeshModel, artifact_id, load_model
-from motionmesh.realtime import raise_priority, realtime_loop
+from motionmesh.realtime import raise_priority, realtime_loop, yielding_to_the_loop
 from motionmesh.wire import WireError, decode_json, decode_state, encode_command, encode_json, keys
 from motionmesh.wire.queries import wait_for_meta
 from motionmesh.wire.session import open_session
@@ -240,7 +240,8 @@ class ControllerService:
                 model_id = artifact_id(data)
                 if model_id == self.core.model_id:
                     continue
-                self.core.offer(MeshModel.from_bytes(data, "a published model"), model_id=model_id)
+                with yielding_to_the_loop():  # tens of ms of Python: the ticks get the GIL back within 0.2 ms
+                    self.core.offer(MeshModel.from_bytes(data, "a published model"), model_id=model_id)
                 self.error = None
             except MotionMeshError as exc:
                 self.error = f"model refused: {exc}"

@@ -11,28 +11,39 @@ import sys
 from threadpoolctl import threadpool_limits
 
 
-#: The interpreter's thread switch interval in a 200 Hz loop, s: a thread that wants the GIL
-#: waits up to this long for one running Python (the default 5 ms is a whole period; a model
-#: prepared beside the ticks delayed them 5.1 ms at the default, 0.7 ms at 0.2 ms).
+#: The interpreter's thread switch interval while a side thread does long Python work beside a
+#: 200 Hz loop, s: the loop's thread waits up to this long for the GIL (at the default 5 ms, a
+#: model prepared beside the ticks delayed a 200 Hz thread 5.1 ms; at 0.2 ms, 0.7 ms). Only
+#: then: kept for the whole run, it slowed the controller's round trip in ``motionmesh bench``
+#: (p50 1.30 against 1.09 ms, p99 6.1 against 5.4, three pairs side by side).
 SWITCH_INTERVAL_S = 0.0002
 
 
 @contextlib.contextmanager
 def realtime_loop():
-    """One BLAS thread (a second one only contends with the other services on 2 cores), no
-    garbage collection and a short GIL switch interval during the block."""
+    """One BLAS thread (a second one only contends with the other services on 2 cores) and no
+    garbage collection during the block."""
     with threadpool_limits(limits=1):
         gc.collect()
         gc.freeze()
         gc.disable()
-        switch = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
             yield
         finally:
-            sys.setswitchinterval(switch)
             gc.enable()
             gc.unfreeze()
+
+
+@contextlib.contextmanager
+def yielding_to_the_loop():
+    """A short GIL switch interval (:data:`SWITCH_INTERVAL_S`) during the block, for a side
+    thread's long work (preparing a model) beside a real-time loop; restored afterwards."""
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(switch)
 
 
 def percentiles_ms(seconds) -> dict:

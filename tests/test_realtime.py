@@ -67,13 +67,16 @@ def test_the_clock_keeps_absolute_deadlines_and_counts_lateness_and_overruns():
     assert fake.now == pytest.approx(stalled + 0.005 + 2e-5)
 
 
-def test_a_realtime_loop_freezes_the_collector_and_shortens_the_gil_switch_then_restores_both():
+def test_a_realtime_loop_freezes_the_collector_and_a_side_thread_yields_the_gil_sooner():
     import gc
     import sys
 
-    from motionmesh.realtime import SWITCH_INTERVAL_S, realtime_loop
+    from motionmesh.realtime import SWITCH_INTERVAL_S, realtime_loop, yielding_to_the_loop
 
     before = sys.getswitchinterval()
     with realtime_loop():
-        assert not gc.isenabled() and sys.getswitchinterval() == pytest.approx(SWITCH_INTERVAL_S)
-    assert gc.isenabled() and sys.getswitchinterval() == pytest.approx(before)
+        assert not gc.isenabled() and sys.getswitchinterval() == pytest.approx(before)
+        with yielding_to_the_loop():
+            assert sys.getswitchinterval() == pytest.approx(SWITCH_INTERVAL_S)
+        assert sys.getswitchinterval() == pytest.approx(before)
+    assert gc.isenabled()
