@@ -17,10 +17,11 @@ from pathlib import Path
 
 from motionmesh import __version__
 from motionmesh.errors import MotionMeshError
+from motionmesh.robots import KNOWN_ROBOTS
 
 EXIT_USAGE = 2
 SCENARIOS = ("clap", "box")
-ROBOTS = ("hrp4", "jvrc1")
+ROBOTS = KNOWN_ROBOTS
 
 
 def _progress_factory(enabled: bool):
@@ -428,6 +429,21 @@ def build_parser() -> argparse.ArgumentParser:
     mview.add_argument("--rate", type=float, default=20.0, metavar="HZ", help="mesh frames per second of motion")
     mview.add_argument("--quiet", action="store_true", help="no progress bar")
     mview.set_defaults(handler=_cmd_model_view)
+    robot = sub.add_parser("robot", help="check a robot folder before learning and running on it")
+    robot_sub = robot.add_subparsers(dest="robot_command", metavar="ACTION", required=True, parser_class=_Parser)
+    rcheck = robot_sub.add_parser(
+        "check", help="check a robot folder (robot.toml and its URDF)",
+        description="Load a robot folder as motionmesh/robots/<name>/ are (robot.toml: the URDF, mesh points, "
+                    "enclosing capsules, limits, the start posture, the soles) and check it: it loads in pinocchio, "
+                    "the start posture stands on the floor with level soles, the points and capsules sit on their "
+                    "links, no capsule pair collides at the start, and PyBullet holds it standing for 2 s. Exit 0 "
+                    "when every check passes, 2 otherwise.",
+        formatter_class=_DefaultsHelpFormatter)
+    rcheck.add_argument("folder", metavar="DIR", help="the robot's folder, e.g. motionmesh/robots/jvrc1")
+    rcheck.add_argument("--no-physics", action="store_true", help="skip the PyBullet standing check")
+    from motionmesh.app.robot_check import cmd_robot_check
+
+    rcheck.set_defaults(handler=cmd_robot_check)
     view = sub.add_parser("view", help="open a rerun recording (.rrd) in rerun's viewer",
                           description="Open a recording (a run's run.rrd, a model's or demonstrations' view) in the "
                                       "rerun viewer that rerun-sdk installs. Needs a display; without one, copy the "

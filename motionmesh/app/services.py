@@ -225,6 +225,7 @@ def physics_options(parser) -> None:
 
 def add_parsers(sub, formatter) -> None:
     """The services' and operators' subcommands."""
+    from motionmesh.robots import KNOWN_ROBOTS
     from motionmesh.wire.session import DEFAULT_ENDPOINT
 
     def wire_options(parser):
@@ -236,7 +237,7 @@ def add_parsers(sub, formatter) -> None:
                            help="a Zenoh config file to use instead (e.g. a router on another machine)")
 
     def robot_option(parser):
-        parser.add_argument("--robot", default="hrp4", choices=("hrp4", "jvrc1"), help="the robot")
+        parser.add_argument("--robot", default="hrp4", choices=KNOWN_ROBOTS, help="the robot")
 
     def config_option(parser, section):
         parser.add_argument("--config", default=None, metavar="FILE.toml",
@@ -244,7 +245,7 @@ def add_parsers(sub, formatter) -> None:
                                  "(configs/services.toml lists them all); flags given here win over it")
 
     def service_robot_option(parser):
-        parser.add_argument("--robot", default=None, choices=("hrp4", "jvrc1"), help="the robot (default: hrp4)")
+        parser.add_argument("--robot", default=None, choices=KNOWN_ROBOTS, help="the robot (default: hrp4)")
 
     bridge = sub.add_parser("bridge", help="serve the simulated robot (PyBullet) on the wire",
                             description="The robot bridge: PyBullet's robot and scene behind the position-control "

@@ -22,8 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from motionmesh.errors import ConfigError
-
-KNOWN_ROBOTS = ("hrp4", "jvrc1")
+from motionmesh.robots import KNOWN_ROBOTS
 
 _ROBOTS_DIR = Path(__file__).resolve().parent
 
@@ -152,12 +151,36 @@ def load_robot(name: str) -> RobotDescription:
     """
     if name not in KNOWN_ROBOTS:
         raise ConfigError(f"unknown robot {name!r} (known: {', '.join(KNOWN_ROBOTS)})")
-    toml_path = _ROBOTS_DIR / name / "robot.toml"
+    return load_robot_folder(_ROBOTS_DIR / name)
+
+
+def load_robot_folder(folder: str | Path) -> RobotDescription:
+    """The description of the robot in ``folder`` (its ``robot.toml`` and what that names),
+    named after the folder: how :func:`load_robot` reads ours, and ``motionmesh robot check``
+    a new one.
+
+    Raises:
+        ConfigError: no or an inconsistent ``robot.toml``, with what is wrong in one line.
+    """
+    folder = Path(folder)
+    name = folder.resolve().name
+    toml_path = folder / "robot.toml"
+    if not toml_path.is_file():
+        raise ConfigError(f"{folder}: no robot.toml (a robot folder holds robot.toml and its URDF)")
     try:
         cfg = tomllib.loads(toml_path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{toml_path}: {exc}") from exc
+        raise ConfigError(f"{toml_path}: {exc}") from None
     where = f"{name} robot.toml"
+    try:
+        return _describe(name, toml_path, cfg, where)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"{where}: missing or malformed entry ({type(exc).__name__}: {exc})") from None
+
+
+def _describe(name: str, toml_path: Path, cfg: dict, where: str) -> RobotDescription:
 
     soles_cfg = cfg.get("soles", {})
     sole_frames = tuple(soles_cfg.get("frames", ()))
