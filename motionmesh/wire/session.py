@@ -114,7 +114,12 @@ class Router:
             raise ConfigError(f"cannot start a Zenoh router on {where}: {reason}") from None
         try:
             self.zid = str(session.info.zid())
-            print(f"router {self.zid} listening on {self.config_file or self.listen}", flush=True)
+            endpoints = json.loads(self.config.get_json("listen/endpoints"))
+            if isinstance(endpoints, dict):  # per mode: { router: [...], peer: [...] }
+                endpoints = endpoints.get("router") or []
+            listening = ", ".join(endpoints) or "nothing"
+            source = f" (config {self.config_file})" if self.config_file else ""
+            print(f"router {self.zid} listening on {listening}{source}", flush=True)
             self.stop_event.wait()
         finally:
             session.close()
