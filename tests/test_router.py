@@ -4,7 +4,6 @@ router, none linked to another directly, and ``up`` completes over it."""
 import json
 import subprocess
 import sys
-import time
 
 import pytest
 
