@@ -71,8 +71,15 @@ STAGE1_MIN_SHARE = 0.5
 def lockstep_clock() -> float:
     """A budget clock for lockstep runs (a simulation that waits for the controller, tests):
     time stands still while the controller thinks, so every tick has its whole budget and a
-    run's result never depends on the machine's load."""
+    run's result never depends on the machine's load (the solvers' own wall-clock limits are
+    lifted too: :data:`LOCKSTEP_SOLVER_LIMIT_S`)."""
     return 0.0
+
+
+#: The QP solvers' own time limit in a lockstep run, s: their iteration caps bound them instead
+#: (a wall-clock limit of the tick's 2 ms budget let a loaded machine stop OSQP's stage 2 in a
+#: test that passes on a quiet one).
+LOCKSTEP_SOLVER_LIMIT_S = 1.0
 
 
 @dataclass
@@ -163,6 +170,10 @@ class PrioritizedIK:
         return IKResult(zeros if dq is None else dq, zeros.copy() if dq1 is None else dq1, outcome != HOLD, status,
                         time.perf_counter() - start, iterations, outcome, shortfall, reason)
 
+    def _solver_limit(self, seconds: float) -> float:
+        """A solver's wall-clock limit: ``seconds`` of the budget, or none to speak of in lockstep."""
+        return LOCKSTEP_SOLVER_LIMIT_S if self.clock is lockstep_clock else seconds
+
     def solve(self, J1: np.ndarray, r1: np.ndarray, J2: np.ndarray, r2: np.ndarray,
               lb: np.ndarray, ub: np.ndarray, damping1: float | None = None,
               damping2: float | None = None, G: np.ndarray | None = None,
@@ -203,7 +214,7 @@ class PrioritizedIK:
         np.matmul(r1, J1, out=self._gradient)
         np.negative(self._gradient, out=self._gradient)
         left = max(deadline - self.clock(), STAGE1_MIN_SHARE * s.tick_budget_s)
-        first = self.backend.stage1(self._hessian, self._gradient, lb, ub, G, h, left)
+        first = self.backend.stage1(self._hessian, self._gradient, lb, ub, G, h, self._solver_limit(left))
         if first.status not in (SOLVED, RELAXED):
             return self._result(HOLD, f"stage 1: {first.status}", f"stage 1: {first.status} ({first.detail})", start,
                                 (first.iterations, 0))
@@ -252,7 +263,7 @@ class PrioritizedIK:
             np.subtract(self._h_reached, G @ dq1, out=h2)
             np.minimum(h2, 0.0, out=h2)
         second = self.backend.stage2(self._hessian, self._gradient, basis[self.bounded], lb - dq1[self._b],
-                                     ub - dq1[self._b], self._gb, h2, deadline - self.clock())
+                                     ub - dq1[self._b], self._gb, h2, self._solver_limit(deadline - self.clock()))
         iterations = (first.iterations, second.iterations)
         if second.status not in (SOLVED, STOPPED):
             return primary_only(f"stage 2: {second.status}", f"stage 2: {second.status} ({second.detail})", iterations)
@@ -281,7 +292,7 @@ class PrioritizedIK:
         self._hessian.flat[:: n + 1] += eps2
         np.negative(jtr2, out=self._gradient)
         second = self.backend.stage2_rows(self._hessian, self._gradient, E, E @ dq1, lb, ub, G,
-                                          self._h_reached if k else None, deadline - self.clock())
+                                          self._h_reached if k else None, self._solver_limit(deadline - self.clock()))
         if second.status != SOLVED:
             return None
         dq = second.x

@@ -272,3 +272,32 @@ def test_a_push_out_the_bounds_forbid_is_met_as_far_as_they_allow(qp_solver):
     # and once the bounds allow it again, the push-out is met in full
     again = solver.solve(J1, r1, J2, r2, lb, ub, G=G, h=h)
     assert again.outcome == "full" and again.dq[0] >= 0.02 - 1e-6
+
+
+@pytest.mark.parametrize("qp_solver", ["daqp", "osqp"])
+def test_in_lockstep_the_solvers_wall_clock_limits_are_lifted(qp_solver):
+    """A lockstep run's result must not depend on the machine's load: the solvers get no
+    budget-sized wall-clock limit there (a loaded machine once stopped OSQP's stage 2 at 2 ms),
+    and do on the real clock."""
+    import time
+
+    from controller.solve_ik import LOCKSTEP_SOLVER_LIMIT_S
+
+    n = 4
+    limits = {}
+    for name, clock in (("lockstep", lockstep_clock), ("real", time.perf_counter)):
+        solver = PrioritizedIK(n, 1, 2, np.arange(n), IKSettings(qp_solver=qp_solver), clock=clock)
+        for stage in ("stage1", "stage2", "stage2_rows"):
+            if hasattr(solver.backend, stage):
+                original = getattr(solver.backend, stage)
+
+                def spy(*args, _original=original, _stage=stage, _name=name):
+                    limits.setdefault(_name, []).append(args[-1])
+                    return _original(*args)
+
+                setattr(solver.backend, stage, spy)
+        result = solver.solve(np.array([[0.0, 0.0, 0.0, 1.0]]), np.array([0.0]), np.eye(n)[:2], np.array([0.01, 0.0]),
+                              -0.1 * np.ones(n), 0.1 * np.ones(n))
+        assert result.outcome == "full"
+    assert limits["lockstep"] and set(limits["lockstep"]) == {LOCKSTEP_SOLVER_LIMIT_S}
+    assert limits["real"] and max(limits["real"]) <= IKSettings().tick_budget_s
