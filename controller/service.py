@@ -82,7 +82,8 @@ class Statistics:
 
     def counts(self) -> dict:
         """The counts (cheap: every telemetry message carries them up to date)."""
-        return {"ticks": self.ticks, "missed": self.missed, "missed_at": [list(gap) for gap in self.missed_at],
+        # tuple() copies in one C call: the tick thread may append while this thread iterates
+        return {"ticks": self.ticks, "missed": self.missed, "missed_at": [list(gap) for gap in tuple(self.missed_at)],
                 "holds": dict(self.holds), "outcomes": dict(self.outcomes)}
 
     def summary(self) -> dict:

@@ -175,8 +175,6 @@ def load_robot_folder(folder: str | Path) -> RobotDescription:
     try:
         return _describe(name, toml_path, cfg, where)
     except (KeyError, TypeError, ValueError, IndexError) as exc:
-        if isinstance(exc, ConfigError):
-            raise
         raise ConfigError(f"{where}: missing or malformed entry ({type(exc).__name__}: {exc})") from None
 
 
