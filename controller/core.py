@@ -61,6 +61,9 @@ class ControllerConfig:
             ``up`` runs; None: wait for ``start`` on the control queryable. A controller that
             first sees the robot after that time (restarted after a crash) joins the motion at
             the robot's current time, from the measured posture.
+        speed: how fast the motion plays, its settle included (1: as demonstrated); None: at the
+            bridge's ``velocity_scale`` (its meta; a robot's first runs are slow, the
+            simulation's are not), so that its safety filter seldom has to cut a step.
         tick_budget_s: the solver's budget per tick (``IKSettings.tick_budget_s``), s: the 5 ms
             period less the bridge's step reserve (1.5 ms) and the wire's round trip; the box
             scene's table and object guard make a tick 0.6 ms slower than the bench's.
@@ -71,6 +74,7 @@ class ControllerConfig:
     task: str = "box"
     settle_s: float = 1.0
     start_at_s: float | None = None
+    speed: float | None = None
     tick_budget_s: float = 0.003
 
     def __post_init__(self):
@@ -80,6 +84,8 @@ class ControllerConfig:
             raise ConfigError(f"the controller's task must be one of {', '.join(KNOWN_SCENARIOS)}, got {self.task!r}")
         if not self.settle_s >= 0:
             raise ConfigError(f"the controller's settle_s must be >= 0, got {self.settle_s}")
+        if self.speed is not None and not 0 < self.speed <= 1:
+            raise ConfigError(f"the controller's speed must be in (0, 1], got {self.speed}")
         if self.start_at_s is not None and not self.start_at_s >= 0:
             raise ConfigError(f"the controller's start_at_s must be >= 0, got {self.start_at_s}")
         if not 0 < self.tick_budget_s < 0.005:  # the wire's 5 ms period
@@ -139,6 +145,7 @@ class ControllerCore:
         self._starting = False
         self._last_time: float | None = None
         self.hold_reason = "no model"
+        self.speed = 1.0  # the motion's playback rate (configure: the config's or the bridge's)
 
     # -- lifecycle ------------------------------------------------------------------------
     def configure(self, meta: dict) -> None:
@@ -158,7 +165,11 @@ class ControllerCore:
         if joints != list(robot.joint_names):
             raise MotionMeshError(f"the bridge's {len(joints)} joints are not {robot.name}'s {len(robot.joint_names)} "
                                   f"in its description's order")
+        scale = meta.get("velocity_scale", 1.0)
+        if not (isinstance(scale, (int, float)) and 0 < scale <= 1):
+            raise MotionMeshError(f"the bridge's meta has a velocity_scale of {scale!r}, not within (0, 1]")
         self.meta, self.robot = meta, robot
+        self.speed = float(scale) if self.config.speed is None else self.config.speed
         self._object_local = objects
         self._obstacles = obstacles
         self.state = LifecycleState.INACTIVE
@@ -234,7 +245,7 @@ class ControllerCore:
         dt = 0.0 if self._last_time is None else max(float(state.time_s) - self._last_time, 0.0)
         self._last_time = float(state.time_s)
         if self.phase == RUNNING:
-            self._motion_time += dt  # first: a model swapped in below continues at this tick's phase
+            self._motion_time += dt * self.speed  # first: a model swapped in below continues at this tick's phase
         self._take_pending(state)
         frame, c_cf, iterations, outcome, reason = 0.0, math.nan, (0, 0), "hold", self.hold_reason
         finite = bool(np.isfinite(joints).all() and np.isfinite(state.base_position).all()
@@ -290,7 +301,7 @@ class ControllerCore:
         joined = 0.0
         if (action is None and start_at is not None and self.phase == IDLE and self.model is not None
                 and not self._started and state.time_s >= start_at):
-            action, joined = "start", float(state.time_s) - start_at
+            action, joined = "start", (float(state.time_s) - start_at) * self.speed  # motion time
         if action in ("start", "restart"):
             if self._next is not None:
                 self._use(self._next)

@@ -96,7 +96,8 @@ def _build(config_class, table: dict, where: str):
 
 
 def _value(hint, value, where: str):
-    """``value`` checked against the annotation ``hint`` (bool, int, float, str, a dataclass, or
+    """``value`` checked against the annotation ``hint`` (bool, int, float, str, a dataclass,
+    ``tuple[str, ...]`` from an array of strings, ``dict[str, str]`` from a table of strings, or
     one of them or None; TOML has no null, so None is only ever the default)."""
     options = typing.get_args(hint) if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union \
         else (hint,)
@@ -104,6 +105,10 @@ def _value(hint, value, where: str):
     for option in options:
         if dataclasses.is_dataclass(option) and isinstance(value, dict):
             return _build(option, value, where)
+        if option == tuple[str, ...] and isinstance(value, list) and all(isinstance(v, str) for v in value):
+            return tuple(value)
+        if option == dict[str, str] and isinstance(value, dict) and all(isinstance(v, str) for v in value.values()):
+            return dict(value)
         if option is bool and isinstance(value, bool):
             return value
         if option is int and isinstance(value, int) and not isinstance(value, bool):
@@ -114,8 +119,18 @@ def _value(hint, value, where: str):
             return float(value)
         if option is str and isinstance(value, str):
             return value
-    names = " or ".join("a table" if dataclasses.is_dataclass(o) else o.__name__ for o in options)
+    names = " or ".join(_type_name(o) for o in options)
     raise ConfigError(f"{where} must be {names}, got {value!r}")
+
+
+def _type_name(option) -> str:
+    if dataclasses.is_dataclass(option):
+        return "a table"
+    if option == tuple[str, ...]:
+        return "an array of strings"
+    if option == dict[str, str]:
+        return "a table of strings"
+    return option.__name__
 
 
 @dataclass(frozen=True)

@@ -88,7 +88,7 @@ class RobotBackend(abc.ABC):
     state does not allow).
     """
 
-    #: "pybullet" or "real".
+    #: "pybullet" or "ros2".
     kind: str = ""
 
     def __init__(self, joint_names, period_s: float = DEFAULT_PERIOD_S):
@@ -116,6 +116,10 @@ class RobotBackend(abc.ABC):
     def description(self) -> BackendDescription:
         """The backend's static facts (configured); none by default."""
         return BackendDescription()
+
+    def status(self) -> dict:
+        """The backend's own counters for the bridge's status (a robot's link); none by default."""
+        return {}
 
     # -- lifecycle ------------------------------------------------------------------------
     def configure(self) -> None:

@@ -10,7 +10,11 @@ Zenoh or in-process) and the motors. Per command it
   behind the newest state), ``future_seq`` (a state that was never published);
 * rejects every command while the emergency stop is latched (``estop``);
 * clamps targets into the joint limits (``position_limit``) and then to at most
-  ``velocity_limit * period_s`` away from the target currently applied (``velocity_limit``).
+  ``velocity_scale * velocity_limit * period_s`` away from the target currently applied
+  (``velocity_limit``): joint by joint, or (``uniform_velocity_clamp``) the whole step scaled
+  down by its worst joint, which keeps the step's direction: the legs, which close a chain
+  through the floor, then keep their soles together (joint by joint, a quarter of the limits
+  pulled a kinematic robot's soles 3.7 cm apart during the box motion).
   With ``position_margin_rad`` > 0 the targets are kept that far inside the limits (soft
   limits: a position servo overshoots a target on its hard limit by its tracking error); a
   target between a soft and a hard limit is moved in without being counted, only one beyond
@@ -83,6 +87,8 @@ class SafetyFilter:
             backend seeds it with the measured posture on activation (:meth:`reset`).
         velocity_scale: fraction of the velocity limits allowed (<= 1 to keep a margin).
         position_margin_rad: keep targets this far inside the joint limits, rad (0 = on them).
+        uniform_velocity_clamp: scale a too fast step as a whole instead of joint by joint
+            (module docstring).
     """
 
     def __init__(
@@ -94,6 +100,7 @@ class SafetyFilter:
         initial_posture=None,
         velocity_scale: float = 1.0,
         position_margin_rad: float = 0.0,
+        uniform_velocity_clamp: bool = False,
     ):
         if not period_s > 0:
             raise ValueError(f"period_s must be > 0, got {period_s}")
@@ -112,6 +119,8 @@ class SafetyFilter:
         self.upper = np.array(robot.upper, dtype=float)
         margin = np.minimum(float(position_margin_rad), (self.upper - self.lower) / 4)
         self.soft_lower, self.soft_upper = self.lower + margin, self.upper - margin
+        self.velocity_scale = float(velocity_scale)
+        self.uniform_velocity_clamp = bool(uniform_velocity_clamp)
         self.max_step = np.array(robot.velocity_limit, dtype=float) * self.period_s * velocity_scale
         self.counts: Counter[str] = Counter()
         self.last_reason: str | None = None
@@ -165,7 +174,12 @@ class SafetyFilter:
         if np.any(beyond):
             reasons.append("position_limit")
             self._count("position_limit", f"joints {np.flatnonzero(beyond).tolist()}")
-        limited = np.clip(clipped, self._applied - self.max_step, self._applied + self.max_step)
+        if self.uniform_velocity_clamp:
+            step = clipped - self._applied
+            worst = float(np.max(np.abs(step) / self.max_step))
+            limited = self._applied + step / worst if worst > 1.0 else clipped
+        else:
+            limited = np.clip(clipped, self._applied - self.max_step, self._applied + self.max_step)
         if np.any(limited != clipped):
             reasons.append("velocity_limit")
             self._count("velocity_limit", f"joints {np.flatnonzero(limited != clipped).tolist()}")
@@ -321,6 +335,11 @@ class StateWatch:
         """Stand where the robot is now: soles and support polygon from the next state."""
         self._soles0 = None
         self.tripped = None
+
+    def note_fault(self, reason: str | None) -> None:
+        """A trip the backend made itself (a robot that fell silent): shown as this watch's."""
+        if reason is not None and self.tripped is None:
+            self.tripped = reason
 
     def observe(self, state) -> str | None:
         """Check one measured state; trip the filter and return the reason, or None."""

@@ -26,7 +26,7 @@ import collections
 import threading
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,10 +34,13 @@ from motionmesh.errors import ConfigError, MotionMeshError
 from motionmesh.realtime import LatenessHistogram, PeriodicClock, raise_priority, realtime_loop
 from motionmesh.wire import StateMessage, WireError, decode_command, encode_json, encode_state, keys
 from motionmesh.wire.session import open_session
+from robot_bridge.ros2_backend import Ros2Config
 from robot_bridge.safety import TripLimits
 
 #: How often status is published, Hz.
 STATUS_HZ = 10.0
+#: The backends a bridge serves: the PyBullet simulation, or a ros2_control robot over Zenoh.
+BACKENDS = ("pybullet", "ros2")
 
 
 @dataclass(frozen=True)
@@ -55,17 +58,24 @@ class BridgeConfig:
         wait_for_controller_s: a simulation's clock may wait, this long at most, for a
             controller with a model (a command carrying a model id) before its first period, so
             that a run starts when the system is up (``up``); None: start at once, as a robot.
+            On a robot the first period waits the same way (nothing is sent meanwhile).
+        backend: ``pybullet`` (the simulation) or ``ros2`` (a ros2_control robot, ``[bridge.ros2]``).
+        ros2: how to reach the ros2 backend's robot (:class:`~robot_bridge.ros2_backend.Ros2Config`).
     """
 
     robot: str = "hrp4"
+    backend: str = "pybullet"
     lockstep: bool = False
     duration_s: float | None = None
     wait_for_controller_s: float | None = None
     trips: TripLimits = TripLimits()
     physics_step_s: float | None = None
     solver_iterations: int | None = None
+    ros2: Ros2Config = field(default_factory=Ros2Config)
 
     def __post_init__(self):
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"the bridge's backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         if self.duration_s is not None and not self.duration_s > 0:
             raise ConfigError(f"the bridge's duration_s must be > 0, got {self.duration_s}")
         if self.wait_for_controller_s is not None and not self.wait_for_controller_s >= 0:
@@ -121,6 +131,7 @@ class BridgeService:
                 "lockstep": self.config.lockstep, "joint_names": list(backend.joint_names),
                 "lower": list(map(float, robot.lower)), "upper": list(map(float, robot.upper)),
                 "velocity_limit": list(map(float, robot.velocity_limit)),
+                "velocity_scale": float(backend.safety.velocity_scale),
                 "objects": [{"name": name, "points": points.tolist()} for name, points in self.objects.items()],
                 "obstacles": [{"centre": np.asarray(c).tolist(), "half_extents": np.asarray(h).tolist(),
                                "rotation": np.asarray(r).tolist()} for c, h, r in self.obstacles]}
@@ -131,13 +142,14 @@ class BridgeService:
         lateness (None in lockstep)."""
         safety = self.backend.safety
         clock = self.clock
-        return {"robot": self.robot.name, "mode": safety.mode, "tripped": self.watch.tripped, "seq": int(self._seq),
+        return {"robot": self.robot.name, "backend": self.backend.kind, "mode": safety.mode,
+                "tripped": self.watch.tripped, "seq": int(self._seq),
                 "time_s": float(self._seq * self.backend.period_s), **self.counts,
                 "command_latency_ms": self.latency.summary_ms(),
                 "loop_lateness_ms": None if clock is None or self.config.lockstep else clock.lateness.summary_ms(),
                 "loop_worst": self.loop_worst, "step_ms": self.physics.summary_ms(),
                 "publish_ms": self.publish.summary_ms(), "missed_seqs": list(self.missed_seqs),
-                "priority": self.priority,
+                "priority": self.priority, "robot_side": self.backend.status(),
                 "safety": {k: int(v) for k, v in safety.counts.items()}}
 
     def stop(self) -> None:
@@ -199,9 +211,8 @@ class BridgeService:
     def _wait_for_controller(self, names) -> None:
         """Publish the first state until a command with a model id answers it."""
         deadline = time.monotonic() + self.config.wait_for_controller_s
-        state = encode_state(state_message(self.backend.read(), names))
         while not self.stop_event.is_set():
-            self._state_pub.put(state)
+            self._state_pub.put(encode_state(state_message(self.backend.read(), names)))  # a robot's, as it stands now
             with self._lock:
                 self._lock.wait(0.05)
                 command, self._newest = self._newest, None
@@ -223,8 +234,9 @@ class BridgeService:
         lockstep_wait = backend.safety.watchdog_periods * period
         previous = None  # the state published at the last boundary (paced)
         clock = self.clock = PeriodicClock(period)
+        robot_paced = getattr(backend, "paced_by_robot", False)  # a robot's states are its clock
         while not self.stop_event.is_set() and (limit is None or self.counts["states_sent"] < limit):
-            if not self.config.lockstep:
+            if not self.config.lockstep and not robot_paced:
                 clock.wait()
                 self.counts["overruns"] = clock.overruns
             if self._estop:
@@ -256,6 +268,9 @@ class BridgeService:
                     self.counts["late_commands"] += command is not None
             stepped = time.perf_counter()
             backend.step()
+            while robot_paced and backend.read().seq == state.seq and not self.stop_event.is_set():
+                self.watch.note_fault(backend.fault)  # the robot fell silent: held, and said
+                backend.step()
             self.physics.add(time.perf_counter() - stepped)
 
     def _publish(self, names):
@@ -308,6 +323,36 @@ def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0)):
         scene = Scene.free()
     scene.check(robot)
     return scene
+
+
+def robot_bridge(model, config: BridgeConfig, object_offset=(0.0, 0.0, 0.0), connect: str | None = None,
+                 zenoh_config=None) -> BridgeService:
+    """The ros2 backend (a ros2_control robot, ``config.ros2``) with the objects and obstacles of
+    ``model``'s task where its scene puts them (:func:`simulated_scene`: no physics, the box's
+    pose is the scene's), configured, activated and served. Unreachable robots and missing
+    joints are one-line errors here, before any command."""
+    from motionmesh.robots.registry import load_robot
+    from robot_bridge.ros2_backend import Ros2Backend
+    from robot_bridge.scene import BOX_CORNER_OFFSETS, BOX_SIZE_M
+
+    robot = load_robot(config.robot)
+    if model.robot != robot.name:
+        raise MotionMeshError(f"the model is for {model.robot}, the bridge drives {robot.name}")
+    scene = simulated_scene(model, robot, object_offset)
+    objects, poses, obstacles, halves = {}, {}, [], {}
+    if scene.kind == "box":
+        objects["box"] = BOX_CORNER_OFFSETS.copy()
+        halves["box"] = np.array(BOX_SIZE_M) / 2  # the demonstrated box: the robot's own is the user's
+        poses["box"] = (np.array(scene.box_position), np.array(scene.box_quaternion_xyzw))
+        obstacles = [(np.array(c, dtype=float), np.array(h, dtype=float), np.eye(3)) for c, h in scene.table_slabs()]
+    backend = Ros2Backend(robot, config.ros2, objects, poses, obstacles, object_half_extents=halves)
+    backend.configure()
+    try:
+        backend.activate()
+        return BridgeService(backend, robot, config, connect, zenoh_config)
+    except BaseException:
+        backend.shutdown()
+        raise
 
 
 def simulated_bridge(model, config: BridgeConfig = BridgeConfig(), object_offset=(0.0, 0.0, 0.0),

@@ -326,7 +326,8 @@ def _cmd_up(args) -> int:
                           demos=args.demos, model=args.model, duration_s=args.duration, lockstep=args.lockstep,
                           out=args.out, endpoint=args.endpoint, quiet=args.quiet, physics_step_s=args.physics_step,
                           solver_iterations=args.solver_iterations, config=args.config, live=args.live,
-                          zenoh_config=args.zenoh_config)
+                          zenoh_config=args.zenoh_config, backend=args.backend or "pybullet", ros2_mode=args.ros2_mode,
+                          ros2_connect=args.ros2_connect, dry_run=args.dry_run)
     path = run_up(settings)
     summary = json.loads(path.read_text())
     controller, bridge, task = summary["controller"], summary["bridge"], summary.get("task")
@@ -553,9 +554,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "[bridge], [controller]; configs/services.toml lists every key); what up sets itself "
                          "wins over it: the robot, task and controller name, lockstep, duration, physics, the "
                          "settle and start times, the wait for the controller and the model store")
-    from motionmesh.app.services import add_parsers, physics_options
+    from motionmesh.app.services import add_parsers, physics_options, ros2_options
 
     physics_options(up)
+    ros2_options(up)
     up.set_defaults(handler=_cmd_up)
 
     add_parsers(sub, _DefaultsHelpFormatter)

@@ -59,19 +59,37 @@ def service_config(args, section: str, config_class, **flags):
 
 def cmd_bridge(args) -> int:
     from motionmesh.model_artifact import load_model
-    from robot_bridge.service import BridgeConfig, simulated_bridge
+    from robot_bridge.service import BridgeConfig, robot_bridge, simulated_bridge
 
     config = service_config(args, "bridge", BridgeConfig, robot=args.robot, lockstep=args.lockstep,
                             duration_s=args.duration, wait_for_controller_s=args.wait_for_controller,
-                            physics_step_s=args.physics_step, solver_iterations=args.solver_iterations)
+                            physics_step_s=args.physics_step, solver_iterations=args.solver_iterations,
+                            backend=args.backend)
+    ros2 = {"mode": args.ros2_mode, "connect": args.ros2_connect, "domain": args.ros2_domain,
+            "dry_run": True if args.dry_run else None}
+    config = dataclasses.replace(config, ros2=dataclasses.replace(config.ros2, **{k: v for k, v in ros2.items()
+                                                                                    if v is not None}))
     model = load_model(args.scene_model)
     from motionmesh.app.cli import _parse_offset
 
-    bridge = simulated_bridge(model, config, _parse_offset(args.object_offset), connect=args.connect,
-                              zenoh_config=args.zenoh_config)
+    build = robot_bridge if config.backend == "ros2" else simulated_bridge
+    bridge = build(model, config, _parse_offset(args.object_offset), connect=args.connect, zenoh_config=args.zenoh_config)
     try:
-        print(f"bridge: {config.robot} in PyBullet, {'lockstep' if config.lockstep else 'paced to the wall clock'}, "
-              f"on {args.connect or 'the default endpoint'}", flush=True)
+        where = f"on {args.connect or args.zenoh_config or 'the default endpoint'}"
+        if config.backend == "ros2":
+            ros2, backend = config.ros2, bridge.backend
+            print(f"bridge: {config.robot} over ROS 2 ({ros2.mode}, domain {ros2.domain}, "
+                  f"{ros2.zenoh_config or ros2.connect}): states on {backend.state_key!r}, commands on "
+                  f"{backend.command_key!r} ({len(backend.command_joints)} joints), velocities at "
+                  f"{ros2.velocity_scale:g} of their limits; {where}", flush=True)
+            print("bridge: no IMU or odometry: the base pose comes from the joints on fixed soles, and the tilt, "
+                  "sole-slip and COM trips are off", flush=True)
+            if ros2.dry_run:
+                print("bridge: DRY RUN: every command is computed, judged and counted, none is sent to the robot",
+                      flush=True)
+        else:
+            print(f"bridge: {config.robot} in PyBullet, {'lockstep' if config.lockstep else 'paced to the wall clock'}, "
+                  f"{where}", flush=True)
         return serve(bridge, "bridge")
     finally:
         bridge.backend.shutdown()
@@ -223,6 +241,20 @@ def physics_options(parser) -> None:
                         help="PyBullet's constraint-solver iterations per step (default: the backend's)")
 
 
+def ros2_options(parser) -> None:
+    """The bridge's backend and how to reach a ros2_control robot (``[bridge.ros2]`` otherwise)."""
+    parser.add_argument("--backend", default=None, choices=("pybullet", "ros2"),
+                        help="the simulation, or a ros2_control robot over Zenoh (default: pybullet)")
+    group = parser.add_argument_group("ros2 backend (a ros2_control robot; the rest is [bridge.ros2] in --config)")
+    group.add_argument("--ros2-mode", default=None, choices=("rmw_zenoh", "zenoh_bridge"),
+                       help="rmw_zenoh (Jazzy and later) or zenoh-bridge-ros2dds (default: rmw_zenoh)")
+    group.add_argument("--ros2-connect", default=None, metavar="ENDPOINT",
+                       help="the robot's Zenoh endpoint: rmw_zenoh's router or the bridge (default: tcp/127.0.0.1:7447)")
+    group.add_argument("--ros2-domain", type=int, default=None, metavar="ID", help="the ROS domain id (default: 0)")
+    group.add_argument("--dry-run", action="store_true",
+                       help="shadow mode: compute, judge and count every command, send none to the robot")
+
+
 def add_parsers(sub, formatter) -> None:
     """The services' and operators' subcommands."""
     from motionmesh.robots import KNOWN_ROBOTS
@@ -247,9 +279,10 @@ def add_parsers(sub, formatter) -> None:
     def service_robot_option(parser):
         parser.add_argument("--robot", default=None, choices=KNOWN_ROBOTS, help="the robot (default: hrp4)")
 
-    bridge = sub.add_parser("bridge", help="serve the simulated robot (PyBullet) on the wire",
-                            description="The robot bridge: PyBullet's robot and scene behind the position-control "
-                                        "interface, state out at 200 Hz, commands in through the safety filter.",
+    bridge = sub.add_parser("bridge", help="serve the simulated robot (PyBullet) or a ros2_control robot on the wire",
+                            description="The robot bridge: PyBullet's robot and scene, or a ros2_control robot over "
+                                        "Zenoh (--backend ros2), behind the position-control interface, state out at "
+                                        "200 Hz, commands in through the safety filter.",
                             formatter_class=formatter)
     config_option(bridge, "bridge")
     service_robot_option(bridge)
@@ -262,6 +295,7 @@ def add_parsers(sub, formatter) -> None:
     bridge.add_argument("--wait-for-controller", type=float, default=None, metavar="S",
                         help="hold the simulation's clock until a controller with a model answers (at most S)")
     physics_options(bridge)
+    ros2_options(bridge)
     wire_options(bridge)
     bridge.set_defaults(handler=cmd_bridge)
 
@@ -321,6 +355,10 @@ def add_parsers(sub, formatter) -> None:
     router.add_argument("--zenoh-config", default=None, metavar="FILE.json5",
                         help="a Zenoh router config file to use instead (listen endpoints, access control)")
     router.set_defaults(handler=cmd_router)
+
+    from motionmesh.app.ros2_peer import add_parser as add_ros2_peer
+
+    add_ros2_peer(sub, formatter)
 
     status = sub.add_parser("status", help="which services are alive, the robot's mode, the controller's statistics",
                             formatter_class=formatter)

@@ -56,14 +56,32 @@ class UpSettings:
     out: str | None = None
     endpoint: str = DEFAULT_ENDPOINT
     demo_count: int = 5
-    settle_s: float = 1.0
+    settle_s: float | None = None
     quiet: bool = False
     physics_step_s: float | None = None
     solver_iterations: int | None = None
     config: str | None = None
     live: str | None = None
     zenoh_config: str | None = None
+    backend: str = "pybullet"
+    ros2_mode: str | None = None
+    ros2_connect: str | None = None
+    dry_run: bool = False
 
+    @property
+    def settle(self) -> float:
+        """The move onto the motion's first frame, s: :data:`SETTLE_S`, or on a robot the slow
+        :data:`ROBOT_SETTLE_S`."""
+        if self.settle_s is not None:
+            return self.settle_s
+        return ROBOT_SETTLE_S if self.backend == "ros2" else SETTLE_S
+
+
+#: The settle onto the motion's first frame in the simulation, s (``reproduce``'s).
+SETTLE_S = 1.0
+#: On a robot, s of motion time: a slow first move from wherever it stands, played at the ros2
+#: backend's quarter speed (8 s: its minimum-jerk ramp moves a joint 1 rad at 0.23 rad/s at most).
+ROBOT_SETTLE_S = 2.0
 
 #: Where a viewer spawned by ``up --live`` listens (rerun's default gRPC port).
 LIVE_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -269,6 +287,10 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
     from robot_bridge.backend import DEFAULT_PERIOD_S
     from robot_bridge.pybullet_backend import check_physics
 
+    if settings.backend == "ros2" and (settings.physics_step_s is not None or settings.solver_iterations is not None):
+        raise MotionMeshError("--physics-step and --solver-iterations are the simulation's: a robot has its own physics")
+    if settings.backend != "ros2" and (settings.dry_run or settings.ros2_mode or settings.ros2_connect):
+        raise MotionMeshError("--dry-run, --ros2-mode and --ros2-connect need --backend ros2")
     check_physics(DEFAULT_PERIOD_S, settings.physics_step_s, settings.solver_iterations)
     configs = check_services_config(settings.config) if settings.config else {name: [] for name in SERVICE_SECTIONS}
     if settings.live == "spawn":
@@ -311,7 +333,8 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
                        f"{model.n_edges} edges")
         duration = settings.duration_s
         if duration is None:
-            duration = START_AT_S + settings.settle_s + model.n_frames / model.rate_hz + TAIL_S
+            speed = _playback_speed(settings)
+            duration = START_AT_S + (settings.settle + model.n_frames / model.rate_hz) / speed + TAIL_S
         # first: it waits for the bridge's meta, and hears every state from the first on
         url = live_viewer(settings.live)
         live = ["--live", url] if url else []
@@ -323,11 +346,15 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
                                     f"--object-offset={offset}", "--duration", f"{duration:g}",
                                     "--wait-for-controller", "120",
                                     "--lockstep" if settings.lockstep else "--no-lockstep", *_physics_flags(settings),
+                                    *_backend_flags(settings),
                                     *configs["bridge"], *wire["bridge"]])
         supervisor.start("controller", ["controller", "--name", CONTROLLER_NAME, "--robot", settings.robot,
                                         "--task", settings.scenario,
-                                        "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle_s:g}",
+                                        "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle:g}",
                                         *configs["controller"], *wire["controller"]])
+        if settings.backend == "ros2":
+            supervisor.say(f"on the ros2_control robot at {settings.ros2_connect or 'the [bridge.ros2] endpoint'}"
+                           f"{' (DRY RUN: no command is sent)' if settings.dry_run else ''}")
         supervisor.say(f"running {duration:.1f} s of robot time ({'lockstep' if settings.lockstep else 'real time'}); "
                        f"logs in {out / 'logs'}")
         while True:
@@ -358,6 +385,29 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
 def _physics_flags(settings: UpSettings) -> list[str]:
     flags = [] if settings.physics_step_s is None else ["--physics-step", f"{settings.physics_step_s:g}"]
     return flags + ([] if settings.solver_iterations is None else ["--solver-iterations", str(settings.solver_iterations)])
+
+
+def _playback_speed(settings: UpSettings) -> float:
+    """How fast the controller plays the motion: the ros2 backend's velocity scale (the config's
+    ``[bridge.ros2]``, or its default), which the controller follows; 1 in the simulation."""
+    if settings.backend != "ros2":
+        return 1.0
+    from motionmesh.config import section_from_toml, sections_in_toml
+    from robot_bridge.service import BridgeConfig
+
+    config = BridgeConfig()
+    if settings.config and "bridge" in sections_in_toml(settings.config, SERVICE_SECTIONS):
+        config = section_from_toml(settings.config, "bridge", BridgeConfig)
+    return config.ros2.velocity_scale
+
+
+def _backend_flags(settings: UpSettings) -> list[str]:
+    if settings.backend != "ros2":
+        return []
+    flags = ["--backend", "ros2"]
+    flags += [] if settings.ros2_mode is None else ["--ros2-mode", settings.ros2_mode]
+    flags += [] if settings.ros2_connect is None else ["--ros2-connect", settings.ros2_connect]
+    return flags + (["--dry-run"] if settings.dry_run else [])
 
 
 def _store_file(store: Path, model) -> Path:
@@ -409,11 +459,13 @@ def _learn_on_the_wire(hub, supervisor: Supervisor, recorder: _Recorder, setting
 
 
 def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Supervisor) -> dict:
+    from robot_bridge.backend import DEFAULT_PERIOD_S
+
     telemetry = recorder.telemetry or {}
     bridge = recorder.bridge_status or {}
     summary = {"settings": {"scenario": settings.scenario, "robot": settings.robot,
                             "object_offset": list(settings.object_offset), "lockstep": settings.lockstep,
-                            "model_id": model.model_id},
+                            "model_id": model.model_id, "backend": settings.backend, "dry_run": settings.dry_run},
                "controller": {k: telemetry.get(k) for k in ("ticks", "missed", "missed_at", "tick_ms_p50", "tick_ms_p99",
                                                              "tick_ms_max", "worst_tick", "holds", "outcomes")},
                "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_received", "commands_malformed",
@@ -424,7 +476,12 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
                "restarts": {name: s.restarts for name, s in supervisor.services.items()},
                "recordings": sorted(p.name for p in supervisor.out.glob("run*.rrd"))}
     summary["bridge"]["watchdog_holds"] = (bridge.get("safety") or {}).get("watchdog", 0)
-    summary["task"] = _task(model, recorder.states, settings)
+    summary["bridge"]["robot_side"] = bridge.get("robot_side")
+    # a robot's objects are not tracked: their poses are the scene's, so no task outcome is measured
+    summary["task"] = _task(model, recorder.states, settings) if settings.backend != "ros2" else None
+    # how long the objects were held: the grasp's (simulation) or the palms' estimate (a robot)
+    held = [s.objects_held for s in recorder.states if s.objects_held is not None]
+    summary["objects_held_s"] = sum(held) * DEFAULT_PERIOD_S if held else None
     summary.update(_robot_metrics(settings.robot, recorder.states))
     return summary
 

@@ -1,0 +1,302 @@
+"""``motionmesh ros2-peer``: a stand-in ros2_control robot on the Zenoh wire, to dry-run the
+ros2 backend (and to test it) where no robot and no ROS 2 run.
+
+It speaks the wire as the robot's side would, with its own encoders, not the bridge's: the
+messages through rosbags' Jazzy typestore (``serialize_cdr`` / ``deserialize_cdr``), rmw_zenoh's
+attachment through zenoh's own serializer (``zenoh.ext.z_serialize((Int64, Int64, bytes))``),
+the keys from rosbags' ``hash_rihs01``. Like ``joint_state_broadcaster`` it publishes
+``sensor_msgs/msg/JointState`` (by name, in its own order: sorted); like a
+``ForwardCommandController`` it takes ``std_msgs/msg/Float64MultiArray`` on
+``/<controller>/commands`` in its ``joints`` order, and in rmw_zenoh mode drops a command without
+the attachment, as rmw_zenoh's subscribers do. Its joints are ideal position servos: each period
+a joint moves toward its command at most at its URDF velocity limit.
+
+It paces itself at 200 Hz, or with ``--lockstep`` publishes the next state as soon as a command
+came (at most ``--lockstep-timeout`` later), so that a test on a loaded machine stays
+deterministic. On exit it writes what it saw (``--out``, JSON): the commands received, dropped and
+malformed, and the commanded joints' range against the URDF's position and velocity limits.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from motionmesh.errors import ConfigError
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
+#: A commanded step this much beyond the velocity limit counts as too fast (float round-off).
+SPEED_TOLERANCE = 1e-6
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def ros2_key(topic: str, msgtype: str, mode: str, domain: int, store) -> str:
+    """The key a ROS 2 topic has on Zenoh: rmw_zenoh's ``<domain>/<topic>/<type>/<hash>`` or
+    zenoh-bridge-ros2dds' topic name (written from rmw_zenoh's design.md)."""
+    name = topic.strip("/")
+    if mode == "zenoh_bridge":
+        return name
+    package, _, message = msgtype.split("/")
+    return f"{domain}/{name}/{package}::msg::dds_::{message}_/{store.hash_rihs01(msgtype)}"
+
+
+@dataclass
+class PeerConfig:
+    """What the stand-in robot is (each maps to one option)."""
+
+    robot: str = "hrp4"
+    mode: str = "rmw_zenoh"
+    domain: int = 0
+    listen: str = "tcp/127.0.0.1:7447"
+    joint_states_topic: str = "/joint_states"
+    command_topic: str = "/position_controller/commands"
+    rate_hz: float = 200.0
+    lockstep: bool = False
+    lockstep_timeout_s: float = 0.02
+    duration_s: float | None = None
+    extra_joints: dict[str, float] = field(default_factory=dict)  # reported and commanded, not the model's
+    omit_joints: tuple[str, ...] = ()  # the model's joints this robot lacks
+    command_joints: tuple[str, ...] = ()  # its controller's `joints` parameter (default: model order, then extras)
+    out: str | None = None
+
+    def __post_init__(self):
+        if self.mode not in ("rmw_zenoh", "zenoh_bridge"):
+            raise ConfigError(f"--mode must be rmw_zenoh or zenoh_bridge, got {self.mode!r}")
+        if not self.rate_hz > 0 or not self.lockstep_timeout_s > 0:
+            raise ConfigError("--rate and --lockstep-timeout must be > 0")
+
+
+class Ros2Peer:
+    """The stand-in robot (module docstring); :meth:`run` until :meth:`stop` or the duration."""
+
+    def __init__(self, config: PeerConfig):
+        from motionmesh.robots.registry import load_robot
+
+        self.config = config
+        robot = load_robot(config.robot)
+        unknown = [j for j in config.omit_joints if j not in robot.joint_names]
+        if unknown:
+            raise ConfigError(f"--omit {unknown[0]}: no joint of {robot.name}")
+        names = [n for n in robot.joint_names if n not in config.omit_joints]
+        model = {n: i for i, n in enumerate(robot.joint_names)}
+        self.command_joints = tuple(names) + tuple(config.extra_joints)  # the controller's `joints` parameter
+        if config.command_joints:
+            if sorted(config.command_joints) != sorted(self.command_joints):
+                raise ConfigError(f"--command-joints must name each of its {len(self.command_joints)} joints once")
+            self.command_joints = tuple(config.command_joints)
+        self.lower = np.array([robot.lower[model[n]] if n in model else -np.inf for n in self.command_joints])
+        self.upper = np.array([robot.upper[model[n]] if n in model else np.inf for n in self.command_joints])
+        self.speed = np.array([robot.velocity_limit[model[n]] if n in model else 1.0 for n in self.command_joints])
+        self.q = np.array([robot.half_sitting[model[n]] if n in model else config.extra_joints[n]
+                           for n in self.command_joints], dtype=float)
+        self.state_order = np.argsort(self.command_joints)  # its own order: by name
+        self.period_s = 1.0 / config.rate_hz
+        self.store = _typestore()
+        self.stop_event = threading.Event()
+        self._cond = threading.Condition()
+        self._command: np.ndarray | None = None
+        self._fresh = False
+        self._previous_command: np.ndarray | None = None
+        self._gid = os.urandom(16)
+        self.counts = {"states_published": 0, "commands_received": 0, "commands_applied": 0,
+                       "commands_without_attachment": 0, "commands_malformed": 0, "commands_wrong_length": 0}
+        self.commanded_min = np.full(len(self.command_joints), np.inf)
+        self.commanded_max = np.full(len(self.command_joints), -np.inf)
+        self.beyond_position_limits = 0
+        self.beyond_velocity_limits = 0
+        self.attachment_seqs: list[int] = []
+
+    def stop(self) -> None:
+        self.stop_event.set()
+        with self._cond:
+            self._cond.notify_all()
+
+    # -- the wire -----------------------------------------------------------------------------
+    def _on_command(self, sample) -> None:
+        from zenoh.ext import Int64, z_deserialize
+
+        if self.config.mode == "rmw_zenoh":
+            if sample.attachment is None:
+                self.counts["commands_without_attachment"] += 1
+                return
+            try:
+                seq, _stamp, gid = z_deserialize(tuple[Int64, Int64, bytes], sample.attachment)
+            except Exception:
+                self.counts["commands_without_attachment"] += 1
+                return
+            if len(gid) != 16:
+                self.counts["commands_without_attachment"] += 1
+                return
+            if len(self.attachment_seqs) < 100000:
+                self.attachment_seqs.append(int(seq))
+        try:
+            msg = self.store.deserialize_cdr(sample.payload.to_bytes(), FLOAT64_MULTI_ARRAY)
+        except Exception:
+            self.counts["commands_malformed"] += 1
+            return
+        data = np.asarray(msg.data, dtype=float)
+        if data.shape != self.q.shape:
+            self.counts["commands_wrong_length"] += 1
+            return
+        with self._cond:
+            self.counts["commands_received"] += 1
+            self._command, self._fresh = data, True
+            self._cond.notify_all()
+
+    def _joint_state(self, velocities: np.ndarray) -> bytes:
+        types = self.store.types
+        now = time.time_ns()
+        stamp = types["builtin_interfaces/msg/Time"](sec=now // 10**9, nanosec=now % 10**9)
+        header = types["std_msgs/msg/Header"](stamp=stamp, frame_id="")
+        order = self.state_order
+        msg = types[JOINT_STATE](header=header, name=[self.command_joints[i] for i in order],
+                                 position=self.q[order].copy(), velocity=velocities[order].copy(),
+                                 effort=np.zeros(0))
+        return bytes(self.store.serialize_cdr(msg, JOINT_STATE))
+
+    # -- the robot ----------------------------------------------------------------------------
+    def _integrate(self) -> np.ndarray:
+        """One period of the servos toward the newest command; the joint velocities, rad/s."""
+        with self._cond:
+            command, fresh, self._fresh = self._command, self._fresh, False
+        if command is None:
+            return np.zeros_like(self.q)
+        if fresh:
+            self.counts["commands_applied"] += 1
+            self.commanded_min = np.minimum(self.commanded_min, command)
+            self.commanded_max = np.maximum(self.commanded_max, command)
+            self.beyond_position_limits += int(np.any((command < self.lower) | (command > self.upper)))
+            if self._previous_command is not None:
+                step = np.abs(command - self._previous_command)
+                self.beyond_velocity_limits += int(np.any(step > self.speed * self.period_s * (1 + SPEED_TOLERANCE)))
+            self._previous_command = command
+        before = self.q.copy()
+        reach = self.speed * self.period_s
+        self.q = self.q + np.clip(command - self.q, -reach, reach)
+        return (self.q - before) / self.period_s
+
+    def run(self) -> dict:
+        import zenoh
+        from zenoh.ext import Int64, z_serialize
+
+        from motionmesh.realtime import PeriodicClock
+        from motionmesh.wire.session import session_config
+
+        config = self.config
+        state_key = ros2_key(config.joint_states_topic, JOINT_STATE, config.mode, config.domain, self.store)
+        command_key = ros2_key(config.command_topic, FLOAT64_MULTI_ARRAY, config.mode, config.domain, self.store)
+        try:
+            session = zenoh.open(session_config(connect="", listen=config.listen))
+        except Exception as exc:
+            raise ConfigError(f"the ROS 2 peer cannot listen on {config.listen}: {exc}") from None
+        try:
+            subscriber = session.declare_subscriber(command_key, self._on_command)
+            publisher = session.declare_publisher(state_key, express=True)
+            clock = PeriodicClock(self.period_s)
+            velocities = np.zeros_like(self.q)
+            sent = 0
+            end = None if config.duration_s is None else time.monotonic() + config.duration_s
+            while not self.stop_event.is_set() and (end is None or time.monotonic() < end):
+                if not config.lockstep:
+                    clock.wait()
+                payload = self._joint_state(velocities)
+                if config.mode == "rmw_zenoh":
+                    sent += 1
+                    attachment = z_serialize((Int64(sent), Int64(time.time_ns()), self._gid))
+                    publisher.put(payload, attachment=attachment)
+                else:
+                    publisher.put(payload)
+                self.counts["states_published"] += 1
+                if config.lockstep:  # the next state once this one is answered
+                    with self._cond:
+                        self._cond.wait_for(lambda: self._fresh or self.stop_event.is_set(),
+                                            timeout=config.lockstep_timeout_s)
+                velocities = self._integrate()
+            subscriber.undeclare()
+        finally:
+            session.close()
+        summary = self.summary()
+        if config.out:
+            from motionmesh.atomic_file import write_atomic
+
+            write_atomic(config.out, json.dumps(summary, indent=2) + "\n")
+        return summary
+
+    def summary(self) -> dict:
+        seen = np.isfinite(self.commanded_min)
+        seqs = self.attachment_seqs
+        return {"mode": self.config.mode, "command_joints": list(self.command_joints), **self.counts,
+                "beyond_position_limits": self.beyond_position_limits,
+                "beyond_velocity_limits": self.beyond_velocity_limits,
+                "attachment_seqs_increasing": bool(all(b > a for a, b in zip(seqs, seqs[1:]))) if seqs else None,
+                "commanded_min": [float(v) if s else None for v, s in zip(self.commanded_min, seen)],
+                "commanded_max": [float(v) if s else None for v, s in zip(self.commanded_max, seen)],
+                "final_positions": self.q.tolist()}
+
+
+def _extra_joint(text: str) -> tuple[str, float]:
+    import argparse
+
+    name, sep, value = text.partition("=")
+    try:
+        return name.strip(), float(value) if sep else 0.0
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--extra-joint takes NAME=RADIANS, got {text!r}") from None
+
+
+def cmd_ros2_peer(args) -> int:
+    from motionmesh.app.services import serve
+
+    config = PeerConfig(robot=args.robot, mode=args.mode, domain=args.domain, listen=args.listen,
+                        joint_states_topic=args.joint_states_topic, command_topic=args.command_topic,
+                        rate_hz=args.rate, lockstep=args.lockstep, lockstep_timeout_s=args.lockstep_timeout,
+                        duration_s=args.duration, extra_joints=dict(args.extra_joint or ()),
+                        omit_joints=tuple(args.omit or ()), out=args.out,
+                        command_joints=tuple(j for j in (args.command_joints or "").split(",") if j))
+    peer = Ros2Peer(config)
+    print(f"ros2-peer: a stand-in {config.robot} ({config.mode}, domain {config.domain}) listening on {config.listen}, "
+          f"{'lockstep' if config.lockstep else f'{config.rate_hz:g} Hz'}; command joints: "
+          f"{len(peer.command_joints)}", flush=True)
+    return serve(peer, "ros2-peer")
+
+
+def add_parser(sub, formatter) -> None:
+    from motionmesh.robots import KNOWN_ROBOTS
+
+    peer = sub.add_parser("ros2-peer", help="a stand-in ros2_control robot on Zenoh, to dry-run the ros2 backend",
+                          description="A stand-in ros2_control robot: publishes sensor_msgs/msg/JointState on "
+                                      "/joint_states and takes std_msgs/msg/Float64MultiArray position commands, "
+                                      "over rmw_zenoh's or zenoh-bridge-ros2dds' wire, with ideal position servos. "
+                                      "Run the bridge with --backend ros2 against it. Stops on Ctrl-C.",
+                          formatter_class=formatter)
+    peer.add_argument("--robot", default="hrp4", choices=KNOWN_ROBOTS, help="whose joints, limits and half-sitting")
+    peer.add_argument("--mode", default="rmw_zenoh", choices=("rmw_zenoh", "zenoh_bridge"),
+                      help="rmw_zenoh's keys and attachments, or zenoh-bridge-ros2dds' plain topics")
+    peer.add_argument("--domain", type=int, default=0, help="the ROS domain id (rmw_zenoh)")
+    peer.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
+                      help="where the bridge reaches it (rmw_zenoh's router port by default)")
+    peer.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC")
+    peer.add_argument("--command-topic", default="/position_controller/commands", metavar="TOPIC")
+    peer.add_argument("--rate", type=float, default=200.0, metavar="HZ", help="its states per second")
+    peer.add_argument("--lockstep", action="store_true",
+                      help="publish the next state once a command came (at most --lockstep-timeout later)")
+    peer.add_argument("--lockstep-timeout", type=float, default=0.02, metavar="S")
+    peer.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this long (wall time)")
+    peer.add_argument("--extra-joint", action="append", type=_extra_joint, metavar="NAME=RAD",
+                      help="a joint it reports and commands that the model does not drive (a finger); repeat")
+    peer.add_argument("--omit", action="append", metavar="JOINT", help="a model joint this robot lacks; repeat")
+    peer.add_argument("--command-joints", default=None, metavar="A,B,...",
+                      help="its controller's joints parameter, the commands' order (default: the model's, then extras)")
+    peer.add_argument("--out", default=None, metavar="FILE.json", help="write what it saw here on exit")
+    peer.set_defaults(handler=cmd_ros2_peer)

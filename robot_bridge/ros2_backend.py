@@ -1,0 +1,394 @@
+"""The ros2 backend: a ros2_control robot behind the same position-control interface as the
+simulation, reached over Zenoh (:mod:`robot_bridge.ros2_wire`: rmw_zenoh or
+zenoh-bridge-ros2dds).
+
+What the robot runs: ``joint_state_broadcaster`` publishing ``sensor_msgs/msg/JointState`` on
+``/joint_states`` at the control rate (its ``publish_rate``: 200 Hz), and a
+``forward_command_controller/ForwardCommandController`` with ``interface_name: position``
+taking ``std_msgs/msg/Float64MultiArray`` on ``/<controller>/commands`` in the order of its
+``joints`` parameter.
+
+The robot owns the clock (as mc_rtc's interfaces do): :meth:`Ros2Backend.step` sends the
+period's target and waits for the robot's next JointState; each one is a period (``seq`` + 1).
+States are read by name, in any order. Joints the command carries that the model does not drive
+(fingers, say) are held where they were measured at :meth:`configure`; a model joint the robot
+does not report is a :class:`Ros2RobotError` at configure, before any command.
+
+Safety (:mod:`robot_bridge.safety`, the same filter as the simulation's) sits in front: limits,
+watchdog, estop, and :data:`VELOCITY_SCALE` of the velocity limits for a first run, a too fast
+step scaled down as a whole (its direction kept, so the soles stay together). The meta tells the
+controller that scale, and it plays the motion that much slower (``ControllerConfig.speed``), so
+the whole motion happens, slowly, rather than its fast parts being cut. A robot
+that stops publishing for ``state_timeout_s`` trips a hold (``robot_silent``: the last target
+is sent again on every later state, until reset). With ``dry_run`` every command is judged and
+counted but none is sent. Without an IMU and odometry nothing measures the base: its pose
+comes from the joints with the soles where they stood (:mod:`robot_bridge.sole_odometry`), and
+the trips that need a measured base (tilt, slipping soles, the COM) are off
+(``description().base_pose`` is False). Nothing tracks the objects either: by default a box
+is taken to be held once both palms are at it and to move with the hands
+(:mod:`robot_bridge.carried_object`), so that the controller follows its plan while carrying
+it instead of reaching back for a box that still seems to be on the table.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from motionmesh.errors import ConfigError, MotionMeshError
+from robot_bridge import ros2_wire
+from robot_bridge.backend import DEFAULT_PERIOD_S, BackendDescription, RobotBackend, RobotState
+from robot_bridge.safety import SafetyFilter
+from robot_bridge.sole_odometry import SoleOdometry
+
+#: The fraction of the velocity limits the safety filter allows on a robot by default: a first
+#: run is slow (the fast parts of a motion lag behind it); raise it once the motion is trusted.
+VELOCITY_SCALE = 0.25
+#: The robot's default Zenoh endpoint: rmw_zenoh's router (``ros2 run rmw_zenoh_cpp rmw_zenohd``)
+#: and zenoh-bridge-ros2dds both listen on port 7447.
+ROBOT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class Ros2RobotError(MotionMeshError):
+    """The robot cannot be driven as configured (not reachable, joints missing), with the reason."""
+
+
+@dataclass(frozen=True)
+class Ros2Config:
+    """The ``[bridge.ros2]`` table: how to reach the robot and map its joints.
+
+    Attributes:
+        mode: ``rmw_zenoh`` (ROS 2 Jazzy and later, ``RMW_IMPLEMENTATION=rmw_zenoh_cpp``) or
+            ``zenoh_bridge`` (zenoh-bridge-ros2dds, any distribution).
+        domain: the ROS domain id (rmw_zenoh's key prefix).
+        connect: the Zenoh endpoint of the robot's side (rmw_zenoh's router, or the bridge).
+        zenoh_config: a Zenoh JSON5 config for the robot's side instead of ``connect``.
+        joint_states_topic: ``joint_state_broadcaster``'s topic.
+        command_topic: the ForwardCommandController's ``/<controller>/commands``.
+        command_joints: the controller's ``joints`` parameter (the command's order), robot
+            names; empty: the model's joints in the robot description's ``joint_names`` order.
+        joint_names: model joint -> the robot's name for it, where they differ (default: the
+            URDF's names).
+        velocity_scale: the fraction of the velocity limits the safety filter allows
+            (:data:`VELOCITY_SCALE`: slow, for a first run on hardware).
+        state_timeout_s: no JointState for this long trips a hold (``robot_silent``); 0.1 s is
+            the watchdog's 20 periods.
+        connect_timeout_s: how long configure waits for the robot's first JointState.
+        dry_run: compute, judge and count every command but send none (shadow mode).
+        object_tracking: ``hands``: a box is held once both palms are at it and moves with them
+            (:mod:`robot_bridge.carried_object`); ``none``: it stays where the scene puts it and
+            whether it is held is unknown (the controller then reaches for it all along).
+        period_s: the robot's control period (``joint_state_broadcaster``'s publish period).
+    """
+
+    mode: str = "rmw_zenoh"
+    domain: int = 0
+    connect: str = ROBOT_ENDPOINT
+    zenoh_config: str | None = None
+    joint_states_topic: str = "/joint_states"
+    command_topic: str = "/position_controller/commands"
+    command_joints: tuple[str, ...] = ()
+    joint_names: dict[str, str] = field(default_factory=dict)
+    velocity_scale: float = VELOCITY_SCALE
+    state_timeout_s: float = 0.1
+    connect_timeout_s: float = 5.0
+    dry_run: bool = False
+    object_tracking: str = "hands"
+    period_s: float = DEFAULT_PERIOD_S
+
+    def __post_init__(self):
+        if self.mode not in ros2_wire.MODES:
+            raise ConfigError(f"the ros2 mode must be one of {', '.join(ros2_wire.MODES)}, got {self.mode!r}")
+        ros2_wire.topic_key(self.joint_states_topic, ros2_wire.JOINT_STATE, self.mode, self.domain)  # checks
+        ros2_wire.topic_key(self.command_topic, ros2_wire.FLOAT64_MULTI_ARRAY, self.mode, self.domain)
+        if not 0 < self.velocity_scale <= 1:
+            raise ConfigError(f"the ros2 velocity_scale must be in (0, 1], got {self.velocity_scale}")
+        for name in ("state_timeout_s", "connect_timeout_s", "period_s"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"the ros2 {name} must be > 0, got {getattr(self, name)}")
+        if self.object_tracking not in ("hands", "none"):
+            raise ConfigError(f"the ros2 object_tracking must be hands or none, got {self.object_tracking!r}")
+        if len(set(self.command_joints)) != len(self.command_joints):
+            raise ConfigError("the ros2 command_joints name a joint twice")
+
+    def __hash__(self):  # joint_names is a dict: hash what identifies the robot's side
+        return hash((self.mode, self.domain, self.connect, self.joint_states_topic, self.command_topic))
+
+
+class _Newest:
+    """The newest JointState, written by Zenoh's thread and taken by the bridge's loop."""
+
+    def __init__(self):
+        self.cond = threading.Condition()
+        self.msg: ros2_wire.JointStateMsg | None = None
+        self.count = 0  # JointStates received
+        self.malformed = 0
+        self.missing_attachment = 0
+
+
+class Ros2Backend(RobotBackend):
+    """A ros2_control robot over Zenoh (module docstring).
+
+    Args:
+        robot: the robot description (joint order, limits, soles).
+        config: the ``[bridge.ros2]`` table.
+        objects: name -> (k, 3) points in the object's frame, m (the box's corners).
+        object_poses: name -> (position (3,), quaternion xyzw (4,)) where the objects stand.
+        object_half_extents: name -> (3,) an object's half sizes, m, for ``object_tracking``.
+        obstacles: static boxes (centre, half extents, rotation), world frame, m.
+        safety: keyword arguments for :class:`SafetyFilter` (``velocity_scale`` defaults to the
+            config's).
+    """
+
+    kind = "ros2"
+    #: the robot's JointStates pace the loop (the bridge runs no clock of its own)
+    paced_by_robot = True
+
+    def __init__(self, robot, config: Ros2Config = Ros2Config(), objects=None, object_poses=None, obstacles=(),
+                 safety: dict | None = None, object_half_extents=None):
+        super().__init__(robot.joint_names, config.period_s)
+        self.robot, self.config = robot, config
+        self.objects = {k: np.asarray(v, dtype=float) for k, v in (objects or {}).items()}
+        self.object_poses = {k: (np.asarray(p, dtype=float), np.asarray(q, dtype=float))
+                             for k, (p, q) in (object_poses or {}).items()}
+        self.obstacles = list(obstacles)
+        self.carried = {}  # name -> CarriedObject: where the hands put it (object_tracking "hands")
+        if config.object_tracking == "hands":
+            from robot_bridge.carried_object import CarriedObject
+
+            self.carried = {name: CarriedObject(*self.object_poses[name], half)
+                            for name, half in (object_half_extents or {}).items() if name in self.object_poses}
+        self.safety = SafetyFilter(robot, config.period_s, **{"velocity_scale": config.velocity_scale,
+                                                               "uniform_velocity_clamp": True, **(safety or {})})
+        self.robot_names = tuple(config.joint_names.get(n, n) for n in robot.joint_names)
+        unknown = sorted(set(config.joint_names) - set(robot.joint_names))
+        if unknown:
+            raise ConfigError(f"[bridge.ros2] joint_names maps {unknown[0]!r}, which is no joint of {robot.name}")
+        self.command_joints = tuple(config.command_joints) or self.robot_names
+        self.state_key = ros2_wire.topic_key(config.joint_states_topic, ros2_wire.JOINT_STATE, config.mode, config.domain)
+        self.command_key = ros2_wire.topic_key(config.command_topic, ros2_wire.FLOAT64_MULTI_ARRAY, config.mode,
+                                               config.domain)
+        self.odometry = SoleOdometry(robot)
+        self.fault: str | None = None  # why the backend tripped a hold (robot_silent)
+        self.counts = {"joint_states": 0, "joint_states_malformed": 0, "commands_sent": 0, "commands_withheld": 0,
+                       "robot_silent": 0}
+        self._newest = _Newest()
+        self._session = None
+        self._publisher = None
+        self._subscriber = None
+        self._taken = 0  # the newest JointState's count at the last read
+        self._measured: RobotState | None = None
+        self._seq = 0
+        self._sent = 0  # rmw_zenoh's sequence numbers count from 1
+        self._gid = os.urandom(16)
+        self._by_names: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._command = None  # (targets index into the command, extra joints' held values)
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def _on_configure(self) -> None:
+        import zenoh
+
+        from motionmesh.wire.session import session_config
+
+        config = self.config
+        if config.zenoh_config is not None:
+            zconfig = session_config(config_file=config.zenoh_config)
+        else:
+            zconfig = session_config(connect=config.connect, listen=None)
+        try:
+            self._session = zenoh.open(zconfig)
+        except Exception as exc:
+            raise Ros2RobotError(f"cannot reach the robot's Zenoh side at {config.zenoh_config or config.connect}: "
+                                 f"{exc}") from None
+        try:
+            self._subscriber = self._session.declare_subscriber(self.state_key, self._on_joint_state)
+            first = self._wait_for_state(0, config.connect_timeout_s)
+            if first is None:
+                raise Ros2RobotError(
+                    f"no {ros2_wire.JOINT_STATE} on {self.state_key!r} within {config.connect_timeout_s:g} s "
+                    f"(is joint_state_broadcaster running, reachable at {config.zenoh_config or config.connect}, "
+                    f"in mode {config.mode}?)")
+            self._command = self._command_layout(first)
+            self._publisher = self._session.declare_publisher(self.command_key, express=True)
+            self._measured = self._to_state(first)
+            self.odometry.reset(self._measured.joint_positions)
+        except Exception:
+            self._close()
+            raise
+
+    def _on_activate(self) -> None:
+        self._seq = 0
+        self.fault = None
+        msg = self._take(block_s=None) or self._newest.msg
+        self._measured = self._to_state(msg)
+        self.safety.reset(posture=self._measured.joint_positions, restart_seq=True)
+        self.safety.observe_state(self._seq)
+
+    def _on_shutdown(self) -> None:
+        self._close()
+
+    def _close(self) -> None:
+        if self._session is not None:
+            try:
+                self._session.close()
+            except Exception:  # already closing
+                pass
+        self._session = self._publisher = self._subscriber = None
+
+    # -- cycle --------------------------------------------------------------------------------
+    def _read(self) -> RobotState:
+        if self._seq == 0 and self._newest.count > self._taken:  # before the first period: the newest posture
+            self._measured = self._to_state(self._take(block_s=None))
+        return self._measured
+
+    def _write(self, joint_position_targets, seq: int | None) -> bool:
+        return self.safety.check(joint_position_targets, self._seq if seq is None else seq).accepted
+
+    def _step(self) -> None:
+        self._send(self.safety.tick())
+        msg = self._take(block_s=self.config.state_timeout_s)
+        if msg is None:
+            self.counts["robot_silent"] += 1
+            if self.fault is None:
+                self.fault = (f"robot_silent: no {ros2_wire.JOINT_STATE} for {self.config.state_timeout_s:g} s")
+                self.safety.trip("robot_silent", self.fault)
+            return  # no new period: the bridge waits again
+        self._seq += 1
+        self._measured = self._to_state(msg)
+        self.safety.observe_state(self._seq)
+
+    # -- estop (the bridge's estop and reset keys) -----------------------------------------------
+    def estop(self) -> None:
+        self.safety.estop()
+
+    def reset_estop(self) -> None:
+        """Leave the estop or a trip: hold the measured posture until the next valid command."""
+        self.fault = None
+        self.safety.reset(posture=self._measured.joint_positions)
+
+    def description(self) -> BackendDescription:
+        return BackendDescription(dict(self.objects), list(self.obstacles), base_pose=False)
+
+    def status(self) -> dict:
+        """The robot side's counters (the bridge's status carries them)."""
+        return {"mode": self.config.mode, "dry_run": self.config.dry_run, "fault": self.fault, **self.counts}
+
+    # -- internals ------------------------------------------------------------------------------
+    def _on_joint_state(self, sample) -> None:
+        newest = self._newest
+        if self.config.mode == "rmw_zenoh" and sample.attachment is None:
+            newest.missing_attachment += 1  # as rmw_zenoh's own subscribers, take it anyway: it is the robot's
+        try:
+            msg = ros2_wire.decode_joint_state(sample.payload.to_bytes())
+        except ros2_wire.Ros2WireError:
+            with newest.cond:
+                newest.malformed += 1
+            return
+        with newest.cond:
+            newest.msg = msg
+            newest.count += 1
+            newest.cond.notify_all()
+
+    def _wait_for_state(self, after: int, timeout_s: float):
+        newest = self._newest
+        deadline = time.monotonic() + timeout_s
+        with newest.cond:
+            while newest.count <= after:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                newest.cond.wait(left)
+            return newest.msg
+
+    def _take(self, block_s: float | None):
+        """The newest JointState newer than the last taken (waiting ``block_s`` at most; None:
+        do not wait), or None."""
+        newest = self._newest
+        with newest.cond:
+            if block_s is not None:
+                deadline = time.monotonic() + block_s
+                while newest.count <= self._taken:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    newest.cond.wait(left)
+            self.counts["joint_states"] = newest.count
+            self.counts["joint_states_malformed"] = newest.malformed
+            if newest.count <= self._taken:
+                return None
+            self._taken = newest.count
+            return newest.msg
+
+    def _indices(self, names: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """Where each model joint is in a JointState with these names (cached per name order)."""
+        found = self._by_names.get(names)
+        if found is None:
+            where = {name: i for i, name in enumerate(names)}
+            missing = [robot for robot in self.robot_names if robot not in where]
+            if missing:
+                raise Ros2RobotError(
+                    f"the robot does not report {len(missing)} of the model's joints ({', '.join(missing[:5])}"
+                    f"{', ...' if len(missing) > 5 else ''}): map them with [bridge.ros2] joint_names")
+            found = (np.array([where[r] for r in self.robot_names]), np.arange(len(names)))
+            self._by_names[names] = found
+        return found
+
+    def _to_state(self, msg) -> RobotState:
+        index, _ = self._indices(msg.names)
+        joints = msg.positions[index]
+        if len(msg.velocities):
+            velocities = msg.velocities[index]
+        elif self._measured is not None:
+            velocities = (joints - self._measured.joint_positions) / self.period_s
+        else:
+            velocities = np.zeros_like(joints)
+        base_position, base_quaternion = self.odometry.base_pose(joints)
+        poses = {k: (p.copy(), q.copy()) for k, (p, q) in self.object_poses.items()}
+        held = None
+        if self.carried:
+            palms = self.odometry.palms()
+            held = False
+            for name, carried in self.carried.items():
+                poses[name], in_hands = carried.update(palms)
+                held = held or in_hands
+        return RobotState(seq=self._seq, time_s=self._seq * self.period_s, joint_positions=joints,
+                          joint_velocities=velocities, base_position=base_position,
+                          base_quaternion_xyzw=base_quaternion, object_poses=poses, objects_held=held)
+
+    def _command_layout(self, msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(command slots of the model's joints, command slots of the others, their held values)."""
+        self._indices(msg.names)  # every model joint reported, or the error
+        model_slot = {robot: i for i, robot in enumerate(self.robot_names)}
+        reported = {name: i for i, name in enumerate(msg.names)}
+        unknown = [j for j in self.command_joints if j not in model_slot and j not in reported]
+        if unknown:
+            raise Ros2RobotError(f"the command's joints {', '.join(unknown)} are neither the model's nor reported "
+                                 f"by the robot: check [bridge.ros2] command_joints")
+        lacking = [r for r in self.robot_names if r not in self.command_joints]
+        if lacking:
+            raise Ros2RobotError(f"the command (the controller's joints parameter) lacks the model's joints "
+                                 f"{', '.join(lacking[:5])}: check [bridge.ros2] command_joints")
+        slots = np.array([self.command_joints.index(r) for r in self.robot_names])
+        others = np.array([i for i, j in enumerate(self.command_joints) if j not in model_slot], dtype=int)
+        held = np.array([msg.positions[reported[self.command_joints[i]]] for i in others], dtype=float)
+        return slots, others, held
+
+    def _send(self, targets) -> None:
+        if self.config.dry_run:
+            self.counts["commands_withheld"] += 1
+            return
+        slots, others, held = self._command
+        command = np.empty(len(self.command_joints))
+        command[slots] = targets
+        command[others] = held
+        payload = ros2_wire.encode_float64_multi_array(command)
+        if self.config.mode == "rmw_zenoh":
+            self._sent += 1
+            self._publisher.put(payload, attachment=ros2_wire.rmw_attachment(self._sent, time.time_ns(), self._gid))
+        else:
+            self._publisher.put(payload)
+        self.counts["commands_sent"] += 1

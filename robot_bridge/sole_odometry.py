@@ -1,0 +1,69 @@
+"""The base pose of a robot that measures only its joints: legged odometry on fixed soles.
+
+A ros2_control robot without an IMU and odometry reports its joint angles only, but the
+controller's kinematics (the distance mesh in the world frame, the balance and fixed-feet tasks)
+need the base's pose. The soles do not move (the fixed-feet task is the controller's first
+priority, and the bridge keeps the robot standing), so the base is where the soles, kept
+where they stood, put it:
+
+    T_world_base = T_world_sole(0) * inverse(T_base_sole(q))
+
+averaged over both soles (positions averaged, orientations as the normalised sum of their
+quaternions). At :meth:`SoleOdometry.reset` the robot is taken upright (base quaternion
+identity, as nothing measures a tilt) with the soles' midpoint at the world origin on the floor,
+where the simulation stands it (:func:`motionmesh.robots.registry.half_sitting_configuration`).
+Units: m, quaternions x, y, z, w.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from motionmesh.robots.registry import RobotDescription, build_pinocchio_model
+
+
+class SoleOdometry:
+    """Base pose from the joint angles, the soles held where they stood (module docstring)."""
+
+    def __init__(self, robot: RobotDescription):
+        self.model = build_pinocchio_model(robot)
+        self.data = self.model.createData()
+        self.sole_ids = [self.model.getFrameId(name) for name in robot.sole_frames]
+        #: the palms (the ``l_hand`` / ``r_hand`` keypoints) where the robot has them
+        self.palm_ids = [self.model.getFrameId(f"mm_{side}_hand") for side in ("l", "r")
+                         if self.model.existFrame(f"mm_{side}_hand")]
+        self._q = pin.neutral(self.model)  # base at the identity: frames are base-relative
+        self._soles_world: list[pin.SE3] | None = None
+
+    def _soles_in_base(self, joints) -> list[pin.SE3]:
+        self._q[7:] = joints
+        pin.framesForwardKinematics(self.model, self.data, self._q)
+        return [self.data.oMf[i].copy() for i in self.sole_ids]
+
+    def reset(self, joints) -> None:
+        """Stand here: upright, the soles' midpoint at the world origin (module docstring)."""
+        soles = self._soles_in_base(np.asarray(joints, dtype=float))
+        shift = -(soles[0].translation + soles[1].translation) / 2
+        self._soles_world = [pin.SE3(s.rotation, s.translation + shift) for s in soles]
+
+    def base_pose(self, joints) -> tuple[np.ndarray, np.ndarray]:
+        """(position (3,) m, quaternion xyzw (4,)) of the base at ``joints`` (rad, joint order);
+        :meth:`palms` then gives the palms at this posture."""
+        if self._soles_world is None:
+            self.reset(joints)
+        soles = self._soles_in_base(np.asarray(joints, dtype=float))
+        bases = [world * sole.inverse() for world, sole in zip(self._soles_world, soles)]
+        quats = [pin.Quaternion(b.rotation).coeffs() for b in bases]  # x, y, z, w
+        if np.dot(quats[0], quats[1]) < 0:
+            quats[1] = -quats[1]
+        quat = quats[0] + quats[1]
+        quat = quat / np.linalg.norm(quat)
+        position = (bases[0].translation + bases[1].translation) / 2
+        self._base = pin.SE3(pin.Quaternion(quat[3], *quat[:3]).toRotationMatrix(), position)
+        return position, quat
+
+    def palms(self) -> np.ndarray:
+        """(2, 3) world positions of the left and right palm at the last :meth:`base_pose`, m
+        ((0, 3) for a robot without hand keypoints)."""
+        return np.array([self._base.act(self.data.oMf[i].translation) for i in self.palm_ids]).reshape(-1, 3)

@@ -1,0 +1,159 @@
+"""The ros2 backend against a stand-in ros2_control robot in another process (``motionmesh
+ros2-peer``: rosbags' encoder and zenoh's own serializer, not the bridge's), in both wire modes:
+states read by name, commands in the controller's joint order with the joints the model does not
+drive held, rmw_zenoh's attachment, and the safety around it (missing joints and a robot that
+is not there refused before any command, a dry run that sends nothing, a silent robot held)."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from motionmesh.wire.session import free_endpoint
+from robot_bridge.ros2_backend import Ros2Backend, Ros2Config, Ros2RobotError
+
+MODES = ("rmw_zenoh", "zenoh_bridge")
+
+
+class Peer:
+    """``motionmesh ros2-peer`` in its own process; :meth:`stop` returns what it saw."""
+
+    def __init__(self, tmp_path, mode, *flags):
+        self.endpoint = free_endpoint()
+        self.out = tmp_path / f"peer-{mode}-{time.monotonic_ns()}.json"
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "motionmesh", "ros2-peer", "--mode", mode, "--listen", self.endpoint,
+             "--out", str(self.out), *flags], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        said = self.process.stdout.readline()  # it listens once it has said so
+        assert said.startswith("ros2-peer:"), said
+
+    def stop(self) -> dict:
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+        assert self.process.wait(timeout=20) == 0, self.process.stdout.read()
+        return json.loads(self.out.read_text())
+
+
+@pytest.fixture()
+def peers(tmp_path):
+    started = []
+
+    def start(mode, *flags):
+        started.append(Peer(tmp_path, mode, *flags))
+        return started[-1]
+
+    yield start
+    for peer in started:
+        if peer.process.poll() is None:
+            peer.process.kill()
+            peer.process.wait()
+
+
+def _backend(robot, peer, mode, **config):
+    return Ros2Backend(robot, Ros2Config(mode=mode, connect=peer.endpoint, connect_timeout_s=10.0, **config))
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_states_are_read_by_name_and_commands_go_in_the_controllers_order(mode, peers, robot):
+    order = ("R_FINGER",) + tuple(robot.joint_names)[::-1]  # the peer's ForwardCommandController joints
+    peer = peers(mode, "--lockstep", "--extra-joint", "R_FINGER=0.3", "--command-joints", ",".join(order))
+    backend = _backend(robot, peer, mode, command_joints=order, velocity_scale=1.0)
+    with backend:
+        state = backend.read()
+        # the peer reports its joints sorted by name: read by name they are half-sitting, model order
+        np.testing.assert_allclose(state.joint_positions, robot.half_sitting, atol=1e-12)
+        chest = robot.joint_names.index("CHEST_Y")
+        for k in range(50):
+            state = backend.read()
+            target = np.array(robot.half_sitting, dtype=float)
+            target[chest] += 0.002 * (k + 1)
+            assert backend.write(target, state.seq)
+            backend.step()
+        assert backend.read().seq == 50
+    seen = peer.stop()
+    assert seen["command_joints"] == list(order)
+    assert seen["commands_received"] == 50 and seen["commands_without_attachment"] == 0
+    assert seen["commands_wrong_length"] == 0 and seen["beyond_position_limits"] == 0
+    final = dict(zip(seen["command_joints"], seen["final_positions"]))
+    half_sitting = dict(zip(robot.joint_names, robot.half_sitting))
+    assert final["CHEST_Y"] == pytest.approx(half_sitting["CHEST_Y"] + 0.1, abs=1e-9)  # 50 x 2 mrad, ideal servos
+    assert final["R_HIP_P"] == pytest.approx(half_sitting["R_HIP_P"], abs=1e-12)
+    finger = seen["command_joints"].index("R_FINGER")
+    assert seen["commanded_min"][finger] == seen["commanded_max"][finger] == pytest.approx(0.3)  # held as measured
+    if mode == "rmw_zenoh":  # the attachment rmw_zenoh's subscribers require, its sequence counting up
+        assert seen["attachment_seqs_increasing"] is True
+    assert backend.status()["commands_sent"] == 50
+
+
+def test_a_model_joint_the_robot_lacks_is_refused_before_any_command(peers, robot):
+    peer = peers("rmw_zenoh", "--omit", "NECK_Y")
+    backend = _backend(robot, peer, "rmw_zenoh")
+    with pytest.raises(Ros2RobotError, match="does not report 1 of the model's joints \\(NECK_Y\\).*joint_names"):
+        backend.configure()
+    assert peer.stop()["commands_received"] == 0
+
+
+def test_joints_named_otherwise_on_the_robot_are_mapped_by_config(peers, robot, tmp_path):
+    """The peer's NECK_Y is missing; the robot calls it HEAD_YAW (an extra joint): mapped, it runs."""
+    peer = peers("zenoh_bridge", "--omit", "NECK_Y", "--extra-joint", "HEAD_YAW=0.2", "--lockstep")
+    order = tuple(n for n in robot.joint_names if n != "NECK_Y") + ("HEAD_YAW",)
+    backend = _backend(robot, peer, "zenoh_bridge", joint_names={"NECK_Y": "HEAD_YAW"}, command_joints=order)
+    with backend:
+        assert backend.read().joint_positions[robot.joint_names.index("NECK_Y")] == pytest.approx(0.2)
+        state = backend.read()
+        backend.write(state.joint_positions, state.seq)
+        backend.step()
+    assert peer.stop()["commands_received"] == 1
+
+
+def test_a_robot_that_is_not_there_is_a_clear_error(robot):
+    backend = Ros2Backend(robot, Ros2Config(connect=free_endpoint(), connect_timeout_s=0.5))
+    with pytest.raises(Ros2RobotError, match="no sensor_msgs/msg/JointState on '0/joint_states/sensor_msgs::msg"):
+        backend.configure()
+
+
+def test_a_dry_run_judges_every_command_and_sends_none(peers, robot):
+    peer = peers("rmw_zenoh")  # at 200 Hz, as a robot
+    with _backend(robot, peer, "rmw_zenoh", dry_run=True) as backend:
+        for _ in range(40):
+            state = backend.read()
+            target = state.joint_positions + 0.5  # far too fast: clamped, counted
+            backend.write(target, state.seq)
+            backend.step()
+        status = backend.status()
+    assert status["commands_withheld"] == 40 and status["commands_sent"] == 0
+    assert backend.safety.counts["velocity_limit"] == 40
+    seen = peer.stop()
+    assert seen["commands_received"] == 0 and seen["states_published"] > 40
+
+
+def test_a_robot_that_falls_silent_trips_a_hold_with_its_reason(peers, robot):
+    peer = peers("zenoh_bridge", "--duration", "1.0")  # publishes for a second, then is gone
+    with _backend(robot, peer, "zenoh_bridge") as backend:
+        deadline = time.monotonic() + 10
+        while backend.fault is None and time.monotonic() < deadline:
+            state = backend.read()
+            backend.write(state.joint_positions, state.seq)
+            backend.step()
+        assert backend.fault.startswith("robot_silent: no sensor_msgs/msg/JointState for 0.1 s")
+        assert backend.safety.mode == "stopped" and backend.safety.counts["robot_silent"] == 1
+        state = backend.read()
+        assert not backend.write(state.joint_positions, state.seq)  # held until reset
+    peer.stop()
+
+
+def test_the_velocity_scale_slows_a_step_as_a_whole(robot):
+    """A quarter of the limits, the step scaled as one: its direction (the legs' coordination) kept."""
+    from robot_bridge.safety import SafetyFilter
+
+    safety = SafetyFilter(robot, 0.005, velocity_scale=0.25, uniform_velocity_clamp=True)
+    safety.reset(posture=robot.half_sitting)
+    step = np.linspace(-1.0, 1.0, len(robot.joint_names)) * robot.velocity_limit * 0.005  # the limits' own
+    verdict = safety.check(robot.half_sitting + step, None)
+    moved = verdict.target - np.clip(robot.half_sitting, safety.soft_lower, safety.soft_upper)
+    np.testing.assert_allclose(moved, step * 0.25, atol=1e-12)
+    assert verdict.reasons == ("velocity_limit",)

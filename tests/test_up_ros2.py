@@ -1,0 +1,53 @@
+"""``motionmesh up --backend ros2``: the services drive a ros2_control robot, a stand-in one in
+another process (``motionmesh ros2-peer``, its own encoders), in both wire modes, through a full
+box motion; the peer says what it was commanded."""
+
+import json
+
+import numpy as np
+import pytest
+
+from motionmesh.app.up import UpSettings, run_up
+from motionmesh.model_artifact import save_model
+from motionmesh.robots.registry import load_robot
+from motionmesh.wire.session import free_endpoint
+from tests.test_ros2_backend import Peer
+
+
+@pytest.fixture(scope="module")
+def model_file(box_model, tmp_path_factory):
+    return save_model(box_model, tmp_path_factory.mktemp("up_ros2") / "box.mmm")
+
+
+@pytest.mark.parametrize("mode, velocity_scale", [("rmw_zenoh", None), ("zenoh_bridge", 1.0)])
+def test_up_runs_a_full_box_motion_on_a_ros2_control_robot(mode, velocity_scale, model_file, box_model, tmp_path):
+    config = None
+    if velocity_scale is not None:  # the default quarter speed in one mode, full speed in the other
+        config = tmp_path / "services.toml"
+        config.write_text(f"[bridge.ros2]\nvelocity_scale = {velocity_scale}\n")
+    peer = Peer(tmp_path, mode, "--lockstep")
+    settings = UpSettings(model=str(model_file), lockstep=True, backend="ros2", ros2_mode=mode,
+                          ros2_connect=peer.endpoint, endpoint=free_endpoint(), out=str(tmp_path / "run"), quiet=True,
+                          config=None if config is None else str(config))
+    summary = json.loads(run_up(settings).read_text())
+    seen = peer.stop()
+    robot = load_robot("hrp4")
+    speed = 0.25 if velocity_scale is None else velocity_scale
+    motion_s = (2.0 + box_model.n_frames / box_model.rate_hz) / speed  # the robot's slow settle, then the frames
+    bridge = summary["bridge"]
+    assert bridge["states_sent"] == round((0.5 + motion_s + 1.0) / 0.005)  # the whole motion and its tail
+    assert bridge["robot_side"]["mode"] == mode and bridge["tripped"] is None and bridge["commands_rejected"] == 0
+    # every command the bridge sent reached the robot (rmw_zenoh's with the attachment it requires)
+    assert seen["commands_received"] == bridge["robot_side"]["commands_sent"] >= bridge["states_sent"] - 2
+    assert seen["commands_without_attachment"] == 0 and seen["commands_malformed"] == 0
+    # ... within the joint limits, positions and speeds
+    assert seen["beyond_position_limits"] == 0 and seen["beyond_velocity_limits"] == 0
+    assert np.all(np.array(seen["commanded_min"]) >= robot.lower) and np.all(np.array(seen["commanded_max"]) <= robot.upper)
+    # ... and it was the box motion: the arms swung the box across (the palms held it for a while)
+    assert summary["controller"]["outcomes"].get("full", 0) > 0.8 * motion_s / 0.005
+    assert summary["objects_held_s"] > 1.0 / speed
+    commanded = dict(zip(seen["command_joints"], np.subtract(seen["commanded_max"], seen["commanded_min"])))
+    assert commanded["R_SHOULDER_P"] > 0.5 and commanded["L_SHOULDER_P"] > 0.5
+    # the feet stayed (the base pose is the soles' odometry) and the whole body moved as planned
+    assert not summary["fell"] and summary["feet_drift_max"] < 1e-3
+    assert summary["task"] is None  # nothing measured the box
