@@ -21,10 +21,12 @@ controller that scale, and it plays the motion that much slower (``ControllerCon
 the whole motion happens, slowly, rather than its fast parts being cut. A robot
 that stops publishing for ``state_timeout_s`` trips a hold (``robot_silent``: the last target
 is sent again on every later state, until reset). With ``dry_run`` every command is judged and
-counted but none is sent. Without an IMU and odometry nothing measures the base: its pose
-comes from the joints with the soles where they stood (:mod:`robot_bridge.sole_odometry`), and
-the trips that need a measured base (tilt, slipping soles, the COM) are off
-(``description().base_pose`` is False). Nothing tracks the objects either: by default a box
+counted but none is sent. The base: an odometry topic (``nav_msgs/msg/Odometry``) gives its
+pose; an IMU (``sensor_msgs/msg/Imu``, its frame taken as the root link's) its orientation, the
+position then coming from the soles; with neither, nothing measures it: its pose comes from
+the joints with the soles where they stood (:mod:`robot_bridge.sole_odometry`), and the trips
+that need a measured base (tilt, slipping soles, the COM) are off (``description().base_pose``
+is False). Nothing tracks the objects either: by default a box
 is taken to be held once both palms are at it and to move with the hands
 (:mod:`robot_bridge.carried_object`), so that the controller follows its plan while carrying
 it instead of reaching back for a box that still seems to be on the table.
@@ -79,6 +81,10 @@ class Ros2Config:
             the watchdog's 20 periods.
         connect_timeout_s: how long configure waits for the robot's first JointState.
         dry_run: compute, judge and count every command but send none (shadow mode).
+        imu_topic: a ``sensor_msgs/msg/Imu`` on the root link (its orientation), "" for none:
+            the tilt and COM trips watch it.
+        odometry_topic: a ``nav_msgs/msg/Odometry`` of the root link in the world, "" for none:
+            the base pose itself; all trips watch it.
         object_tracking: ``hands``: a box is held once both palms are at it and moves with them
             (:mod:`robot_bridge.carried_object`); ``none``: it stays where the scene puts it and
             whether it is held is unknown (the controller then reaches for it all along).
@@ -97,6 +103,8 @@ class Ros2Config:
     state_timeout_s: float = 0.1
     connect_timeout_s: float = 5.0
     dry_run: bool = False
+    imu_topic: str = ""
+    odometry_topic: str = ""
     object_tracking: str = "hands"
     period_s: float = DEFAULT_PERIOD_S
 
@@ -105,6 +113,9 @@ class Ros2Config:
             raise ConfigError(f"the ros2 mode must be one of {', '.join(ros2_wire.MODES)}, got {self.mode!r}")
         ros2_wire.topic_key(self.joint_states_topic, ros2_wire.JOINT_STATE, self.mode, self.domain)  # checks
         ros2_wire.topic_key(self.command_topic, ros2_wire.FLOAT64_MULTI_ARRAY, self.mode, self.domain)
+        for topic, msgtype in ((self.imu_topic, ros2_wire.IMU), (self.odometry_topic, ros2_wire.ODOMETRY)):
+            if topic:
+                ros2_wire.topic_key(topic, msgtype, self.mode, self.domain)
         if not 0 < self.velocity_scale <= 1:
             raise ConfigError(f"the ros2 velocity_scale must be in (0, 1], got {self.velocity_scale}")
         for name in ("state_timeout_s", "connect_timeout_s", "period_s"):
@@ -177,6 +188,10 @@ class Ros2Backend(RobotBackend):
         self.counts = {"joint_states": 0, "joint_states_malformed": 0, "commands_sent": 0, "commands_withheld": 0,
                        "robot_silent": 0}
         self._newest = _Newest()
+        #: the base's sensors: topic -> (message type, decoder, the newest decoded value or None)
+        self._base_sensors = {topic: [msgtype, decode, None] for topic, msgtype, decode in (
+            (config.imu_topic, ros2_wire.IMU, ros2_wire.decode_imu_orientation),
+            (config.odometry_topic, ros2_wire.ODOMETRY, ros2_wire.decode_odometry_pose)) if topic}
         self._session = None
         self._publisher = None
         self._subscriber = None
@@ -206,12 +221,16 @@ class Ros2Backend(RobotBackend):
                                  f"{exc}") from None
         try:
             self._subscriber = self._session.declare_subscriber(self.state_key, self._on_joint_state)
+            self._sensor_subscribers = [self._session.declare_subscriber(
+                ros2_wire.topic_key(topic, sensor[0], config.mode, config.domain),
+                lambda sample, sensor=sensor: self._on_base_sensor(sample, sensor)) for topic, sensor in self._base_sensors.items()]
             first = self._wait_for_state(0, config.connect_timeout_s)
             if first is None:
                 raise Ros2RobotError(
                     f"no {ros2_wire.JOINT_STATE} on {self.state_key!r} within {config.connect_timeout_s:g} s "
                     f"(is joint_state_broadcaster running, reachable at {config.zenoh_config or config.connect}, "
                     f"in mode {config.mode}?)")
+            self._wait_for_base_sensors(config.connect_timeout_s)
             self._command = self._command_layout(first)
             self._publisher = self._session.declare_publisher(self.command_key, express=True)
             self._measured = self._to_state(first)
@@ -257,8 +276,16 @@ class Ros2Backend(RobotBackend):
                 self.fault = (f"robot_silent: no {ros2_wire.JOINT_STATE} for {self.config.state_timeout_s:g} s")
                 self.safety.trip("robot_silent", self.fault)
             return  # no new period: the bridge waits again
+        try:
+            measured = self._to_state(msg)
+        except Ros2RobotError as exc:  # the robot stopped reporting a joint: hold, as if silent
+            if self.fault is None:
+                self.fault = f"joints_missing: {exc}"
+                self.safety.trip("joints_missing", self.fault)
+            return
         self._seq += 1
-        self._measured = self._to_state(msg)
+        self._measured = measured
+        self._measured.seq, self._measured.time_s = self._seq, self._seq * self.period_s
         self.safety.observe_state(self._seq)
 
     # -- estop (the bridge's estop and reset keys) -----------------------------------------------
@@ -271,7 +298,8 @@ class Ros2Backend(RobotBackend):
         self.safety.reset(posture=self._measured.joint_positions)
 
     def description(self) -> BackendDescription:
-        return BackendDescription(dict(self.objects), list(self.obstacles), base_pose=False)
+        """The task's objects and obstacles; the base pose measured where an IMU or odometry is."""
+        return BackendDescription(dict(self.objects), list(self.obstacles), base_pose=bool(self._base_sensors))
 
     def status(self) -> dict:
         """The robot side's counters (the bridge's status carries them)."""
@@ -292,6 +320,21 @@ class Ros2Backend(RobotBackend):
             newest.msg = msg
             newest.count += 1
             newest.cond.notify_all()
+
+    def _on_base_sensor(self, sample, sensor: list) -> None:
+        try:
+            sensor[2] = sensor[1](sample.payload.to_bytes())
+        except ros2_wire.Ros2WireError:
+            self.counts["base_sensor_malformed"] = self.counts.get("base_sensor_malformed", 0) + 1
+
+    def _wait_for_base_sensors(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        for topic, (msgtype, _, _) in self._base_sensors.items():
+            while self._base_sensors[topic][2] is None:
+                if time.monotonic() > deadline:
+                    raise Ros2RobotError(f"no {msgtype} on {topic} within {timeout_s:g} s (configured in "
+                                         f"[bridge.ros2]; \"\" if the robot has none)")
+                time.sleep(0.01)
 
     def _wait_for_state(self, after: int, timeout_s: float):
         newest = self._newest
@@ -346,7 +389,12 @@ class Ros2Backend(RobotBackend):
             velocities = (joints - self._measured.joint_positions) / self.period_s
         else:
             velocities = np.zeros_like(joints)
-        base_position, base_quaternion = self.odometry.base_pose(joints)
+        imu = self._base_sensors.get(self.config.imu_topic, (None, None, None))[2]
+        odometry = self._base_sensors.get(self.config.odometry_topic, (None, None, None))[2]
+        base_position, base_quaternion = self.odometry.base_pose(joints, imu)
+        if odometry is not None:
+            base_position, base_quaternion = odometry[0].copy(), odometry[1].copy()
+            self.odometry.set_base(base_position, base_quaternion)
         poses = {k: (p.copy(), q.copy()) for k, (p, q) in self.object_poses.items()}
         held = None
         if self.carried:

@@ -27,6 +27,8 @@ from motionmesh.errors import ConfigError, MotionMeshError
 MODES = ("rmw_zenoh", "zenoh_bridge")
 JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
+IMU = "sensor_msgs/msg/Imu"
+ODOMETRY = "nav_msgs/msg/Odometry"
 #: rmw_zenoh's attachment (rmw_zenoh_cpp 0.2.4 and later, ``AttachmentData``): int64 sequence
 #: number, int64 source timestamp (ns since the epoch), then the 16-byte GID as zenoh-cpp's
 #: serializer writes a std::array: its length (16, one byte) before it. 33 bytes, little-endian.
@@ -98,10 +100,7 @@ class JointStateMsg:
 
 def decode_joint_state(data: bytes) -> JointStateMsg:
     """A JointState from CDR; :class:`Ros2WireError` with the reason if it is not one."""
-    try:
-        msg = typestore().deserialize_cdr(bytes(data), JOINT_STATE)
-    except Exception as exc:  # rosbags raises its own errors (and struct's) on short or bad bytes
-        raise Ros2WireError(f"not a {JOINT_STATE}: {exc}") from None
+    msg = _deserialize(data, JOINT_STATE)
     names = tuple(str(n) for n in msg.name)
     positions = np.asarray(msg.position, dtype=float)
     velocities = np.asarray(msg.velocity, dtype=float)
@@ -119,3 +118,37 @@ def encode_float64_multi_array(values) -> bytes:
     layout = types["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
     msg = types[FLOAT64_MULTI_ARRAY](layout=layout, data=np.asarray(values, dtype=np.float64))
     return bytes(store.serialize_cdr(msg, FLOAT64_MULTI_ARRAY))
+
+
+def _deserialize(data: bytes, msgtype: str):
+    try:
+        return typestore().deserialize_cdr(bytes(data), msgtype)
+    except Exception as exc:  # rosbags raises its own errors (and struct's) on short or bad bytes
+        raise Ros2WireError(f"not a {msgtype}: {exc}") from None
+
+
+def _unit_quaternion(q, msgtype: str) -> np.ndarray:
+    quat = np.array([q.x, q.y, q.z, q.w], dtype=float)
+    norm = float(np.linalg.norm(quat))
+    if not (np.isfinite(quat).all() and abs(norm - 1.0) < 1e-3):
+        raise Ros2WireError(f"a {msgtype} whose orientation is no unit quaternion ({quat.round(4).tolist()})")
+    return quat / norm
+
+
+def decode_imu_orientation(data: bytes) -> np.ndarray:
+    """The orientation (quaternion x, y, z, w) of a ``sensor_msgs/msg/Imu``; an IMU that gives
+    none (its covariance's first entry -1, per the message's definition) is an error."""
+    msg = _deserialize(data, IMU)
+    if len(msg.orientation_covariance) and msg.orientation_covariance[0] == -1:
+        raise Ros2WireError(f"a {IMU} without an orientation estimate (orientation_covariance[0] = -1)")
+    return _unit_quaternion(msg.orientation, IMU)
+
+
+def decode_odometry_pose(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """(position (3,) m, quaternion x, y, z, w) of a ``nav_msgs/msg/Odometry``'s pose."""
+    msg = _deserialize(data, ODOMETRY)
+    position = msg.pose.pose.position
+    xyz = np.array([position.x, position.y, position.z], dtype=float)
+    if not np.isfinite(xyz).all():
+        raise Ros2WireError(f"a {ODOMETRY} with a non-finite position")
+    return xyz, _unit_quaternion(msg.pose.pose.orientation, ODOMETRY)

@@ -47,21 +47,36 @@ class SoleOdometry:
         shift = -(soles[0].translation + soles[1].translation) / 2
         self._soles_world = [pin.SE3(s.rotation, s.translation + shift) for s in soles]
 
-    def base_pose(self, joints) -> tuple[np.ndarray, np.ndarray]:
+    def base_pose(self, joints, orientation_xyzw=None) -> tuple[np.ndarray, np.ndarray]:
         """(position (3,) m, quaternion xyzw (4,)) of the base at ``joints`` (rad, joint order);
-        :meth:`palms` then gives the palms at this posture."""
+        :meth:`palms` then gives the palms at this posture. ``orientation_xyzw``: the base's
+        measured orientation (an IMU's): then only the position comes from the soles (their
+        midpoint kept where it stood), and the tilt and the COM are the measured ones."""
         if self._soles_world is None:
             self.reset(joints)
         soles = self._soles_in_base(np.asarray(joints, dtype=float))
-        bases = [world * sole.inverse() for world, sole in zip(self._soles_world, soles)]
-        quats = [pin.Quaternion(b.rotation).coeffs() for b in bases]  # x, y, z, w
-        if np.dot(quats[0], quats[1]) < 0:
-            quats[1] = -quats[1]
-        quat = quats[0] + quats[1]
-        quat = quat / np.linalg.norm(quat)
-        position = (bases[0].translation + bases[1].translation) / 2
-        self._base = pin.SE3(pin.Quaternion(quat[3], *quat[:3]).toRotationMatrix(), position)
+        if orientation_xyzw is not None:
+            quat = np.asarray(orientation_xyzw, dtype=float)
+            quat = quat / np.linalg.norm(quat)
+            rotation = pin.Quaternion(quat[3], *quat[:3]).toRotationMatrix()
+            position = np.mean([world.translation - rotation @ sole.translation
+                                for world, sole in zip(self._soles_world, soles)], axis=0)
+        else:
+            bases = [world * sole.inverse() for world, sole in zip(self._soles_world, soles)]
+            quats = [pin.Quaternion(b.rotation).coeffs() for b in bases]  # x, y, z, w
+            if np.dot(quats[0], quats[1]) < 0:
+                quats[1] = -quats[1]
+            quat = quats[0] + quats[1]
+            quat = quat / np.linalg.norm(quat)
+            rotation = pin.Quaternion(quat[3], *quat[:3]).toRotationMatrix()
+            position = (bases[0].translation + bases[1].translation) / 2
+        self._base = pin.SE3(rotation, position)
         return position, quat
+
+    def set_base(self, position, quaternion_xyzw) -> None:
+        """A measured base pose (odometry) for :meth:`palms`, at the joints of the last :meth:`base_pose`."""
+        quat = np.asarray(quaternion_xyzw, dtype=float)
+        self._base = pin.SE3(pin.Quaternion(quat[3], *quat[:3]).toRotationMatrix(), np.asarray(position, dtype=float))
 
     def palms(self) -> np.ndarray:
         """(2, 3) world positions of the left and right palm at the last :meth:`base_pose`, m

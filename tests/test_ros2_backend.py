@@ -31,8 +31,9 @@ class Peer:
         said = self.process.stdout.readline()  # it listens once it has said so
         assert said.startswith("ros2-peer:"), said
 
-    def stop(self) -> dict:
-        if self.process.poll() is None:
+    def stop(self, by_itself: bool = False) -> dict:
+        """What it saw: once it ended ``by_itself`` (its --duration), else once asked to stop."""
+        if not by_itself and self.process.poll() is None:
             self.process.send_signal(signal.SIGINT)
         assert self.process.wait(timeout=20) == 0, self.process.stdout.read()
         return json.loads(self.out.read_text())
@@ -143,7 +144,7 @@ def test_a_robot_that_falls_silent_trips_a_hold_with_its_reason(peers, robot):
         assert backend.safety.mode == "stopped" and backend.safety.counts["robot_silent"] == 1
         state = backend.read()
         assert not backend.write(state.joint_positions, state.seq)  # held until reset
-    peer.stop()
+    peer.stop(by_itself=True)
 
 
 def test_the_velocity_scale_slows_a_step_as_a_whole(robot):
@@ -157,3 +158,42 @@ def test_the_velocity_scale_slows_a_step_as_a_whole(robot):
     moved = verdict.target - np.clip(robot.half_sitting, safety.soft_lower, safety.soft_upper)
     np.testing.assert_allclose(moved, step * 0.25, atol=1e-12)
     assert verdict.reasons == ("velocity_limit",)
+
+
+def test_an_imu_turns_the_tilt_trip_on(peers, robot):
+    """With the IMU's topic configured the base's orientation is measured: the peer's IMU pitching
+    30 degrees trips base_tilt (without one the tilt trip is off, said by base_pose False)."""
+    from robot_bridge.safety import StateWatch, TripLimits
+
+    peer = peers("rmw_zenoh", "--imu-topic", "/imu", "--tilt-at", "3.0")
+    with _backend(robot, peer, "rmw_zenoh", imu_topic="/imu") as backend:
+        assert backend.description().base_pose
+        watch = StateWatch(robot, backend.safety, TripLimits(), base_pose=True)
+        first = backend.read()
+        np.testing.assert_allclose(first.base_quaternion_xyzw, [0, 0, 0, 1], atol=1e-12)
+        deadline = time.monotonic() + 10
+        while watch.tripped is None and time.monotonic() < deadline:
+            state = backend.read()
+            watch.observe(state)
+            backend.write(state.joint_positions, state.seq)
+            backend.step()
+        assert watch.tripped == "base_tilt: 30 degrees"
+        assert state.seq > 100  # upright at first
+    peer.stop()
+    without = Ros2Backend(robot, Ros2Config())
+    assert not without.description().base_pose
+
+
+def test_odometry_gives_the_base_pose(peers, robot):
+    peer = peers("zenoh_bridge", "--odometry-topic", "/odom")
+    with _backend(robot, peer, "zenoh_bridge", odometry_topic="/odom") as backend:
+        state = backend.read()
+        assert backend.description().base_pose
+        np.testing.assert_allclose(state.base_position, [0.0, 0.0, 0.75])
+        np.testing.assert_allclose(state.base_quaternion_xyzw, [0.0, 0.0, 0.0, 1.0])
+    peer.stop()
+    peer = peers("zenoh_bridge")  # configured, but the robot publishes none: refused at start
+    with pytest.raises(Ros2RobotError, match="no nav_msgs/msg/Odometry on /odom within 3 s"):
+        Ros2Backend(robot, Ros2Config(mode="zenoh_bridge", connect=peer.endpoint, odometry_topic="/odom",
+                                      connect_timeout_s=3.0)).configure()
+    peer.stop()

@@ -115,3 +115,50 @@ def test_a_payload_that_is_no_joint_state_is_refused_with_a_reason():
     cdr.doubles([])
     with pytest.raises(Ros2WireError, match="2 names, 1 positions"):
         decode_joint_state(cdr.bytes())
+
+
+def _header(cdr):
+    cdr.prim("i", 1)
+    cdr.prim("I", 2)
+    cdr.string("odom")
+
+
+def _fixed(cdr, values):  # a fixed-size array: no length before it
+    for value in values:
+        cdr.prim("d", value)
+
+
+def test_an_imus_orientation_and_an_odometrys_pose_are_read_from_cdr_built_by_hand():
+    from robot_bridge.ros2_wire import decode_imu_orientation, decode_odometry_pose
+
+    tilt = [0.0, np.sin(0.1), 0.0, np.cos(0.1)]
+    imu = Cdr()
+    _header(imu)
+    _fixed(imu, tilt)  # orientation x y z w
+    _fixed(imu, [0.0] * 9)  # its covariance
+    _fixed(imu, [0.0, 0.0, 0.0] + [0.0] * 9)  # angular velocity, its covariance
+    _fixed(imu, [0.0, 0.0, 9.81] + [0.0] * 9)  # linear acceleration, its covariance
+    np.testing.assert_allclose(decode_imu_orientation(imu.bytes()), tilt)
+    unknown = Cdr()
+    _header(unknown)
+    _fixed(unknown, [0.0, 0.0, 0.0, 1.0])
+    _fixed(unknown, [-1.0] + [0.0] * 8)  # no orientation estimate, as the message defines it
+    for _ in range(2):
+        _fixed(unknown, [0.0, 0.0, 0.0])
+        _fixed(unknown, [0.0] * 9)
+    with pytest.raises(Ros2WireError, match="without an orientation estimate"):
+        decode_imu_orientation(unknown.bytes())
+
+    odometry = Cdr()
+    _header(odometry)
+    odometry.string("base_link")  # child_frame_id
+    _fixed(odometry, [0.5, -0.2, 0.75])  # pose.pose.position
+    _fixed(odometry, tilt)  # pose.pose.orientation
+    _fixed(odometry, [0.0] * 36)  # pose.covariance
+    _fixed(odometry, [0.0] * 6)  # twist.twist
+    _fixed(odometry, [0.0] * 36)  # twist.covariance
+    position, quaternion = decode_odometry_pose(odometry.bytes())
+    np.testing.assert_allclose(position, [0.5, -0.2, 0.75])
+    np.testing.assert_allclose(quaternion, tilt)
+    with pytest.raises(Ros2WireError, match="not a nav_msgs/msg/Odometry"):
+        decode_odometry_pose(odometry.bytes()[:40])

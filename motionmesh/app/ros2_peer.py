@@ -31,6 +31,8 @@ from motionmesh.errors import ConfigError
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
+IMU = "sensor_msgs/msg/Imu"
+ODOMETRY = "nav_msgs/msg/Odometry"
 #: A commanded step this much beyond the velocity limit counts as too fast (float round-off).
 SPEED_TOLERANCE = 1e-6
 
@@ -69,6 +71,11 @@ class PeerConfig:
     omit_joints: tuple[str, ...] = ()  # the model's joints this robot lacks
     command_joints: tuple[str, ...] = ()  # its controller's `joints` parameter (default: model order, then extras)
     out: str | None = None
+    imu_topic: str = ""  # publish its base's orientation here ("" for no IMU)
+    tilt_at_s: float | None = None  # from then on the IMU reports the base pitched by tilt_deg
+    tilt_deg: float = 30.0
+    odometry_topic: str = ""  # publish its base's pose here ("" for none)
+    base_position: tuple[float, float, float] = (0.0, 0.0, 0.75)  # where its odometry says the base is, m
 
     def __post_init__(self):
         if self.mode not in ("rmw_zenoh", "zenoh_bridge"):
@@ -151,8 +158,51 @@ class Ros2Peer:
             return
         with self._cond:
             self.counts["commands_received"] += 1
+            self._judge(data)
             self._command, self._fresh = data, True
             self._cond.notify_all()
+
+    def _judge(self, command: np.ndarray) -> None:
+        """Each command against the URDF's limits: its positions, and its step from the command
+        before it (one period apart, as the robot's controller takes them)."""
+        self.commanded_min = np.minimum(self.commanded_min, command)
+        self.commanded_max = np.maximum(self.commanded_max, command)
+        self.beyond_position_limits += int(np.any((command < self.lower) | (command > self.upper)))
+        if self._previous_command is not None:
+            step = np.abs(command - self._previous_command)
+            self.beyond_velocity_limits += int(np.any(step > self.speed * self.period_s * (1 + SPEED_TOLERANCE)))
+        self._previous_command = command
+
+    def _imu(self, pitch_rad: float) -> bytes:
+        types = self.store.types
+        now = time.time_ns()
+        header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=now // 10**9,
+                                                                                          nanosec=now % 10**9),
+                                              frame_id="base_link")
+        vector = types["geometry_msgs/msg/Vector3"]
+        orientation = types["geometry_msgs/msg/Quaternion"](x=0.0, y=float(np.sin(pitch_rad / 2)), z=0.0,
+                                                              w=float(np.cos(pitch_rad / 2)))
+        msg = types[IMU](header=header, orientation=orientation, orientation_covariance=np.zeros(9),
+                         angular_velocity=vector(x=0.0, y=0.0, z=0.0), angular_velocity_covariance=np.zeros(9),
+                         linear_acceleration=vector(x=0.0, y=0.0, z=9.81), linear_acceleration_covariance=np.zeros(9))
+        return bytes(self.store.serialize_cdr(msg, IMU))
+
+    def _odometry(self) -> bytes:
+        types = self.store.types
+        now = time.time_ns()
+        header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=now // 10**9,
+                                                                                          nanosec=now % 10**9),
+                                              frame_id="odom")
+        x, y, z = (float(v) for v in self.config.base_position)
+        pose = types["geometry_msgs/msg/Pose"](position=types["geometry_msgs/msg/Point"](x=x, y=y, z=z),
+                                               orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0,
+                                                                                                 w=1.0))
+        vector = types["geometry_msgs/msg/Vector3"]
+        twist = types["geometry_msgs/msg/Twist"](linear=vector(x=0.0, y=0.0, z=0.0), angular=vector(x=0.0, y=0.0, z=0.0))
+        msg = types[ODOMETRY](header=header, child_frame_id="base_link",
+                              pose=types["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+                              twist=types["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
+        return bytes(self.store.serialize_cdr(msg, ODOMETRY))
 
     def _joint_state(self, velocities: np.ndarray) -> bytes:
         types = self.store.types
@@ -174,13 +224,6 @@ class Ros2Peer:
             return np.zeros_like(self.q)
         if fresh:
             self.counts["commands_applied"] += 1
-            self.commanded_min = np.minimum(self.commanded_min, command)
-            self.commanded_max = np.maximum(self.commanded_max, command)
-            self.beyond_position_limits += int(np.any((command < self.lower) | (command > self.upper)))
-            if self._previous_command is not None:
-                step = np.abs(command - self._previous_command)
-                self.beyond_velocity_limits += int(np.any(step > self.speed * self.period_s * (1 + SPEED_TOLERANCE)))
-            self._previous_command = command
         before = self.q.copy()
         reach = self.speed * self.period_s
         self.q = self.q + np.clip(command - self.q, -reach, reach)
@@ -203,6 +246,11 @@ class Ros2Peer:
         try:
             subscriber = session.declare_subscriber(command_key, self._on_command)
             publisher = session.declare_publisher(state_key, express=True)
+            imu = None if not config.imu_topic else session.declare_publisher(
+                ros2_key(config.imu_topic, IMU, config.mode, config.domain, self.store), express=True)
+            odometry = None if not config.odometry_topic else session.declare_publisher(
+                ros2_key(config.odometry_topic, ODOMETRY, config.mode, config.domain, self.store), express=True)
+            started = time.monotonic()
             clock = PeriodicClock(self.period_s)
             velocities = np.zeros_like(self.q)
             sent = 0
@@ -218,6 +266,19 @@ class Ros2Peer:
                 else:
                     publisher.put(payload)
                 self.counts["states_published"] += 1
+                if odometry is not None:
+                    if config.mode == "rmw_zenoh":
+                        odometry.put(self._odometry(), attachment=z_serialize((Int64(sent), Int64(time.time_ns()),
+                                                                               self._gid)))
+                    else:
+                        odometry.put(self._odometry())
+                if imu is not None:
+                    tilted = config.tilt_at_s is not None and time.monotonic() - started >= config.tilt_at_s
+                    payload = self._imu(np.radians(config.tilt_deg) if tilted else 0.0)
+                    if config.mode == "rmw_zenoh":
+                        imu.put(payload, attachment=z_serialize((Int64(sent), Int64(time.time_ns()), self._gid)))
+                    else:
+                        imu.put(payload)
                 if config.lockstep:  # the next state once this one is answered
                     with self._cond:
                         self._cond.wait_for(lambda: self._fresh or self.stop_event.is_set(),
@@ -263,7 +324,9 @@ def cmd_ros2_peer(args) -> int:
                         rate_hz=args.rate, lockstep=args.lockstep, lockstep_timeout_s=args.lockstep_timeout,
                         duration_s=args.duration, extra_joints=dict(args.extra_joint or ()),
                         omit_joints=tuple(args.omit or ()), out=args.out,
-                        command_joints=tuple(j for j in (args.command_joints or "").split(",") if j))
+                        command_joints=tuple(j for j in (args.command_joints or "").split(",") if j),
+                        imu_topic=args.imu_topic or "", tilt_at_s=args.tilt_at, tilt_deg=args.tilt_deg,
+                        odometry_topic=args.odometry_topic or "")
     peer = Ros2Peer(config)
     print(f"ros2-peer: a stand-in {config.robot} ({config.mode}, domain {config.domain}) listening on {config.listen}, "
           f"{'lockstep' if config.lockstep else f'{config.rate_hz:g} Hz'}; command joints: "
@@ -299,4 +362,11 @@ def add_parser(sub, formatter) -> None:
     peer.add_argument("--command-joints", default=None, metavar="A,B,...",
                       help="its controller's joints parameter, the commands' order (default: the model's, then extras)")
     peer.add_argument("--out", default=None, metavar="FILE.json", help="write what it saw here on exit")
+    peer.add_argument("--imu-topic", default=None, metavar="TOPIC",
+                      help="also publish its base's orientation as sensor_msgs/msg/Imu here (default: no IMU)")
+    peer.add_argument("--tilt-at", type=float, default=None, metavar="S",
+                      help="from S s on, its IMU reports the base pitched by --tilt-deg (to see the tilt trip)")
+    peer.add_argument("--tilt-deg", type=float, default=30.0, metavar="DEG")
+    peer.add_argument("--odometry-topic", default=None, metavar="TOPIC",
+                      help="also publish its base's pose as nav_msgs/msg/Odometry here (at x y z = 0 0 0.75, upright)")
     peer.set_defaults(handler=cmd_ros2_peer)

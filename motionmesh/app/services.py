@@ -82,8 +82,14 @@ def cmd_bridge(args) -> int:
                   f"{ros2.zenoh_config or ros2.connect}): states on {backend.state_key!r}, commands on "
                   f"{backend.command_key!r} ({len(backend.command_joints)} joints), velocities at "
                   f"{ros2.velocity_scale:g} of their limits; {where}", flush=True)
-            print("bridge: no IMU or odometry: the base pose comes from the joints on fixed soles, and the tilt, "
-                  "sole-slip and COM trips are off", flush=True)
+            if ros2.odometry_topic:
+                print(f"bridge: the base pose from {ros2.odometry_topic}: every trip watches it", flush=True)
+            elif ros2.imu_topic:
+                print(f"bridge: the base's orientation from the IMU on {ros2.imu_topic}, its position from the joints "
+                      "on fixed soles: the tilt and COM trips watch them", flush=True)
+            else:
+                print("bridge: no IMU or odometry: the base pose comes from the joints on fixed soles, and the tilt, "
+                      "sole-slip and COM trips are off", flush=True)
             if ros2.dry_run:
                 print("bridge: DRY RUN: every command is computed, judged and counted, none is sent to the robot",
                       flush=True)
