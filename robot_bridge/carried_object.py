@@ -69,9 +69,13 @@ class CarriedObject:
         local = (np.asarray(palms, dtype=float) - self.position) @ rotation
         return np.linalg.norm(np.maximum(np.abs(local) - self.half, 0.0), axis=1)
 
-    def update(self, palms) -> tuple[tuple[np.ndarray, np.ndarray], bool]:
-        """The box's ((position, quaternion), held) with the palms (2, 3) where they are now."""
+    def update(self, palms, measured=None) -> tuple[tuple[np.ndarray, np.ndarray], bool]:
+        """The box's ((position, quaternion), held) with the palms (2, 3) where they are now;
+        ``measured``: the box's pose as a tracker sees it, which then stands and only whether
+        it is held is guessed."""
         palms = np.asarray(palms, dtype=float)
+        if measured is not None:
+            self.position, self.quaternion = (np.asarray(v, dtype=float).copy() for v in measured)
         if len(palms) != 2:
             return (self.position.copy(), self.quaternion.copy()), False
         separation = float(np.linalg.norm(palms[0] - palms[1]))
@@ -82,7 +86,7 @@ class CarriedObject:
             self.held = True
         elif self.held and separation > self._grip[2] + self.open_m:
             self.held = False
-        if self.held:
+        if self.held and measured is None:
             box_rotation, box_offset, _ = self._grip
             self.position = origin + rotation @ box_offset
             self.quaternion = _matrix_quaternion(rotation @ box_rotation)

@@ -26,10 +26,10 @@ pose; an IMU (``sensor_msgs/msg/Imu``, its frame taken as the root link's) its o
 position then coming from the soles; with neither, nothing measures it: its pose comes from
 the joints with the soles where they stood (:mod:`robot_bridge.sole_odometry`), and the trips
 that need a measured base (tilt, slipping soles, the COM) are off (``description().base_pose``
-is False). Nothing tracks the objects either: by default a box
-is taken to be held once both palms are at it and to move with the hands
-(:mod:`robot_bridge.carried_object`), so that the controller follows its plan while carrying
-it instead of reaching back for a box that still seems to be on the table.
+is False). The box: a tracker's ``geometry_msgs/msg/PoseStamped`` gives its pose where there is
+one; by default it is taken to be held once both palms are at it and, untracked, to move with
+the hands (:mod:`robot_bridge.carried_object`), so that the controller follows its plan while
+carrying it instead of reaching back for a box that still seems to be on the table.
 """
 
 from __future__ import annotations
@@ -85,6 +85,9 @@ class Ros2Config:
             the tilt and COM trips watch it.
         odometry_topic: a ``nav_msgs/msg/Odometry`` of the root link in the world, "" for none:
             the base pose itself; all trips watch it.
+        object_pose_topic: a ``geometry_msgs/msg/PoseStamped`` of the box in the world (a
+            tracker's), "" for none: its pose then comes from there (``object_tracking`` still
+            guesses whether it is held).
         object_tracking: ``hands``: a box is held once both palms are at it and moves with them
             (:mod:`robot_bridge.carried_object`); ``none``: it stays where the scene puts it and
             whether it is held is unknown (the controller then reaches for it all along).
@@ -105,6 +108,7 @@ class Ros2Config:
     dry_run: bool = False
     imu_topic: str = ""
     odometry_topic: str = ""
+    object_pose_topic: str = ""
     object_tracking: str = "hands"
     period_s: float = DEFAULT_PERIOD_S
 
@@ -113,7 +117,8 @@ class Ros2Config:
             raise ConfigError(f"the ros2 mode must be one of {', '.join(ros2_wire.MODES)}, got {self.mode!r}")
         ros2_wire.topic_key(self.joint_states_topic, ros2_wire.JOINT_STATE, self.mode, self.domain)  # checks
         ros2_wire.topic_key(self.command_topic, ros2_wire.FLOAT64_MULTI_ARRAY, self.mode, self.domain)
-        for topic, msgtype in ((self.imu_topic, ros2_wire.IMU), (self.odometry_topic, ros2_wire.ODOMETRY)):
+        for topic, msgtype in ((self.imu_topic, ros2_wire.IMU), (self.odometry_topic, ros2_wire.ODOMETRY),
+                               (self.object_pose_topic, ros2_wire.POSE_STAMPED)):
             if topic:
                 ros2_wire.topic_key(topic, msgtype, self.mode, self.domain)
         if not 0 < self.velocity_scale <= 1:
@@ -192,6 +197,9 @@ class Ros2Backend(RobotBackend):
         self._base_sensors = {topic: [msgtype, decode, None] for topic, msgtype, decode in (
             (config.imu_topic, ros2_wire.IMU, ros2_wire.decode_imu_orientation),
             (config.odometry_topic, ros2_wire.ODOMETRY, ros2_wire.decode_odometry_pose)) if topic}
+        self._sensors = dict(self._base_sensors)  # and the object tracker's, all awaited at configure
+        if config.object_pose_topic:
+            self._sensors[config.object_pose_topic] = [ros2_wire.POSE_STAMPED, ros2_wire.decode_pose_stamped, None]
         self._session = None
         self._publisher = None
         self._subscriber = None
@@ -223,7 +231,7 @@ class Ros2Backend(RobotBackend):
             self._subscriber = self._session.declare_subscriber(self.state_key, self._on_joint_state)
             self._sensor_subscribers = [self._session.declare_subscriber(
                 ros2_wire.topic_key(topic, sensor[0], config.mode, config.domain),
-                lambda sample, sensor=sensor: self._on_base_sensor(sample, sensor)) for topic, sensor in self._base_sensors.items()]
+                lambda sample, sensor=sensor: self._on_base_sensor(sample, sensor)) for topic, sensor in self._sensors.items()]
             first = self._wait_for_state(0, config.connect_timeout_s)
             if first is None:
                 raise Ros2RobotError(
@@ -329,8 +337,8 @@ class Ros2Backend(RobotBackend):
 
     def _wait_for_base_sensors(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
-        for topic, (msgtype, _, _) in self._base_sensors.items():
-            while self._base_sensors[topic][2] is None:
+        for topic, (msgtype, _, _) in self._sensors.items():
+            while self._sensors[topic][2] is None:
                 if time.monotonic() > deadline:
                     raise Ros2RobotError(f"no {msgtype} on {topic} within {timeout_s:g} s (configured in "
                                          f"[bridge.ros2]; \"\" if the robot has none)")
@@ -396,12 +404,15 @@ class Ros2Backend(RobotBackend):
             base_position, base_quaternion = odometry[0].copy(), odometry[1].copy()
             self.odometry.set_base(base_position, base_quaternion)
         poses = {k: (p.copy(), q.copy()) for k, (p, q) in self.object_poses.items()}
+        tracked = self._sensors.get(self.config.object_pose_topic, (None, None, None))[2]
+        if tracked is not None and "box" in poses:
+            poses["box"] = (tracked[0].copy(), tracked[1].copy())
         held = None
         if self.carried:
             palms = self.odometry.palms()
             held = False
             for name, carried in self.carried.items():
-                poses[name], in_hands = carried.update(palms)
+                poses[name], in_hands = carried.update(palms, poses[name] if tracked is not None else None)
                 held = held or in_hands
         return RobotState(seq=self._seq, time_s=self._seq * self.period_s, joint_positions=joints,
                           joint_velocities=velocities, base_position=base_position,

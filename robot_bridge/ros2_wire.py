@@ -29,6 +29,7 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 IMU = "sensor_msgs/msg/Imu"
 ODOMETRY = "nav_msgs/msg/Odometry"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 #: rmw_zenoh's attachment (rmw_zenoh_cpp 0.2.4 and later, ``AttachmentData``): int64 sequence
 #: number, int64 source timestamp (ns since the epoch), then the 16-byte GID as zenoh-cpp's
 #: serializer writes a std::array: its length (16, one byte) before it. 33 bytes, little-endian.
@@ -152,3 +153,14 @@ def decode_odometry_pose(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     if not np.isfinite(xyz).all():
         raise Ros2WireError(f"a {ODOMETRY} with a non-finite position")
     return xyz, _unit_quaternion(msg.pose.pose.orientation, ODOMETRY)
+
+
+def decode_pose_stamped(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """(position (3,) m, quaternion x, y, z, w) of a ``geometry_msgs/msg/PoseStamped`` (an
+    object tracker's, in the world frame)."""
+    msg = _deserialize(data, POSE_STAMPED)
+    position = msg.pose.position
+    xyz = np.array([position.x, position.y, position.z], dtype=float)
+    if not np.isfinite(xyz).all():
+        raise Ros2WireError(f"a {POSE_STAMPED} with a non-finite position")
+    return xyz, _unit_quaternion(msg.pose.orientation, POSE_STAMPED)

@@ -197,3 +197,16 @@ def test_odometry_gives_the_base_pose(peers, robot):
         Ros2Backend(robot, Ros2Config(mode="zenoh_bridge", connect=peer.endpoint, odometry_topic="/odom",
                                       connect_timeout_s=3.0)).configure()
     peer.stop()
+
+
+def test_a_trackers_pose_places_the_box(peers, robot):
+    half = np.array([0.1, 0.15, 0.1])
+    peer = peers("rmw_zenoh", "--object-pose-topic", "/box_pose")
+    backend = Ros2Backend(robot, Ros2Config(connect=peer.endpoint, object_pose_topic="/box_pose", connect_timeout_s=10),
+                          objects={"box": np.zeros((8, 3))}, object_poses={"box": ([0.3, 0.0, 0.8], [0, 0, 0, 1])},
+                          object_half_extents={"box": half})
+    with backend:
+        state = backend.read()
+        np.testing.assert_allclose(state.object_poses["box"][0], [0.35, -0.2, 0.85])  # the tracker's, not the scene's
+        assert state.objects_held is False  # the palms hang far from it
+    peer.stop()

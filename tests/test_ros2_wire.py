@@ -162,3 +162,17 @@ def test_an_imus_orientation_and_an_odometrys_pose_are_read_from_cdr_built_by_ha
     np.testing.assert_allclose(quaternion, tilt)
     with pytest.raises(Ros2WireError, match="not a nav_msgs/msg/Odometry"):
         decode_odometry_pose(odometry.bytes()[:40])
+
+
+def test_a_pose_stamped_is_read_from_cdr_built_by_hand():
+    from robot_bridge.ros2_wire import decode_pose_stamped
+
+    cdr = Cdr()
+    _header(cdr)
+    _fixed(cdr, [0.35, -0.2, 0.85, 0.0, 0.0, np.sin(0.2), np.cos(0.2)])  # position, orientation
+    position, quaternion = decode_pose_stamped(cdr.bytes())
+    np.testing.assert_allclose(position, [0.35, -0.2, 0.85])
+    np.testing.assert_allclose(quaternion, [0.0, 0.0, np.sin(0.2), np.cos(0.2)])
+    cdr.body = cdr.body[:-8] + struct.pack("<d", 2.0)  # w = 2: no rotation
+    with pytest.raises(Ros2WireError, match="no unit quaternion"):
+        decode_pose_stamped(cdr.bytes())

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from motionmesh.app.cli import main
 from motionmesh.app.up import UpSettings, run_up
 from motionmesh.model_artifact import save_model
 from motionmesh.robots.registry import load_robot
@@ -20,17 +21,27 @@ def model_file(box_model, tmp_path_factory):
 
 
 @pytest.mark.parametrize("mode, velocity_scale", [("rmw_zenoh", None), ("zenoh_bridge", 1.0)])
-def test_up_runs_a_full_box_motion_on_a_ros2_control_robot(mode, velocity_scale, model_file, box_model, tmp_path):
+def test_up_runs_a_full_box_motion_on_a_ros2_control_robot(mode, velocity_scale, model_file, box_model, tmp_path,
+                                                           capsys):
     config = None
     if velocity_scale is not None:  # the default quarter speed in one mode, full speed in the other
         config = tmp_path / "services.toml"
         config.write_text(f"[bridge.ros2]\nvelocity_scale = {velocity_scale}\n")
     peer = Peer(tmp_path, mode, "--lockstep")
+    endpoint = free_endpoint()
+    said = {}
+
+    def operator(supervisor, recorder):  # an operator asks how the robot is doing, once
+        if len(recorder.states) > 400 and not said:
+            said["status"] = main(["status", "--connect", endpoint])
+
     settings = UpSettings(model=str(model_file), lockstep=True, backend="ros2", ros2_mode=mode,
-                          ros2_connect=peer.endpoint, endpoint=free_endpoint(), out=str(tmp_path / "run"), quiet=True,
+                          ros2_connect=peer.endpoint, endpoint=endpoint, out=str(tmp_path / "run"), quiet=True,
                           config=None if config is None else str(config))
-    summary = json.loads(run_up(settings).read_text())
+    summary = json.loads(run_up(settings, on_watch=operator).read_text())
     seen = peer.stop()
+    assert said == {"status": 0}
+    assert f"robot ({mode}): joint states " in capsys.readouterr().out
     robot = load_robot("hrp4")
     speed = 0.25 if velocity_scale is None else velocity_scale
     motion_s = (2.0 + box_model.n_frames / box_model.rate_hz) / speed  # the robot's slow settle, then the frames

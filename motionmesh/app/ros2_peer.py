@@ -33,6 +33,7 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 IMU = "sensor_msgs/msg/Imu"
 ODOMETRY = "nav_msgs/msg/Odometry"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 #: A commanded step this much beyond the velocity limit counts as too fast (float round-off).
 SPEED_TOLERANCE = 1e-6
 
@@ -76,6 +77,8 @@ class PeerConfig:
     tilt_deg: float = 30.0
     odometry_topic: str = ""  # publish its base's pose here ("" for none)
     base_position: tuple[float, float, float] = (0.0, 0.0, 0.75)  # where its odometry says the base is, m
+    object_pose_topic: str = ""  # publish a tracked box's pose here ("" for none)
+    object_position: tuple[float, float, float] = (0.35, -0.2, 0.85)  # where the tracker sees it, m
 
     def __post_init__(self):
         if self.mode not in ("rmw_zenoh", "zenoh_bridge"):
@@ -204,6 +207,18 @@ class Ros2Peer:
                               twist=types["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
         return bytes(self.store.serialize_cdr(msg, ODOMETRY))
 
+    def _object_pose(self) -> bytes:
+        types = self.store.types
+        now = time.time_ns()
+        header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=now // 10**9,
+                                                                                          nanosec=now % 10**9),
+                                              frame_id="world")
+        x, y, z = (float(v) for v in self.config.object_position)
+        pose = types["geometry_msgs/msg/Pose"](position=types["geometry_msgs/msg/Point"](x=x, y=y, z=z),
+                                               orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0,
+                                                                                                 w=1.0))
+        return bytes(self.store.serialize_cdr(types[POSE_STAMPED](header=header, pose=pose), POSE_STAMPED))
+
     def _joint_state(self, velocities: np.ndarray) -> bytes:
         types = self.store.types
         now = time.time_ns()
@@ -250,6 +265,8 @@ class Ros2Peer:
                 ros2_key(config.imu_topic, IMU, config.mode, config.domain, self.store), express=True)
             odometry = None if not config.odometry_topic else session.declare_publisher(
                 ros2_key(config.odometry_topic, ODOMETRY, config.mode, config.domain, self.store), express=True)
+            tracker = None if not config.object_pose_topic else session.declare_publisher(
+                ros2_key(config.object_pose_topic, POSE_STAMPED, config.mode, config.domain, self.store), express=True)
             started = time.monotonic()
             clock = PeriodicClock(self.period_s)
             velocities = np.zeros_like(self.q)
@@ -266,6 +283,12 @@ class Ros2Peer:
                 else:
                     publisher.put(payload)
                 self.counts["states_published"] += 1
+                if tracker is not None:
+                    if config.mode == "rmw_zenoh":
+                        tracker.put(self._object_pose(), attachment=z_serialize((Int64(sent), Int64(time.time_ns()),
+                                                                                 self._gid)))
+                    else:
+                        tracker.put(self._object_pose())
                 if odometry is not None:
                     if config.mode == "rmw_zenoh":
                         odometry.put(self._odometry(), attachment=z_serialize((Int64(sent), Int64(time.time_ns()),
@@ -326,7 +349,7 @@ def cmd_ros2_peer(args) -> int:
                         omit_joints=tuple(args.omit or ()), out=args.out,
                         command_joints=tuple(j for j in (args.command_joints or "").split(",") if j),
                         imu_topic=args.imu_topic or "", tilt_at_s=args.tilt_at, tilt_deg=args.tilt_deg,
-                        odometry_topic=args.odometry_topic or "")
+                        odometry_topic=args.odometry_topic or "", object_pose_topic=args.object_pose_topic or "")
     peer = Ros2Peer(config)
     print(f"ros2-peer: a stand-in {config.robot} ({config.mode}, domain {config.domain}) listening on {config.listen}, "
           f"{'lockstep' if config.lockstep else f'{config.rate_hz:g} Hz'}; command joints: "
@@ -369,4 +392,6 @@ def add_parser(sub, formatter) -> None:
     peer.add_argument("--tilt-deg", type=float, default=30.0, metavar="DEG")
     peer.add_argument("--odometry-topic", default=None, metavar="TOPIC",
                       help="also publish its base's pose as nav_msgs/msg/Odometry here (at x y z = 0 0 0.75, upright)")
+    peer.add_argument("--object-pose-topic", default=None, metavar="TOPIC",
+                      help="also publish a tracked box's pose as geometry_msgs/msg/PoseStamped here (at 0.35 -0.2 0.85)")
     peer.set_defaults(handler=cmd_ros2_peer)

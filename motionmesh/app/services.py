@@ -172,7 +172,13 @@ def cmd_status(args) -> int:
     if bridge:
         safety = ", ".join(f"{k} {v}" for k, v in bridge.get("safety", {}).items() if v) or "none"
         print(f"bridge {bridge['robot']}: {bridge['mode']}, t = {bridge['time_s']:.2f} s, states {bridge['states_sent']}, "
-              f"commands applied {bridge['commands_applied']}, rejected {bridge['commands_rejected']}; safety: {safety}")
+              f"commands applied {bridge['commands_applied']}, rejected {bridge['commands_rejected']}; safety: {safety}"
+              + (f"; tripped: {bridge['tripped']}" if bridge.get("tripped") else ""))
+    side = (bridge or {}).get("robot_side") or {}
+    if side:
+        print(f"robot ({side.get('mode')}{', DRY RUN' if side.get('dry_run') else ''}): joint states "
+              f"{side.get('joint_states')}, commands sent {side.get('commands_sent')}, withheld "
+              f"{side.get('commands_withheld')}{', fault: ' + side['fault'] if side.get('fault') else ''}")
     controller = received.get("controller")
     if controller:
         tick = controller.get("tick") or {}
