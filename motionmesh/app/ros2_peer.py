@@ -176,59 +176,55 @@ class Ros2Peer:
             self.beyond_velocity_limits += int(np.any(step > self.speed * self.period_s * (1 + SPEED_TOLERANCE)))
         self._previous_command = command
 
-    def _imu(self, pitch_rad: float) -> bytes:
+    def _header(self, frame_id: str):
         types = self.store.types
         now = time.time_ns()
-        header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=now // 10**9,
-                                                                                          nanosec=now % 10**9),
-                                              frame_id="base_link")
-        vector = types["geometry_msgs/msg/Vector3"]
-        orientation = types["geometry_msgs/msg/Quaternion"](x=0.0, y=float(np.sin(pitch_rad / 2)), z=0.0,
-                                                              w=float(np.cos(pitch_rad / 2)))
-        msg = types[IMU](header=header, orientation=orientation, orientation_covariance=np.zeros(9),
-                         angular_velocity=vector(x=0.0, y=0.0, z=0.0), angular_velocity_covariance=np.zeros(9),
-                         linear_acceleration=vector(x=0.0, y=0.0, z=9.81), linear_acceleration_covariance=np.zeros(9))
-        return bytes(self.store.serialize_cdr(msg, IMU))
+        return types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=now // 10**9,
+                                                                                        nanosec=now % 10**9),
+                                            frame_id=frame_id)
+
+    def _pose(self, position, pitch_rad: float = 0.0):
+        types = self.store.types
+        x, y, z = (float(v) for v in position)
+        return types["geometry_msgs/msg/Pose"](
+            position=types["geometry_msgs/msg/Point"](x=x, y=y, z=z),
+            orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=float(np.sin(pitch_rad / 2)), z=0.0,
+                                                              w=float(np.cos(pitch_rad / 2))))
+
+    def _serialize(self, msg, msgtype: str) -> bytes:
+        return bytes(self.store.serialize_cdr(msg, msgtype))
+
+    def _imu(self, pitch_rad: float) -> bytes:
+        types = self.store.types
+        zero = types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+        gravity = types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=9.81)
+        msg = types[IMU](header=self._header("base_link"), orientation=self._pose((0, 0, 0), pitch_rad).orientation,
+                         orientation_covariance=np.zeros(9), angular_velocity=zero,
+                         angular_velocity_covariance=np.zeros(9), linear_acceleration=gravity,
+                         linear_acceleration_covariance=np.zeros(9))
+        return self._serialize(msg, IMU)
 
     def _odometry(self) -> bytes:
         types = self.store.types
-        now = time.time_ns()
-        header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=now // 10**9,
-                                                                                          nanosec=now % 10**9),
-                                              frame_id="odom")
-        x, y, z = (float(v) for v in self.config.base_position)
-        pose = types["geometry_msgs/msg/Pose"](position=types["geometry_msgs/msg/Point"](x=x, y=y, z=z),
-                                               orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0,
-                                                                                                 w=1.0))
-        vector = types["geometry_msgs/msg/Vector3"]
-        twist = types["geometry_msgs/msg/Twist"](linear=vector(x=0.0, y=0.0, z=0.0), angular=vector(x=0.0, y=0.0, z=0.0))
-        msg = types[ODOMETRY](header=header, child_frame_id="base_link",
-                              pose=types["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
-                              twist=types["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
-        return bytes(self.store.serialize_cdr(msg, ODOMETRY))
+        zero = types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+        msg = types[ODOMETRY](
+            header=self._header("odom"), child_frame_id="base_link",
+            pose=types["geometry_msgs/msg/PoseWithCovariance"](pose=self._pose(self.config.base_position),
+                                                               covariance=np.zeros(36)),
+            twist=types["geometry_msgs/msg/TwistWithCovariance"](
+                twist=types["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=np.zeros(36)))
+        return self._serialize(msg, ODOMETRY)
 
     def _object_pose(self) -> bytes:
-        types = self.store.types
-        now = time.time_ns()
-        header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=now // 10**9,
-                                                                                          nanosec=now % 10**9),
-                                              frame_id="world")
-        x, y, z = (float(v) for v in self.config.object_position)
-        pose = types["geometry_msgs/msg/Pose"](position=types["geometry_msgs/msg/Point"](x=x, y=y, z=z),
-                                               orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0,
-                                                                                                 w=1.0))
-        return bytes(self.store.serialize_cdr(types[POSE_STAMPED](header=header, pose=pose), POSE_STAMPED))
+        msg = self.store.types[POSE_STAMPED](header=self._header("world"), pose=self._pose(self.config.object_position))
+        return self._serialize(msg, POSE_STAMPED)
 
     def _joint_state(self, velocities: np.ndarray) -> bytes:
-        types = self.store.types
-        now = time.time_ns()
-        stamp = types["builtin_interfaces/msg/Time"](sec=now // 10**9, nanosec=now % 10**9)
-        header = types["std_msgs/msg/Header"](stamp=stamp, frame_id="")
         order = self.state_order
-        msg = types[JOINT_STATE](header=header, name=[self.command_joints[i] for i in order],
-                                 position=self.q[order].copy(), velocity=velocities[order].copy(),
-                                 effort=np.zeros(0))
-        return bytes(self.store.serialize_cdr(msg, JOINT_STATE))
+        msg = self.store.types[JOINT_STATE](header=self._header(""), name=[self.command_joints[i] for i in order],
+                                            position=self.q[order].copy(), velocity=velocities[order].copy(),
+                                            effort=np.zeros(0))
+        return self._serialize(msg, JOINT_STATE)
 
     # -- the robot ----------------------------------------------------------------------------
     def _integrate(self) -> np.ndarray:
@@ -260,13 +256,11 @@ class Ros2Peer:
             raise ConfigError(f"the ROS 2 peer cannot listen on {config.listen}: {exc}") from None
         try:
             subscriber = session.declare_subscriber(command_key, self._on_command)
-            publisher = session.declare_publisher(state_key, express=True)
-            imu = None if not config.imu_topic else session.declare_publisher(
-                ros2_key(config.imu_topic, IMU, config.mode, config.domain, self.store), express=True)
-            odometry = None if not config.odometry_topic else session.declare_publisher(
-                ros2_key(config.odometry_topic, ODOMETRY, config.mode, config.domain, self.store), express=True)
-            tracker = None if not config.object_pose_topic else session.declare_publisher(
-                ros2_key(config.object_pose_topic, POSE_STAMPED, config.mode, config.domain, self.store), express=True)
+            topics = [(config.joint_states_topic, JOINT_STATE), (config.object_pose_topic, POSE_STAMPED),
+                      (config.odometry_topic, ODOMETRY), (config.imu_topic, IMU)]
+            publishers = {msgtype: session.declare_publisher(ros2_key(topic, msgtype, config.mode, config.domain,
+                                                                      self.store), express=True)
+                          for topic, msgtype in topics if topic}
             started = time.monotonic()
             clock = PeriodicClock(self.period_s)
             velocities = np.zeros_like(self.q)
@@ -275,33 +269,17 @@ class Ros2Peer:
             while not self.stop_event.is_set() and (end is None or time.monotonic() < end):
                 if not config.lockstep:
                     clock.wait()
-                payload = self._joint_state(velocities)
-                if config.mode == "rmw_zenoh":
-                    sent += 1
-                    attachment = z_serialize((Int64(sent), Int64(time.time_ns()), self._gid))
-                    publisher.put(payload, attachment=attachment)
-                else:
-                    publisher.put(payload)
+                tilted = config.tilt_at_s is not None and time.monotonic() - started >= config.tilt_at_s
+                sent += 1  # one sample per publisher per period: rmw_zenoh's sequence numbers count them
+                for msgtype, publisher in publishers.items():
+                    payload = {JOINT_STATE: lambda: self._joint_state(velocities), POSE_STAMPED: self._object_pose,
+                               ODOMETRY: self._odometry,
+                               IMU: lambda: self._imu(np.radians(config.tilt_deg) if tilted else 0.0)}[msgtype]()
+                    if config.mode == "rmw_zenoh":
+                        publisher.put(payload, attachment=z_serialize((Int64(sent), Int64(time.time_ns()), self._gid)))
+                    else:
+                        publisher.put(payload)
                 self.counts["states_published"] += 1
-                if tracker is not None:
-                    if config.mode == "rmw_zenoh":
-                        tracker.put(self._object_pose(), attachment=z_serialize((Int64(sent), Int64(time.time_ns()),
-                                                                                 self._gid)))
-                    else:
-                        tracker.put(self._object_pose())
-                if odometry is not None:
-                    if config.mode == "rmw_zenoh":
-                        odometry.put(self._odometry(), attachment=z_serialize((Int64(sent), Int64(time.time_ns()),
-                                                                               self._gid)))
-                    else:
-                        odometry.put(self._odometry())
-                if imu is not None:
-                    tilted = config.tilt_at_s is not None and time.monotonic() - started >= config.tilt_at_s
-                    payload = self._imu(np.radians(config.tilt_deg) if tilted else 0.0)
-                    if config.mode == "rmw_zenoh":
-                        imu.put(payload, attachment=z_serialize((Int64(sent), Int64(time.time_ns()), self._gid)))
-                    else:
-                        imu.put(payload)
                 if config.lockstep:  # the next state once this one is answered
                     with self._cond:
                         self._cond.wait_for(lambda: self._fresh or self.stop_event.is_set(),
