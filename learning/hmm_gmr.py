@@ -61,7 +61,7 @@ SECONDS_PER_STATE = 0.4
 #: state's variance is estimated from more than a couple of samples.
 _MIN_FRAMES_PER_STATE = 4
 
-_TIME_BASES = ("normalized", "absolute")
+_TIME_BASES = ("normalized", "absolute", "aligned")
 
 
 def suggest_n_states(
@@ -151,6 +151,10 @@ class SpatioTemporalHMM:
             [0, mean duration]: repetitions differ in tempo, the HMM does the alignment, and
             the normalized clock keeps the temporal variances Sigma_t,g about alignment
             rather than speed. ``"absolute"`` uses seconds from each demonstration's start.
+            ``"aligned"``: each frame at its phase from dynamic time warping onto the
+            demonstrations' mean (:mod:`learning.alignment`), mapped onto [0, mean duration],
+            so that GMR regresses on the task's phase and the repetitions' timing differences
+            do not become spatial variance (the paper's ref. [4] aligns by DTW).
         random_state: passed to hmmlearn (the initialisation itself is deterministic).
         tol: EM stops when the log-likelihood *per frame* improves by less than this.
 
@@ -262,6 +266,10 @@ class SpatioTemporalHMM:
         duration = float(durations.mean())
         if self.time_base == "normalized":
             times = [np.linspace(0.0, duration, n) for n in lengths]
+        elif self.time_base == "aligned":
+            from learning.alignment import align_phases
+
+            times = [phase * duration for phase in align_phases(seqs, float(self.min_covar))]
         else:
             times = [np.arange(n) / r for n, r in zip(lengths, rates)]
 
@@ -277,7 +285,11 @@ class SpatioTemporalHMM:
         Z = (X - mean) / scale
         floor_z = min_covar / scale**2
 
-        hmm = self._make_hmm(k, Z, lengths, floor_z)
+        if self.time_base == "aligned":  # the states start as equal stretches of the common phase
+            seg = np.minimum((t_all / duration * k).astype(int), k - 1)
+        else:  # equal time segments per sequence: frame j of a T-frame sequence in state floor(j K / T)
+            seg = np.concatenate([(np.arange(n) * k) // n for n in lengths])
+        hmm = self._make_hmm(k, Z, lengths, floor_z, seg)
         # log(0) of the forbidden left-right transitions is intended (-inf stays -inf);
         # np.errstate is thread-local, unlike warnings filters.
         with np.errstate(divide="ignore"):
@@ -286,7 +298,7 @@ class SpatioTemporalHMM:
             # final log-likelihood in one forward-backward pass.
             log_likelihood, gamma = hmm.score_samples(Z, lengths)
 
-        self._set_spatiotemporal(gamma, X, t_all, lengths, k, duration)
+        self._set_spatiotemporal(gamma, X, t_all, seg, k, duration, lengths)
         self.startprob_ = np.array(hmm.startprob_, dtype=float)
         self.transmat_ = np.array(hmm.transmat_, dtype=float)
         self.hmm_ = hmm
@@ -316,7 +328,7 @@ class SpatioTemporalHMM:
         if not (np.isfinite(self.tol) and self.tol >= 0):
             raise MotionMeshError(f"tol must be a non-negative number, got {self.tol!r}")
 
-    def _make_hmm(self, k: int, Z: np.ndarray, lengths: np.ndarray, floor_z: np.ndarray) -> GaussianHMM:
+    def _make_hmm(self, k: int, Z: np.ndarray, lengths: np.ndarray, floor_z: np.ndarray, seg: np.ndarray) -> GaussianHMM:
         hmm = _LeftRightGaussianHMM(
             n_components=k,
             covariance_type="diag",
@@ -335,9 +347,7 @@ class SpatioTemporalHMM:
         )
         hmm.covar_floor = floor_z
 
-        # Equal time segments per sequence: frame j of a T-frame sequence goes to state
-        # floor(j K / T), so the initial states follow time in every demonstration.
-        seg = np.concatenate([(np.arange(n) * k) // n for n in lengths])
+        # The initial segments (fit): the initial states follow time in every demonstration.
         means = np.empty((k, Z.shape[1]))
         covars = np.empty((k, Z.shape[1]))
         for s in range(k):
@@ -362,12 +372,11 @@ class SpatioTemporalHMM:
         hmm.transmat_ = transmat
         return hmm
 
-    def _set_spatiotemporal(self, gamma, X, t_all, lengths, k, duration) -> None:
+    def _set_spatiotemporal(self, gamma, X, t_all, seg, k, duration, lengths) -> None:
         """Eq. 1 per state and dimension from the state posteriors and frame time stamps."""
         min_covar = float(self.min_covar)
         n_frames, d = X.shape
         occupancy = gamma.sum(axis=0)
-        seg = np.concatenate([(np.arange(n) * k) // n for n in lengths])
 
         means = np.empty((k, d))
         covars = np.empty((k, d))

@@ -22,7 +22,9 @@ class LearnSettings:
         min_covar: covariance floor, m^2; (1 mm)^2 so near-constant distances cannot make a
             state degenerate.
         time_base: ``normalized`` maps each repetition onto the mean duration (repetitions
-            differ in tempo) or ``absolute`` seconds.
+            differ in tempo), ``absolute`` seconds, or ``aligned``: each frame at its phase from
+            dynamic time warping onto the repetitions' mean (:mod:`learning.alignment`), so that
+            timing differences do not become variance.
         weight_exponent: gamma of f(P) = (P / median P)^gamma in eq. 4; 0.5 turns a 10^4 spread
             of variances into 10^2 between weights.
         weight_dynamic_range: weights are clipped to [1/r, r] times the median.
@@ -79,8 +81,9 @@ def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
     settings = replace(settings, **{k: v for k, v in overrides.items() if v is not None and k in known})
     if settings.n_states < 0 or settings.n_iter < 1 or settings.min_covar <= 0:
         raise ConfigError("learning settings: n_states >= 0, n_iter >= 1 and min_covar > 0 are required")
-    if settings.time_base not in ("normalized", "absolute"):
-        raise ConfigError(f"learning settings: time_base must be 'normalized' or 'absolute', not {settings.time_base!r}")
+    if settings.time_base not in ("normalized", "absolute", "aligned"):
+        raise ConfigError("learning settings: time_base must be 'normalized', 'absolute' or 'aligned', "
+                          f"not {settings.time_base!r}")
     if not (settings.weight_exponent > 0 and settings.weight_dynamic_range >= 1):
         raise ConfigError("learning settings: weights.exponent > 0 and weights.dynamic_range >= 1 are required")
     return settings

@@ -25,7 +25,7 @@ deterministic. Its keys::
     "robot", "scenario"          strings
     "point_names", "point_kinds" lists of n strings (a kind is "robot" or "object")
     "rate_hz"         number
-    "hmm"             {"time_base": "normalized" | "absolute", "duration_s": number}
+    "hmm"             {"time_base": "normalized" | "absolute" | "aligned", "duration_s": number}
     "joint_baseline"  null, or {"joint_names": [J strings], "hmm": {like "hmm"}}
     "metadata"        the training metadata object
     "arrays"          list of [name, dtype, shape] triples (shape a list of ints), one per
@@ -186,7 +186,7 @@ class HMMParams:
         for name in ("covars", "time_vars"):
             if not (getattr(self, name) > 0).all():
                 raise ModelFileError(f"inconsistent {what} HMM: {name} must be > 0 (GMR divides by them)")
-        if self.time_base not in ("normalized", "absolute"):
+        if self.time_base not in ("normalized", "absolute", "aligned"):
             raise ModelFileError(f"inconsistent {what} HMM: unknown time base {self.time_base!r}")
         if not (math.isfinite(self.duration_s) and self.duration_s >= 0):
             raise ModelFileError(f"inconsistent {what} HMM: duration_s must be >= 0, got {self.duration_s}")

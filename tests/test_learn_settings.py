@@ -31,7 +31,7 @@ def test_a_file_sets_what_it_names(tmp_path):
     ("[hmms]\nn_states = 8\n", "unknown table [hmms] (known: hmm, weights, retarget)"),
     ("hmm = 3\n", "[hmm] must be a table"),
     ("[hmm]\nn_iter = 0\n", "n_iter >= 1"),
-    ("[hmm]\ntime_base = \"warped\"\n", "time_base must be 'normalized' or 'absolute'"),
+    ("[hmm]\ntime_base = \"warped\"\n", "time_base must be 'normalized', 'absolute' or 'aligned'"),
 ])
 def test_bad_files_are_one_clear_error(tmp_path, text, words):
     with pytest.raises(ConfigError) as error:

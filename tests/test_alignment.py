@@ -1,0 +1,86 @@
+"""Alignment before GMR (``learning/alignment.py``, ``SpatioTemporalHMM(time_base="aligned")``):
+known curves under known time warps of up to +-35 %, where stretching each repetition linearly
+turns the timing differences into spatial variance."""
+
+import numpy as np
+import pytest
+
+from learning.alignment import align_phases, warp_onto
+from learning.hmm_gmr import SpatioTemporalHMM
+
+RATE = 100.0
+AMP = 0.1
+NOISE = np.array([0.004, 0.002, 0.004, 0.003, 0.004, 0.004])
+PHASE = np.linspace(0.0, 2.0, len(NOISE))
+OFFSET = np.linspace(0.5, 1.5, len(NOISE))
+DURATIONS = (2.0, 2.3, 2.6, 2.2, 2.45)
+#: each repetition's warp: its tempo 1 + this x 35 % at its fastest, 1 - at its slowest
+WARPS = (-1.0, 0.5, 0.0, 1.0, -0.5)
+
+
+def curve(phase):
+    return OFFSET + AMP * np.sin(2 * np.pi * phase[:, None] + PHASE)
+
+
+def warped_demos(warp=0.35, seed=0):
+    """(demonstrations, their true phases): u + a warp / (2 pi) sin(2 pi u) has the slope 1 +- a warp."""
+    rng = np.random.default_rng(seed)
+    demos, phases = [], []
+    for duration, a in zip(DURATIONS, WARPS):
+        n = int(round(duration * RATE)) + 1
+        u = np.linspace(0.0, 1.0, n)
+        phase = u + a * warp / (2 * np.pi) * np.sin(2 * np.pi * u)
+        demos.append(curve(phase) + rng.normal(size=(n, len(NOISE))) * NOISE)
+        phases.append(phase)
+    return demos, phases
+
+
+def _std_over_noise(time_base, demos):
+    model = SpatioTemporalHMM(n_states=10, time_base=time_base).fit(demos, RATE)
+    _, variance = model.predict(model.reproduction_times(RATE))
+    return np.sqrt(variance).mean(axis=0) / NOISE
+
+
+def test_aligned_gmr_keeps_the_variance_at_the_noise_under_strong_time_warps():
+    demos, _ = warped_demos(0.35)
+    aligned = _std_over_noise("aligned", demos)
+    assert np.all(aligned < 1.5), aligned
+    # stretched linearly instead, the same demonstrations look 2-5 times as uncertain
+    stretched = _std_over_noise("normalized", demos)
+    assert np.all(stretched > 2.0), stretched
+
+
+def test_the_common_phase_is_the_true_one_up_to_one_warp():
+    """Phases that put the same moment at the same place: mapped onto each other they agree with
+    the true warps to within a frame, whatever the reference's own timing."""
+    demos, truth = warped_demos(0.35)
+    phases = align_phases(demos)
+    for phase, true in zip(phases, truth):
+        assert phase[0] == pytest.approx(0.0, abs=1e-12) and phase[-1] == pytest.approx(1.0)
+        assert np.all(np.diff(phase) >= 0)
+    # the common phase is some monotone function of the true one, the same for every repetition
+    grid = np.linspace(0.0, 1.0, 201)
+    on_truth = [np.interp(grid, true, phase) for phase, true in zip(phases, truth)]
+    spread = np.max(np.ptp(on_truth, axis=0))
+    assert spread < 1.5 / (min(DURATIONS) * RATE), spread  # a frame and a half of the shortest
+
+
+def test_a_known_warp_is_recovered():
+    reference = curve(np.linspace(0.0, 1.0, 201))
+    u = np.linspace(0.0, 1.0, 260)
+    where = u + 0.35 / (2 * np.pi) * np.sin(2 * np.pi * u)  # the warped copy's place on the reference
+    warped = curve(where)
+    found = warp_onto(warped, reference) / 200
+    assert np.abs(found - where).max() < 1.5 / 200
+
+
+def test_the_learning_settings_and_the_model_file_take_the_aligned_time_base(tmp_path):
+    from learning.settings import load_learn_settings
+    from motionmesh.errors import ConfigError
+
+    path = tmp_path / "learning.toml"
+    path.write_text('[hmm]\ntime_base = "aligned"\n')
+    assert load_learn_settings(path).time_base == "aligned"
+    path.write_text('[hmm]\ntime_base = "dtw"\n')
+    with pytest.raises(ConfigError, match="time_base must be 'normalized', 'absolute' or 'aligned'"):
+        load_learn_settings(path)
