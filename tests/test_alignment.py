@@ -84,3 +84,36 @@ def test_the_learning_settings_and_the_model_file_take_the_aligned_time_base(tmp
     path.write_text('[hmm]\ntime_base = "dtw"\n')
     with pytest.raises(ConfigError, match="time_base must be 'normalized', 'absolute' or 'aligned'"):
         load_learn_settings(path)
+
+
+def _boundary_correlation(times, variance, weights, time_means, time_vars):
+    """Pearson correlation over time between the mean relative variance (each edge's variance
+    over its own mean) and the entropy of the GMR responsibilities h(t), which peaks where one
+    state hands over to the next: near 1, the weights (eq. 4) pulse at the state boundaries."""
+    log_p = np.log(weights) - 0.5 * np.log(2 * np.pi * time_vars) - 0.5 * (times[:, None] - time_means) ** 2 / time_vars
+    h = np.exp(log_p - log_p.max(axis=1, keepdims=True))
+    h /= h.sum(axis=1, keepdims=True)
+    entropy = -(h * np.log(np.maximum(h, 1e-300))).sum(axis=1)
+    relative = (variance / variance.mean(axis=0)).mean(axis=1)
+    return float(np.corrcoef(relative, entropy)[0, 1])
+
+
+def test_aligned_variance_does_not_pulse_at_the_state_boundaries():
+    demos, _ = warped_demos(0.35)
+    found = {}
+    for time_base in ("aligned", "normalized"):
+        model = SpatioTemporalHMM(n_states=10, time_base=time_base).fit(demos, RATE)
+        times = model.reproduction_times(RATE)
+        _, variance = model.predict(times)
+        found[time_base] = _boundary_correlation(times, variance, model.weights_, model.time_means_, model.time_vars_)
+    assert found["aligned"] < 0.3 and found["normalized"] > 0.5, found  # measured 0.14 and 0.75
+
+
+def test_the_box_models_weights_follow_the_task_not_the_state_boundaries(box_model):
+    """The suite's box model (3 demonstrations, the default settings): its stored variance against
+    the responsibilities of its stored HMM (0.26 on 5 demonstrations; 0.87 stretched linearly)."""
+    hmm = box_model.hmm
+    assert hmm.time_base == "aligned"
+    correlation = _boundary_correlation(np.asarray(box_model.times_s), np.asarray(box_model.variance)[:, ~box_model.edge_fixed],
+                                        hmm.weights, hmm.time_means, hmm.time_vars)
+    assert correlation < 0.3, correlation
