@@ -109,11 +109,26 @@ def test_aligned_variance_does_not_pulse_at_the_state_boundaries():
     assert found["aligned"] < 0.3 and found["normalized"] > 0.5, found  # measured 0.14 and 0.75
 
 
-def test_the_box_models_weights_follow_the_task_not_the_state_boundaries(box_model):
-    """The suite's box model (3 demonstrations, the default settings): its stored variance against
-    the responsibilities of its stored HMM (0.26 on 5 demonstrations; 0.87 stretched linearly)."""
-    hmm = box_model.hmm
-    assert hmm.time_base == "aligned"
-    correlation = _boundary_correlation(np.asarray(box_model.times_s), np.asarray(box_model.variance)[:, ~box_model.edge_fixed],
-                                        hmm.weights, hmm.time_means, hmm.time_vars)
-    assert correlation < 0.3, correlation
+@pytest.fixture(scope="module")
+def aligned_box_model(tmp_path_factory):
+    """The suite's box model (3 demonstrations) learned on the aligned time base."""
+    from learning.demos.generate import generate_demonstrations
+    from learning.pipeline import learn
+    from learning.settings import load_learn_settings
+
+    files = generate_demonstrations("box", tmp_path_factory.mktemp("box_demos"), count=3, seed=0)
+    return learn(files, "box", "hrp4", load_learn_settings(time_base="aligned"))
+
+
+def _model_boundary_correlation(model):
+    """A model's stored variance against the responsibilities of its stored HMM."""
+    hmm = model.hmm
+    return _boundary_correlation(np.asarray(model.times_s), np.asarray(model.variance)[:, ~model.edge_fixed],
+                                 hmm.weights, hmm.time_means, hmm.time_vars)
+
+
+def test_the_box_models_weights_follow_the_task_not_the_state_boundaries(aligned_box_model, box_model):
+    """Measured 0.20 aligned against 0.41 stretched linearly (box_model, the default settings);
+    on 5 demonstrations 0.26 against 0.87."""
+    assert aligned_box_model.hmm.time_base == "aligned" and box_model.hmm.time_base == "normalized"
+    assert _model_boundary_correlation(aligned_box_model) < 0.3 < _model_boundary_correlation(box_model)
