@@ -139,6 +139,14 @@ def learn(
     edge_fixed = fixed_edges(mesh_kin, scenario)
     durations = [d.duration_s for d in demos]
     n_states = settings.resolved_states(durations, min(d.frames for d in demos))
+    selection = None
+    if settings.n_states == "auto":
+        from learning.state_count import candidate_counts, choose_n_states
+
+        candidates = candidate_counts(n_states, min(len(s) for s in sequences))
+        tick = progress("choosing the number of states", len(candidates))
+        n_states, selection = choose_n_states(sequences, LEARNING_RATE_HZ, candidates, settings.min_covar,
+                                              progress=lambda done, total: tick(1))
 
     tick = progress("learning", 2)
     hmm = SpatioTemporalHMM(n_states=n_states, n_iter=settings.n_iter, min_covar=settings.min_covar,
@@ -180,6 +188,8 @@ def learn(
         },
         "robot_mass_kg": robot.mass,
     }
+    if selection is not None:
+        metadata["state_selection"] = selection
     return MeshModel(
         robot=robot.name,
         scenario=scenario.name,

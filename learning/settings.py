@@ -17,7 +17,9 @@ class LearnSettings:
     Attributes:
         n_states: HMM states; 0 chooses about one per 0.4 s of motion (at least 4), because the
             paper finds results highly sensitive to it and a fixed count over-smooths long tasks
-            and over-fits short ones.
+            and over-fits short ones; ``"auto"`` chooses among counts around that rule the one
+            whose GMR best predicts a demonstration left out (:mod:`learning.state_count`; six
+            more fits per demonstration: an option, not the default).
         n_iter: Baum-Welch iterations; the left-right initialisation converges within ~20.
         min_covar: covariance floor, m^2; (1 mm)^2 so near-constant distances cannot make a
             state degenerate.
@@ -35,7 +37,7 @@ class LearnSettings:
         retarget: the retargeting IK's parameters.
     """
 
-    n_states: int = 0
+    n_states: int | str = 0
     n_iter: int = 30
     min_covar: float = 1e-6
     time_base: str = "normalized"
@@ -44,8 +46,9 @@ class LearnSettings:
     retarget: RetargetSettings = field(default_factory=RetargetSettings)
 
     def resolved_states(self, durations_s: list[float], min_frames: int) -> int:
-        """The state count to use: ``n_states``, or :func:`learning.hmm_gmr.suggest_n_states`."""
-        if self.n_states > 0:
+        """The state count to use: ``n_states``, or :func:`learning.hmm_gmr.suggest_n_states`
+        (``"auto"`` starts its candidates there)."""
+        if isinstance(self.n_states, int) and self.n_states > 0:
             return self.n_states
         from learning.hmm_gmr import suggest_n_states
 
@@ -71,7 +74,7 @@ def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
     try:
         retarget = RetargetSettings(**{k: type(getattr(RetargetSettings(), k))(v) for k, v in ret.items()})
         settings = LearnSettings(
-            n_states=int(hmm.get("n_states", 0)),
+            n_states=_n_states(hmm.get("n_states", 0)),
             n_iter=int(hmm.get("n_iter", 30)),
             min_covar=float(hmm.get("min_covar", 1e-6)),
             time_base=str(hmm.get("time_base", "normalized")),
@@ -83,7 +86,11 @@ def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
         raise ConfigError(f"learning settings: {exc}") from None
     known = {f.name for f in fields(LearnSettings)}
     settings = replace(settings, **{k: v for k, v in overrides.items() if v is not None and k in known})
-    if settings.n_states < 0 or settings.n_iter < 1 or settings.min_covar <= 0:
+    try:
+        settings = replace(settings, n_states=_n_states(settings.n_states))
+    except ValueError as exc:
+        raise ConfigError(f"learning settings: {exc}") from None
+    if settings.n_states != "auto" and settings.n_states < 0 or settings.n_iter < 1 or settings.min_covar <= 0:
         raise ConfigError("learning settings: n_states >= 0, n_iter >= 1 and min_covar > 0 are required")
     if settings.time_base not in ("normalized", "absolute", "aligned"):
         raise ConfigError("learning settings: time_base must be 'normalized', 'absolute' or 'aligned', "
@@ -91,3 +98,15 @@ def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
     if not (settings.weight_exponent > 0 and settings.weight_dynamic_range >= 1):
         raise ConfigError("learning settings: weights.exponent > 0 and weights.dynamic_range >= 1 are required")
     return settings
+
+
+def _n_states(value) -> int | str:
+    """An int, or ``"auto"`` (a ValueError otherwise)."""
+    if value == "auto":
+        return "auto"
+    if isinstance(value, bool) or not isinstance(value, (int, str)):
+        raise ValueError(f"n_states must be a whole number or 'auto', got {value!r}")
+    try:
+        return int(value)
+    except ValueError:
+        raise ValueError(f"n_states must be a whole number or 'auto', got {value!r}") from None

@@ -336,6 +336,7 @@ class MeshModel:
             "weight_min": float(w.min()),
             "weight_max": float(w.max()),
             "has_joint_baseline": self.joint_baseline is not None,
+            **({"state_selection": self.metadata["state_selection"]} if "state_selection" in self.metadata else {}),
         }
 
     @property

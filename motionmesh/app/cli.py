@@ -86,6 +86,18 @@ def _cmd_demos_view(args) -> int:
     return 0
 
 
+def _states(text: str):
+    if text == "auto":
+        return "auto"
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a whole number or auto, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"at least 1 state, got {value}")
+    return value
+
+
 def _cmd_learn(args) -> int:
     from learning.pipeline import learn_to_file
     from learning.settings import load_learn_settings
@@ -117,9 +129,14 @@ def _cmd_model_info(args) -> int:
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
+    selection = info.pop("state_selection", None)
     width = max(len(k) for k in info)
     for key, value in info.items():
         print(f"{key:<{width}}  {value}")
+    if selection:
+        print(f"states chosen by {selection['criterion']}:")
+        for k, score in zip(selection["candidates"], selection["scores"]):
+            print(f"  K = {k:3d}  {score:9.3f}{'  <- chosen' if k == selection['chosen'] else ''}")
     return 0
 
 
@@ -398,8 +415,9 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--scenario", choices=SCENARIOS, required=True, help="the task (its point set)")
     learn.add_argument("--robot", choices=ROBOTS, default="hrp4", help="robot to learn for (default hrp4)")
     learn.add_argument("--out", required=True, metavar="MODEL", help="model file to write")
-    learn.add_argument("--states", type=int, default=None, metavar="K",
-                       help="HMM states (default: about one per 0.4 s of motion)")
+    learn.add_argument("--states", type=_states, default=None, metavar="K|auto",
+                       help="HMM states (default: about one per 0.4 s of motion); auto: the count around that "
+                            "whose model best predicts a demonstration left out (slower: six fits per demonstration)")
     learn.add_argument("--config", default=None, help="learning settings TOML (default configs/learning.toml)")
     learn.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_import_options(learn)
