@@ -22,7 +22,7 @@ from learning.demos.loader import find_demonstration_files, load_demonstration
 from learning.hmm_gmr import SpatioTemporalHMM
 from learning.retarget import Retargeter, RetargetResult
 from learning.settings import LearnSettings
-from learning.weighting import precision_to_weight
+from learning.weighting import movement_relative_variance, precision_to_weight
 from motionmesh import __version__
 from motionmesh.config import Scenario, load_scenario
 from motionmesh.distance_mesh import all_edges, edge_lengths
@@ -156,7 +156,9 @@ def learn(
         hmm.fit(sequences, LEARNING_RATE_HZ)
     times = hmm.reproduction_times(LEARNING_RATE_HZ)
     prototype, variance = hmm.predict(times)
-    weights = precision_to_weight(variance, exponent=settings.weight_exponent,
+    basis = variance if settings.weight_basis == "precision" else \
+        movement_relative_variance(variance, prototype, settings.min_covar)
+    weights = precision_to_weight(basis, exponent=settings.weight_exponent,
                                   dynamic_range=settings.weight_dynamic_range, mask=edge_fixed)
     tick(1)
 
@@ -184,7 +186,7 @@ def learn(
         "settings": {
             "n_states": n_states, "n_iter": settings.n_iter, "min_covar": settings.min_covar,
             "time_base": settings.time_base, "weight_exponent": settings.weight_exponent,
-            "weight_dynamic_range": settings.weight_dynamic_range,
+            "weight_dynamic_range": settings.weight_dynamic_range, "weight_basis": settings.weight_basis,
         },
         "robot_mass_kg": robot.mass,
     }

@@ -34,6 +34,9 @@ class LearnSettings:
         weight_exponent: gamma of f(P) = (P / median P)^gamma in eq. 4; 0.5 turns a 10^4 spread
             of variances into 10^2 between weights.
         weight_dynamic_range: weights are clipped to [1/r, r] times the median.
+        weight_basis: ``precision`` (eq. 3: W from S_t) or ``movement``: W from S_t over each
+            edge's own temporal variance (:func:`learning.weighting.movement_relative_variance`),
+            so that the edges the demonstrations merely held still do not top the weights.
         retarget: the retargeting IK's parameters.
     """
 
@@ -43,6 +46,7 @@ class LearnSettings:
     time_base: str = "normalized"
     weight_exponent: float = 0.5
     weight_dynamic_range: float = 1e3
+    weight_basis: str = "precision"
     retarget: RetargetSettings = field(default_factory=RetargetSettings)
 
     def resolved_states(self, durations_s: list[float], min_frames: int) -> int:
@@ -61,7 +65,7 @@ def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
     raw = read_toml(source)
     hmm, weights, ret = raw.get("hmm", {}), raw.get("weights", {}), raw.get("retarget", {})
     # every table and key is checked: a misspelt key (n_state = 8) must not learn with the default
-    tables = {"hmm": ("n_states", "n_iter", "min_covar", "time_base"), "weights": ("exponent", "dynamic_range"),
+    tables = {"hmm": ("n_states", "n_iter", "min_covar", "time_base"), "weights": ("exponent", "dynamic_range", "basis"),
               "retarget": tuple(f.name for f in fields(RetargetSettings))}
     for table in raw:
         if table not in tables:
@@ -80,6 +84,7 @@ def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
             time_base=str(hmm.get("time_base", "normalized")),
             weight_exponent=float(weights.get("exponent", 0.5)),
             weight_dynamic_range=float(weights.get("dynamic_range", 1e3)),
+            weight_basis=str(weights.get("basis", "precision")),
             retarget=retarget,
         )
     except (TypeError, ValueError, AttributeError) as exc:
@@ -95,6 +100,8 @@ def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
     if settings.time_base not in ("normalized", "absolute", "aligned"):
         raise ConfigError("learning settings: time_base must be 'normalized', 'absolute' or 'aligned', "
                           f"not {settings.time_base!r}")
+    if settings.weight_basis not in ("precision", "movement"):
+        raise ConfigError(f"learning settings: weights.basis must be 'precision' or 'movement', not {settings.weight_basis!r}")
     if not (settings.weight_exponent > 0 and settings.weight_dynamic_range >= 1):
         raise ConfigError("learning settings: weights.exponent > 0 and weights.dynamic_range >= 1 are required")
     return settings

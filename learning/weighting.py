@@ -23,7 +23,7 @@ import numpy as np
 
 from motionmesh.errors import MotionMeshError
 
-__all__ = ["precision_to_weight"]
+__all__ = ["movement_relative_variance", "precision_to_weight"]
 
 
 def precision_to_weight(
@@ -106,3 +106,24 @@ def precision_to_weight(
     out = np.zeros(var.shape, dtype=float)
     out[included] = np.clip(rel, lo, float(dynamic_range))
     return out
+
+
+def movement_relative_variance(variance: np.ndarray, prototype: np.ndarray, floor: float = 1e-6) -> np.ndarray:
+    """Each edge's GMR variance over its own movement: S_t / Var_t(d^), (T, E) (a deviation from
+    eq. 3, ``[weights] basis = "movement"``).
+
+    Eq. 3 ranks edges by precision alone, so the most precise edges are those the demonstrations
+    held constant: on the box model the top 20 by summed weight were all at the weight cap, feet
+    to feet, head to shoulder, elbow to hand (ranges 0.00-0.05 cm), which the feet and balance
+    tasks hold anyway and which carry nothing of the task. Relative to how far each edge moves
+    over the motion, an edge counts as precise where its repetitions agree much more closely than
+    it moves: the box's top 20 become wrist, thumb and hand to the box (ranges 36-42 cm) and toe
+    and knee to the box (where the box goes relative to the standing feet). ``floor`` (data
+    units squared) keeps an edge that never moves from dividing by zero; such an edge gets a
+    large relative variance, so a small weight.
+    """
+    var = np.asarray(variance, dtype=float)
+    proto = np.asarray(prototype, dtype=float)
+    if var.shape != proto.shape or var.ndim != 2:
+        raise MotionMeshError(f"variance {var.shape} and prototype {proto.shape} must be the same (T, E)")
+    return var / np.maximum(proto.var(axis=0), float(floor))
