@@ -250,6 +250,11 @@ def test_cli_writes_metrics_and_plot(box_model_path, tmp_path):
     box = np.array(recording["/transforms/objects/box"]["Transform3D:translation"]).reshape(-1, 3)
     assert len(box) == len(c_cf) and f"and {tmp_path / 'run.rrd'}" in out
     assert len(recording["/world/mesh/weight"]["sim_time"]) == -(-len(c_cf) // 10)  # every 10th frame: 20 Hz
+    # the IK's targets beside the measured joints: kinematically the robot is its commands
+    commanded = np.array(recording["/joints/right_arm/commanded"]["Scalars:scalars"], dtype=float)
+    measured = np.array(recording["/joints/right_arm/measured"]["Scalars:scalars"], dtype=float)
+    assert commanded.shape == measured.shape == (len(c_cf), measured.shape[1])
+    np.testing.assert_allclose(commanded, measured, atol=1e-12)
 
 
 def test_reproduction_plot_draws_the_recordings_curves(box_model, mesh_run, tmp_path, monkeypatch):

@@ -133,7 +133,9 @@ class Recording:
         times_s (T,), q (T, nq), joint_angles (T, n) rad, points (T, n_points, 3) m (the
         mesh's robot points, then object points), c_cf (T,) eq. 6 with the model's full
         weights, com_xy (T, 2) m, soles (T, 2, 3) m, base_height (T,) m, support (k, 2)
-        polygon m, solver_failures, step_time_s (T,) s, and the settings and IK settings it ran with.
+        polygon m, solver_failures, step_time_s (T,) s, and the settings and IK settings it ran with;
+        commanded (T, n) rad: the joint targets the IK sent (the same as ``joint_angles``
+        kinematically; in physics the robot's measured joints differ from them).
     """
 
     times_s: np.ndarray
@@ -150,6 +152,7 @@ class Recording:
     settings: ReproductionSettings
     extra: dict = field(default_factory=dict)
     ik_settings: IKSettings = field(default_factory=IKSettings)
+    commanded: np.ndarray | None = None
 
 
 def check_model_fits(model: MeshModel, settings: ReproductionSettings, ik_settings: IKSettings | None = None) -> None:
@@ -245,7 +248,7 @@ def reproduce(
     cost = DistanceMeshCost(model.edges, kin.nv)
     n_frames = model.n_frames
     settle = int(round(settings.settle_s / ik.dt))
-    rec = {k: [] for k in ("q", "points", "c_cf", "com", "soles", "base_z", "step_time")}
+    rec = {k: [] for k in ("q", "points", "c_cf", "com", "soles", "base_z", "step_time", "commanded")}
     failures = 0
     state = backend.read() if backend is not None else None
     for tick in range(settle + n_frames):
@@ -270,6 +273,7 @@ def reproduce(
         if tick < settle:
             continue
         q_rec = measured
+        rec["commanded"].append(kin.joint_angles(q))
         kin.update(q_rec, jacobians=False)
         points = np.vstack([kin.point_positions(), objects]) if len(objects) else kin.point_positions()
         rec["q"].append(q_rec.copy())
@@ -298,6 +302,7 @@ def reproduce(
         step_time_s=np.array(rec["step_time"]),
         settings=settings,
         ik_settings=ik,
+        commanded=np.array(rec["commanded"]),
     )
 
 
@@ -456,11 +461,11 @@ def pybullet_backend_factory(robot, model: MeshModel, settings: ReproductionSett
 def record_reproduction(model: MeshModel, rec: Recording, path) -> Path:
     """Write ``rec`` as the same rerun recording a running system's recorder writes
     (:class:`motionmesh.recording.RunRecording`): the robot at each frame's measured posture,
-    the box where its recorded corners were, the model's mesh layers at each frame, the
-    per-frame c_cf; returns ``path``."""
+    the box where its recorded corners were, the joint targets the IK sent beside the measured
+    joints, the model's mesh layers at each frame, the per-frame c_cf; returns ``path``."""
     from motionmesh.recording import RunRecording
     from motionmesh.robots.registry import load_robot
-    from motionmesh.wire import StateMessage
+    from motionmesh.wire import CommandMessage, StateMessage
     from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
 
     robot = load_robot(model.robot)
@@ -473,6 +478,8 @@ def record_reproduction(model: MeshModel, rec: Recording, path) -> Path:
     joints = kin.joint_angles(rec.q)
     for frame, q in enumerate(rec.q):
         recording.add_tick(float(rec.times_s[frame]), frame, "running", model_id)
+        if rec.commanded is not None:
+            recording.add_command(CommandMessage(frame, rec.commanded[frame], model_id[:32]))
         poses = np.zeros((0, 7))
         if n_objects == 8:
             centre, quat = box_pose_from_corners(rec.points[frame, -8:], level=False)
