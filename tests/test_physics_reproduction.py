@@ -101,5 +101,72 @@ def test_the_commands_are_recorded_apart_from_what_the_robot_measured(physics_ru
     _, rec, _ = physics_run
     assert rec.commanded.shape == rec.joint_angles.shape
     assert np.abs(rec.commanded - rec.joint_angles).max() > 1e-4  # not the measured joints again
-    speed = np.abs(np.diff(rec.commanded, axis=0)) / 0.005
+    speed = np.abs(np.diff(rec.commanded, axis=0)) / rec.ik_settings.dt
     assert np.all(speed <= robot.velocity_limit * (1 + 1e-6))
+
+
+def test_sponge_grasp_needs_both_palms_and_a_squeeze_carries_and_lets_go():
+    """The sponge hold on stand-in palms (spheres moved by constraints): engages only with both
+    palms touching, holds nothing until they squeeze (the pads' friction is bounded by their
+    squeeze), carries the box while they do, lets it go as they open, and never pulls it."""
+    from robot_bridge.scene import GraspAssist
+
+    cid = p.connect(p.DIRECT)
+    kw = dict(physicsClientId=cid)
+    try:
+        p.setGravity(0, 0, -9.81, **kw)
+        p.setTimeStep(0.005, **kw)
+        table = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.3, 0.5, 0.02], **kw),
+                                  basePosition=[0.4, 0, 0.58], **kw)
+        box = p.createMultiBody(0.5, p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.08, 0.10, 0.10], **kw),
+                                basePosition=[0.4, 0, 0.70], **kw)
+        sphere = p.createCollisionShape(p.GEOM_SPHERE, radius=0.03, **kw)
+        palms, holds = [], []
+        for y in (0.3, -0.3):
+            palms.append(p.createMultiBody(0.3, sphere, basePosition=[0.4, y, 0.72], **kw))
+            holds.append(p.createConstraint(palms[-1], -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
+                                            [0.4, y, 0.72], **kw))
+        grasp = GraspAssist(cid, box, [[(palms[0], -1)], [(palms[1], -1)]], mode="sponge", max_force_n=30.0)
+
+        def run(n, left, right):
+            for k in range(1, n + 1):
+                for c, (start, end) in zip(holds, (left, right)):
+                    pos = np.asarray(start) + (np.asarray(end) - start) * k / n
+                    p.changeConstraint(c, jointChildPivot=pos.tolist(), maxForce=500, **kw)
+                grasp.before_step()
+                p.stepSimulation(**kw)
+                grasp.update()
+
+        def box_position():
+            return np.array(p.getBasePositionAndOrientation(box, **kw)[0])
+
+        run(100, ([0.4, 0.3, 0.72], [0.4, 0.13, 0.72]), ([0.4, -0.3, 0.72], [0.4, -0.3, 0.72]))
+        assert not grasp.engaged  # one palm on the box is not a grasp
+        run(100, ([0.4, 0.13, 0.72], [0.4, 0.13, 0.72]), ([0.4, -0.3, 0.72], [0.4, -0.13, 0.72]))
+        assert grasp.engaged and grasp.engagements == 1
+        z0 = box_position()[2]
+        # touching is not squeezing: eased back to where the grasp began (the second palm engaged
+        # 1 cm out and pressed on), palms rising 4 cm slide up the pads and the box stays put
+        run(20, ([0.4, 0.13, 0.72], [0.4, 0.135, 0.72]), ([0.4, -0.13, 0.72], [0.4, -0.135, 0.72]))
+        assert grasp.engaged and max(grasp.squeeze_n) < 1.0
+        run(60, ([0.4, 0.135, 0.72], [0.4, 0.135, 0.76]), ([0.4, -0.135, 0.72], [0.4, -0.135, 0.76]))
+        assert grasp.engaged and box_position()[2] == pytest.approx(z0, abs=0.005)
+        # pressed 1.5 cm into its pads (9 N each, friction 1: 18 N of grip for the 4.9 N box), it is carried
+        run(40, ([0.4, 0.135, 0.76], [0.4, 0.115, 0.76]), ([0.4, -0.135, 0.76], [0.4, -0.115, 0.76]))
+        run(200, ([0.4, 0.115, 0.76], [0.4, 0.315, 0.91]), ([0.4, -0.115, 0.76], [0.4, 0.085, 0.91]))
+        pos = box_position()
+        assert grasp.engaged and pos[2] - z0 == pytest.approx(0.15, abs=0.015) and pos[1] == pytest.approx(0.2, abs=0.01)
+        assert min(grasp.squeeze_n) > 5.0
+        # opening the grip lets go before the palms are clear of the box: nothing holds it up
+        run(20, ([0.4, 0.315, 0.91], [0.4, 0.34, 0.91]), ([0.4, 0.085, 0.91], [0.4, 0.06, 0.91]))
+        run(20, ([0.4, 0.34, 0.91], [0.4, 0.34, 0.91]), ([0.4, 0.06, 0.91], [0.4, 0.06, 0.91]))
+        assert max(grasp.squeeze_n) == 0.0 and box_position()[2] < pos[2] - 0.02
+        run(50, ([0.4, 0.34, 0.91], [0.4, 0.40, 0.91]), ([0.4, 0.06, 0.91], [0.4, 0.06, 0.91]))
+        assert not grasp.engaged  # the left palm left: the box falls back onto the table
+        for _ in range(200):
+            p.stepSimulation(**kw)
+            grasp.update()
+        assert p.getContactPoints(box, table, **kw)
+        assert box_position()[2] == pytest.approx(z0, abs=0.01)
+    finally:
+        p.disconnect(cid)
