@@ -24,6 +24,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from learning.demos.skeleton_map import resample_uniform
+from motionmesh.errors import MotionMeshError
+
 #: The warp stays within this fraction of the motion from the diagonal (Sakoe-Chiba band).
 BAND = 0.35
 #: The DTW path, a staircase at frame resolution, is smoothed over this fraction of the motion
@@ -86,8 +89,11 @@ def _squared_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def warp_onto(sequence: np.ndarray, reference: np.ndarray, band: float = BAND) -> np.ndarray:
     """For each frame of ``sequence`` (n, D), where it falls on ``reference`` (m, D): a
-    fractional reference index, non-decreasing, 0 at the first frame and m - 1 at the last."""
+    fractional reference index, non-decreasing, from the mean of the reference frames the first
+    frame matches (0 unless it matches several) to that of the last's (m - 1 likewise)."""
     n, m = len(sequence), len(reference)
+    if n < 2 or m < 2:
+        raise MotionMeshError(f"time warping needs 2 frames or more on each side, got {n} and {m}")
     path = _dtw_path(_squared_distances(sequence, reference), float(band * max(n, m)))
     # frames matched to several reference frames take their mean; frames sharing a reference
     # frame are spread evenly up to the next one, so that the phase keeps increasing
@@ -121,17 +127,16 @@ def align_phases(sequences: list[np.ndarray], floor: float = 1e-6, band: float =
     The reference starts as the demonstration of median length; each iteration warps every
     demonstration onto it and replaces it by their mean at each reference frame.
     """
-    scale = np.sqrt(np.concatenate(sequences).var(axis=0) + floor)
-    mean = np.concatenate(sequences).mean(axis=0)
+    stacked = np.concatenate(sequences)
+    mean, scale = stacked.mean(axis=0), np.sqrt(stacked.var(axis=0) + floor)
     z = [(np.asarray(s, dtype=float) - mean) / scale for s in sequences]
     lengths = [len(s) for s in z]
     reference = z[int(np.argsort(lengths)[len(lengths) // 2])].copy()
     m = len(reference)
-    for _ in range(max(1, int(iterations))):
+    grid = np.arange(m, dtype=float)
+    rounds = max(1, int(iterations))
+    for done in range(1, rounds + 1):
         warps = [warp_onto(s, reference, band) for s in z]
-        grid = np.arange(m, dtype=float)
-        # each demonstration resampled at the reference's frames, then averaged
-        resampled = [np.stack([np.interp(grid, w, s[:, d]) for d in range(s.shape[1])], axis=1)
-                     for s, w in zip(z, warps)]
-        reference = np.mean(resampled, axis=0)
+        if done < rounds:  # each demonstration resampled at the reference's frames, then averaged
+            reference = np.mean([resample_uniform(w, s, grid) for s, w in zip(z, warps)], axis=0)
     return [w / (m - 1) for w in warps]

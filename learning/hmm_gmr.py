@@ -285,10 +285,13 @@ class SpatioTemporalHMM:
         Z = (X - mean) / scale
         floor_z = min_covar / scale**2
 
-        if self.time_base == "aligned":  # the states start as equal stretches of the common phase
-            seg = np.minimum((t_all / duration * k).astype(int), k - 1)
-        else:  # equal time segments per sequence: frame j of a T-frame sequence in state floor(j K / T)
-            seg = np.concatenate([(np.arange(n) * k) // n for n in lengths])
+        # equal time segments per sequence: frame j of a T-frame sequence in state floor(j K / T);
+        # aligned, equal stretches of the common phase, unless one would hold no frame at all
+        seg = np.concatenate([(np.arange(n) * k) // n for n in lengths])
+        if self.time_base == "aligned":
+            by_phase = np.minimum((t_all / duration * k).astype(int), k - 1)
+            if np.bincount(by_phase, minlength=k).min() > 0:
+                seg = by_phase
         hmm = self._make_hmm(k, Z, lengths, floor_z, seg)
         # log(0) of the forbidden left-right transitions is intended (-inf stays -inf);
         # np.errstate is thread-local, unlike warnings filters.

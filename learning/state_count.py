@@ -38,7 +38,9 @@ CANDIDATE_FACTORS = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
 
 def candidate_counts(rule: int, min_frames: int) -> list[int]:
     """Candidate K around the rule's ``rule``, at least 2, at most a quarter of the shortest demonstration's frames."""
-    top = max(2, min_frames // 4)
+    from learning.hmm_gmr import _MIN_FRAMES_PER_STATE
+
+    top = max(2, min_frames // _MIN_FRAMES_PER_STATE)
     return sorted({int(np.clip(round(rule * f), 2, top)) for f in CANDIDATE_FACTORS})
 
 
@@ -53,9 +55,10 @@ def principal_features(sequences: list[np.ndarray], floor: float) -> list[np.nda
     return [((s - mean) / scale) @ components[:keep].T for s in sequences]
 
 
-def held_out_log_likelihood(features: list[np.ndarray], k: int, rate_hz: float, time_base: str = "aligned") -> float:
+def held_out_log_likelihood(features: list[np.ndarray], k: int, rate_hz: float) -> float:
     """Mean over the demonstrations of the log-likelihood per frame of each, left out, under GMR
-    learned from the others (module docstring)."""
+    learned from the others (module docstring). The candidates' models are a proxy, whatever the
+    settings then learn on: aligned, on the principal features, at the estimator's defaults."""
     from learning.alignment import warp_onto
     from learning.hmm_gmr import SpatioTemporalHMM
 
@@ -64,8 +67,9 @@ def held_out_log_likelihood(features: list[np.ndarray], k: int, rate_hz: float, 
         train = [f for j, f in enumerate(features) if j != left_out]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
-            # the floor in standardised units: a hundredth of each component's typical spread
-            model = SpatioTemporalHMM(n_states=k, min_covar=1e-4, time_base=time_base).fit(train, rate_hz)
+            # a variance floor of (0.01)^2 in the standardised distances' units: none of the box's
+            # 15 components has less spread than that
+            model = SpatioTemporalHMM(n_states=k, min_covar=1e-4, time_base="aligned").fit(train, rate_hz)
         mean, variance = model.predict(model.reproduction_times(rate_hz))
         place = np.clip(np.round(warp_onto(features[left_out], mean)).astype(int), 0, len(mean) - 1)
         residual, var = features[left_out] - mean[place], variance[place]

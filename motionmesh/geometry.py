@@ -71,3 +71,10 @@ def quaternion_matrix(quaternion_xyzw) -> np.ndarray:
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def matrix_quaternion(rotation) -> np.ndarray:
+    """(4,) unit quaternion x, y, z, w of a (3, 3) rotation (the inverse of :func:`quaternion_matrix`)."""
+    import pinocchio as pin
+
+    return np.array(pin.Quaternion(np.asarray(rotation, dtype=float)).coeffs())

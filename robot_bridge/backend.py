@@ -90,6 +90,9 @@ class RobotBackend(abc.ABC):
 
     #: "pybullet" or "ros2".
     kind: str = ""
+    #: :meth:`step` waits for the robot's next state itself (a robot's clock), so the bridge runs
+    #: no clock of its own; a simulation is paced by the bridge.
+    paced_by_robot: bool = False
 
     def __init__(self, joint_names, period_s: float = DEFAULT_PERIOD_S):
         if not period_s > 0:

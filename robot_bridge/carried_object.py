@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from motionmesh.geometry import quaternion_matrix
+from motionmesh.geometry import matrix_quaternion, quaternion_matrix
 
 #: Both palms this close to the box (its surface, as the task's box is sized) engage the hold, m:
 #: HRP-4's palms, fed a box that stays on the table, close to 2.3 cm of its sides on the box task's
@@ -25,12 +25,6 @@ ENGAGE_M = 0.04
 #: The palms this much farther apart than when they took hold let the box go, m (a held box
 #: moves with the hands, so their distance to it says nothing: their opening does).
 OPEN_M = 0.03
-
-
-def _matrix_quaternion(rotation: np.ndarray) -> np.ndarray:
-    import pinocchio as pin
-
-    return pin.Quaternion(rotation).coeffs().copy()  # x, y, z, w
 
 
 def _hands_frame(palms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -89,5 +83,5 @@ class CarriedObject:
         if self.held and measured is None:
             box_rotation, box_offset, _ = self._grip
             self.position = origin + rotation @ box_offset
-            self.quaternion = _matrix_quaternion(rotation @ box_rotation)
+            self.quaternion = matrix_quaternion(rotation @ box_rotation)
         return (self.position.copy(), self.quaternion.copy()), self.held

@@ -20,10 +20,12 @@ step scaled down as a whole (its direction kept, so the soles stay together). Th
 controller that scale, and it plays the motion that much slower (``ControllerConfig.speed``), so
 the whole motion happens, slowly, rather than its fast parts being cut. A robot
 that stops publishing for ``state_timeout_s`` trips a hold (``robot_silent``: the last target
-is sent again on every later state, until reset). With ``dry_run`` every command is judged and
+is sent again every ``state_timeout_s`` while it is silent, and on every state after, until
+reset). With ``dry_run`` every command is judged and
 counted but none is sent. The base: an odometry topic (``nav_msgs/msg/Odometry``) gives its
 pose; an IMU (``sensor_msgs/msg/Imu``, its frame taken as the root link's) its orientation, the
-position then coming from the soles; with neither, nothing measures it: its pose comes from
+position then coming from the soles (the sole-slip trip then only sees a tilt the legs do not
+explain); with neither, nothing measures it: its pose comes from
 the joints with the soles where they stood (:mod:`robot_bridge.sole_odometry`), and the trips
 that need a measured base (tilt, slipping soles, the COM) are off (``description().base_pose``
 is False). The box: a tracker's ``geometry_msgs/msg/PoseStamped`` gives its pose where there is
@@ -101,7 +103,7 @@ class Ros2Config:
     joint_states_topic: str = "/joint_states"
     command_topic: str = "/position_controller/commands"
     command_joints: tuple[str, ...] = ()
-    joint_names: dict[str, str] = field(default_factory=dict)
+    joint_names: dict[str, str] = field(default_factory=dict, hash=False)
     velocity_scale: float = VELOCITY_SCALE
     state_timeout_s: float = 0.1
     connect_timeout_s: float = 5.0
@@ -115,12 +117,9 @@ class Ros2Config:
     def __post_init__(self):
         if self.mode not in ros2_wire.MODES:
             raise ConfigError(f"the ros2 mode must be one of {', '.join(ros2_wire.MODES)}, got {self.mode!r}")
-        ros2_wire.topic_key(self.joint_states_topic, ros2_wire.JOINT_STATE, self.mode, self.domain)  # checks
-        ros2_wire.topic_key(self.command_topic, ros2_wire.FLOAT64_MULTI_ARRAY, self.mode, self.domain)
-        for topic, msgtype in ((self.imu_topic, ros2_wire.IMU), (self.odometry_topic, ros2_wire.ODOMETRY),
-                               (self.object_pose_topic, ros2_wire.POSE_STAMPED)):
-            if topic:
-                ros2_wire.topic_key(topic, msgtype, self.mode, self.domain)
+        optional = (self.imu_topic, self.odometry_topic, self.object_pose_topic)  # "" for none
+        for topic in (self.joint_states_topic, self.command_topic) + tuple(t for t in optional if t):
+            ros2_wire.check_topic(topic, self.mode, self.domain)
         if not 0 < self.velocity_scale <= 1:
             raise ConfigError(f"the ros2 velocity_scale must be in (0, 1], got {self.velocity_scale}")
         for name in ("state_timeout_s", "connect_timeout_s", "period_s"):
@@ -130,9 +129,6 @@ class Ros2Config:
             raise ConfigError(f"the ros2 object_tracking must be hands or none, got {self.object_tracking!r}")
         if len(set(self.command_joints)) != len(self.command_joints):
             raise ConfigError("the ros2 command_joints name a joint twice")
-
-    def __hash__(self):  # joint_names is a dict: hash what identifies the robot's side
-        return hash((self.mode, self.domain, self.connect, self.joint_states_topic, self.command_topic))
 
 
 class _Newest:
@@ -191,7 +187,7 @@ class Ros2Backend(RobotBackend):
         self.odometry = SoleOdometry(robot)
         self.fault: str | None = None  # why the backend tripped a hold (robot_silent)
         self.counts = {"joint_states": 0, "joint_states_malformed": 0, "commands_sent": 0, "commands_withheld": 0,
-                       "robot_silent": 0}
+                       "robot_silent": 0, "base_sensor_malformed": 0, "joint_states_without_attachment": 0}
         self._newest = _Newest()
         #: the base's sensors: topic -> (message type, decoder, the newest decoded value or None)
         self._base_sensors = {topic: [msgtype, decode, None] for topic, msgtype, decode in (
@@ -205,28 +201,22 @@ class Ros2Backend(RobotBackend):
         self._subscriber = None
         self._taken = 0  # the newest JointState's count at the last read
         self._measured: RobotState | None = None
+        self._measured_stamp_ns = 0  # the JointState stamp of _measured
         self._seq = 0
         self._sent = 0  # rmw_zenoh's sequence numbers count from 1
         self._gid = os.urandom(16)
-        self._by_names: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
-        self._command = None  # (targets index into the command, extra joints' held values)
+        self._by_names: dict[tuple, np.ndarray] = {}
+        self._command = None  # (the model joints' command slots, the other joints' slots, their held values)
 
     # -- lifecycle ----------------------------------------------------------------------------
     def _on_configure(self) -> None:
-        import zenoh
-
-        from motionmesh.wire.session import session_config
+        from motionmesh.wire.session import open_session
 
         config = self.config
-        if config.zenoh_config is not None:
-            zconfig = session_config(config_file=config.zenoh_config)
-        else:
-            zconfig = session_config(connect=config.connect, listen=None)
         try:
-            self._session = zenoh.open(zconfig)
-        except Exception as exc:
-            raise Ros2RobotError(f"cannot reach the robot's Zenoh side at {config.zenoh_config or config.connect}: "
-                                 f"{exc}") from None
+            self._session = open_session(connect=config.connect, listen=None, config_file=config.zenoh_config)
+        except ConfigError as exc:
+            raise Ros2RobotError(f"cannot reach the robot's Zenoh side: {exc}") from None
         try:
             self._subscriber = self._session.declare_subscriber(self.state_key, self._on_joint_state)
             self._sensor_subscribers = [self._session.declare_subscriber(
@@ -241,8 +231,7 @@ class Ros2Backend(RobotBackend):
             self._wait_for_base_sensors(config.connect_timeout_s)
             self._command = self._command_layout(first)
             self._publisher = self._session.declare_publisher(self.command_key, express=True)
-            self._measured = self._to_state(first)
-            self.odometry.reset(self._measured.joint_positions)
+            self._measured = self._to_state(first, 0)  # the soles stand where this posture puts them
         except Exception:
             self._close()
             raise
@@ -251,7 +240,7 @@ class Ros2Backend(RobotBackend):
         self._seq = 0
         self.fault = None
         msg = self._take(block_s=None) or self._newest.msg
-        self._measured = self._to_state(msg)
+        self._measured = self._to_state(msg, 0)
         self.safety.reset(posture=self._measured.joint_positions, restart_seq=True)
         self.safety.observe_state(self._seq)
 
@@ -269,7 +258,7 @@ class Ros2Backend(RobotBackend):
     # -- cycle --------------------------------------------------------------------------------
     def _read(self) -> RobotState:
         if self._seq == 0 and self._newest.count > self._taken:  # before the first period: the newest posture
-            self._measured = self._to_state(self._take(block_s=None))
+            self._measured = self._to_state(self._take(block_s=None), 0)
         return self._measured
 
     def _write(self, joint_position_targets, seq: int | None) -> bool:
@@ -285,15 +274,13 @@ class Ros2Backend(RobotBackend):
                 self.safety.trip("robot_silent", self.fault)
             return  # no new period: the bridge waits again
         try:
-            measured = self._to_state(msg)
+            self._measured = self._to_state(msg, self._seq + 1)
         except Ros2RobotError as exc:  # the robot stopped reporting a joint: hold, as if silent
             if self.fault is None:
                 self.fault = f"joints_missing: {exc}"
                 self.safety.trip("joints_missing", self.fault)
             return
         self._seq += 1
-        self._measured = measured
-        self._measured.seq, self._measured.time_s = self._seq, self._seq * self.period_s
         self.safety.observe_state(self._seq)
 
     # -- estop (the bridge's estop and reset keys) -----------------------------------------------
@@ -333,7 +320,7 @@ class Ros2Backend(RobotBackend):
         try:
             sensor[2] = sensor[1](sample.payload.to_bytes())
         except ros2_wire.Ros2WireError:
-            self.counts["base_sensor_malformed"] = self.counts.get("base_sensor_malformed", 0) + 1
+            self.counts["base_sensor_malformed"] += 1
 
     def _wait_for_base_sensors(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
@@ -369,12 +356,13 @@ class Ros2Backend(RobotBackend):
                     newest.cond.wait(left)
             self.counts["joint_states"] = newest.count
             self.counts["joint_states_malformed"] = newest.malformed
+            self.counts["joint_states_without_attachment"] = newest.missing_attachment
             if newest.count <= self._taken:
                 return None
             self._taken = newest.count
             return newest.msg
 
-    def _indices(self, names: tuple) -> tuple[np.ndarray, np.ndarray]:
+    def _indices(self, names: tuple) -> np.ndarray:
         """Where each model joint is in a JointState with these names (cached per name order)."""
         found = self._by_names.get(names)
         if found is None:
@@ -384,25 +372,30 @@ class Ros2Backend(RobotBackend):
                 raise Ros2RobotError(
                     f"the robot does not report {len(missing)} of the model's joints ({', '.join(missing[:5])}"
                     f"{', ...' if len(missing) > 5 else ''}): map them with [bridge.ros2] joint_names")
-            found = (np.array([where[r] for r in self.robot_names]), np.arange(len(names)))
+            found = np.array([where[r] for r in self.robot_names])
             self._by_names[names] = found
         return found
 
-    def _to_state(self, msg) -> RobotState:
-        index, _ = self._indices(msg.names)
+    def _to_state(self, msg, seq: int) -> RobotState:
+        """The robot's state ``seq`` from a JointState (and the base's and the box's sensors)."""
+        index = self._indices(msg.names)
         joints = msg.positions[index]
         if len(msg.velocities):
             velocities = msg.velocities[index]
         elif self._measured is not None:
-            velocities = (joints - self._measured.joint_positions) / self.period_s
+            # states may have been skipped (only the newest is taken): the stamps say how long it was
+            elapsed_ns = msg.stamp_ns - self._measured_stamp_ns
+            velocities = (joints - self._measured.joint_positions) / (elapsed_ns * 1e-9 if elapsed_ns > 0 else self.period_s)
         else:
             velocities = np.zeros_like(joints)
+        self._measured_stamp_ns = msg.stamp_ns
         imu = self._base_sensors.get(self.config.imu_topic, (None, None, None))[2]
         odometry = self._base_sensors.get(self.config.odometry_topic, (None, None, None))[2]
-        base_position, base_quaternion = self.odometry.base_pose(joints, imu)
         if odometry is not None:
             base_position, base_quaternion = odometry[0].copy(), odometry[1].copy()
-            self.odometry.set_base(base_position, base_quaternion)
+            self.odometry.set_base(joints, base_position, base_quaternion)
+        else:
+            base_position, base_quaternion = self.odometry.base_pose(joints, imu)
         poses = {k: (p.copy(), q.copy()) for k, (p, q) in self.object_poses.items()}
         tracked = self._sensors.get(self.config.object_pose_topic, (None, None, None))[2]
         if tracked is not None and "box" in poses:
@@ -414,7 +407,7 @@ class Ros2Backend(RobotBackend):
             for name, carried in self.carried.items():
                 poses[name], in_hands = carried.update(palms, poses[name] if tracked is not None else None)
                 held = held or in_hands
-        return RobotState(seq=self._seq, time_s=self._seq * self.period_s, joint_positions=joints,
+        return RobotState(seq=seq, time_s=seq * self.period_s, joint_positions=joints,
                           joint_velocities=velocities, base_position=base_position,
                           base_quaternion_xyzw=base_quaternion, object_poses=poses, objects_held=held)
 

@@ -56,17 +56,24 @@ def type_key_name(msgtype: str) -> str:
     return f"{package}::{kind}::dds_::{name}_"
 
 
-def topic_key(topic: str, msgtype: str, mode: str = "rmw_zenoh", domain: int = 0) -> str:
-    """The key expression a topic's samples travel on (module docstring)."""
+def check_topic(topic: str, mode: str = "rmw_zenoh", domain: int = 0) -> str:
+    """The topic's name without its slashes at the ends; a :class:`ConfigError` for an unknown
+    mode, an empty name or (rmw_zenoh) a domain id out of range. Cheap: no type hash."""
     if mode not in MODES:
         raise ConfigError(f"unknown ROS 2 wire mode {mode!r} (known: {', '.join(MODES)})")
     name = topic.strip("/")
     if not name:
         raise ConfigError(f"a topic needs a name, got {topic!r}")
+    if mode == "rmw_zenoh" and not (isinstance(domain, int) and 0 <= domain <= 232):
+        raise ConfigError(f"the ROS domain id must be 0-232, got {domain!r}")
+    return name
+
+
+def topic_key(topic: str, msgtype: str, mode: str = "rmw_zenoh", domain: int = 0) -> str:
+    """The key expression a topic's samples travel on (module docstring)."""
+    name = check_topic(topic, mode, domain)
     if mode == "zenoh_bridge":
         return name
-    if not (isinstance(domain, int) and 0 <= domain <= 232):
-        raise ConfigError(f"the ROS domain id must be 0-232, got {domain!r}")
     return f"{domain}/{name}/{type_key_name(msgtype)}/{typestore().hash_rihs01(msgtype)}"
 
 

@@ -33,6 +33,7 @@ import pybullet as p
 
 from motionmesh import postures
 from motionmesh.errors import MotionMeshError
+from motionmesh.geometry import matrix_quaternion
 from motionmesh.kinematics import RobotKinematics
 from motionmesh.robots.registry import RobotDescription
 
@@ -81,7 +82,7 @@ def box_pose_from_corners(corners, level: bool = True) -> tuple[np.ndarray, np.n
     if level:
         yaw = np.arctan2(rot[1, 0], rot[0, 0])
         rot = pin.rpy.rpyToMatrix(0.0, 0.0, yaw)
-    quat = pin.Quaternion(rot).coeffs()  # x, y, z, w
+    quat = matrix_quaternion(rot)
     return centre, np.array(quat)
 
 
@@ -257,6 +258,15 @@ class Scene:
         side = (half[1] - self.table_gap_m / 2) / 2  # half width of each slab
         return [(centre + [0.0, sign * (self.table_gap_m / 2 + side), 0.0], np.array([half[0], side, half[2]]))
                 for sign in (-1.0, 1.0)]
+
+    def static_obstacles(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """[(centre (3,), half extents (3,), rotation (3, 3)), ...] of the static boxes a
+        controller should keep the robot's hands off, world frame, m: the table slabs (none in the
+        other scenes; the seat is left out, the robot sits on it on purpose)."""
+        if self.kind != "box":
+            return []
+        return [(np.array(centre, dtype=float), np.array(half, dtype=float), np.eye(3))
+                for centre, half in self.table_slabs()]
 
     @property
     def physical_box_size(self) -> tuple[float, float, float]:
@@ -725,13 +735,8 @@ class SceneInstance:
         return box_corners(*poses["box"])
 
     def static_obstacles(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """[(centre (3,), half extents (3,), rotation (3, 3)), ...] of the scene's static boxes
-        a controller should keep the robot's hands off, world frame, m: the table slabs (none
-        in the other scenes; the seat is left out, the robot sits on it on purpose)."""
-        if self.scene.kind != "box":
-            return []
-        return [(np.array(centre, dtype=float), np.array(half, dtype=float), np.eye(3))
-                for centre, half in self.scene.table_slabs()]
+        """The scene's static boxes (:meth:`Scene.static_obstacles`)."""
+        return self.scene.static_obstacles()
 
     def robot_touches_box(self) -> bool:
         """The robot is in contact with the box or holds it (after the last step)."""

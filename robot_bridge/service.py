@@ -234,7 +234,7 @@ class BridgeService:
         lockstep_wait = backend.safety.watchdog_periods * period
         previous = None  # the state published at the last boundary (paced)
         clock = self.clock = PeriodicClock(period)
-        robot_paced = getattr(backend, "paced_by_robot", False)  # a robot's states are its clock
+        robot_paced = backend.paced_by_robot  # a robot's states are its clock
         while not self.stop_event.is_set() and (limit is None or self.counts["states_sent"] < limit):
             if not self.config.lockstep and not robot_paced:
                 clock.wait()
@@ -249,7 +249,7 @@ class BridgeService:
             published = time.perf_counter()
             state = self._publish(names)
             self.publish.add(time.perf_counter() - published)
-            if not self.config.lockstep and clock.worst_wakeup == clock.wakeups:
+            if not self.config.lockstep and not robot_paced and clock.worst_wakeup == clock.wakeups:
                 self.loop_worst = {"seq": int(state.seq), "ms": clock.worst_s * 1e3}
             if self.config.lockstep:  # the answer to this state drives this period
                 answered = state
@@ -339,13 +339,12 @@ def robot_bridge(model, config: BridgeConfig, object_offset=(0.0, 0.0, 0.0), con
     if model.robot != robot.name:
         raise MotionMeshError(f"the model is for {model.robot}, the bridge drives {robot.name}")
     scene = simulated_scene(model, robot, object_offset)
-    objects, poses, obstacles, halves = {}, {}, [], {}
+    objects, poses, halves = {}, {}, {}
     if scene.kind == "box":
         objects["box"] = BOX_CORNER_OFFSETS.copy()
         halves["box"] = np.array(BOX_SIZE_M) / 2  # the demonstrated box: the robot's own is the user's
         poses["box"] = (np.array(scene.box_position), np.array(scene.box_quaternion_xyzw))
-        obstacles = [(np.array(c, dtype=float), np.array(h, dtype=float), np.eye(3)) for c, h in scene.table_slabs()]
-    backend = Ros2Backend(robot, config.ros2, objects, poses, obstacles, object_half_extents=halves)
+    backend = Ros2Backend(robot, config.ros2, objects, poses, scene.static_obstacles(), object_half_extents=halves)
     backend.configure()
     try:
         backend.activate()

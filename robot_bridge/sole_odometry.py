@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from motionmesh.geometry import matrix_quaternion, quaternion_matrix
 from motionmesh.robots.registry import RobotDescription, build_pinocchio_model
 
 
@@ -58,25 +59,25 @@ class SoleOdometry:
         if orientation_xyzw is not None:
             quat = np.asarray(orientation_xyzw, dtype=float)
             quat = quat / np.linalg.norm(quat)
-            rotation = pin.Quaternion(quat[3], *quat[:3]).toRotationMatrix()
+            rotation = quaternion_matrix(quat)
             position = np.mean([world.translation - rotation @ sole.translation
                                 for world, sole in zip(self._soles_world, soles)], axis=0)
         else:
             bases = [world * sole.inverse() for world, sole in zip(self._soles_world, soles)]
-            quats = [pin.Quaternion(b.rotation).coeffs() for b in bases]  # x, y, z, w
+            quats = [matrix_quaternion(b.rotation) for b in bases]
             if np.dot(quats[0], quats[1]) < 0:
                 quats[1] = -quats[1]
             quat = quats[0] + quats[1]
             quat = quat / np.linalg.norm(quat)
-            rotation = pin.Quaternion(quat[3], *quat[:3]).toRotationMatrix()
+            rotation = quaternion_matrix(quat)
             position = (bases[0].translation + bases[1].translation) / 2
         self._base = pin.SE3(rotation, position)
         return position, quat
 
-    def set_base(self, position, quaternion_xyzw) -> None:
-        """A measured base pose (odometry) for :meth:`palms`, at the joints of the last :meth:`base_pose`."""
-        quat = np.asarray(quaternion_xyzw, dtype=float)
-        self._base = pin.SE3(pin.Quaternion(quat[3], *quat[:3]).toRotationMatrix(), np.asarray(position, dtype=float))
+    def set_base(self, joints, position, quaternion_xyzw) -> None:
+        """A measured base pose (odometry) at ``joints``, for :meth:`palms`."""
+        self._soles_in_base(np.asarray(joints, dtype=float))  # the frames at this posture
+        self._base = pin.SE3(quaternion_matrix(quaternion_xyzw), np.asarray(position, dtype=float))
 
     def palms(self) -> np.ndarray:
         """(2, 3) world positions of the left and right palm at the last :meth:`base_pose`, m

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from motionmesh.app.cli import main
-from motionmesh.app.up import UpSettings, run_up
+from motionmesh.app.up import ROBOT_SETTLE_S, START_AT_S, TAIL_S, UpSettings, run_up
 from motionmesh.model_artifact import save_model
 from motionmesh.robots.registry import load_robot
 from motionmesh.wire.session import free_endpoint
@@ -44,9 +44,9 @@ def test_up_runs_a_full_box_motion_on_a_ros2_control_robot(mode, velocity_scale,
     assert f"robot ({mode}): joint states " in capsys.readouterr().out
     robot = load_robot("hrp4")
     speed = 0.25 if velocity_scale is None else velocity_scale
-    motion_s = (2.0 + box_model.n_frames / box_model.rate_hz) / speed  # the robot's slow settle, then the frames
+    motion_s = (ROBOT_SETTLE_S + box_model.n_frames / box_model.rate_hz) / speed  # the robot's slow settle, then the frames
     bridge = summary["bridge"]
-    assert bridge["states_sent"] == round((0.5 + motion_s + 1.0) / 0.005)  # the whole motion and its tail
+    assert bridge["states_sent"] == round((START_AT_S + motion_s + TAIL_S) / 0.005)  # the whole motion and its tail
     assert bridge["robot_side"]["mode"] == mode and bridge["tripped"] is None and bridge["commands_rejected"] == 0
     # every command the bridge sent reached the robot (rmw_zenoh's with the attachment it requires)
     assert seen["commands_received"] == bridge["robot_side"]["commands_sent"] >= bridge["states_sent"] - 2

@@ -260,11 +260,12 @@ def reproduce(
         failures += not info.ok
         q = q_next
         measured = q
+        target = kin.joint_angles(q)
         if backend is not None:
             # Open loop on the reference, as position-controlled humanoids run (mc_rtc's
             # default): feeding the measured floating base back into the differential IK
             # would let the contact dynamics excite it; the robot's joints track q.
-            backend.write(kin.joint_angles(q))
+            backend.write(target)
             backend.step()
             state = backend.read()
             measured = _measured_q(kin, state)
@@ -273,7 +274,7 @@ def reproduce(
         if tick < settle:
             continue
         q_rec = measured
-        rec["commanded"].append(kin.joint_angles(q))
+        rec["commanded"].append(target)
         kin.update(q_rec, jacobians=False)
         points = np.vstack([kin.point_positions(), objects]) if len(objects) else kin.point_positions()
         rec["q"].append(q_rec.copy())

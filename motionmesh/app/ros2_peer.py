@@ -90,10 +90,11 @@ class PeerConfig:
 class Ros2Peer:
     """The stand-in robot (module docstring); :meth:`run` until :meth:`stop` or the duration."""
 
-    def __init__(self, config: PeerConfig):
+    def __init__(self, config: PeerConfig, on_ready=None):
         from motionmesh.robots.registry import load_robot
 
         self.config = config
+        self.on_ready = on_ready  # called once it listens and publishes (its --duration starts then)
         robot = load_robot(config.robot)
         unknown = [j for j in config.omit_joints if j not in robot.joint_names]
         if unknown:
@@ -261,6 +262,8 @@ class Ros2Peer:
             publishers = {msgtype: session.declare_publisher(ros2_key(topic, msgtype, config.mode, config.domain,
                                                                       self.store), express=True)
                           for topic, msgtype in topics if topic}
+            if self.on_ready is not None:
+                self.on_ready()
             started = time.monotonic()
             clock = PeriodicClock(self.period_s)
             velocities = np.zeros_like(self.q)
@@ -328,10 +331,12 @@ def cmd_ros2_peer(args) -> int:
                         command_joints=tuple(j for j in (args.command_joints or "").split(",") if j),
                         imu_topic=args.imu_topic or "", tilt_at_s=args.tilt_at, tilt_deg=args.tilt_deg,
                         odometry_topic=args.odometry_topic or "", object_pose_topic=args.object_pose_topic or "")
-    peer = Ros2Peer(config)
-    print(f"ros2-peer: a stand-in {config.robot} ({config.mode}, domain {config.domain}) listening on {config.listen}, "
-          f"{'lockstep' if config.lockstep else f'{config.rate_hz:g} Hz'}; command joints: "
-          f"{len(peer.command_joints)}", flush=True)
+    def ready():
+        print(f"ros2-peer: a stand-in {config.robot} ({config.mode}, domain {config.domain}) listening on "
+              f"{config.listen}, {'lockstep' if config.lockstep else f'{config.rate_hz:g} Hz'}; command joints: "
+              f"{len(peer.command_joints)}", flush=True)
+
+    peer = Ros2Peer(config, on_ready=ready)
     return serve(peer, "ros2-peer")
 
 

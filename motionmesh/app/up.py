@@ -388,17 +388,22 @@ def _physics_flags(settings: UpSettings) -> list[str]:
 
 
 def _playback_speed(settings: UpSettings) -> float:
-    """How fast the controller plays the motion: the ros2 backend's velocity scale (the config's
-    ``[bridge.ros2]``, or its default), which the controller follows; 1 in the simulation."""
-    if settings.backend != "ros2":
-        return 1.0
+    """How fast the controller plays the motion, as it decides (``ControllerConfig.speed``): the
+    config's ``[controller] speed`` if it sets one, else the bridge's velocity scale (the ros2
+    backend's ``[bridge.ros2]``, or its default; 1 in the simulation)."""
+    from controller.core import ControllerConfig
     from motionmesh.config import section_from_toml, sections_in_toml
     from robot_bridge.service import BridgeConfig
 
-    config = BridgeConfig()
-    if settings.config and "bridge" in sections_in_toml(settings.config, SERVICE_SECTIONS):
-        config = section_from_toml(settings.config, "bridge", BridgeConfig)
-    return config.ros2.velocity_scale
+    sections = sections_in_toml(settings.config, SERVICE_SECTIONS) if settings.config else ()
+    if "controller" in sections:
+        speed = section_from_toml(settings.config, "controller", ControllerConfig).speed
+        if speed is not None:
+            return speed
+    if settings.backend != "ros2":
+        return 1.0
+    bridge = section_from_toml(settings.config, "bridge", BridgeConfig) if "bridge" in sections else BridgeConfig()
+    return bridge.ros2.velocity_scale
 
 
 def _backend_flags(settings: UpSettings) -> list[str]:
