@@ -50,8 +50,8 @@ __all__ = [
 #: (the prototype cuts corners, the variance absorbs the curvature), too many states leave
 #: each with a handful of frames per demonstration (noisy variances, over-fitted alignment).
 #: About one state per ``SECONDS_PER_STATE`` of motion works for the clap and box tasks
-#: (4-6 s each): 12 states ~ 5 s. Use :func:`suggest_n_states` or ``n_states="auto"`` for
-#: other durations.
+#: (4-6 s each): 12 states ~ 5 s. Use :func:`suggest_n_states` or ``n_states="by_duration"``
+#: for other durations.
 DEFAULT_N_STATES = 12
 
 #: Motion time covered by one state in :func:`suggest_n_states`.
@@ -139,7 +139,9 @@ class SpatioTemporalHMM:
 
     Parameters:
         n_states: number of HMM states K (default 12, see :data:`DEFAULT_N_STATES` for why),
-            or ``"auto"`` for :func:`suggest_n_states` of the training data.
+            or ``"by_duration"`` for :func:`suggest_n_states` of the training data (the
+            learning settings' ``n_states = "auto"`` is another thing: a held-out choice,
+            :mod:`learning.state_count`).
         n_iter: maximum Baum-Welch iterations.
         min_covar: variance floor in data units squared. The default 1e-6 m^2 = (1 mm)^2 is
             below any motion-capture noise, so it only bites on distances the robot's
@@ -170,7 +172,7 @@ class SpatioTemporalHMM:
         duration_s_: length of the time base: the mean demonstration duration (s).
         n_features_in_: D.
         n_sequences_: number of demonstrations.
-        n_states_: K actually used (resolves ``"auto"``).
+        n_states_: K actually used (resolves ``"by_duration"``).
         hmm_: the fitted hmmlearn model, in standardised feature units.
         feature_mean_, feature_scale_ (D,): the standardisation (z = (x - mean) / scale).
         log_likelihood_: final total log-likelihood of the standardised data.
@@ -244,7 +246,7 @@ class SpatioTemporalHMM:
         lengths = np.array([s.shape[0] for s in seqs])
         durations = (lengths - 1) / rates
 
-        if self.n_states == "auto":
+        if self.n_states == "by_duration":
             k = suggest_n_states(durations, lengths)
         else:
             k = int(self.n_states)
@@ -319,9 +321,9 @@ class SpatioTemporalHMM:
         return self
 
     def _check_params(self) -> None:
-        if self.n_states != "auto":
+        if self.n_states != "by_duration":
             if isinstance(self.n_states, bool) or not isinstance(self.n_states, (int, np.integer)) or self.n_states < 1:
-                raise MotionMeshError(f"n_states must be a positive int or 'auto', got {self.n_states!r}")
+                raise MotionMeshError(f"n_states must be a positive int or 'by_duration', got {self.n_states!r}")
         if not isinstance(self.n_iter, (int, np.integer)) or self.n_iter < 1:
             raise MotionMeshError(f"n_iter must be a positive int, got {self.n_iter!r}")
         if not (np.isfinite(self.min_covar) and self.min_covar > 0):

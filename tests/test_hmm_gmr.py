@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from sklearn.exceptions import NotFittedError
 
-from learning.hmm_gmr import DEFAULT_N_STATES, SpatioTemporalHMM, suggest_n_states
+from learning.hmm_gmr import DEFAULT_N_STATES, SECONDS_PER_STATE, SpatioTemporalHMM, suggest_n_states
 from motionmesh.errors import MotionMeshError
 
 RATE = 100.0
@@ -209,13 +209,46 @@ def test_deterministic(demos):
     np.testing.assert_array_equal(a.transmat_, b.transmat_)
 
 
-def test_auto_n_states(demos):
-    assert DEFAULT_N_STATES == 12
+def test_n_states_by_duration(demos):
+    # the default is the rule's count for the tasks' ~5 s (its docstring's claim)
+    assert suggest_n_states(DEFAULT_N_STATES * SECONDS_PER_STATE, 1000) == DEFAULT_N_STATES
     assert suggest_n_states(5.0, 1000) == 12  # ~0.4 s per state
     assert suggest_n_states([5.0, 6.0], [20, 1200]) == 5  # capped by the shortest demo
     assert suggest_n_states(0.1, 3) == 1
-    m = SpatioTemporalHMM(n_states="auto").fit(demos, RATE)
-    assert m.n_states_ == round(np.mean([(len(s) - 1) / RATE for s in demos]) / 0.4)
+    m = SpatioTemporalHMM(n_states="by_duration").fit(demos, RATE)
+    assert m.n_states_ == round(np.mean([(len(s) - 1) / RATE for s in demos]) / SECONDS_PER_STATE)
+    with pytest.raises(MotionMeshError, match="positive int or 'by_duration'"):
+        SpatioTemporalHMM(n_states="auto").fit(demos, RATE)
+
+
+def _held_levels(seed: int, noise: float) -> list[np.ndarray]:
+    """Five repetitions of four held levels, each level held 0.65-1.35 x its share of 3 s."""
+    rng = np.random.default_rng(seed)
+    seqs = []
+    for _ in range(5):
+        share = 1.0 + rng.uniform(-0.35, 0.35, LEVELS.size)
+        frames = np.round(share / share.sum() * 300).astype(int)
+        x = np.repeat(LEVELS, frames)
+        seqs.append((x + rng.normal(0.0, noise, x.size))[:, None])
+    return seqs
+
+
+LEVELS = np.array([0.0, 1.0, 0.3, 0.8])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_baum_welch_finds_each_held_level_whatever_its_duration(seed):
+    """Eq. 1's statistics come from the states Baum-Welch found, not from equal time slices.
+
+    Each repetition holds the levels for different times, so equal slices of the stretched
+    clock straddle level changes. Measured: with Baum-Welch each state's std is 0.94-1.04 x
+    the noise; with its iterations removed (the initial slices' posteriors) up to 4.8 x, with
+    the slices themselves 9-36 x.
+    """
+    noise = 0.01
+    m = SpatioTemporalHMM(n_states=LEVELS.size, time_base="normalized").fit(_held_levels(seed, noise), RATE)
+    np.testing.assert_allclose(m.means_[:, 0], LEVELS, atol=3 * noise)
+    assert np.sqrt(m.covars_[:, 0]).max() < 1.3 * noise
 
 
 def test_sklearn_style_params():
