@@ -27,8 +27,11 @@ Choices the paper leaves open (one line each):
   does not change the selection, so sum and mean are equivalent.
 * The direction u_j of "summed d^" is that of the time-mean edge vector, from the points'
   mean positions ``mean_points`` (any rigid motion or reflection of them gives the same
-  selection: det(K_i) is rotation invariant). :func:`mean_points_from_prototype` recovers
-  such positions from a model alone (multidimensional scaling of the mean prototype).
+  selection: det(K_i) is rotation invariant). Learning records them where it saw the points
+  (``MeshModel.mean_points``); :func:`mean_points_from_prototype` recovers such positions
+  for a model without them (multidimensional scaling of the mean prototype: on the 5-demo box
+  model it places the points 5.7 cm rms, 12.8 cm at most, from where learning saw them, and
+  the 5 % spring selection then shares 12 of its 25 edges with the one on the real points).
 * Stiffnesses are divided by their median over the candidates (dimensionless, typical 1), and
   every K_i gets a tiny isotropic stiffness ``regularisation * I`` (default 1e-6): a point with
   fewer than 3 independent springs then has a large but finite volume (regularisation^-1/2 per
@@ -380,12 +383,15 @@ def select_edges(model, fraction: float, method: str = "simple", mean_points: np
     """The selection mask (E,) for a :class:`~motionmesh.model_artifact.MeshModel`.
 
     ``method`` is ``"simple"`` or ``"spring"``; for ``"spring"`` without ``mean_points`` the
-    positions come from :func:`mean_points_from_prototype`. Use :func:`selected_weights` to get
-    the weights the controller should use.
+    positions are the model's own (``model.mean_points``, where learning saw the points), or
+    for a model without them :func:`mean_points_from_prototype`. Use :func:`selected_weights`
+    to get the weights the controller should use.
     """
     if method == "simple":
         return select_simple(model.weights, fraction, model.edge_fixed)
     if method == "spring":
+        if mean_points is None:
+            mean_points = getattr(model, "mean_points", None)
         if mean_points is None:
             mean_points = mean_points_from_prototype(model.prototype, model.edges, model.n_points)
         return select_spring(model.weights, model.prototype, model.edges, mean_points, fraction,

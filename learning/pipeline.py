@@ -63,20 +63,27 @@ class MeshData:
     sequences: list[np.ndarray]  # (T_i, E) per demonstration, metres
 
 
-def mesh_sequence(result: RetargetResult, scenario: Scenario, object_names: Sequence[str]) -> np.ndarray:
-    """(T, E) distance mesh of one retargeted demonstration (paper sec. II-A and III).
-
-    Link-link distances come from the robot (retargeted), link-object distances from the
-    human directly, so the human-robot modelling error the paper discusses is kept.
-    """
+def mesh_points(result: RetargetResult, scenario: Scenario, object_names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The scenario's n mesh points over one retargeted demonstration: (on the robot, on the
+    human), each (T, n, 3) m, the object points the same in both."""
     index = {n: i for i, n in enumerate(result.point_names)}
     rob_idx = [index[p] for p in scenario.robot_points]
     obj_idx = [list(object_names).index(p) for p in scenario.object_points]
     objects = result.object_points[:, obj_idx]
     on_robot = np.concatenate([result.robot_points[:, rob_idx], objects], axis=1)
     on_human = np.concatenate([result.human_points[:, rob_idx], objects], axis=1)
+    return on_robot, on_human
+
+
+def mesh_sequence(result: RetargetResult, scenario: Scenario, object_names: Sequence[str]) -> np.ndarray:
+    """(T, E) distance mesh of one retargeted demonstration (paper sec. II-A and III).
+
+    Link-link distances come from the robot (retargeted), link-object distances from the
+    human directly, so the human-robot modelling error the paper discusses is kept.
+    """
+    on_robot, on_human = mesh_points(result, scenario, object_names)
     edges = all_edges(scenario.n_points)
-    n_rob = len(rob_idx)
+    n_rob = len(scenario.robot_points)
     both_robot = (edges[:, 0] < n_rob) & (edges[:, 1] < n_rob)
     return np.where(both_robot, edge_lengths(on_robot, edges), edge_lengths(on_human, edges))
 
@@ -172,6 +179,10 @@ def learn(
     object_trajectory = None
     if scenario.object_points:
         object_trajectory = _object_prototype(results, demos, scenario, n_states, settings, times)
+    # The robot's points where the retargeting put them, for the spring selection's directions
+    # (a multidimensional scaling of the prototype misplaces them by 5.7 cm rms on the box).
+    mean_points = np.concatenate([mesh_points(r, scenario, d.object_point_names)[0]
+                                  for r, d in zip(results, demos)]).mean(axis=0)
     tick(1)
 
     metadata = {
@@ -212,6 +223,7 @@ def learn(
             hmm=HMMParams.from_estimator(baseline),
         ),
         object_trajectory=object_trajectory,
+        mean_points=mean_points,
         metadata=metadata,
     )
 
@@ -237,4 +249,4 @@ def learn_to_file(out: Path, *args, **kwargs) -> MeshModel:
     return model
 
 
-__all__ = ["learn", "learn_to_file", "check_task", "mesh_sequence", "fixed_edges", "SCHEMA_VERSION"]
+__all__ = ["learn", "learn_to_file", "check_task", "mesh_points", "mesh_sequence", "fixed_edges", "SCHEMA_VERSION"]

@@ -38,7 +38,8 @@ The arrays, in payload order (E edges, T frames, K states, J joints, O object po
 ``hmm.time_vars`` (K,), ``hmm.cross_covars`` (K, E), ``hmm.weights`` (K,); if there is a
 joint baseline, ``joint.prototype``, ``joint.variance`` (T, J) and the same eight
 ``joint.hmm.*`` arrays (D = J; K is the joint HMM's own); if there is an object trajectory,
-``object_trajectory`` (T, O, 3). All but ``edges`` and ``edge_fixed`` are <f8.
+``object_trajectory`` (T, O, 3); if there are mean point positions, ``mean_points`` (n, 3).
+All but ``edges`` and ``edge_fixed`` are <f8.
 
 The trailing sha256 is also the :attr:`MeshModel.model_id`, so two models with the same id
 are byte-identical. Nothing is unpickled: loading a file never runs code.
@@ -253,6 +254,10 @@ class MeshModel:
             mean over the demonstrations, m, in the heading-normalised frame: the human faced
             +x with the feet's midpoint at the origin), where a reproduction puts the objects
             when they are not moved.
+        mean_points (n, 3) or None: each point's mean position over the demonstrations (m,
+            same frame; the robot's points where the retargeting put them), whose differences
+            give the spring selection its edge directions (eq. 23-28). None in older models:
+            the selection then rebuilds them from the prototype by multidimensional scaling.
         metadata: JSON-serialisable training metadata (see :func:`training_metadata`).
         schema_version: format version (written as given; must be supported).
 
@@ -274,6 +279,7 @@ class MeshModel:
     hmm: HMMParams
     joint_baseline: JointBaseline | None = None
     object_trajectory: np.ndarray | None = None
+    mean_points: np.ndarray | None = None
     metadata: dict = field(default_factory=dict)
     schema_version: int = SCHEMA_VERSION
 
@@ -295,6 +301,8 @@ class MeshModel:
         self.weights = _f8(self.weights)
         if self.object_trajectory is not None:
             self.object_trajectory = _f8(self.object_trajectory)
+        if self.mean_points is not None:
+            self.mean_points = _f8(self.mean_points)
         self.schema_version = int(self.schema_version)
         self.validate()
 
@@ -406,6 +414,12 @@ class MeshModel:
                     f"inconsistent model: object_trajectory has shape {self.object_trajectory.shape}, expected {shape}")
             if not np.isfinite(self.object_trajectory).all():
                 raise ModelFileError("inconsistent model: object_trajectory contains NaN or inf")
+        if self.mean_points is not None:
+            if self.mean_points.shape != (n, 3):
+                raise ModelFileError(
+                    f"inconsistent model: mean_points has shape {self.mean_points.shape}, expected {(n, 3)}")
+            if not np.isfinite(self.mean_points).all():
+                raise ModelFileError("inconsistent model: mean_points contains NaN or inf")
         if not isinstance(self.metadata, dict):
             raise ModelFileError("inconsistent model: metadata must be a dict")
 
@@ -426,6 +440,8 @@ class MeshModel:
             out += [(f"joint.hmm.{n}", getattr(jb.hmm, n)) for n in _HMM_ARRAYS]
         if self.object_trajectory is not None:
             out.append(("object_trajectory", self.object_trajectory))
+        if self.mean_points is not None:
+            out.append(("mean_points", self.mean_points))
         return out
 
     def to_bytes(self) -> bytes:
@@ -593,6 +609,7 @@ def _build(header: dict, arrays: dict[str, np.ndarray], version: int) -> MeshMod
         hmm=hmm("hmm.", header["hmm"]),
         joint_baseline=joint,
         object_trajectory=arrays.get("object_trajectory"),
+        mean_points=arrays.get("mean_points"),
         metadata=header["metadata"],
         schema_version=version,
     )

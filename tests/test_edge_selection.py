@@ -1,5 +1,6 @@
 """Distance-mesh element selection (paper sec. II-E, eq. 23-28)."""
 
+import dataclasses
 import time
 
 import numpy as np
@@ -243,3 +244,29 @@ def test_select_edges_and_selected_weights(box_model):
         select_edges(model, 0.1, "delaunay")
     with pytest.raises(MotionMeshError, match="mask"):
         selected_weights(model.weights, mask[:-1])
+
+
+def test_learning_records_the_points_where_it_saw_them_and_the_spring_method_uses_them(box_model):
+    model = box_model
+    points = model.mean_points
+    assert points.shape == (model.n_points, 3)
+    names = dict(zip(model.point_names, points))
+    # where a person would look for them: soles on the floor, head above the chest above the
+    # pelvis, the box between the hands' heights and in front of the robot
+    for sole in ("l_heel", "l_toe", "r_heel", "r_toe"):
+        assert abs(names[sole][2]) < 0.01, sole
+    assert names["head"][2] > names["chest"][2] > names["pelvis"][2] > names["l_knee"][2] > 0.2
+    box = np.array([p for n, p in names.items() if n.startswith("box_")])
+    assert box[:, 0].min() > names["pelvis"][0] + 0.1
+    # the object points' mean is the mean of the model's object trajectory (same demonstrations)
+    np.testing.assert_allclose(box, model.object_trajectory.mean(axis=0), atol=0.01)
+    # the spring selection reads them: moved rigidly, the same selection; points swapped, another
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    moved = dataclasses.replace(model, mean_points=points @ rot.T + 1.0)
+    swapped = dataclasses.replace(model, mean_points=points[::-1].copy())
+    mask = select_edges(model, 0.05, "spring")
+    np.testing.assert_array_equal(select_edges(moved, 0.05, "spring"), mask)
+    assert (select_edges(swapped, 0.05, "spring") != mask).any()
+    np.testing.assert_array_equal(select_edges(model, 0.05, "spring", mean_points=points[::-1].copy()),
+                                  select_edges(swapped, 0.05, "spring"))
+

@@ -97,6 +97,7 @@ def make_model(seed: int = 0, n_points: int = 6, frames: int = 40, k: int = 4, j
         hmm=_hmm(rng, k, e),
         joint_baseline=joint,
         object_trajectory=rng.normal(size=(frames, 2, 3)) if joints else None,
+        mean_points=rng.normal(size=(n_points, 3)) if joints else None,
         metadata=training_metadata(
             ["demos/box_1.bvh", "demos/box_2.bvh"], [812, 790], seeds={"hmm": 0},
             settings={"n_states": k, "exponent": 0.5}, note="ünïcode ok",
@@ -326,7 +327,8 @@ def test_independent_reader_reads_our_encoding():
     m = make_model()
     f = read_model_file(m.to_bytes())
     assert f.version == SCHEMA_VERSION
-    for name in ("edges", "edge_fixed", "times_s", "prototype", "variance", "weights", "object_trajectory"):
+    for name in ("edges", "edge_fixed", "times_s", "prototype", "variance", "weights", "object_trajectory",
+                 "mean_points"):
         np.testing.assert_array_equal(f.arrays[name], getattr(m, name), err_msg=name)
     for name in ma._HMM_ARRAYS:
         np.testing.assert_array_equal(f.arrays[f"hmm.{name}"], getattr(m.hmm, name), err_msg=name)
@@ -375,6 +377,19 @@ def test_object_trajectory_round_trips_and_is_checked():
     with pytest.raises(ModelFileError, match=r"\Ainconsistent model: object_trajectory has shape \(3, 2, 3\), "
                                              r"expected \(40, 2, 3\)\Z"):
         MeshModel(**{**{f: getattr(m, f) for f in m.__dataclass_fields__}, "object_trajectory": np.zeros((3, 2, 3))})
+
+
+def test_mean_points_round_trip_and_are_checked():
+    m = make_model()
+    back = MeshModel.from_bytes(m.to_bytes())
+    assert back.mean_points.tobytes() == m.mean_points.tobytes()
+    assert MeshModel.from_bytes(make_model(joints=False).to_bytes()).mean_points is None  # older models: none
+    fields = {f: getattr(m, f) for f in m.__dataclass_fields__}
+    with pytest.raises(ModelFileError, match=r"\Ainconsistent model: mean_points has shape \(3, 3\), "
+                                             r"expected \(%d, 3\)\Z" % m.n_points):
+        MeshModel(**{**fields, "mean_points": np.zeros((3, 3))})
+    with pytest.raises(ModelFileError, match=r"\Ainconsistent model: mean_points contains NaN or inf\Z"):
+        MeshModel(**{**fields, "mean_points": np.full((m.n_points, 3), np.nan)})
 
 
 def test_model_id_changes_with_content():
