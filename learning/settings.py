@@ -23,27 +23,31 @@ class LearnSettings:
         n_iter: Baum-Welch iterations; the left-right initialisation converges within ~20.
         min_covar: covariance floor, m^2; (1 mm)^2 so near-constant distances cannot make a
             state degenerate.
-        time_base: ``normalized`` (default) stretches each repetition linearly onto the mean
-            duration; ``absolute`` seconds; ``aligned``: each frame at its phase from dynamic
-            time warping onto the repetitions' mean (:mod:`learning.alignment`), so that timing
-            differences do not become variance (box, 5 demos: mean variance 2.9e-4 -> 8.7e-5)
-            and the weights no longer pulse at the HMM's state boundaries (the mean relative
-            variance's correlation with the entropy of h(t): 0.87 -> 0.26). Not yet the default:
-            on it 3 of the paper's findings that held no longer do (manipulability's lower
-            speed peak, both clap spring-selection findings) and one that failed holds (issue 14).
+        time_base: ``aligned`` (default): each frame at its phase from dynamic time warping
+            onto the repetitions' mean (:mod:`learning.alignment`, the paper's ref. [4]), so
+            that timing differences do not become variance (box, 5 demos: mean variance
+            2.9e-4 -> 8.7e-5) and the weights do not pulse at the HMM's state boundaries (the
+            mean relative variance's correlation with the entropy of h(t): 0.87 -> 0.26);
+            ``normalized`` stretches each repetition linearly onto the mean duration, which
+            blurs the prototype (the box's joint prototype peaks at 2.37 rad/s, against 2.95
+            aligned and 3.0-3.4 in each demonstration); ``absolute`` seconds.
         weight_exponent: gamma of f(P) = (P / median P)^gamma in eq. 4; 0.5 turns a 10^4 spread
             of variances into 10^2 between weights.
         weight_dynamic_range: weights are clipped to [1/r, r] times the median.
-        weight_basis: ``precision`` (eq. 3: W from S_t) or ``movement``: W from S_t over each
-            edge's own temporal variance (:func:`learning.weighting.movement_relative_variance`),
-            so that the edges the demonstrations merely held still do not top the weights.
+        weight_basis: ``precision`` (default; eq. 3: W from S_t) or ``movement``: W from S_t
+            over each edge's own temporal variance
+            (:func:`learning.weighting.movement_relative_variance`), so that the edges the
+            demonstrations merely held still do not top the weights. Not the default: those
+            edges carry the posture, and without them the robot bows deeper; in PyBullet it
+            tilted past 20 degrees or slid its soles in 3 of 9 box runs over 3 seeds (4 of 9
+            aligned), against 0 of 9 with ``precision``.
         retarget: the retargeting IK's parameters.
     """
 
     n_states: int | str = 0
     n_iter: int = 30
     min_covar: float = 1e-6
-    time_base: str = "normalized"
+    time_base: str = "aligned"
     weight_exponent: float = 0.5
     weight_dynamic_range: float = 1e3
     weight_basis: str = "precision"
@@ -81,7 +85,7 @@ def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
             n_states=_n_states(hmm.get("n_states", 0)),
             n_iter=int(hmm.get("n_iter", 30)),
             min_covar=float(hmm.get("min_covar", 1e-6)),
-            time_base=str(hmm.get("time_base", "normalized")),
+            time_base=str(hmm.get("time_base", "aligned")),
             weight_exponent=float(weights.get("exponent", 0.5)),
             weight_dynamic_range=float(weights.get("dynamic_range", 1e3)),
             weight_basis=str(weights.get("basis", "precision")),

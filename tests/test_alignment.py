@@ -110,14 +110,14 @@ def test_aligned_variance_does_not_pulse_at_the_state_boundaries():
 
 
 @pytest.fixture(scope="module")
-def aligned_box_model(tmp_path_factory):
-    """The suite's box model (3 demonstrations) learned on the aligned time base."""
+def stretched_box_model(tmp_path_factory):
+    """The suite's box model (3 demonstrations) learned on the old, linearly stretched time base."""
     from learning.demos.generate import generate_demonstrations
     from learning.pipeline import learn
     from learning.settings import load_learn_settings
 
     files = generate_demonstrations("box", tmp_path_factory.mktemp("box_demos"), count=3, seed=0)
-    return learn(files, "box", "hrp4", load_learn_settings(time_base="aligned"))
+    return learn(files, "box", "hrp4", load_learn_settings(time_base="normalized"))
 
 
 def _model_boundary_correlation(model):
@@ -127,8 +127,8 @@ def _model_boundary_correlation(model):
                                  hmm.weights, hmm.time_means, hmm.time_vars)
 
 
-def test_the_box_models_weights_follow_the_task_not_the_state_boundaries(aligned_box_model, box_model):
-    """Measured 0.20 aligned against 0.41 stretched linearly (box_model, the default settings);
-    on 5 demonstrations 0.26 against 0.87."""
-    assert aligned_box_model.hmm.time_base == "aligned" and box_model.hmm.time_base == "normalized"
-    assert _model_boundary_correlation(aligned_box_model) < 0.3 < _model_boundary_correlation(box_model)
+def test_the_box_models_weights_follow_the_task_not_the_state_boundaries(box_model, stretched_box_model):
+    """Measured 0.20 on the default (aligned) settings against 0.41 stretched linearly; on 5
+    demonstrations 0.26 against 0.87."""
+    assert box_model.hmm.time_base == "aligned" and stretched_box_model.hmm.time_base == "normalized"
+    assert _model_boundary_correlation(box_model) < 0.3 < _model_boundary_correlation(stretched_box_model)
