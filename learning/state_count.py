@@ -16,8 +16,10 @@ best is chosen: the curve is flat near its top, and fewer states are cheaper and
 The features are the distances standardised and reduced to their principal components holding
 99 % of the variance (15 of the box's 496): the distances of one body are highly redundant,
 and the criterion should count the motion's degrees of freedom, not its edges. Measured on the
-box (5 demonstrations): -25.9, -20.5, -19.9, -19.8 (K = 14, the best), -20.1, -21.6 and -22.7 nats
-per frame at K = 4, 8, 12, 14, 18, 30, 40; the 0.4 s-per-state rule also gives 14 there.
+box (5 demonstrations, the full 200 Hz): -25.9, -20.5, -19.9, -19.8 (K = 14, the best), -20.1,
+-21.6 and -22.7 nats per frame at K = 4, 8, 12, 14, 18, 30, 40; the 0.4 s-per-state rule also
+gives 14 there. Scored at :data:`CRITERION_RATE_HZ` among the candidates 7-28: -20.49, -19.79
+(K = 10, chosen), -19.93, -19.98, -20.65, -21.33.
 """
 
 from __future__ import annotations
@@ -32,6 +34,10 @@ from motionmesh.errors import MotionMeshError
 VARIANCE_KEPT = 0.99
 #: The smallest K whose held-out log-likelihood is within this of the best is chosen, nats per frame.
 TOLERANCE = 0.2
+#: The criterion scores frames this far apart (at most; 50 Hz is 20 ms), 4 x fewer than the
+#: learning rate's: consecutive 200 Hz frames say the same, and on the box the curve stays within
+#: 0.17 nats/frame of the full rate's and chooses the same K (6 s instead of 25 s; the whole box learn 16-18 s instead of 30).
+CRITERION_RATE_HZ = 50.0
 #: Candidates, as multiples of the 0.4 s-per-state rule's count.
 CANDIDATE_FACTORS = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
 
@@ -84,10 +90,11 @@ def choose_n_states(sequences: list[np.ndarray], rate_hz: float, candidates: lis
     if len(sequences) < 3:
         raise MotionMeshError(f"choosing the number of states leaves one demonstration out: it needs 3 or more, "
                               f"got {len(sequences)} (give --states K)")
-    features = principal_features(sequences, floor)
+    step = max(1, int(round(rate_hz / CRITERION_RATE_HZ)))
+    features = [f[::step] for f in principal_features(sequences, floor)]
     scores = []
     for done, k in enumerate(candidates, 1):
-        scores.append(held_out_log_likelihood(features, k, rate_hz))
+        scores.append(held_out_log_likelihood(features, k, rate_hz / step))
         if progress is not None:
             progress(done, len(candidates))
     best = max(scores)
