@@ -147,7 +147,10 @@ def learn(
     durations = [d.duration_s for d in demos]
     n_states = settings.resolved_states(durations, min(d.frames for d in demos))
     selection = None
-    if settings.n_states == "auto":
+    if settings.n_states == "auto" and len(sequences) < 3:
+        warnings.warn(f"{len(sequences)} demonstration(s): too few to leave one out and choose the number of "
+                      f"states; {n_states} from the duration (about one per 0.4 s)", stacklevel=2)
+    elif settings.n_states == "auto":
         from learning.state_count import candidate_counts, choose_n_states
 
         candidates = candidate_counts(n_states, min(len(s) for s in sequences))

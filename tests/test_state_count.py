@@ -98,3 +98,22 @@ def test_learn_with_auto_states_learns_on_the_chosen_count_and_keeps_the_curve(t
     assert asked["n"] == 3 and model.hmm.n_states == 5 and model.joint_baseline.hmm.n_states == 5
     assert model.metadata["state_selection"]["chosen"] == 5
     assert len(asked["candidates"]) >= 3 and min(asked["candidates"]) >= 2  # around the 0.4 s rule
+
+
+def test_learn_with_auto_states_and_two_demonstrations_says_so_and_takes_the_duration_rule(tmp_path, monkeypatch):
+    import learning.state_count as state_count
+    from learning.demos.generate import generate_demonstrations
+    from learning.hmm_gmr import suggest_n_states
+    from learning.pipeline import learn
+    from learning.settings import load_learn_settings
+
+    def never(*args, **kwargs):
+        raise AssertionError("two demonstrations cannot leave one out")
+
+    monkeypatch.setattr(state_count, "choose_n_states", never)
+    files = generate_demonstrations("clap", tmp_path, count=2, seed=0)
+    with pytest.warns(UserWarning, match=r"2 demonstration\(s\): too few to leave one out .* from the duration"):
+        model = learn(files, "clap", "hrp4", load_learn_settings(n_states="auto"))
+    durations = [f["frames"] / f["rate_hz"] for f in model.metadata["demonstrations"]]
+    assert model.hmm.n_states == suggest_n_states(model.times_s[-1], 10**6) and "state_selection" not in model.metadata
+    assert 4 <= model.hmm.n_states <= round(max(durations) / 0.4) + 1
