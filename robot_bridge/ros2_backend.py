@@ -277,7 +277,8 @@ class Ros2Backend(RobotBackend):
             self._measured = self._to_state(msg, self._seq + 1)
         except Ros2RobotError as exc:  # the robot stopped reporting a joint: hold, as if silent
             if self.fault is None:
-                self.fault = f"joints_missing: {exc}"
+                self.fault = (f"joints_missing: the robot stopped reporting {_listed(exc.missing)} "
+                              f"after state {self._seq}")
                 self.safety.trip("joints_missing", self.fault)
             return
         self._seq += 1
@@ -369,9 +370,11 @@ class Ros2Backend(RobotBackend):
             where = {name: i for i, name in enumerate(names)}
             missing = [robot for robot in self.robot_names if robot not in where]
             if missing:
-                raise Ros2RobotError(
-                    f"the robot does not report {len(missing)} of the model's joints ({', '.join(missing[:5])}"
-                    f"{', ...' if len(missing) > 5 else ''}): map them with [bridge.ros2] joint_names")
+                error = Ros2RobotError(
+                    f"the robot does not report {len(missing)} of the model's joints ({_listed(missing)}): "
+                    f"map them with [bridge.ros2] joint_names")
+                error.missing = missing
+                raise error
             found = np.array([where[r] for r in self.robot_names])
             self._by_names[names] = found
         return found
@@ -444,3 +447,7 @@ class Ros2Backend(RobotBackend):
         else:
             self._publisher.put(payload)
         self.counts["commands_sent"] += 1
+
+
+def _listed(names: list[str], most: int = 5) -> str:
+    return ", ".join(names[:most]) + (", ..." if len(names) > most else "")

@@ -147,6 +147,25 @@ def test_a_robot_that_falls_silent_trips_a_hold_with_its_reason(peers, robot):
     peer.stop(by_itself=True)
 
 
+def test_a_joint_the_robot_stops_reporting_trips_a_hold_with_its_name(peers, robot):
+    peer = peers("zenoh_bridge", "--drop", "R_WRIST_Y", "--drop-at", "0.5")
+    with _backend(robot, peer, "zenoh_bridge") as backend:
+        deadline = time.monotonic() + 10
+        answered = 0
+        while backend.fault is None and time.monotonic() < deadline:
+            state = backend.read()
+            answered += backend.write(state.joint_positions, state.seq)
+            backend.step()
+        assert answered > 10  # it ran before the encoder went
+        assert backend.fault == f"joints_missing: the robot stopped reporting R_WRIST_Y after state {state.seq}"
+        assert backend.safety.mode == "stopped"
+        state = backend.read()
+        assert not backend.write(state.joint_positions, state.seq)  # held: the last full state stays the measure
+        backend.step()  # and the loop goes on (the bridge keeps publishing its held state)
+    seen = peer.stop()
+    assert seen["commands_received"] >= answered
+
+
 def test_the_velocity_scale_slows_a_step_as_a_whole(robot):
     """A quarter of the limits, the step scaled as one: its direction (the legs' coordination) kept."""
     from robot_bridge.safety import SafetyFilter

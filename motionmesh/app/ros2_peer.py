@@ -74,6 +74,8 @@ class PeerConfig:
     out: str | None = None
     imu_topic: str = ""  # publish its base's orientation here ("" for no IMU)
     tilt_at_s: float | None = None  # from then on the IMU reports the base pitched by tilt_deg
+    drop_joints: tuple[str, ...] = ()  # joints its JointState stops reporting at drop_at_s (an encoder lost)
+    drop_at_s: float = 0.0
     tilt_deg: float = 30.0
     odometry_topic: str = ""  # publish its base's pose here ("" for none)
     base_position: tuple[float, float, float] = (0.0, 0.0, 0.75)  # where its odometry says the base is, m
@@ -100,6 +102,9 @@ class Ros2Peer:
         if unknown:
             raise ConfigError(f"--omit {unknown[0]}: no joint of {robot.name}")
         names = [n for n in robot.joint_names if n not in config.omit_joints]
+        dropped = [j for j in config.drop_joints if j not in names]
+        if dropped:
+            raise ConfigError(f"--drop {dropped[0]}: not a joint it reports")
         model = {n: i for i, n in enumerate(robot.joint_names)}
         self.command_joints = tuple(names) + tuple(config.extra_joints)  # the controller's `joints` parameter
         if config.command_joints:
@@ -112,6 +117,9 @@ class Ros2Peer:
         self.q = np.array([robot.half_sitting[model[n]] if n in model else config.extra_joints[n]
                            for n in self.command_joints], dtype=float)
         self.state_order = np.argsort(self.command_joints)  # its own order: by name
+        self.state_order_dropped = np.array([i for i in self.state_order
+                                             if self.command_joints[i] not in config.drop_joints], dtype=int)
+        self._dropping = False
         self.period_s = 1.0 / config.rate_hz
         self.store = _typestore()
         self.stop_event = threading.Event()
@@ -221,7 +229,7 @@ class Ros2Peer:
         return self._serialize(msg, POSE_STAMPED)
 
     def _joint_state(self, velocities: np.ndarray) -> bytes:
-        order = self.state_order
+        order = self.state_order_dropped if self._dropping else self.state_order
         msg = self.store.types[JOINT_STATE](header=self._header(""), name=[self.command_joints[i] for i in order],
                                             position=self.q[order].copy(), velocity=velocities[order].copy(),
                                             effort=np.zeros(0))
@@ -273,6 +281,7 @@ class Ros2Peer:
                 if not config.lockstep:
                     clock.wait()
                 tilted = config.tilt_at_s is not None and time.monotonic() - started >= config.tilt_at_s
+                self._dropping = bool(config.drop_joints) and time.monotonic() - started >= config.drop_at_s
                 sent += 1  # one sample per publisher per period: rmw_zenoh's sequence numbers count them
                 for msgtype, publisher in publishers.items():
                     payload = {JOINT_STATE: lambda: self._joint_state(velocities), POSE_STAMPED: self._object_pose,
@@ -330,6 +339,7 @@ def cmd_ros2_peer(args) -> int:
                         omit_joints=tuple(args.omit or ()), out=args.out,
                         command_joints=tuple(j for j in (args.command_joints or "").split(",") if j),
                         imu_topic=args.imu_topic or "", tilt_at_s=args.tilt_at, tilt_deg=args.tilt_deg,
+                        drop_joints=tuple(args.drop or ()), drop_at_s=args.drop_at,
                         odometry_topic=args.odometry_topic or "", object_pose_topic=args.object_pose_topic or "")
     def ready():
         print(f"ros2-peer: a stand-in {config.robot} ({config.mode}, domain {config.domain}) listening on "
@@ -365,6 +375,9 @@ def add_parser(sub, formatter) -> None:
     peer.add_argument("--extra-joint", action="append", type=_extra_joint, metavar="NAME=RAD",
                       help="a joint it reports and commands that the model does not drive (a finger); repeat")
     peer.add_argument("--omit", action="append", metavar="JOINT", help="a model joint this robot lacks; repeat")
+    peer.add_argument("--drop", action="append", metavar="JOINT",
+                      help="a joint its JointState stops reporting at --drop-at (an encoder lost); repeat")
+    peer.add_argument("--drop-at", type=float, default=0.0, metavar="S", help="when --drop's joints go (s from start)")
     peer.add_argument("--command-joints", default=None, metavar="A,B,...",
                       help="its controller's joints parameter, the commands' order (default: the model's, then extras)")
     peer.add_argument("--out", default=None, metavar="FILE.json", help="write what it saw here on exit")
