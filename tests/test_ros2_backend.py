@@ -229,3 +229,46 @@ def test_a_trackers_pose_places_the_box(peers, robot):
         np.testing.assert_allclose(state.object_poses["box"][0], [0.35, -0.2, 0.85])  # the tracker's, not the scene's
         assert state.objects_held is False  # the palms hang far from it
     peer.stop()
+
+
+def test_the_bridge_service_holds_a_silent_robot_says_why_and_still_stops(peers, robot, box_model):
+    """The bridge's own loop over the ros2 backend (robot-paced): once the robot falls silent the
+    loop keeps waiting one state_timeout_s at a time, its status names the trip, and it stops when
+    asked instead of waiting forever."""
+    import threading
+
+    from motionmesh.wire import decode_json, keys
+    from motionmesh.wire.session import open_session
+    from robot_bridge.service import BridgeConfig, robot_bridge
+
+    peer = peers("zenoh_bridge", "--duration", "1.0")
+    endpoint = free_endpoint()
+    hub = open_session(connect="", listen=endpoint)
+    try:
+        statuses = []
+        hub.declare_subscriber(keys.robot_status("hrp4"), lambda s: statuses.append(decode_json(s.payload.to_bytes())))
+        config = BridgeConfig(backend="ros2", ros2=Ros2Config(mode="zenoh_bridge", connect=peer.endpoint,
+                                                              connect_timeout_s=10.0))
+        bridge = robot_bridge(box_model, config, connect=endpoint)
+        final = {}
+        thread = threading.Thread(target=lambda: final.update(bridge.run()), daemon=True)
+        try:
+            thread.start()
+            deadline = time.monotonic() + 15
+            while time.monotonic() < deadline and bridge.backend.fault is None:
+                time.sleep(0.05)
+            silent_since = bridge.status()["robot_side"]["robot_silent"]
+            time.sleep(0.5)
+            assert bridge.status()["robot_side"]["robot_silent"] >= silent_since + 3  # still waiting, 0.1 s at a time
+            time.sleep(0.3)  # a few statuses (10 a second) while silent
+            assert any((s.get("tripped") or "").startswith("robot_silent") for s in statuses)
+        finally:
+            bridge.stop()
+            thread.join(5)
+            bridge.backend.shutdown()  # its Zenoh session's threads would keep the process alive
+        assert not thread.is_alive()
+        assert final["tripped"].startswith("robot_silent: no sensor_msgs/msg/JointState for 0.1 s"), final["tripped"]
+        assert final["mode"] == "stopped" and final["states_sent"] > 10 and final["commands_applied"] == 0
+        peer.stop(by_itself=True)
+    finally:
+        hub.close()
