@@ -15,11 +15,16 @@ class LearnSettings:
     """How demonstrations become a model (paper sec. II-B).
 
     Attributes:
-        n_states: HMM states; 0 chooses about one per 0.4 s of motion (at least 4), because the
-            paper finds results highly sensitive to it and a fixed count over-smooths long tasks
-            and over-fits short ones; ``"auto"`` chooses among counts around that rule the one
-            whose GMR best predicts a demonstration left out (:mod:`learning.state_count`; six
-            more fits per demonstration: an option, not the default).
+        n_states: HMM states; 0 (default) chooses about one per 0.4 s of motion (at least 4),
+            because the paper finds results highly sensitive to it and a fixed count
+            over-smooths long tasks and over-fits short ones; a positive number: that many;
+            ``"auto"`` chooses among counts around that rule the one whose GMR best predicts a
+            demonstration left out (:mod:`learning.state_count`; the box learns in 16-18 s
+            instead of 10-12). Not the default: the fewer states it picks (box 10 instead of 14,
+            clap 6 instead of 12) bring back the exact GMR variance's pulse at the state
+            boundaries (its correlation with the entropy of h(t): box 0.26 -> 0.77, clap
+            0.50 -> 0.69), and the experiments' findings held 13 / 10 against 12 / 10 (2 seeds).
+            With fewer than 3 demonstrations ``"auto"`` takes the rule's count (and says so).
         n_iter: Baum-Welch iterations; the left-right initialisation converges within ~20.
         min_covar: covariance floor, m^2; (1 mm)^2 so near-constant distances cannot make a
             state degenerate.

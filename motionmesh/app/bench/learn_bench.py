@@ -43,14 +43,14 @@ def bench_learning(scenario: str, repeats: int = 3, count: int = 5) -> dict:
         pipeline_s = _median_time(lambda: pipeline.learn_to_file(out, files, scenario, "hrp4", settings), repeats)
         tracemalloc.start()
         try:
-            pipeline.learn_to_file(out, files, scenario, "hrp4", settings)
+            model = pipeline.learn_to_file(out, files, scenario, "hrp4", settings)
             peak = tracemalloc.get_traced_memory()[1]
         finally:
             tracemalloc.stop()
         task = load_scenario(scenario)
         _, demos, _, sequences = pipeline.mesh_sequences(files, task, load_robot("hrp4"), settings)
     rate = pipeline.LEARNING_RATE_HZ
-    n_states = settings.resolved_states([d.duration_s for d in demos], min(d.frames for d in demos))
+    n_states = model.hmm.n_states  # the count learn chose
 
     def learning_step():
         hmm = SpatioTemporalHMM(n_states=n_states, n_iter=settings.n_iter, min_covar=settings.min_covar,
