@@ -70,16 +70,18 @@ def _closest_points(w0, w1, a, b, out1, out2):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def capsule_distances(joint_placements, joint_of, p0, p1, radius, pairs, row_of, w0, w1, dist, best, closest_a,
-                      closest_b):  # pragma: no cover - compiled
-    """Per row, the smallest surface distance over its capsule pairs.
+def capsule_distances(joint_placements, joint_of, p0, p1, radius, pairs, row_of, second, w0, w1, dist, best,
+                      closest_a, closest_b):  # pragma: no cover - compiled
+    """Per row, the smallest surface distance over its capsule pairs, and in the row's runner-up
+    row (``second[row] >= 0``) the second smallest.
 
     Args:
         joint_placements: (njoints, 4, 4) world placements of the joints
             (``RobotKinematics.joint_placements``).
         joint_of: (C,) joint of each capsule; p0, p1: (C, 3) axis ends in that joint's frame;
             radius: (C,).
-        pairs: (P, 2) capsule pairs; row_of: (P,) the row of each.
+        pairs: (P, 2) capsule pairs; row_of: (P,) the row of each; second: (R,) each row's
+            runner-up row, or -1 (the runner-up rows themselves hold -1).
         w0, w1: (C, 3) out: the axis ends in the world.
         dist: (R,) out: distance of each row, m; best: (R,) out: its closest capsule pair;
         closest_a, closest_b: (R, 3) out: that pair's closest axis points.
@@ -98,12 +100,25 @@ def capsule_distances(joint_placements, joint_of, p0, p1, radius, pairs, row_of,
         _closest_points(w0, w1, a, b, x1, x2)
         d = np.sqrt((x1[0] - x2[0]) ** 2 + (x1[1] - x2[1]) ** 2 + (x1[2] - x2[2]) ** 2) - radius[a] - radius[b]
         r = row_of[k]
+        s = second[r]
         if d < dist[r]:
+            if s >= 0:  # the closest so far becomes the runner-up
+                dist[s] = dist[r]
+                best[s] = best[r]
+                for i in range(3):
+                    closest_a[s, i] = closest_a[r, i]
+                    closest_b[s, i] = closest_b[r, i]
             dist[r] = d
             best[r] = k
             for i in range(3):
                 closest_a[r, i] = x1[i]
                 closest_b[r, i] = x2[i]
+        elif s >= 0 and d < dist[s]:
+            dist[s] = d
+            best[s] = k
+            for i in range(3):
+                closest_a[s, i] = x1[i]
+                closest_b[s, i] = x2[i]
 
 
 @njit(cache=True)

@@ -614,3 +614,16 @@ def test_the_report_names_what_moved_field_by_field():
     assert metric_changes(before, after) == [("box", "fell", False, True),
                                              ("box", "task.object_final_error_m", 0.020, 0.018),
                                              ("gone", "(run)", "present", "absent"), ("new", "(run)", "absent", "present")]
+
+
+def test_clapping_hands_do_not_meet_through_a_capsule_pair_the_closest_one_hid(tmp_path):
+    """The clap joint baseline learned from seed 1's demonstrations: when the hand-hand body pair
+    had one row, following its closest capsule pair (3.72 mm), the runner-up (3.96 mm, no row of
+    its own) closed to -0.03 mm in one tick. Each body pair of several capsule pairs now also
+    bounds its second closest."""
+    from learning.pipeline import learn
+
+    files = generate_demonstrations("clap", tmp_path, count=5, seed=1)
+    model = learn(files, "clap", "hrp4", load_learn_settings())
+    out = metrics(model, reproduce(model, ReproductionSettings(method="joint")))
+    assert out["self_collisions"] == 0 and out["self_collisions_urdf"] == 0

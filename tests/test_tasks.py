@@ -152,10 +152,12 @@ def _body_rows(robot):
 
 def test_collision_distances_against_brute_force(robot, kin):
     # One row per body pair, at the distance of its closest capsule pair (HRP-4's hands are
-    # six capsules each, so e.g. the hand-hand row takes the min over 36 capsule pairs).
+    # six capsules each, so e.g. the hand-hand row takes the min over 36 capsule pairs), and a
+    # runner-up row for each body pair of several capsule pairs, at the second smallest.
     task = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, gain=0.5, d_min=0.03)
     rows = _body_rows(robot)
-    assert task.dim == len(rows) < len(robot.collision_pairs)
+    multi = [key for key, pairs in rows.items() if len(pairs) > 1]
+    assert task.dim == len(rows) + len(multi) < len(robot.collision_pairs)
     assert len(rows[("L_HAND", "R_HAND")]) == 36
     q = _random_q(kin, 5)
     kin.update(q)
@@ -166,13 +168,19 @@ def test_collision_distances_against_brute_force(robot, kin):
         placement = kin.frame_placement(kin.model.getFrameId(c.link))
         return [placement.rotation @ p + placement.translation for p in (c.p0, c.p1)]
 
+    seen = set()
     for i, key in enumerate(task.body_pairs):
+        runner_up = key in seen  # a body pair's second row
+        seen.add(key)
         candidates = rows[tuple(sorted(key))]
-        each = [capsule_distance(*ends(robot.cylinders[a]), robot.cylinders[a].radius,
-                                 *ends(robot.cylinders[b]), robot.cylinders[b].radius) for a, b in candidates]
-        assert d[i] == pytest.approx(min(each), abs=1e-12)
-        a, b = task.pairs[i]  # the row's closest capsule pair, of the row's two bodies
+        each = sorted(capsule_distance(*ends(robot.cylinders[a]), robot.cylinders[a].radius,
+                                       *ends(robot.cylinders[b]), robot.cylinders[b].radius) for a, b in candidates)
+        assert d[i] == pytest.approx(each[1] if runner_up else each[0], abs=1e-12)
+        a, b = task.pairs[i]  # the row's closest (runner-up: second closest) capsule pair
         assert (min(a, b), max(a, b)) in candidates
+        if runner_up:
+            first = task.body_pairs.index(key)
+            assert sorted(task.pairs[first]) != sorted(task.pairs[i])
         brute = _brute_force_segment_distance(*ends(robot.cylinders[a]), *ends(robot.cylinders[b]))
         brute -= robot.cylinders[a].radius + robot.cylinders[b].radius
         assert d[i] <= brute + 1e-12

@@ -4,7 +4,12 @@ Each cylinder is treated as a capsule: the segment p0-p1 (in its link's frame) s
 radius, which encloses the cylinder (conservative). Capsules are grouped into bodies
 (``Cylinder.body``; HRP-4's hand is six capsules on three links) and the task has one row per
 checked body pair: the distance between two unions of capsules is the smallest of their
-capsule-pair distances, so each row follows the closest capsule pair (a, b) at this tick.
+capsule-pair distances, so each row follows the closest capsule pair (a, b) at this tick. A
+body pair of several capsule pairs has a second row for the runner-up pair: with one row, the
+clapping hands' closest pair (3.72 mm) was held off while the runner-up (3.96 mm, unbounded)
+closed to -0.03 mm in one tick. 66 + 25 rows on HRP-4; the box tick's p50 0.53 -> 0.59 ms
+(medians of 5 alternating runs of 4000 ticks); a row per capsule pair (221) cost 0.60 -> 0.82
+ms side by side.
 For it, with closest points c_a, c_b on the two axes (world, m) and unit normal
 n = (c_a - c_b) / |c_a - c_b|:
 
@@ -20,8 +25,8 @@ pairs tie, the min switches between their gradients, as any non-convex body's di
 Where the two axes intersect (c_a = c_b) n is the axes' common perpendicular instead
 (:meth:`SelfCollisionTask._crossing_normals`): a zero row there would leave eq. 17's push-out
 unmeetable.
-Inactive pairs are zero rows, so the task has a fixed size (one row per body pair) for the
-fixed QP sparsity, and multi-capsule bodies add no QP rows.
+Inactive pairs are zero rows, so the task has a fixed size (one row per body pair, plus the
+runner-up rows) for the fixed QP sparsity.
 
 d^min is per pair: ``d_min`` for most, the smaller ``d_min_contact`` for the robot's
 ``contact_pairs`` (a palm on its thigh, palm on palm), whose contact the demonstration shows.
@@ -50,7 +55,8 @@ _EPS = 1e-12
 
 
 class SelfCollisionTask(DistanceRowsTask):
-    """Eq. 17 for every checked body pair (one row per pair of capsule bodies).
+    """Eq. 17 for every checked body pair (one row per pair of capsule bodies, and a runner-up
+    row where a body pair has several capsule pairs).
 
     Args:
         kin: the robot's kinematics.
@@ -84,12 +90,19 @@ class SelfCollisionTask(DistanceRowsTask):
         for k, (a, b) in enumerate(capsule_pairs.tolist()):
             key = (body[a], body[b]) if body[a] <= body[b] else (body[b], body[a])
             row_of[k] = rows.setdefault(key, len(rows))
-        #: (R,) the (body, body) name pair of each row
-        self.body_pairs = tuple(rows)
-        #: (C, 2) every checked capsule pair, and the row it belongs to
+        n_body = len(rows)
+        # a body pair of several capsule pairs gets a second row, for its runner-up capsule pair
+        multi = np.flatnonzero(np.bincount(row_of, minlength=n_body) > 1)
+        n_rows = n_body + len(multi)
+        #: (R,) per row its runner-up row, or -1
+        self._second = np.full(n_rows, -1, dtype=np.int64)
+        self._second[multi] = n_body + np.arange(len(multi))
+        names = tuple(rows)
+        #: (R,) the (body, body) name pair of each row (a runner-up row repeats its body pair's)
+        self.body_pairs = names + tuple(names[r] for r in multi)
+        #: (C, 2) every checked capsule pair, and the (first) row it belongs to
         self.capsule_pairs = capsule_pairs
         self._row_of = row_of
-        n_rows = len(rows)
         if contact_pairs is None:
             contact_pairs = getattr(getattr(kin, "robot", None), "contact_pairs", ())
         if d_min_contact is None:
@@ -102,11 +115,13 @@ class SelfCollisionTask(DistanceRowsTask):
         #: (R,) True for rows of contact pairs (all their capsule pairs are), which get d_min_contact
         self.contact = np.zeros(n_rows, dtype=bool)
         np.logical_or.at(self.contact, row_of, is_contact)
-        # where each row's capsule pairs start once sorted by row
-        self._starts = np.searchsorted(np.sort(row_of), np.arange(n_rows))
-        #: (R, 2) per row, the capsule pair (indices into ``cylinders``) closest at the last
-        #: evaluation (before one: the row's first)
-        self.pairs = capsule_pairs[np.argsort(row_of, kind="stable")[self._starts]].copy()
+        self.contact[n_body:] = self.contact[multi]
+        # where each body row's capsule pairs start once sorted by row
+        order = np.argsort(row_of, kind="stable")
+        starts = np.searchsorted(row_of[order], np.arange(n_body))
+        #: (R, 2) per row, the capsule pair (indices into ``cylinders``) closest (runner-up rows:
+        #: second closest) at the last evaluation (before one: the row's first, second)
+        self.pairs = np.concatenate([capsule_pairs[order[starts]], capsule_pairs[order[starts[multi] + 1]]])
         self.frame_ids = np.array([kin.model.getFrameId(c.link) for c in self.cylinders])
         # each capsule's axis ends in the frame of the joint that carries it (kin.update fetches
         # those joints' placements once per tick, shared by every task)
@@ -127,7 +142,7 @@ class SelfCollisionTask(DistanceRowsTask):
     def _measure(self, kin) -> None:
         """d_i (R,), m, per row from its closest capsule pair (whose indices go to ``pairs``)."""
         capsule_distances(kin.joint_placements, self._joint_of, self._p0, self._p1, self._radius,
-                          self.capsule_pairs, self._row_of, self._w0, self._w1, self.distances, self._best,
+                          self.capsule_pairs, self._row_of, self._second, self._w0, self._w1, self.distances, self._best,
                           self.closest_a, self.closest_b)
         np.take(self.capsule_pairs, self._best, axis=0, out=self.pairs)
 
