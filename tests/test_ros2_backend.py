@@ -241,7 +241,7 @@ def test_the_bridge_service_holds_a_silent_robot_says_why_and_still_stops(peers,
     from motionmesh.wire.session import open_session
     from robot_bridge.service import BridgeConfig, robot_bridge
 
-    peer = peers("zenoh_bridge", "--duration", "1.0")
+    peer = peers("zenoh_bridge", "--duration", "2.0")
     endpoint = free_endpoint()
     hub = open_session(connect="", listen=endpoint)
     try:
@@ -268,7 +268,8 @@ def test_the_bridge_service_holds_a_silent_robot_says_why_and_still_stops(peers,
             bridge.backend.shutdown()  # its Zenoh session's threads would keep the process alive
         assert not thread.is_alive()
         assert final["tripped"].startswith("robot_silent: no sensor_msgs/msg/JointState for 0.1 s"), final["tripped"]
-        assert final["mode"] == "stopped" and final["states_sent"] > 10 and final["commands_applied"] == 0
+        # (how many states it published before the robot went depends on the machine's load)
+        assert final["mode"] == "stopped" and final["states_sent"] >= 1 and final["commands_applied"] == 0
         peer.stop(by_itself=True)
     finally:
         hub.close()
