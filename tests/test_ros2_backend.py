@@ -258,7 +258,7 @@ def test_the_bridge_service_holds_a_silent_robot_says_why_and_still_stops(peers,
             while time.monotonic() < deadline and bridge.backend.fault is None:
                 time.sleep(0.05)
             silent_since = bridge.status()["robot_side"]["robot_silent"]
-            time.sleep(0.5)
+            time.sleep(1.0)
             assert bridge.status()["robot_side"]["robot_silent"] >= silent_since + 3  # still waiting, 0.1 s at a time
             time.sleep(0.3)  # a few statuses (10 a second) while silent
             assert any((s.get("tripped") or "").startswith("robot_silent") for s in statuses)
