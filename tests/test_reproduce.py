@@ -619,8 +619,8 @@ def test_the_report_names_what_moved_field_by_field():
 def test_clapping_hands_do_not_meet_through_a_capsule_pair_the_closest_one_hid(tmp_path):
     """The clap joint baseline learned from seed 1's demonstrations: when the hand-hand body pair
     had one row, following its closest capsule pair (3.72 mm), the runner-up (3.96 mm, no row of
-    its own) closed to -0.03 mm in one tick. Each body pair of several capsule pairs now also
-    bounds its second closest."""
+    its own) closed to -0.03 mm in one tick. Each contact body pair of several capsule pairs now
+    also bounds its second closest."""
     from learning.pipeline import learn
 
     files = generate_demonstrations("clap", tmp_path, count=5, seed=1)

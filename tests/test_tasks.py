@@ -153,11 +153,13 @@ def _body_rows(robot):
 def test_collision_distances_against_brute_force(robot, kin):
     # One row per body pair, at the distance of its closest capsule pair (HRP-4's hands are
     # six capsules each, so e.g. the hand-hand row takes the min over 36 capsule pairs), and a
-    # runner-up row for each body pair of several capsule pairs, at the second smallest.
+    # runner-up row, at the second smallest, for each contact body pair of several capsule pairs
+    # (palm on palm, hand on thigh: their d^min of 5 mm is a small margin).
     task = SelfCollisionTask(kin, robot.cylinders, robot.collision_pairs, gain=0.5, d_min=0.03)
     rows = _body_rows(robot)
-    multi = [key for key, pairs in rows.items() if len(pairs) > 1]
-    assert task.dim == len(rows) + len(multi) < len(robot.collision_pairs)
+    contact = {tuple(sorted(pair)) for pair in robot.contact_pairs}
+    multi = [key for key, pairs in rows.items() if len(pairs) > 1 and any(tuple(sorted(p)) in contact for p in pairs)]
+    assert ("L_HAND", "R_HAND") in multi and task.dim == len(rows) + len(multi) < len(robot.collision_pairs)
     assert len(rows[("L_HAND", "R_HAND")]) == 36
     q = _random_q(kin, 5)
     kin.update(q)

@@ -7,9 +7,11 @@ checked body pair: the distance between two unions of capsules is the smallest o
 capsule-pair distances, so each row follows the closest capsule pair (a, b) at this tick. A
 body pair of several capsule pairs has a second row for the runner-up pair: with one row, the
 clapping hands' closest pair (3.72 mm) was held off while the runner-up (3.96 mm, unbounded)
-closed to -0.03 mm in one tick. 66 + 25 rows on HRP-4; the box tick's p50 0.53 -> 0.59 ms
-(medians of 5 alternating runs of 4000 ticks); a row per capsule pair (221) cost 0.60 -> 0.82
-ms side by side.
+closed to -0.03 mm in one tick. Only the ``contact_pairs`` need it, whose d^min is 5 mm:
+elsewhere d_min's 3 cm keeps every capsule pair 3 cm from touching, 6 m/s in one tick. 66 + 3
+rows on HRP-4, at no measurable cost (the box tick's p50 without / with them, 3 alternating runs
+of 4000 ticks: 0.60 / 0.61, 0.63 / 0.59, 0.33 / 0.34 ms); second rows for all 25 multi-capsule
+body pairs cost 0.53 -> 0.59 ms (medians of 5 runs), a row per capsule pair (221) 0.60 -> 0.82.
 For it, with closest points c_a, c_b on the two axes (world, m) and unit normal
 n = (c_a - c_b) / |c_a - c_b|:
 
@@ -91,8 +93,20 @@ class SelfCollisionTask(DistanceRowsTask):
             key = (body[a], body[b]) if body[a] <= body[b] else (body[b], body[a])
             row_of[k] = rows.setdefault(key, len(rows))
         n_body = len(rows)
-        # a body pair of several capsule pairs gets a second row, for its runner-up capsule pair
-        multi = np.flatnonzero(np.bincount(row_of, minlength=n_body) > 1)
+        if contact_pairs is None:
+            contact_pairs = getattr(getattr(kin, "robot", None), "contact_pairs", ())
+        if d_min_contact is None:
+            from controller.settings import IKSettings
+
+            d_min_contact = IKSettings().d_min_contact
+        self.d_min_contact = min(float(d_min_contact), self.d_min)
+        contact = {(min(int(a), int(b)), max(int(a), int(b))) for a, b in contact_pairs}
+        is_contact = np.array([(min(a, b), max(a, b)) in contact for a, b in capsule_pairs.tolist()], dtype=bool)
+        body_contact = np.zeros(n_body, dtype=bool)
+        np.logical_or.at(body_contact, row_of, is_contact)
+        # A contact body pair of several capsule pairs gets a second row, for its runner-up pair:
+        # elsewhere d_min keeps the closest pair, and so every other, 3 cm from touching.
+        multi = np.flatnonzero((np.bincount(row_of, minlength=n_body) > 1) & body_contact)
         n_rows = n_body + len(multi)
         #: (R,) per row its runner-up row, or -1
         self._second = np.full(n_rows, -1, dtype=np.int64)
@@ -103,19 +117,8 @@ class SelfCollisionTask(DistanceRowsTask):
         #: (C, 2) every checked capsule pair, and the (first) row it belongs to
         self.capsule_pairs = capsule_pairs
         self._row_of = row_of
-        if contact_pairs is None:
-            contact_pairs = getattr(getattr(kin, "robot", None), "contact_pairs", ())
-        if d_min_contact is None:
-            from controller.settings import IKSettings
-
-            d_min_contact = IKSettings().d_min_contact
-        self.d_min_contact = min(float(d_min_contact), self.d_min)
-        contact = {(min(int(a), int(b)), max(int(a), int(b))) for a, b in contact_pairs}
-        is_contact = np.array([(min(a, b), max(a, b)) in contact for a, b in capsule_pairs.tolist()], dtype=bool)
         #: (R,) True for rows of contact pairs (all their capsule pairs are), which get d_min_contact
-        self.contact = np.zeros(n_rows, dtype=bool)
-        np.logical_or.at(self.contact, row_of, is_contact)
-        self.contact[n_body:] = self.contact[multi]
+        self.contact = np.concatenate([body_contact, body_contact[multi]])
         # where each body row's capsule pairs start once sorted by row
         order = np.argsort(row_of, kind="stable")
         starts = np.searchsorted(row_of[order], np.arange(n_body))
