@@ -391,7 +391,7 @@ def select_edges(model, fraction: float, method: str = "simple", mean_points: np
         return select_simple(model.weights, fraction, model.edge_fixed)
     if method == "spring":
         if mean_points is None:
-            mean_points = getattr(model, "mean_points", None)
+            mean_points = model.mean_points
         if mean_points is None:
             mean_points = mean_points_from_prototype(model.prototype, model.edges, model.n_points)
         return select_spring(model.weights, model.prototype, model.edges, mean_points, fraction,

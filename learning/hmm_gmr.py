@@ -42,6 +42,7 @@ __all__ = [
     "DEFAULT_N_STATES",
     "SECONDS_PER_STATE",
     "SpatioTemporalHMM",
+    "TIME_BASES",
     "suggest_n_states",
 ]
 
@@ -61,7 +62,8 @@ SECONDS_PER_STATE = 0.4
 #: state's variance is estimated from more than a couple of samples.
 _MIN_FRAMES_PER_STATE = 4
 
-_TIME_BASES = ("normalized", "absolute", "aligned")
+#: The time bases GMR can regress on (``time_base``).
+TIME_BASES = ("normalized", "absolute", "aligned")
 
 
 def suggest_n_states(
@@ -328,8 +330,8 @@ class SpatioTemporalHMM:
             raise MotionMeshError(f"n_iter must be a positive int, got {self.n_iter!r}")
         if not (np.isfinite(self.min_covar) and self.min_covar > 0):
             raise MotionMeshError(f"min_covar must be a positive number, got {self.min_covar!r}")
-        if self.time_base not in _TIME_BASES:
-            raise MotionMeshError(f"time_base must be one of {_TIME_BASES}, got {self.time_base!r}")
+        if self.time_base not in TIME_BASES:
+            raise MotionMeshError(f"time_base must be one of {TIME_BASES}, got {self.time_base!r}")
         if not (np.isfinite(self.tol) and self.tol >= 0):
             raise MotionMeshError(f"tol must be a non-negative number, got {self.tol!r}")
 

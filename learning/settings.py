@@ -106,7 +106,9 @@ def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
         raise ConfigError(f"learning settings: {exc}") from None
     if settings.n_states != "auto" and settings.n_states < 0 or settings.n_iter < 1 or settings.min_covar <= 0:
         raise ConfigError("learning settings: n_states >= 0, n_iter >= 1 and min_covar > 0 are required")
-    if settings.time_base not in ("normalized", "absolute", "aligned"):
+    from learning.hmm_gmr import TIME_BASES
+
+    if settings.time_base not in TIME_BASES:
         raise ConfigError("learning settings: time_base must be 'normalized', 'absolute' or 'aligned', "
                           f"not {settings.time_base!r}")
     if settings.weight_basis not in ("precision", "movement"):

@@ -236,9 +236,9 @@ def test_select_edges_and_selected_weights(box_model):
     assert np.all(w[:, ~mask] == 0)
     np.testing.assert_array_equal(w[:, mask], model.weights[:, mask])
     np.testing.assert_array_equal(selected_weights(model.weights[0], mask), w[0])
-    # without mean points the spring method places them from the prototype and keeps as many
-    # edges, every point attached
-    spring = select_edges(model, 0.1, "spring")
+    # a model without mean points (an older file): the spring method places them from the
+    # prototype and keeps as many edges, every point attached
+    spring = select_edges(dataclasses.replace(model, mean_points=None), 0.1, "spring")
     assert spring.sum() == mask.sum() and _unattached(model, spring) == 0 and not (spring & ~free).any()
     with pytest.raises(MotionMeshError, match="method"):
         select_edges(model, 0.1, "delaunay")

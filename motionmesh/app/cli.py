@@ -416,9 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument("--robot", choices=ROBOTS, default="hrp4", help="robot to learn for (default hrp4)")
     learn.add_argument("--out", required=True, metavar="MODEL", help="model file to write")
     learn.add_argument("--states", type=_states, default=None, metavar="K|auto",
-                       help="HMM states (default: the config's, 0): 0 is about one per 0.4 s of motion; auto "
-                            "chooses, among counts around that, the one whose model best predicts a demonstration "
-                            "left out (model info shows the curve; about 6 s more for the box); K: K states")
+                       help="HMM states (default: the config's n_states; as shipped, about one per 0.4 s of "
+                            "motion); auto chooses, among counts around that, the one whose model best predicts a "
+                            "demonstration left out (model info shows the curve; about 6 s more for the box)")
     learn.add_argument("--config", default=None, help="learning settings TOML (default configs/learning.toml)")
     learn.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_import_options(learn)
