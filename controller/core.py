@@ -36,6 +36,7 @@ import numpy as np
 
 from controller.object_points import ObjectPoints
 from controller.settings import IKSettings
+from controller.solve_ik import lockstep_clock
 from controller.whole_body import MeshIKController, settle_fraction
 from motionmesh.errors import ConfigError, MotionMeshError
 from motionmesh.lifecycle import LifecycleState, require
@@ -116,7 +117,11 @@ class ControllerCore:
         config: the ``[controller]`` section.
         ik_settings: gains and solver settings (the paper's by default).
         clock: the solver budget's clock (``time.perf_counter``; lockstep tests may inject
-            :func:`controller.solve_ik.lockstep_clock`).
+            :func:`controller.solve_ik.lockstep_clock`). A bridge whose meta says ``lockstep``
+            (its robot's clock waits for each command) replaces it with
+            :func:`~controller.solve_ik.lockstep_clock` at :meth:`configure`: with no deadline
+            to keep, a budget cut by the wall clock would only let the machine's load change
+            the run (a descheduled tick fell back to stage 1 and moved a box run's lift).
     """
 
     def __init__(self, config: ControllerConfig = ControllerConfig(), ik_settings: IKSettings | None = None,
@@ -168,6 +173,11 @@ class ControllerCore:
         scale = meta.get("velocity_scale", 1.0)
         if not (isinstance(scale, (int, float)) and 0 < scale <= 1):
             raise MotionMeshError(f"the bridge's meta has a velocity_scale of {scale!r}, not within (0, 1]")
+        lockstep = meta.get("lockstep", False)
+        if not isinstance(lockstep, bool):
+            raise MotionMeshError(f"the bridge's meta has a lockstep of {lockstep!r}, not true or false")
+        if lockstep:
+            self.clock = lockstep_clock
         self.meta, self.robot = meta, robot
         self.speed = float(scale) if self.config.speed is None else self.config.speed
         self._object_local = objects

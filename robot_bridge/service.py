@@ -6,9 +6,10 @@ The bridge owns the clock, as a robot does. Per period:
    it (``motionmesh/robot/<robot>/state``, binary);
 2. paced to the wall clock (hardware in the loop, the default), as a robot runs: take the
    newest command, the answer to the last period's state (its seq), so that the controller has
-   the whole period and the physics steps while it computes; in lockstep (tests) wait for the
-   answer to this state, at most the watchdog period, so that a dead controller cannot stall
-   the robot;
+   the whole period and the physics steps while it computes; in lockstep (tests, ``up
+   --lockstep``) wait for the answer to this state: up to ``lockstep_wait_s`` while the
+   controller answers, so that a loaded machine's pauses cannot change the run, and only the
+   watchdog period after a miss, so that a dead controller cannot stall the robot;
 3. hand it to the backend, whose safety filter clamps, rejects or holds it
    (:mod:`robot_bridge.safety`), step one period and (paced) sleep to the next. A state that
    got no command in time is a miss (counted); the filter holds the last target, its watchdog
@@ -49,8 +50,14 @@ class BridgeConfig:
 
     Attributes:
         robot: the robot's name on the wire and its description (``hrp4``, ``jvrc1``).
-        lockstep: wait for each command (at most ``watchdog_periods``) instead of pacing the
-            wall clock; for tests and ``up --lockstep``.
+        lockstep: wait for each command instead of pacing the wall clock; for tests and ``up
+            --lockstep``. The meta says so, and the controller then budgets its ticks by the
+            robot's clock, which waits, instead of the wall's.
+        lockstep_wait_s: in lockstep, how long a state waits for its command while the
+            controller answers, s (wall time; after a miss: ``watchdog_periods``, as a robot):
+            2 s outlasts a loaded machine's pauses (at the old 100 ms, a tick descheduled for 50 ms
+            and more changed a box run's outcome; 1 s was seen on 2 oversubscribed cores) and
+            still holds a dead controller's robot within seconds.
         duration_s: stop after this much robot time (None: until stopped).
         trips: what the robot measures that trips a hold (:class:`~robot_bridge.safety.TripLimits`).
         physics_step_s, solver_iterations: the simulation's step and solver iterations (None:
@@ -66,6 +73,7 @@ class BridgeConfig:
     robot: str = "hrp4"
     backend: str = "pybullet"
     lockstep: bool = False
+    lockstep_wait_s: float = 2.0
     duration_s: float | None = None
     wait_for_controller_s: float | None = None
     trips: TripLimits = TripLimits()
@@ -76,6 +84,8 @@ class BridgeConfig:
     def __post_init__(self):
         if self.backend not in BACKENDS:
             raise ConfigError(f"the bridge's backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        if not self.lockstep_wait_s > 0:
+            raise ConfigError(f"the bridge's lockstep_wait_s must be > 0, got {self.lockstep_wait_s}")
         if self.duration_s is not None and not self.duration_s > 0:
             raise ConfigError(f"the bridge's duration_s must be > 0, got {self.duration_s}")
         if self.wait_for_controller_s is not None and not self.wait_for_controller_s >= 0:
@@ -125,10 +135,16 @@ class BridgeService:
         self.counts = {"states_sent": 0, "commands_received": 0, "commands_malformed": 0, "commands_applied": 0,
                        "commands_rejected": 0, "late_commands": 0, "missed": 0, "overruns": 0}
 
+    @property
+    def lockstep_clock(self) -> bool:
+        """The robot's clock waits for each command: a lockstep simulation (a robot paces its own
+        clock whatever the bridge waits for)."""
+        return self.config.lockstep and not self.backend.paced_by_robot
+
     def meta(self) -> dict:
         backend, robot = self.backend, self.robot
         return {"robot": robot.name, "backend": backend.kind, "period_s": backend.period_s,
-                "lockstep": self.config.lockstep, "joint_names": list(backend.joint_names),
+                "lockstep": self.lockstep_clock, "joint_names": list(backend.joint_names),
                 "lower": list(map(float, robot.lower)), "upper": list(map(float, robot.upper)),
                 "velocity_limit": list(map(float, robot.velocity_limit)),
                 "velocity_scale": float(backend.safety.velocity_scale),
@@ -231,7 +247,9 @@ class BridgeService:
         if self.config.wait_for_controller_s is not None:
             self._wait_for_controller(names)
         limit = None if self.config.duration_s is None else int(round(self.config.duration_s / period))
-        lockstep_wait = backend.safety.watchdog_periods * period
+        watchdog_wait = backend.safety.watchdog_periods * period
+        lockstep_wait = self.config.lockstep_wait_s if self.lockstep_clock else watchdog_wait
+        answering = True  # the controller answered the last state (lockstep's long wait)
         previous = None  # the state published at the last boundary (paced)
         clock = self.clock = PeriodicClock(period)
         robot_paced = backend.paced_by_robot  # a robot's states are its clock
@@ -253,7 +271,9 @@ class BridgeService:
                 self.loop_worst = {"seq": int(state.seq), "ms": clock.worst_s * 1e3}
             if self.config.lockstep:  # the answer to this state drives this period
                 answered = state
-                command = self._wait_for(state.seq, time.monotonic() + lockstep_wait)
+                wait = lockstep_wait if answering else watchdog_wait
+                command = self._wait_for(state.seq, time.monotonic() + wait)
+                answering = command is not None and command.seq == state.seq
             else:  # the newest answer, to the last boundary's state, drives this period
                 answered = previous
                 command = self._wait_for(previous.seq, 0.0) if previous is not None else None

@@ -189,3 +189,27 @@ def test_a_bridge_whose_joints_differ_is_refused(robot):
     meta["joint_names"] = meta["joint_names"][::-1]
     with pytest.raises(Exception, match="not hrp4's 34 in its description's order"):
         core.configure(meta)
+
+
+def test_a_lockstep_robots_ticks_are_budgeted_by_its_clock_not_the_machines_load(robot, box_model):
+    """A robot whose clock waits for each command (the meta's ``lockstep``) gets every tick's
+    whole solve however slow the machine: a wall-clock budget there would only let the load
+    change the run (a descheduled tick fell back to stage 1 and moved a lockstep box run)."""
+    def crawling_machine(ticks=iter(range(10**9))):  # 10 ms pass between any two looks
+        return next(ticks) * 0.010
+
+    outcomes = {}
+    for lockstep in (False, True):
+        core = ControllerCore(ControllerConfig(settle_s=0.1, start_at_s=0.0), clock=crawling_machine)
+        core.configure({**_meta(robot), "lockstep": lockstep})
+        core.activate()
+        core.offer(box_model)
+        states = Robot(robot, box_model)
+        outcomes[lockstep] = [core.tick(states.state())[1].outcome for _ in range(40)][1:]
+    assert set(outcomes[True]) == {"full"}
+    assert "full" not in outcomes[False]  # the same ticks on the machine's clock: all cut short
+
+
+def test_a_meta_whose_lockstep_is_not_a_flag_is_refused(robot):
+    with pytest.raises(Exception, match="lockstep of 'yes', not true or false"):
+        ControllerCore().configure({**_meta(robot), "lockstep": "yes"})

@@ -83,3 +83,35 @@ def test_the_controller_counts_the_states_it_never_answered_and_says_where():
     for k in range(MISSES_KEPT + 5):
         stats.note_states(100 + 2 * k, 102 + 2 * k)
     assert len(stats.counts()["missed_at"]) == MISSES_KEPT and stats.counts()["missed_at"][-1] == [149, 1]
+
+
+def test_a_lockstep_bridge_waits_out_a_slow_answer_and_holds_a_silent_controller(box_model, hub):
+    """In lockstep the simulation waits for each state's command: a controller descheduled
+    for 0.4 s (a loaded machine) misses nothing, where the old 100 ms wait let the load change
+    the run; one that stops answering is a miss per state and the watchdog holds the robot."""
+    from motionmesh.wire import CommandMessage, decode_state, encode_command
+
+    endpoint, session = hub
+    periods, slow_at, silent_from = 120, 40, 90
+    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=periods * 0.005), connect=endpoint)
+    command_pub = session.declare_publisher(keys.robot_command("hrp4"))
+
+    def answer(sample):
+        state = decode_state(sample.payload.to_bytes())
+        if state.seq >= silent_from:
+            return
+        if state.seq == slow_at:
+            time.sleep(0.4)
+        command_pub.put(encode_command(CommandMessage(state.seq, state.joint_positions)))
+
+    session.declare_subscriber(keys.robot_state("hrp4"), answer)
+    status = {}
+    bridge_thread, bridge_errors = _run(lambda: status.update(bridge.run()), "bridge")
+    bridge_thread.join(60)
+    bridge.backend.shutdown()
+    assert not bridge_errors, bridge_errors
+    assert status["states_sent"] == periods and status["commands_rejected"] == 0
+    assert status["commands_applied"] == silent_from  # the slow answer too
+    assert status["missed"] == periods - silent_from and status["late_commands"] == 0
+    assert status["safety"].get("watchdog", 0) == 1  # held once the silence outlasted it
+
