@@ -50,6 +50,10 @@ RESTART_GAP = 200
 STATS_WINDOW = 12000
 #: Where the newest misses began, kept for telemetry (where to look in a run's logs).
 MISSES_KEPT = 20
+#: Until a model arrives, the learning service's newest is asked for again this often, s: the
+#: first ask can reach no learning service (not up yet, or not yet routed on a loaded machine,
+#: where a lockstep run then waited forever) and a publication before the subscription is lost.
+MODEL_ASK_PERIOD_S = 1.0
 
 
 class Statistics:
@@ -119,6 +123,7 @@ class ControllerService:
         self.records: collections.deque = collections.deque(maxlen=4096)
         self.stats = Statistics()
         self._models: queue.Queue = queue.Queue()
+        self._model_sub = None  # models from the learning service (None: a model file)
         self.priority: str | None = None  # the scheduling the tick's thread got (raise_priority)
         self._threads: list[threading.Thread] = []
         self.error: str | None = None
@@ -227,15 +232,26 @@ class ControllerService:
     def _subscribe_models(self, session) -> None:
         key = keys.model(self.config.robot, self.config.task)
         self._model_sub = session.declare_subscriber(key, lambda sample: self._models.put(sample.payload.to_bytes()))
-        for reply in session.get(keys.model_latest(self.config.robot, self.config.task), timeout=2.0):
-            if reply.ok is not None:
-                self._models.put(reply.ok.payload.to_bytes())
+        self._ask_for_the_newest_model(session)
+
+    def _ask_for_the_newest_model(self, session, timeout_s: float = 2.0) -> None:
+        try:
+            for reply in session.get(keys.model_latest(self.config.robot, self.config.task), timeout=timeout_s):
+                if reply.ok is not None:
+                    self._models.put(reply.ok.payload.to_bytes())
+        except Exception:  # the session closed meanwhile (stopping)
+            pass
 
     def _model_loop(self) -> None:
+        offered, asked = False, time.monotonic()
         while not self.stop_event.is_set():
             try:
                 data = self._models.get(timeout=0.2)
             except queue.Empty:
+                if (self._model_sub is not None and not offered
+                        and time.monotonic() - asked >= MODEL_ASK_PERIOD_S):
+                    self._ask_for_the_newest_model(self._session)
+                    asked = time.monotonic()
                 continue
             try:
                 model_id = artifact_id(data)
@@ -243,6 +259,7 @@ class ControllerService:
                     continue
                 with yielding_to_the_loop():  # tens of ms of Python: the ticks get the GIL back within 0.2 ms
                     self.core.offer(MeshModel.from_bytes(data, "a published model"), model_id=model_id)
+                offered = True
                 self.error = None
             except MotionMeshError as exc:
                 self.error = f"model refused: {exc}"

@@ -115,3 +115,41 @@ def test_a_lockstep_bridge_waits_out_a_slow_answer_and_holds_a_silent_controller
     assert status["missed"] == periods - silent_from and status["late_commands"] == 0
     assert status["safety"].get("watchdog", 0) == 1  # held once the silence outlasted it
 
+
+def test_a_controller_up_before_the_learning_service_runs_its_model_once_it_comes(box_model, hub, tmp_path):
+    """The learning service publishes only what it trains and answers the newest to whoever
+    asks: a controller that asked before it was up (a loaded machine imports slowly) asks
+    again until it has a model, instead of holding the robot forever."""
+    from learning.model_store import ModelStore
+    from learning.service import LearningConfig, LearningService
+
+    endpoint, _ = hub
+    ModelStore(tmp_path / "store").add(box_model)
+    periods = 40
+    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=periods * 0.005, wait_for_controller_s=20),
+                              connect=endpoint)
+    controller = ControllerService(ControllerConfig(start_at_s=0.0), connect=endpoint)
+    learning = LearningService(LearningConfig(store=str(tmp_path / "store")), connect=endpoint)
+    status = {}
+    bridge_thread, bridge_errors = _run(lambda: status.update(bridge.run()), "bridge")
+    ctl_thread, ctl_errors = _run(controller.run, "controller")
+    learning_thread, learning_errors = None, []
+    try:
+        deadline = time.monotonic() + 30
+        while controller.core.meta is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(2.5)  # it has asked (for 2 s), and found no learning service
+        assert controller.core.model is None and controller._models.empty()
+        learning_thread, learning_errors = _run(learning.run, "learning")
+        bridge_thread.join(60)
+    finally:
+        for service in (controller, learning, bridge):
+            service.stop()
+        ctl_thread.join(10)
+        if learning_thread is not None:
+            learning_thread.join(10)
+        bridge_thread.join(10)
+        bridge.backend.shutdown()
+    assert not bridge_errors and not ctl_errors and not learning_errors, (bridge_errors, ctl_errors, learning_errors)
+    assert status["states_sent"] == periods and status["commands_applied"] == periods
+    assert controller.core.model_id == box_model.model_id
