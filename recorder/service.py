@@ -3,8 +3,9 @@ telemetry and the bridge's status on the wire, and writes them to a rerun record
 (:class:`motionmesh.recording.RunRecording`). The rerun work happens here, in its own process:
 the control path never logs.
 
-It also takes the models the learning service publishes for the robot and the task (and the
-newest one at start), so that the recording draws the distance mesh of the model the
+It also takes the models the learning service publishes for the robot and the task (and,
+until it has one, asks for the newest every second: a learning service may come up after it),
+so that the recording draws the distance mesh of the model the
 controller's telemetry names.
 
 The loop: Zenoh's threads only put the decoded messages on a queue; one thread feeds the
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 import uuid
 
 import zenoh
@@ -26,6 +28,10 @@ from motionmesh.errors import ConfigError, MotionMeshError
 from motionmesh.wire import WireError, decode_command, decode_json, decode_state, keys
 from motionmesh.wire.queries import wait_for_meta
 from motionmesh.wire.session import open_session
+
+
+#: Until a model is drawn, the learning service's newest is asked for this often, s.
+MODEL_ASK_PERIOD_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -90,6 +96,7 @@ class RecorderService:
         self._inbox: queue.Queue = queue.Queue()
         self.bad_messages = 0
         self.recording = None
+        self.has_model = False  # a model drawn as the distance mesh (asked for until one is)
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -100,7 +107,6 @@ class RecorderService:
 
         session = open_session(self.connect, config_file=self.zenoh_config)
         try:
-            self._token = session.liveliness().declare_token(keys.alive("recorder", uuid.uuid4().hex[:8]))
             robot, put = self.config.robot, self._inbox.put
             subscribers = [
                 session.declare_subscriber(keys.robot_state(robot), lambda s: put(("state", s.payload.to_bytes()))),
@@ -113,15 +119,21 @@ class RecorderService:
                 session.liveliness().declare_subscriber(keys.ALIVE_ALL, lambda s: put(
                     ("alive", (str(s.key_expr), s.kind == zenoh.SampleKind.PUT)))),
             ]
+            # after the subscribers: alive means listening (``up`` starts the robot's clock then)
+            self._token = session.liveliness().declare_token(keys.alive("recorder", uuid.uuid4().hex[:8]))
+            # asked first: the recording's setup may take seconds on a loaded machine, and a reply
+            # that came after the run's last message would be lost
+            self._ask_for_the_newest_model(session)
+            asked = time.monotonic()
             meta = wait_for_meta(session, robot, self.config.meta_timeout_s, self.stop_event)
-            for reply in session.get(keys.model_latest(robot, self.config.task), timeout=2.0):
-                if reply.ok is not None:
-                    put(("model", reply.ok.payload.to_bytes()))
             self.recording = RunRecording(self.out, self.robot, mesh_rate_hz=self.config.mesh_rate_hz,
                                           live_url=self.config.live_url)
             self.recording.set_meta(meta)
             try:
                 while not self.stop_event.is_set() or not self._inbox.empty():
+                    if not self.has_model and time.monotonic() - asked >= MODEL_ASK_PERIOD_S:
+                        self._ask_for_the_newest_model(session)
+                        asked = time.monotonic()
                     try:
                         kind, data = self._inbox.get(timeout=0.2)
                     except queue.Empty:
@@ -134,6 +146,19 @@ class RecorderService:
         finally:
             session.close()
         return {"out": str(self.out), "states": self.recording.states_recorded, "bad_messages": self.bad_messages}
+
+    def _ask_for_the_newest_model(self, session) -> None:
+        """Ask the learning service for the newest model, its reply to the inbox (no wait)."""
+        def take(reply):
+            import sys; print("DEBUG reply", reply.ok is not None, reply.err, file=sys.stderr, flush=True)
+            if reply.ok is not None:
+                self._inbox.put(("model", reply.ok.payload.to_bytes()))
+
+        import sys; print("DEBUG ask", file=sys.stderr, flush=True)
+        try:
+            session.get(keys.model_latest(self.config.robot, self.config.task), take, timeout=2.0)
+        except Exception:  # the session closing
+            pass
 
     def _take(self, kind: str, data: bytes) -> None:
         recording = self.recording
@@ -153,6 +178,7 @@ class RecorderService:
                 from motionmesh.model_artifact import MeshModel
 
                 recording.set_model(MeshModel.from_bytes(data, "a published model"))
+                self.has_model = True
             else:
                 recording.add_telemetry(decode_json(data, "telemetry"))
         except (WireError, MotionMeshError, TypeError, ValueError, KeyError):

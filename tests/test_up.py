@@ -213,3 +213,27 @@ def test_up_live_streams_the_run_to_a_viewer_at_an_address(model_file, tmp_path)
     assert summary["recordings"] == ["run.rrd"]
     robot = light_grey_pixels(tmp_path / "live.png")
     assert robot > 3000, robot  # the robot stands in the viewer's 3D views
+
+
+def test_up_starts_the_robots_clock_only_once_the_recorder_listens(tmp_path):
+    """``up`` waits for the recorder's token (declared after its subscribers) before the bridge
+    starts, so that a slow recorder still hears the run from its first state; one that exits
+    meanwhile is a one-line error naming its log."""
+    from motionmesh.app.up import Supervisor
+    from motionmesh.errors import MotionMeshError
+    from motionmesh.wire.session import open_session
+
+    endpoint = _free_endpoint()
+    hub = open_session(connect="", listen=endpoint)
+    supervisor = Supervisor(UpSettings(quiet=True), tmp_path)
+    try:
+        supervisor.start("recorder", ["recorder", "--out", str(tmp_path / "run.rrd"), "--connect", endpoint])
+        supervisor.wait_until_alive(hub, "recorder", timeout_s=60)
+        assert supervisor.services["recorder"].process.poll() is None  # alive, waiting for a bridge
+        supervisor.stop("recorder")
+        supervisor.start("recorder", ["recorder", "--out", str(tmp_path / "b.rrd"), "--robot", "nao", "--connect", endpoint])
+        with pytest.raises(MotionMeshError, match=r"^the recorder exited \(2\): .*: see .*recorder.log$"):
+            supervisor.wait_until_alive(hub, "recorder", timeout_s=60)
+    finally:
+        supervisor.stop_all()
+        hub.close()

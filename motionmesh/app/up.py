@@ -110,6 +110,8 @@ def check_display() -> None:
                               "run.rrd afterwards")
 
 
+#: How long a service may take to come up (its imports and session, on a loaded machine), s.
+SERVICE_START_TIMEOUT_S = 120.0
 #: The controller's name in the system ``up`` runs: its own recorder and the recorder service
 #: listen to this one's telemetry, whatever a config file names it.
 CONTROLLER_NAME = "main"
@@ -150,6 +152,13 @@ class _Service:
     process: subprocess.Popen | None = None
     restarts: int = 0
     exits: list = field(default_factory=list)
+
+    def last_line(self) -> str:
+        """The last line its log says (``""``: none yet)."""
+        if not self.log.exists():
+            return ""
+        lines = [line.strip() for line in self.log.read_text(errors="replace").splitlines() if line.strip()]
+        return lines[-1] if lines else ""
 
 
 class Supervisor:
@@ -192,6 +201,19 @@ class Supervisor:
             else:
                 return name
         return None
+
+    def wait_until_alive(self, hub, name: str, timeout_s: float) -> None:
+        """Wait for service ``name``'s liveliness token on ``hub``'s session; a service that
+        exits or stays silent meanwhile is a one-line error naming its log."""
+        service, key = self.services[name], f"{keys.ROOT}/alive/{name}/*"
+        deadline = time.monotonic() + timeout_s
+        while not any(reply.ok is not None for reply in hub.liveliness().get(key, timeout=1.0)):
+            if service.process.poll() is not None or time.monotonic() > deadline:
+                said = service.last_line()
+                state = (f"exited ({service.process.returncode})" if service.process.poll() is not None
+                         else f"did not come up within {timeout_s:g} s")
+                raise MotionMeshError(f"the {name} {state}{': ' + said if said else ''}: see {service.log}")
+            time.sleep(0.1)
 
     def stop(self, name: str) -> int | None:
         service = self.services.get(name)
@@ -341,6 +363,8 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         supervisor.start("recorder", ["recorder", "--robot", settings.robot, "--task", settings.scenario,
                                       "--controller", CONTROLLER_NAME,
                                       "--out", str(out / "run.rrd"), *configs["recorder"], *live, *wire["recorder"]])
+        # its subscribers are declared once it is alive: the robot's clock starts with it listening
+        supervisor.wait_until_alive(hub, "recorder", SERVICE_START_TIMEOUT_S)
         offset = ",".join(f"{v:g}" for v in settings.object_offset)
         supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
                                     f"--object-offset={offset}", "--duration", f"{duration:g}",
@@ -364,12 +388,11 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
             if on_watch is not None:
                 on_watch(supervisor, recorder)
             time.sleep(0.1)
-        bridge_code = supervisor.services["bridge"].process.returncode
-        if bridge_code != 0:
-            log = supervisor.services["bridge"].log
-            said = [line for line in log.read_text(errors="replace").splitlines() if line.strip()] if log.exists() else []
-            raise MotionMeshError(f"the robot bridge failed (exit {bridge_code}"
-                                  f"{': ' + said[-1].strip() if said else ''}): see {log}")
+        bridge = supervisor.services["bridge"]
+        if bridge.process.returncode != 0:
+            said = bridge.last_line()
+            raise MotionMeshError(f"the robot bridge failed (exit {bridge.process.returncode}"
+                                  f"{': ' + said if said else ''}): see {bridge.log}")
         recorder.wait_for_last_tick(timeout_s=3.0)  # the telemetry counted the last state's tick
     finally:
         supervisor.stop_all()
