@@ -38,6 +38,8 @@ from motionmesh.wire.session import open_session
 from robot_bridge.ros2_backend import Ros2Config
 from robot_bridge.safety import TripLimits
 
+#: While waiting for a controller with a model, the first state is published this often, s.
+WAIT_REPEAT_S = 0.05
 #: How often status is published, Hz.
 STATUS_HZ = 10.0
 #: The backends a bridge serves: the PyBullet simulation, or a ros2_control robot over Zenoh.
@@ -225,17 +227,21 @@ class BridgeService:
             session.close()
 
     def _wait_for_controller(self, names) -> None:
-        """Publish the first state until a command with a model id answers it."""
+        """Publish the first state, every :data:`WAIT_REPEAT_S`, until a command with a model id
+        answers it (not faster: a controller without a model answers each at once, and that
+        ping-pong starved a loaded machine's learning service that it waited for)."""
         deadline = time.monotonic() + self.config.wait_for_controller_s
         while not self.stop_event.is_set():
+            sent = time.monotonic()
             self._state_pub.put(encode_state(state_message(self.backend.read(), names)))  # a robot's, as it stands now
             with self._lock:
-                self._lock.wait(0.05)
+                self._lock.wait(WAIT_REPEAT_S)
                 command, self._newest = self._newest, None
             if command is not None and command.model_id:
                 return
             if time.monotonic() > deadline:
                 raise MotionMeshError(f"no controller with a model answered within {self.config.wait_for_controller_s:g} s")
+            self.stop_event.wait(max(WAIT_REPEAT_S - (time.monotonic() - sent), 0.0))
 
     def _loop(self) -> None:
         backend, period = self.backend, self.backend.period_s

@@ -153,3 +153,31 @@ def test_a_controller_up_before_the_learning_service_runs_its_model_once_it_come
     assert not bridge_errors and not ctl_errors and not learning_errors, (bridge_errors, ctl_errors, learning_errors)
     assert status["states_sent"] == periods and status["commands_applied"] == periods
     assert controller.core.model_id == box_model.model_id
+
+
+def test_a_bridge_waiting_for_a_model_repeats_its_first_state_at_20_hz_not_as_fast_as_answered(box_model, hub):
+    """A controller without a model answers each repeated first state at once: the bridge
+    repeats it every 50 ms (a ping-pong as fast as the answers starved a loaded machine's
+    learning service), and gives up with a one-line reason."""
+    from motionmesh.errors import MotionMeshError
+    from motionmesh.wire import CommandMessage, decode_state, encode_command
+    from robot_bridge.service import WAIT_REPEAT_S
+
+    endpoint, session = hub
+    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=1.0, wait_for_controller_s=1.0),
+                              connect=endpoint)
+    command_pub = session.declare_publisher(keys.robot_command("hrp4"))
+    heard = []
+
+    def answer_without_a_model(sample):
+        state = decode_state(sample.payload.to_bytes())
+        heard.append(state.seq)
+        command_pub.put(encode_command(CommandMessage(state.seq, state.joint_positions, hold=True)))
+
+    session.declare_subscriber(keys.robot_state("hrp4"), answer_without_a_model)
+    try:
+        with pytest.raises(MotionMeshError, match="no controller with a model answered within 1 s"):
+            bridge.run()
+    finally:
+        bridge.backend.shutdown()
+    assert 2 <= len(heard) <= 1.0 / WAIT_REPEAT_S + 2 and set(heard) == {0}
