@@ -150,11 +150,9 @@ class RecorderService:
     def _ask_for_the_newest_model(self, session) -> None:
         """Ask the learning service for the newest model, its reply to the inbox (no wait)."""
         def take(reply):
-            import sys; print("DEBUG reply", reply.ok is not None, reply.err, file=sys.stderr, flush=True)
             if reply.ok is not None:
                 self._inbox.put(("model", reply.ok.payload.to_bytes()))
 
-        import sys; print("DEBUG ask", file=sys.stderr, flush=True)
         try:
             session.get(keys.model_latest(self.config.robot, self.config.task), take, timeout=2.0)
         except Exception:  # the session closing

@@ -237,3 +237,25 @@ def test_up_starts_the_robots_clock_only_once_the_recorder_listens(tmp_path):
     finally:
         supervisor.stop_all()
         hub.close()
+
+
+def test_stopping_gives_the_recorder_time_to_write_and_kills_what_will_not_stop(tmp_path, monkeypatch):
+    """The recorder stops last, with its own long grace (it writes what it has queued, most of
+    a run on a loaded machine); a service that outlasts its grace is killed and named."""
+    import subprocess
+    import sys
+
+    from motionmesh.app import up
+    from motionmesh.app.up import Supervisor, _Service
+
+    monkeypatch.setattr(up, "STOP_GRACE_S", 0.5)
+    monkeypatch.setattr(up, "RECORDER_GRACE_S", 30.0)
+    stubborn = "import signal, time; signal.signal(signal.SIGTERM, lambda *a: None); print('up', flush=True); time.sleep(3)"
+    supervisor = Supervisor(UpSettings(quiet=True), tmp_path)
+    for name in ("recorder", "bridge"):
+        service = supervisor.services[name] = _Service(name, [], tmp_path / f"{name}.log")
+        service.process = subprocess.Popen([sys.executable, "-c", stubborn], stdout=subprocess.PIPE)
+        service.process.stdout.readline()  # its handler is set
+    supervisor.stop_all()
+    assert supervisor.killed == ["bridge"]
+    assert supervisor.services["recorder"].process.returncode == 0  # finished on its own

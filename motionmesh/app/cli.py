@@ -356,6 +356,9 @@ def _cmd_up(args) -> int:
               f"from where the demonstrations put it{', dropped' if task['object_dropped'] else ''}")
     for name in summary.get("recordings", []):
         print(f"recording: {path.parent / name} (open it with `rerun {path.parent / name}`)")
+    if "recorder" in summary.get("killed_at_stop", []):
+        print("warning: the recorder was killed before it finished writing: the recording is cut short "
+              "(its file ends where it stopped writing; a less loaded machine records the whole run)", file=sys.stderr)
     print(f"summary: {path}")
     return 0
 

@@ -40,6 +40,9 @@ START_AT_S = 0.5
 TAIL_S = 1.0
 #: How long a stopping service gets before it is killed, s.
 STOP_GRACE_S = 5.0
+#: How long the recorder gets, stopped last: it writes what it has queued, which on a loaded
+#: machine can be most of the run (killed after 5 s, it left files without rerun's footer), s.
+RECORDER_GRACE_S = 120.0
 
 
 @dataclass
@@ -169,6 +172,7 @@ class Supervisor:
         self.out = out
         (out / "logs").mkdir(parents=True, exist_ok=True)
         self.services: dict[str, _Service] = {}
+        self.killed: list[str] = []  # the services stop_all had to kill
         self._stopping = False
 
     def say(self, text: str) -> None:
@@ -215,7 +219,10 @@ class Supervisor:
                 raise MotionMeshError(f"the {name} {state}{': ' + said if said else ''}: see {service.log}")
             time.sleep(0.1)
 
-    def stop(self, name: str) -> int | None:
+    def stop(self, name: str, grace_s: float | None = None) -> int | None:
+        """SIGTERM, then SIGKILL after ``grace_s`` (:data:`STOP_GRACE_S`; noted in
+        :attr:`killed`); its exit code."""
+        grace_s = STOP_GRACE_S if grace_s is None else grace_s
         service = self.services.get(name)
         if service is None or service.process is None:
             return None
@@ -223,16 +230,22 @@ class Supervisor:
         if process.poll() is None:
             process.send_signal(signal.SIGTERM)
             try:
-                process.wait(STOP_GRACE_S)
+                process.wait(grace_s)
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
+                self.killed.append(name)
+                self.say(f"{name} did not stop within {grace_s:g} s: killed (see {service.log})")
         return process.returncode
 
     def stop_all(self) -> None:
+        """Every service, the recorder last and with :data:`RECORDER_GRACE_S` to write."""
         self._stopping = True
-        for name in list(self.services):
+        for name in [n for n in self.services if n != "recorder"]:
             self.stop(name)
+        if "recorder" in self.services and self.services["recorder"].process.poll() is None:
+            self.say("the recorder is writing what it has heard")
+            self.stop("recorder", RECORDER_GRACE_S)
 
 
 class _Recorder:
@@ -502,6 +515,7 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
                                                      "loop_lateness_ms", "loop_worst", "missed_seqs", "step_ms", "publish_ms", "mode",
                                                      "tripped")},
                "restarts": {name: s.restarts for name, s in supervisor.services.items()},
+               "killed_at_stop": list(supervisor.killed),
                "recordings": sorted(p.name for p in supervisor.out.glob("run*.rrd"))}
     summary["bridge"]["watchdog_holds"] = (bridge.get("safety") or {}).get("watchdog", 0)
     summary["bridge"]["robot_side"] = bridge.get("robot_side")
