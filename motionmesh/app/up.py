@@ -360,6 +360,9 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
 
             ModelStore(store).add(model)
         supervisor.start("learning", ["learning-service", "--store", str(store), *configs["learning"], *wire["learning"]])
+        # answering before the others ask it for the newest model (a recorder that asked first
+        # drew the mesh from 1.4 s on instead of 0.5 s)
+        supervisor.wait_until_alive(hub, "learning", SERVICE_START_TIMEOUT_S)
         if model is None:
             model = _learn_on_the_wire(hub, supervisor, recorder, settings, out)
         simulated_scene(model, robot, settings.object_offset)  # the learned task's scene, checked before it moves
