@@ -48,6 +48,8 @@ services:
     command: ["recorder", "--robot", "hrp4", "--task", "box", "--out", "/data/run.rrd",
               "--config", "/opt/motionmesh/configs/services.toml",
               "--zenoh-config", "/opt/motionmesh/configs/zenoh/compose-client.json5"]
+    # on stop it writes what it has queued (most of a run on a loaded machine) before rerun's footer
+    stop_grace_period: 2m
 
   bridge:
     <<: *motionmesh
