@@ -40,8 +40,15 @@ services:
 
   learning-service:
     <<: *motionmesh
-    command: ["learning-service", "--store", "/data/models", "--config", "/opt/motionmesh/configs/services.toml",
+    # serves the model learned offline, so that the recorder draws its mesh
+    command: ["learning-service", "--store", "/data/models", "--add", "/data/box.mmm",
+              "--config", "/opt/motionmesh/configs/services.toml",
               "--zenoh-config", "/opt/motionmesh/configs/zenoh/compose-client.json5"]
+    depends_on:
+      router:
+        condition: service_started
+      learn:
+        condition: service_completed_successfully
 
   recorder:
     <<: *motionmesh

@@ -108,3 +108,38 @@ def test_a_job_trains_reports_progress_stores_and_publishes_the_model(service, t
     model = learning.store.latest("hrp4", "clap")
     assert model is not None and model.model_id == progress[-1]["model_id"]
     assert model.hmm.n_states == 4 and os.listdir(tmp_path / "store" / "hrp4" / "clap")
+
+
+def test_learning_service_add_serves_a_model_learned_offline(box_model, tmp_path, capsys):
+    """``learning-service --add MODEL.mmm``: the file joins the store before the service answers
+    (compose learns offline); a bad file is one line, exit 2, and the store is left untouched."""
+    import subprocess
+    import sys
+
+    from motionmesh.app.cli import main
+    from motionmesh.model_artifact import save_model
+
+    bad = tmp_path / "bad.mmm"
+    bad.write_bytes(b"not a model")
+    store = tmp_path / "store"
+    assert main(["learning-service", "--store", str(store), "--add", str(bad), "--connect", _free_endpoint()]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "bad.mmm" in err and "Traceback" not in err
+    assert not store.exists()
+
+    path = save_model(box_model, tmp_path / "box.mmm")
+    endpoint = _free_endpoint()
+    hub = open_session(connect="", listen=endpoint)
+    service = subprocess.Popen([sys.executable, "-m", "motionmesh", "learning-service", "--store", str(store),
+                                "--add", str(path), "--connect", endpoint], stdout=subprocess.PIPE, text=True)
+    try:
+        answered, deadline = [], time.monotonic() + 60
+        while not answered and time.monotonic() < deadline:
+            answered = _ask(hub, keys.model_latest("hrp4", "box"), timeout_s=1.0)
+        assert answered, "the learning service never answered"
+        assert MeshModel.from_bytes(answered[0].payload.to_bytes()).model_id == box_model.model_id
+    finally:
+        service.terminate()
+        out, _ = service.communicate(timeout=20)
+        hub.close()
+    assert f"{path} is hrp4/box version 1" in out

@@ -127,9 +127,15 @@ def cmd_recorder(args) -> int:
 def cmd_learning_service(args) -> int:
     from learning.service import LearningConfig, LearningService
 
+    from motionmesh.model_artifact import load_model
+
     config = service_config(args, "learning", LearningConfig, store=args.store)
+    models = [(path, load_model(path)) for path in args.add]  # every file checked before the store changes
     service = LearningService(config, connect=args.connect, zenoh_config=args.zenoh_config)
     print(f"learning service: store {config.store}", flush=True)
+    for path, model in models:
+        entry = service.store.add(model)
+        print(f"learning service: {path} is {model.robot}/{model.scenario} version {entry['version']}", flush=True)
     return serve(service, "learning")
 
 
@@ -353,6 +359,10 @@ def add_parsers(sub, formatter) -> None:
                            formatter_class=formatter)
     config_option(learn, "learning")
     learn.add_argument("--store", default=None, metavar="DIR", help="the model store's folder (default: models)")
+    learn.add_argument("--add", action="append", default=[], metavar="MODEL.mmm",
+                       help="store this model file before serving (repeatable; one the store holds already is "
+                            "kept as it is): a model learned offline (`motionmesh learn`) served to the running "
+                            "system, as the newest of its robot and task")
     wire_options(learn)
     learn.set_defaults(handler=cmd_learning_service)
 
