@@ -33,7 +33,7 @@ from motionmesh.errors import MotionMeshError
 from motionmesh.model_artifact import MeshModel, artifact_id, load_model
 from motionmesh.realtime import raise_priority, realtime_loop, yielding_to_the_loop
 from motionmesh.wire import WireError, decode_json, decode_state, encode_command, encode_json, keys
-from motionmesh.wire.queries import wait_for_meta
+from motionmesh.wire.queries import ask_for_newest_model, wait_for_meta
 from motionmesh.wire.session import open_session
 
 log = logging.getLogger(__name__)
@@ -232,15 +232,7 @@ class ControllerService:
     def _subscribe_models(self, session) -> None:
         key = keys.model(self.config.robot, self.config.task)
         self._model_sub = session.declare_subscriber(key, lambda sample: self._models.put(sample.payload.to_bytes()))
-        self._ask_for_the_newest_model(session)
-
-    def _ask_for_the_newest_model(self, session, timeout_s: float = 2.0) -> None:
-        try:
-            for reply in session.get(keys.model_latest(self.config.robot, self.config.task), timeout=timeout_s):
-                if reply.ok is not None:
-                    self._models.put(reply.ok.payload.to_bytes())
-        except Exception:  # the session closed meanwhile (stopping)
-            pass
+        ask_for_newest_model(session, self.config.robot, self.config.task, self._models.put)
 
     def _model_loop(self) -> None:
         offered, asked = False, time.monotonic()
@@ -250,7 +242,7 @@ class ControllerService:
             except queue.Empty:
                 if (self._model_sub is not None and not offered
                         and time.monotonic() - asked >= MODEL_ASK_PERIOD_S):
-                    self._ask_for_the_newest_model(self._session)
+                    ask_for_newest_model(self._session, self.config.robot, self.config.task, self._models.put)
                     asked = time.monotonic()
                 continue
             try:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from motionmesh.errors import ConfigError, MotionMeshError
 from motionmesh.wire import WireError, decode_command, decode_json, decode_state, keys
-from motionmesh.wire.queries import wait_for_meta
+from motionmesh.wire.queries import ask_for_newest_model, wait_for_meta
 from motionmesh.wire.session import open_session
 
 
@@ -148,15 +148,8 @@ class RecorderService:
         return {"out": str(self.out), "states": self.recording.states_recorded, "bad_messages": self.bad_messages}
 
     def _ask_for_the_newest_model(self, session) -> None:
-        """Ask the learning service for the newest model, its reply to the inbox (no wait)."""
-        def take(reply):
-            if reply.ok is not None:
-                self._inbox.put(("model", reply.ok.payload.to_bytes()))
-
-        try:
-            session.get(keys.model_latest(self.config.robot, self.config.task), take, timeout=2.0)
-        except Exception:  # the session closing
-            pass
+        """The learning service's newest model, its reply to the inbox (no wait)."""
+        ask_for_newest_model(session, self.config.robot, self.config.task, lambda data: self._inbox.put(("model", data)))
 
     def _take(self, kind: str, data: bytes) -> None:
         recording = self.recording

@@ -61,6 +61,14 @@ class Ros2RobotError(MotionMeshError):
     """The robot cannot be driven as configured (not reachable, joints missing), with the reason."""
 
 
+class JointsMissing(Ros2RobotError):
+    """A JointState lacks some of the model's joints (``missing``: their names)."""
+
+    def __init__(self, message: str, missing: list[str]):
+        super().__init__(message)
+        self.missing = missing
+
+
 @dataclass(frozen=True)
 class Ros2Config:
     """The ``[bridge.ros2]`` table: how to reach the robot and map its joints.
@@ -275,7 +283,7 @@ class Ros2Backend(RobotBackend):
             return  # no new period: the bridge waits again
         try:
             self._measured = self._to_state(msg, self._seq + 1)
-        except Ros2RobotError as exc:  # the robot stopped reporting a joint: hold, as if silent
+        except JointsMissing as exc:  # the robot stopped reporting a joint: hold, as if silent
             if self.fault is None:
                 self.fault = (f"joints_missing: the robot stopped reporting {_listed(exc.missing)} "
                               f"after state {self._seq}")
@@ -370,11 +378,8 @@ class Ros2Backend(RobotBackend):
             where = {name: i for i, name in enumerate(names)}
             missing = [robot for robot in self.robot_names if robot not in where]
             if missing:
-                error = Ros2RobotError(
-                    f"the robot does not report {len(missing)} of the model's joints ({_listed(missing)}): "
-                    f"map them with [bridge.ros2] joint_names")
-                error.missing = missing
-                raise error
+                raise JointsMissing(f"the robot does not report {len(missing)} of the model's joints "
+                                    f"({_listed(missing)}): map them with [bridge.ros2] joint_names", missing)
             found = np.array([where[r] for r in self.robot_names])
             self._by_names[names] = found
         return found

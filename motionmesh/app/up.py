@@ -209,7 +209,7 @@ class Supervisor:
     def wait_until_alive(self, hub, name: str, timeout_s: float) -> None:
         """Wait for service ``name``'s liveliness token on ``hub``'s session; a service that
         exits or stays silent meanwhile is a one-line error naming its log."""
-        service, key = self.services[name], f"{keys.ROOT}/alive/{name}/*"
+        service, key = self.services[name], keys.alive_any(name)
         deadline = time.monotonic() + timeout_s
         while not any(reply.ok is not None for reply in hub.liveliness().get(key, timeout=1.0)):
             if service.process.poll() is not None or time.monotonic() > deadline:

@@ -90,6 +90,11 @@ def alive_of(service: str, name: str) -> str:
     return f"{ROOT}/alive/{_chunk(service, 'service name')}/{_chunk(name, 'instance name')}-$*"
 
 
+def alive_any(service: str) -> str:
+    """The liveliness tokens of every running instance of ``service``."""
+    return f"{ROOT}/alive/{_chunk(service, 'service name')}/*"
+
+
 #: every liveliness token (for ``motionmesh status``)
 ALIVE_ALL = f"{ROOT}/alive/**"
 #: what the learning service's ``latest`` queryable serves: every robot's and task's

@@ -1,5 +1,6 @@
-"""Asking the running system on the wire: a JSON query, and the bridge's meta (every service that
-needs the robot's static facts waits for it the same way)."""
+"""Asking the running system on the wire: a JSON query, the bridge's meta (every service that
+needs the robot's static facts waits for it the same way), and the learning service's newest
+model."""
 
 from __future__ import annotations
 
@@ -31,3 +32,16 @@ def wait_for_meta(session, robot: str, timeout_s: float, stop: threading.Event) 
                                   f"(is `motionmesh bridge` running on the same Zenoh endpoint?)")
         time.sleep(0.2)
     raise MotionMeshError("stopped before the robot bridge answered")
+
+
+def ask_for_newest_model(session, robot: str, task: str, take, timeout_s: float = 2.0) -> None:
+    """Ask the learning service for the newest model of (``robot``, ``task``) without waiting:
+    ``take(bytes)`` gets each reply on a Zenoh thread. Asking on a closing session does nothing."""
+    def on_reply(reply):
+        if reply.ok is not None:
+            take(reply.ok.payload.to_bytes())
+
+    try:
+        session.get(keys.model_latest(robot, task), on_reply, timeout=timeout_s)
+    except Exception:  # the session closed meanwhile (stopping)
+        pass
