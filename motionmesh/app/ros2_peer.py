@@ -73,8 +73,10 @@ class PeerConfig:
     command_joints: tuple[str, ...] = ()  # its controller's `joints` parameter (default: model order, then extras)
     out: str | None = None
     imu_topic: str = ""  # publish its base's orientation here ("" for no IMU)
-    tilt_at_s: float | None = None  # from then on the IMU reports the base pitched by tilt_deg
-    drop_joints: tuple[str, ...] = ()  # joints its JointState stops reporting at drop_at_s (an encoder lost)
+    # Events count from the first command, not from start: a bridge still configuring on a loaded
+    # machine would otherwise meet them before its first state.
+    tilt_at_s: float | None = None  # s after the first command on, the IMU reports the base pitched by tilt_deg
+    drop_joints: tuple[str, ...] = ()  # joints its JointState stops reporting drop_at_s after the first command
     drop_at_s: float = 0.0
     tilt_deg: float = 30.0
     odometry_topic: str = ""  # publish its base's pose here ("" for none)
@@ -272,7 +274,7 @@ class Ros2Peer:
                           for topic, msgtype in topics if topic}
             if self.on_ready is not None:
                 self.on_ready()
-            started = time.monotonic()
+            commanded_since = None  # when the first command came: the events' time origin
             clock = PeriodicClock(self.period_s)
             velocities = np.zeros_like(self.q)
             sent = 0
@@ -280,8 +282,11 @@ class Ros2Peer:
             while not self.stop_event.is_set() and (end is None or time.monotonic() < end):
                 if not config.lockstep:
                     clock.wait()
-                tilted = config.tilt_at_s is not None and time.monotonic() - started >= config.tilt_at_s
-                self._dropping = bool(config.drop_joints) and time.monotonic() - started >= config.drop_at_s
+                if commanded_since is None and self.counts["commands_received"]:
+                    commanded_since = time.monotonic()
+                since = -1.0 if commanded_since is None else time.monotonic() - commanded_since
+                tilted = config.tilt_at_s is not None and since >= config.tilt_at_s
+                self._dropping = bool(config.drop_joints) and since >= config.drop_at_s
                 sent += 1  # one sample per publisher per period: rmw_zenoh's sequence numbers count them
                 for msgtype, publisher in publishers.items():
                     payload = {JOINT_STATE: lambda: self._joint_state(velocities), POSE_STAMPED: self._object_pose,
@@ -377,14 +382,14 @@ def add_parser(sub, formatter) -> None:
     peer.add_argument("--omit", action="append", metavar="JOINT", help="a model joint this robot lacks; repeat")
     peer.add_argument("--drop", action="append", metavar="JOINT",
                       help="a joint its JointState stops reporting at --drop-at (an encoder lost); repeat")
-    peer.add_argument("--drop-at", type=float, default=0.0, metavar="S", help="when --drop's joints go (s from start)")
+    peer.add_argument("--drop-at", type=float, default=0.0, metavar="S", help="when --drop's joints go (s after the first command)")
     peer.add_argument("--command-joints", default=None, metavar="A,B,...",
                       help="its controller's joints parameter, the commands' order (default: the model's, then extras)")
     peer.add_argument("--out", default=None, metavar="FILE.json", help="write what it saw here on exit")
     peer.add_argument("--imu-topic", default=None, metavar="TOPIC",
                       help="also publish its base's orientation as sensor_msgs/msg/Imu here (default: no IMU)")
     peer.add_argument("--tilt-at", type=float, default=None, metavar="S",
-                      help="from S s on, its IMU reports the base pitched by --tilt-deg (to see the tilt trip)")
+                      help="S s after the first command on, its IMU reports the base pitched by --tilt-deg (to see the tilt trip)")
     peer.add_argument("--tilt-deg", type=float, default=30.0, metavar="DEG")
     peer.add_argument("--odometry-topic", default=None, metavar="TOPIC",
                       help="also publish its base's pose as nav_msgs/msg/Odometry here (at x y z = 0 0 0.75, upright)")
