@@ -55,7 +55,10 @@ def peers(tmp_path):
 
 
 def _backend(robot, peer, mode, **config):
-    return Ros2Backend(robot, Ros2Config(mode=mode, connect=peer.endpoint, connect_timeout_s=10.0, **config))
+    """The backend against ``peer``; silence trips after 2 s (a loaded machine's stall is no
+    silent robot) unless a test sets ``state_timeout_s``."""
+    config = {"connect_timeout_s": 10.0, "state_timeout_s": 2.0, **config}
+    return Ros2Backend(robot, Ros2Config(mode=mode, connect=peer.endpoint, **config))
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -134,7 +137,7 @@ def test_a_dry_run_judges_every_command_and_sends_none(peers, robot):
 
 def test_a_robot_that_falls_silent_trips_a_hold_with_its_reason(peers, robot):
     peer = peers("zenoh_bridge", "--duration", "1.0")  # publishes for a second, then is gone
-    with _backend(robot, peer, "zenoh_bridge") as backend:
+    with _backend(robot, peer, "zenoh_bridge", state_timeout_s=0.1) as backend:
         deadline = time.monotonic() + 10
         while backend.fault is None and time.monotonic() < deadline:
             state = backend.read()

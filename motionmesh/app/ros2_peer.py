@@ -67,14 +67,15 @@ class PeerConfig:
     rate_hz: float = 200.0
     lockstep: bool = False
     lockstep_timeout_s: float = 0.02
-    duration_s: float | None = None
+    duration_s: float | None = None  # it stops publishing this long after its JointState first has a subscriber
     extra_joints: dict[str, float] = field(default_factory=dict)  # reported and commanded, not the model's
     omit_joints: tuple[str, ...] = ()  # the model's joints this robot lacks
     command_joints: tuple[str, ...] = ()  # its controller's `joints` parameter (default: model order, then extras)
     out: str | None = None
     imu_topic: str = ""  # publish its base's orientation here ("" for no IMU)
-    # Events count from the first command, not from start: a bridge still configuring on a loaded
-    # machine would otherwise meet them before its first state.
+    # The events and the duration count from the bridge's arrival (its first command, its
+    # subscription), not from start: a bridge still starting on a loaded machine would
+    # otherwise meet them before its first state.
     tilt_at_s: float | None = None  # s after the first command on, the IMU reports the base pitched by tilt_deg
     drop_joints: tuple[str, ...] = ()  # joints its JointState stops reporting drop_at_s after the first command
     drop_at_s: float = 0.0
@@ -98,7 +99,7 @@ class Ros2Peer:
         from motionmesh.robots.registry import load_robot
 
         self.config = config
-        self.on_ready = on_ready  # called once it listens and publishes (its --duration starts then)
+        self.on_ready = on_ready  # called once it listens and publishes
         robot = load_robot(config.robot)
         unknown = [j for j in config.omit_joints if j not in robot.joint_names]
         if unknown:
@@ -275,16 +276,22 @@ class Ros2Peer:
             if self.on_ready is not None:
                 self.on_ready()
             commanded_since = None  # when the first command came: the events' time origin
+            listened_since = None  # when its JointState first had a subscriber: the duration's
+            joint_states = publishers[JOINT_STATE]
             clock = PeriodicClock(self.period_s)
             velocities = np.zeros_like(self.q)
             sent = 0
-            end = None if config.duration_s is None else time.monotonic() + config.duration_s
-            while not self.stop_event.is_set() and (end is None or time.monotonic() < end):
+            while not self.stop_event.is_set():
                 if not config.lockstep:
                     clock.wait()
                 if commanded_since is None and self.counts["commands_received"]:
                     commanded_since = time.monotonic()
                 since = -1.0 if commanded_since is None else time.monotonic() - commanded_since
+                if listened_since is None and joint_states.matching_status.matching:
+                    listened_since = time.monotonic()
+                if (config.duration_s is not None and listened_since is not None
+                        and time.monotonic() - listened_since >= config.duration_s):
+                    break
                 tilted = config.tilt_at_s is not None and since >= config.tilt_at_s
                 self._dropping = bool(config.drop_joints) and since >= config.drop_at_s
                 sent += 1  # one sample per publisher per period: rmw_zenoh's sequence numbers count them
@@ -376,7 +383,7 @@ def add_parser(sub, formatter) -> None:
     peer.add_argument("--lockstep", action="store_true",
                       help="publish the next state once a command came (at most --lockstep-timeout later)")
     peer.add_argument("--lockstep-timeout", type=float, default=0.02, metavar="S")
-    peer.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this long (wall time)")
+    peer.add_argument("--duration", type=float, default=None, metavar="S", help="stop this long after its JointState first has a subscriber (wall time)")
     peer.add_argument("--extra-joint", action="append", type=_extra_joint, metavar="NAME=RAD",
                       help="a joint it reports and commands that the model does not drive (a finger); repeat")
     peer.add_argument("--omit", action="append", metavar="JOINT", help="a model joint this robot lacks; repeat")
