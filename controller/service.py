@@ -206,13 +206,7 @@ class ControllerService:
         bad_states = 0
         newest, summary, summarised = None, self.stats.summary(), time.monotonic()
         while not self.stop_event.wait(period):
-            while self.records:
-                record = self.records.popleft()
-                if record is None:
-                    bad_states += 1
-                    continue
-                self.stats.add(record)
-                newest = record
+            bad_states, newest = self._collect_records(bad_states, newest)
             if time.monotonic() - summarised >= 1.0 / STATISTICS_HZ or self.stop_event.is_set():
                 summary, summarised = self.stats.summary(), time.monotonic()
             message = {"controller": self.config.name, "phase": self.core.phase, **summary, **self.stats.counts(),
@@ -227,7 +221,19 @@ class ControllerService:
             try:
                 self._telemetry.put(encode_json(message))
             except Exception:  # closing
-                return
+                break
+        self._collect_records(bad_states, newest)  # the last ticks count in the run's statistics too
+
+    def _collect_records(self, bad_states: int, newest):
+        """The tick thread's queued records into the statistics; the bad-state count and the newest record."""
+        while self.records:
+            record = self.records.popleft()
+            if record is None:
+                bad_states += 1
+                continue
+            self.stats.add(record)
+            newest = record
+        return bad_states, newest
 
     def _subscribe_models(self, session) -> None:
         key = keys.model(self.config.robot, self.config.task)

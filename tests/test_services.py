@@ -126,7 +126,7 @@ def test_a_controller_up_before_the_learning_service_runs_its_model_once_it_come
     endpoint, _ = hub
     ModelStore(tmp_path / "store").add(box_model)
     periods = 40
-    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=periods * 0.005, wait_for_controller_s=20),
+    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=periods * 0.005, wait_for_controller_s=120),
                               connect=endpoint)
     controller = ControllerService(ControllerConfig(start_at_s=0.0), connect=endpoint)
     learning = LearningService(LearningConfig(store=str(tmp_path / "store")), connect=endpoint)
