@@ -155,22 +155,47 @@ def _session(args, settle_s: float = 0.5):
     return session
 
 
+#: ``status`` hears the liveliness tokens for at least this long, s (a peer found through gossip
+#: shows up late: a query sent at once reached only some of them).
+STATUS_SETTLE_S = 1.0
+
+
+def _token_seen(alive: set, sample) -> None:
+    import zenoh
+
+    if sample.kind == zenoh.SampleKind.DELETE:  # the service went away while we listened
+        alive.discard(str(sample.key_expr))
+    else:
+        alive.add(str(sample.key_expr))
+
+
 def cmd_status(args) -> int:
-    """Who is alive, the bridge's mode and counters, the controller's phase and statistics."""
-    session = _session(args)
+    """Who is alive, the bridge's mode and counters, the controller's phase and statistics:
+    it listens until the alive bridge and controller have each said how they are (10 times
+    a second), at most ``--wait`` s."""
+    from motionmesh.wire.session import open_session
+
+    session = open_session(args.connect, config_file=args.zenoh_config)
     try:
-        alive = sorted(str(r.ok.key_expr) for r in session.liveliness().get(keys.ALIVE_ALL, timeout=1.5)
-                       if r.ok is not None)
         received: dict = {}
+        alive: set = set()
         subs = [session.declare_subscriber(keys.robot_status(args.robot),
                                            lambda s: received.__setitem__("bridge", decode_json(s.payload.to_bytes()))),
                 session.declare_subscriber(keys.controller_telemetry(args.name),
-                                           lambda s: received.__setitem__("controller", decode_json(s.payload.to_bytes())))]
-        deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline and len(received) < 2:
+                                           lambda s: received.__setitem__("controller", decode_json(s.payload.to_bytes()))),
+                session.liveliness().declare_subscriber(keys.ALIVE_ALL, lambda s: _token_seen(alive, s), history=True)]
+        started = time.monotonic()
+
+        def heard_all() -> bool:
+            wanted = {"bridge": f"/alive/bridge/{args.robot}-", "controller": f"/alive/controller/{args.name}-"}
+            return all(who in received for who, token in wanted.items() if any(token in key for key in alive))
+
+        while time.monotonic() - started < args.wait and (time.monotonic() - started < STATUS_SETTLE_S
+                                                          or not heard_all()):
             time.sleep(0.05)
         for sub in subs:
             sub.undeclare()
+        alive = sorted(alive)
     finally:
         session.close()
     print("alive: " + (", ".join(k.split("/", 2)[2] for k in alive) if alive else "nothing"))
@@ -386,6 +411,8 @@ def add_parsers(sub, formatter) -> None:
                             formatter_class=formatter)
     robot_option(status)
     status.add_argument("--name", default="main", help="the controller's name")
+    status.add_argument("--wait", type=float, default=5.0, metavar="S",
+                        help="listen at most this long for the alive bridge's and controller's word (default 5)")
     wire_options(status)
     status.set_defaults(handler=cmd_status)
     for name, handler, text in (("estop", cmd_estop, "stop the robot and hold until reset"),
