@@ -52,6 +52,12 @@ def _heard(listener, key) -> list:
     return heard
 
 
+def _wait_for(condition, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
 def test_every_user_but_the_keys_owner_is_denied_it():
     """The deny subjects list every user of the credentials but the owner (a user added to the
     credentials and forgotten here would be allowed: the default is allow)."""
@@ -71,15 +77,22 @@ def test_only_the_controller_commands_and_only_the_learning_service_publishes_mo
     try:
         commands = _heard(sessions["bridge"], keys.robot_command("hrp4"))
         models = _heard(sessions["recorder"], keys.model("hrp4", "box"))
-        time.sleep(0.5)
-        for user in ("operator", "learning", "controller"):
+        # the owners' puts go once the router has told them of the listeners (a loaded machine's
+        # router may take longer than a fixed pause); the others' go first
+        owned = {"controller": sessions["controller"].declare_publisher(keys.robot_command("hrp4")),
+                 "learning": sessions["learning"].declare_publisher(keys.model("hrp4", "box"))}
+        _wait_for(lambda: all(publisher.matching_status.matching for publisher in owned.values()))
+        for user in ("operator", "learning"):
             sessions[user].put(keys.robot_command("hrp4"), f"command from {user}".encode())
-        for user in ("operator", "controller", "learning"):
+        for user in ("operator", "controller"):
             sessions[user].put(keys.model("hrp4", "box"), f"model from {user}".encode())
+        owned["controller"].put(b"command from controller")
+        owned["learning"].put(b"model from learning")
         # a rogue queryable answering for the newest model is not heard either
         sessions["operator"].declare_queryable(keys.model_latest("hrp4", "box"),
                                                lambda query: query.reply(query.key_expr, b"rogue model"))
-        time.sleep(0.5)
+        _wait_for(lambda: commands and models)
+        time.sleep(0.5)  # what was denied would have come by now too
         replies = [r.ok.payload.to_bytes() for r in sessions["recorder"].get(keys.model_latest("hrp4", "box"), timeout=1.0)
                    if r.ok is not None]
     finally:

@@ -103,9 +103,10 @@ def test_bench_without_pink_says_how_to_install_it(tmp_path, capsys, monkeypatch
 def test_the_wire_benchmarks_round_trip_every_state_through_real_zenoh(box_model):
     from motionmesh.app.bench import wire_bench
 
-    floor = wire_bench.floor(50)
-    echo = wire_bench.through_controller(50)
-    full = wire_bench.through_controller(20, box_model)
+    patient = 30.0  # a state unanswered within its timeout is left out: a loaded machine's stall is no loss
+    floor = wire_bench.floor(50, timeout_s=patient)
+    echo = wire_bench.through_controller(50, timeout_s=patient)
+    full = wire_bench.through_controller(20, box_model, timeout_s=patient)
     assert floor["n"] == echo["n"] == 50 and full["n"] == 20  # every state answered
     assert 0 < floor["p50"] <= floor["max"] and 0 < echo["p50"]
 

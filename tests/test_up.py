@@ -250,11 +250,11 @@ def test_stopping_gives_the_recorder_time_to_write_and_kills_what_will_not_stop(
 
     monkeypatch.setattr(up, "STOP_GRACE_S", 0.5)
     monkeypatch.setattr(up, "RECORDER_GRACE_S", 30.0)
-    stubborn = "import signal, time; signal.signal(signal.SIGTERM, lambda *a: None); print('up', flush=True); time.sleep(3)"
+    stubborn = "import signal, time; signal.signal(signal.SIGTERM, lambda *a: None); print('up', flush=True); time.sleep({})"
     supervisor = Supervisor(UpSettings(quiet=True), tmp_path)
-    for name in ("recorder", "bridge"):
+    for name, busy_s in (("recorder", 3), ("bridge", 60)):  # the recorder ends within its grace, the bridge never
         service = supervisor.services[name] = _Service(name, [], tmp_path / f"{name}.log")
-        service.process = subprocess.Popen([sys.executable, "-c", stubborn], stdout=subprocess.PIPE)
+        service.process = subprocess.Popen([sys.executable, "-c", stubborn.format(busy_s)], stdout=subprocess.PIPE)
         service.process.stdout.readline()  # its handler is set
     supervisor.stop_all()
     assert supervisor.killed == ["bridge"]

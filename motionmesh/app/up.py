@@ -409,7 +409,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
             said = bridge.last_line()
             raise MotionMeshError(f"the robot bridge failed (exit {bridge.process.returncode}"
                                   f"{': ' + said if said else ''}): see {bridge.log}")
-        recorder.wait_for_last_tick(timeout_s=3.0)  # the telemetry counted the last state's tick
+        recorder.wait_for_last_tick(timeout_s=30.0)  # the telemetry counted the last state's tick (at once, if it has)
     finally:
         supervisor.stop_all()
         hub.close()

@@ -77,8 +77,9 @@ def _states(n_joints: int, count: int, joints=None, base=None, quat=None, box=No
             for seq in range(count)]
 
 
-def floor(count: int, n_joints: int = 34) -> dict:
-    """A bare Zenoh ping-pong of a state and a command-sized answer."""
+def floor(count: int, n_joints: int = 34, timeout_s: float = 1.0) -> dict:
+    """A bare Zenoh ping-pong of a state and a command-sized answer (a state unanswered within
+    ``timeout_s`` is left out of the figures)."""
     endpoint = free_endpoint()
     hub = open_session(connect="", listen=endpoint)
     robot, echo = open_session(connect=endpoint), open_session(connect=endpoint)
@@ -95,7 +96,7 @@ def floor(count: int, n_joints: int = 34) -> dict:
         peer = _RobotPeer(robot, _states(n_joints, count + 100))
         time.sleep(0.5)
         peer.roundtrips(100)  # warm up the links
-        times = peer.roundtrips(count)
+        times = peer.roundtrips(count, timeout_s)
         sub.undeclare()
         peer.close()
         return percentiles_ms(times)
@@ -104,10 +105,10 @@ def floor(count: int, n_joints: int = 34) -> dict:
             session.close()
 
 
-def through_controller(count: int, model=None, workdir=None) -> dict:
+def through_controller(count: int, model=None, workdir=None, timeout_s: float = 1.0) -> dict:
     """Through the controller service's loop; ``model`` None: its compute left out (a core
     that answers each state with its measured posture), else the real tick on ``model``
-    (written to ``workdir`` for the service to load)."""
+    (written to ``workdir`` for the service to load); ``timeout_s`` as in :func:`floor`."""
     import tempfile
     from pathlib import Path
 
@@ -153,7 +154,7 @@ def through_controller(count: int, model=None, workdir=None) -> dict:
     try:
         time.sleep(1.0)
         peer.roundtrips(200)  # the model is in, the links warm
-        return percentiles_ms(peer.roundtrips(count))
+        return percentiles_ms(peer.roundtrips(count, timeout_s))
     finally:
         service.stop()
         thread.join(5)
