@@ -272,17 +272,31 @@ def light_grey_pixels(png) -> int:
     return int(np.sum((image.min(axis=2) > 0.6) & (image.max(axis=2) - image.min(axis=2) < 0.1)))
 
 
-def render(path, time_s: float, out, port: int):
-    """A screenshot of a recording at robot time ``time_s``, from rerun's viewer run headless."""
+def screenshot_at(viewer, time_s: float, out, timeout_s: float = 60.0) -> None:
+    """A screenshot of the viewer's active recording at robot time ``time_s``, once the viewer
+    says its data reach that time and nothing is loading (at most ``timeout_s``: a loaded
+    machine's viewer takes seconds more than an idle one's)."""
     import time
 
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        state = viewer.get_state()
+        ends = [t.end for r in state.recordings if r.store_id == state.active_recording
+                for t in r.timelines if t.name == "sim_time"]
+        if ends and ends[0] >= time_s * 1e9 and not state.loading and state.views:
+            break
+        time.sleep(0.2)
+    viewer.set_time("sim_time", duration=time_s, play_state="paused")
+    time.sleep(0.5)  # the cursor's move reaches the views before the screenshot's paint
+    viewer.save_screenshot(str(out))
+
+
+def render(path, time_s: float, out, port: int):
+    """A screenshot of a recording at robot time ``time_s``, from rerun's viewer run headless."""
     viewer = headless_viewer(port)
     try:
         viewer.open([str(path)])
-        time.sleep(4)  # the viewer loads the file and lays out the blueprint
-        viewer.set_time("sim_time", duration=time_s, play_state="paused")
-        time.sleep(2)
-        viewer.save_screenshot(str(out))
+        screenshot_at(viewer, time_s, out)
     finally:
         viewer.quit()
 
@@ -315,8 +329,6 @@ def test_the_viewer_renders_the_mesh_once_the_controller_runs(mesh_recording, tm
 @pytest.mark.skipif(_vulkan_driver() is not None, reason=_vulkan_driver() or "")
 def test_a_recording_streams_live_to_a_viewer_beside_its_file(box_model, robot, tmp_path):
     """``live_url``: the same recording reaches a running viewer (headless here) as it is written."""
-    import time
-
     from motionmesh.kinematics import RobotKinematics
     from motionmesh.robots.registry import half_sitting_configuration
     from tests.test_services import _free_endpoint
@@ -331,10 +343,7 @@ def test_a_recording_streams_live_to_a_viewer_beside_its_file(box_model, robot, 
             recording.add_state(StateMessage(seq, seq * 0.005, kin.joint_angles(q), np.zeros(kin.n_joints), q[:3],
                                              q[3:7], np.zeros((0, 7)), False))
         recording.close()
-        time.sleep(3)
-        viewer.set_time("sim_time", duration=0.4, play_state="paused")
-        time.sleep(1)
-        viewer.save_screenshot(str(tmp_path / "live.png"))
+        screenshot_at(viewer, 0.4, tmp_path / "live.png")
     finally:
         viewer.quit()
     assert len(read_recording(tmp_path / "run.rrd")["/world/balance/com"]["Points3D:positions"]) == 100  # the file too

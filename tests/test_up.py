@@ -193,9 +193,7 @@ def test_the_box_moved_along_the_table_is_carried_put_down_and_left_on_it(model_
 def test_up_live_streams_the_run_to_a_viewer_at_an_address(model_file, tmp_path):
     """``up --live URL``: the recorder streams the run to the viewer there (run headless here)
     beside run.rrd; skipped where no Vulkan driver lets a viewer run."""
-    import time
-
-    from tests.test_recording import _vulkan_driver, headless_viewer, light_grey_pixels
+    from tests.test_recording import _vulkan_driver, headless_viewer, light_grey_pixels, screenshot_at
 
     if _vulkan_driver() is not None:
         pytest.skip(_vulkan_driver())
@@ -205,9 +203,7 @@ def test_up_live_streams_the_run_to_a_viewer_at_an_address(model_file, tmp_path)
         settings = UpSettings(model=str(model_file), lockstep=True, duration_s=2.0, out=str(tmp_path / "run"),
                               endpoint=_free_endpoint(), quiet=True, live=f"rerun+http://127.0.0.1:{port}/proxy")
         summary = json.loads(run_up(settings).read_text())
-        viewer.set_time("sim_time", duration=1.5, play_state="paused")
-        time.sleep(2)
-        viewer.save_screenshot(str(tmp_path / "live.png"))
+        screenshot_at(viewer, 1.5, tmp_path / "live.png")
     finally:
         viewer.quit()
     assert summary["recordings"] == ["run.rrd"]
