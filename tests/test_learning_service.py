@@ -94,7 +94,9 @@ def test_a_job_trains_reports_progress_stores_and_publishes_the_model(service, t
     progress, published = [], []
     client.declare_subscriber(keys.learning_progress(), lambda s: progress.append(decode_json(s.payload.to_bytes())))
     client.declare_subscriber(keys.model("hrp4", "clap"), lambda s: published.append(s.payload.to_bytes()))
-    time.sleep(0.3)
+    deadline = time.monotonic() + 30
+    while not learning._progress.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.02)  # the service knows of the listener before the job, whose first word is "queued"
     (sample,) = _ask(client, keys.learning_jobs(), encode_json({"demos": str(demos), "scenario": "clap",
                                                                "robot": "hrp4", "settings": {"n_states": 4}}))
     reply = decode_json(sample.payload.to_bytes())

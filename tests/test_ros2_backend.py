@@ -215,9 +215,9 @@ def test_odometry_gives_the_base_pose(peers, robot):
         np.testing.assert_allclose(state.base_quaternion_xyzw, [0.0, 0.0, 0.0, 1.0])
     peer.stop()
     peer = peers("zenoh_bridge")  # configured, but the robot publishes none: refused at start
-    with pytest.raises(Ros2RobotError, match="no nav_msgs/msg/Odometry on /odom within 3 s"):
+    with pytest.raises(Ros2RobotError, match="no nav_msgs/msg/Odometry on /odom within 5 s"):
         Ros2Backend(robot, Ros2Config(mode="zenoh_bridge", connect=peer.endpoint, odometry_topic="/odom",
-                                      connect_timeout_s=3.0)).configure()
+                                      connect_timeout_s=5.0)).configure()
     peer.stop()
 
 

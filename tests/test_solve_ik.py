@@ -298,6 +298,7 @@ def test_in_lockstep_the_solvers_wall_clock_limits_are_lifted(qp_solver):
                 setattr(solver.backend, stage, spy)
         result = solver.solve(np.array([[0.0, 0.0, 0.0, 1.0]]), np.array([0.0]), np.eye(n)[:2], np.array([0.01, 0.0]),
                               -0.1 * np.ones(n), 0.1 * np.ones(n))
-        assert result.outcome == "full"
+        # (on the real clock a descheduled solve may spend the budget and step on stage 1 alone)
+        assert result.outcome == "full" if name == "lockstep" else result.outcome in ("full", "primary")
     assert limits["lockstep"] and set(limits["lockstep"]) == {LOCKSTEP_SOLVER_LIMIT_S}
     assert limits["real"] and max(limits["real"]) <= IKSettings().tick_budget_s

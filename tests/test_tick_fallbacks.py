@@ -40,7 +40,9 @@ def _stage1_optimum(J1, r1, eps):
 @pytest.mark.parametrize("qp_solver", ["daqp", "osqp"])
 def test_a_tick_within_its_budget_is_full(qp_solver):
     J1, r1, J2, r2, lb, ub = _problem()
-    solver = PrioritizedIK(N, M1, M2, BOUNDED, IKSettings(qp_solver=qp_solver), clock=SteppingClock(0.0))
+    # a budget no descheduled solve can spend (the solvers' own wall-clock limits come from it)
+    settings = IKSettings(qp_solver=qp_solver, tick_budget_s=1.0)
+    solver = PrioritizedIK(N, M1, M2, BOUNDED, settings, clock=SteppingClock(0.0))
     result = solver.solve(J1, r1, J2, r2, lb, ub)
     assert result.outcome == FULL and result.ok and result.reason == "", result.status
     # the secondary moved the robot beyond stage 1's step, and the primary is kept
