@@ -57,9 +57,9 @@ class BridgeConfig:
             robot's clock, which waits, instead of the wall's.
         lockstep_wait_s: in lockstep, how long a state waits for its command while the
             controller answers, s (wall time; after a miss: ``watchdog_periods``, as a robot):
-            2 s outlasts a loaded machine's pauses (at the old 100 ms, a tick descheduled for 50 ms
-            and more changed a box run's outcome; 1 s was seen on 2 oversubscribed cores) and
-            still holds a dead controller's robot within seconds.
+            10 s outlasts a loaded machine's pauses (at the old 100 ms, a tick descheduled for 50 ms
+            and more changed a box run's outcome; 1 s was seen on 2 oversubscribed cores, so 2 s
+            left too little room) and still holds a dead controller's simulated robot within 10 s.
         duration_s: stop after this much robot time (None: until stopped).
         trips: what the robot measures that trips a hold (:class:`~robot_bridge.safety.TripLimits`).
         physics_step_s, solver_iterations: the simulation's step and solver iterations (None:
@@ -75,7 +75,7 @@ class BridgeConfig:
     robot: str = "hrp4"
     backend: str = "pybullet"
     lockstep: bool = False
-    lockstep_wait_s: float = 2.0
+    lockstep_wait_s: float = 10.0
     duration_s: float | None = None
     wait_for_controller_s: float | None = None
     trips: TripLimits = TripLimits()
