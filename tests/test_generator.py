@@ -316,6 +316,25 @@ def test_box_task_palms_on_faces_box_moves_right_to_left_feet_planted(box_motion
         assert max(m.metadata["max_reach_ratio"].values()) < 0.999  # no limb over-stretched
 
 
+def test_box_let_go_opens_the_palms_before_they_rise(box_motions):
+    """Palms that rise while still on the faces lift and drag the box they are letting go of:
+    in PyBullet one was pulled off the table's near edge (seed 2, box 10 cm along). Opening
+    first, a palm rises at most 0.4 cm before it is clear (the trunk straightening); opening
+    and rising together, 1.8 cm."""
+    for m in box_motions:
+        t, ev = m.times, m.events
+        after = t >= ev["release"]
+        centre, (_, uy, _) = _box_frame(m.object_points)
+        for side, sign in (("l", 1.0), ("r", -1.0)):
+            palm = m.keypoint(f"{side}_palm")
+            outside = sign * np.sum((palm - centre) * uy, axis=1) - BOX_SIZE_M[1] / 2
+            released = np.flatnonzero(after)[0]
+            clear = released + np.argmax(outside[released:] > 0.03)  # first 3 cm off its face
+            risen = palm[released:clear, 2] - palm[released, 2]
+            assert risen.max() < 0.01, f"{side} palm rose {risen.max() * 100:.1f} cm before it was clear of its face"
+            assert palm[clear:, 2].max() > palm[released, 2] + 0.03  # it does rise, once clear
+
+
 def test_clap_task_palms_on_thighs_then_claps_above_head(clap_motions):
     for m in clap_motions:
         t, ev = m.times, m.events

@@ -642,7 +642,11 @@ def _plan_box(body: _Body, rng: np.random.Generator) -> _Plan:
         carry[name] = (pos, q)
         keys.add(name, dt, stop=stop, **bent(lean, yaw, -4.0 if name == "placed" else 0.0), box_pos=pos, box_rot=q, **hands_on(pos, q))
     keys.add("release", j(0.1, 0.15), clav=[0.0, 0.0])
-    keys.add("let_go", j(0.3, 0.4), **bent(30.0, yaw_l, -3.0), **hands_on(end_pos, end_q, out=0.07, up=0.04))
+    # The palms open before they rise, as a person lets go: palms rising while they still
+    # squeeze lift the box and drag it (in PyBullet, off the table's near edge).
+    let_go_s = j(0.3, 0.4)  # one draw for both, so the rest of the random stream is unchanged
+    keys.add("let_go", let_go_s, **bent(30.0, yaw_l, -3.0), **hands_on(end_pos, end_q, out=0.07))
+    keys.add("hands_up", 0.5 * let_go_s, **hands_on(end_pos, end_q, out=0.07, up=0.04))
     back = dict(rest)
     back["l_palm"] = rest["l_palm"] + rng.normal(0.0, 0.005, size=3)
     back["r_palm"] = rest["r_palm"] + rng.normal(0.0, 0.005, size=3)
