@@ -203,6 +203,17 @@ def feet_drift_max(sole_positions) -> float:
     return float(np.linalg.norm(s - s[0], axis=-1).max())
 
 
+def sole_tilt_max_deg(sole_normals) -> float:
+    """Largest angle of any sole's normal from the vertical, degrees: a sole flat on the floor
+    stays near 0; one rocking over its edge (a robot toppling) tilts.
+
+    ``sole_normals`` (T, n_soles, 3): the sole frames' z axes in the world.
+    """
+    n = _as(sole_normals, 3, "sole_normals", (3,))
+    cos = n[..., 2] / np.linalg.norm(n, axis=-1)
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max())
+
+
 def base_tilt_deg(q) -> np.ndarray:
     """(T,) angle of the base's z axis from the vertical, degrees, from pinocchio configurations
     (T, nq) (the quaternion x y z w at q[3:7])."""

@@ -37,6 +37,7 @@ from controller.metrics import (
     peak_joint_speed,
     point_error_mean,
     self_collisions,
+    sole_tilt_max_deg,
     urdf_self_collisions,
 )
 from controller.settings import IKSettings
@@ -55,9 +56,11 @@ MANIPULABILITY_SCALINGS = ("median", "none", "scale-only")
 #: A base below this fraction of its starting height has fallen (a fallen humanoid's waist
 #: is near the ground; a deep squat keeps it above ~0.7 of its half-sitting height).
 FALL_HEIGHT_FRACTION = 0.6
-#: A base tilted beyond this from the vertical has fallen, degrees (the base pitches up to 17
-#: degrees while lifting the box in PyBullet).
-FALL_TILT_DEG = 20.0
+#: A sole tilted beyond this from flat has left the floor: the robot rocks over its edge, degrees.
+#: Standing soles stay within 1.3 degrees in the box runs; the one run whose soles slid 8.6 cm
+#: tilted one 5 degrees. (The base's own tilt is no measure of a fall: at 10 cm along the table
+#: the kinematic plan itself ends bowed at 21-23 degrees, which a 20-degree line called a fall.)
+FALL_SOLE_TILT_DEG = 3.0
 #: Soles slid farther than this from where they stood: the robot has fallen (or is about to), m.
 FALL_FEET_SLID_M = 0.02
 #: Largest box shift accepted on any axis, m: HRP-4's arms reach well under this from a fixed stance.
@@ -132,7 +135,8 @@ class Recording:
     Attributes:
         times_s (T,), q (T, nq), joint_angles (T, n) rad, points (T, n_points, 3) m (the
         mesh's robot points, then object points), c_cf (T,) eq. 6 with the model's full
-        weights, com_xy (T, 2) m, soles (T, 2, 3) m, base_height (T,) m, support (k, 2)
+        weights, com_xy (T, 2) m, soles (T, 2, 3) m, sole_normals (T, 2, 3) (the soles' z axes),
+        base_height (T,) m, support (k, 2)
         polygon m, solver_failures, step_time_s (T,) s, and the settings and IK settings it ran with;
         commanded (T, n) rad: the joint targets the IK sent (the same as ``joint_angles``
         kinematically; in physics the robot's measured joints differ from them).
@@ -145,6 +149,7 @@ class Recording:
     c_cf: np.ndarray
     com_xy: np.ndarray
     soles: np.ndarray
+    sole_normals: np.ndarray
     base_height: np.ndarray
     support: np.ndarray | None
     solver_failures: int
@@ -248,7 +253,7 @@ def reproduce(
     cost = DistanceMeshCost(model.edges, kin.nv)
     n_frames = model.n_frames
     settle = int(round(settings.settle_s / ik.dt))
-    rec = {k: [] for k in ("q", "points", "c_cf", "com", "soles", "base_z", "step_time", "commanded")}
+    rec = {k: [] for k in ("q", "points", "c_cf", "com", "soles", "sole_normals", "base_z", "step_time", "commanded")}
     failures = 0
     state = backend.read() if backend is not None else None
     for tick in range(settle + n_frames):
@@ -282,6 +287,7 @@ def reproduce(
         rec["c_cf"].append(cost.compute_cost(points, model.prototype[frame], model.weights[frame]))
         rec["com"].append(kin.center_of_mass(q_rec)[:2])
         rec["soles"].append([kin.frame_placement(f).translation.copy() for f in kin.sole_frame_ids])
+        rec["sole_normals"].append([kin.frame_placement(f).rotation[:, 2].copy() for f in kin.sole_frame_ids])
         rec["base_z"].append(q_rec[2])
         rec["step_time"].append(info.step_time_s)
         if progress is not None:
@@ -297,6 +303,7 @@ def reproduce(
         c_cf=np.array(rec["c_cf"]),
         com_xy=np.array(rec["com"]),
         soles=np.array(rec["soles"]),
+        sole_normals=np.array(rec["sole_normals"]),
         base_height=np.array(rec["base_z"]),
         support=getattr(controller, "support", None),
         solver_failures=failures,
@@ -315,12 +322,12 @@ def reproduce(
 MEASURED_LIMIT_TOL_RAD = 0.002
 
 
-def fallen(base_heights, tilt_max_deg: float, com_margin_min: float | None, feet_drift_max: float) -> bool:
+def fallen(base_heights, sole_tilt_max_deg: float, com_margin_min: float | None, feet_drift_max: float) -> bool:
     """The robot fell: its base sank below :data:`FALL_HEIGHT_FRACTION` of its start height, or
-    tilted beyond :data:`FALL_TILT_DEG`, or its COM left the support polygon, or its soles slid
-    beyond :data:`FALL_FEET_SLID_M`."""
+    a sole tilted beyond :data:`FALL_SOLE_TILT_DEG`, or its COM left the support polygon, or its
+    soles slid beyond :data:`FALL_FEET_SLID_M`."""
     heights = np.asarray(base_heights, dtype=float)
-    return bool(fell(heights, FALL_HEIGHT_FRACTION * heights[0]) or tilt_max_deg > FALL_TILT_DEG
+    return bool(fell(heights, FALL_HEIGHT_FRACTION * heights[0]) or sole_tilt_max_deg > FALL_SOLE_TILT_DEG
                 or (com_margin_min is not None and com_margin_min < 0) or feet_drift_max > FALL_FEET_SLID_M)
 
 
@@ -365,7 +372,7 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     self_collisions (frames with two enclosing capsules of a checked pair interpenetrating),
     self_collisions_urdf (checked frames with two of the URDF's real collision shapes interpenetrating:
     every frame on HRP-4, every 20th on a mesh-shaped robot such as JVRC-1),
-    limit_violations (samples), base_tilt_max_deg, fell (with physics :func:`fallen`: sank, tilted, COM
+    limit_violations (samples), base_tilt_max_deg, sole_tilt_max_deg, fell (with physics :func:`fallen`: sank, a sole tilted, COM
     outside the support polygon or soles slid; kinematic: sank), and the settings (with the IK's gains and forms; null for
     an option that had no effect).
     """
@@ -400,8 +407,9 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
         rec.joint_angles, robot.lower, robot.upper, robot.velocity_limit, dt,
         position_tol=MEASURED_LIMIT_TOL_RAD if rec.settings.physics else None)
     out["base_tilt_max_deg"] = float(base_tilt_deg(rec.q).max())
+    out["sole_tilt_max_deg"] = sole_tilt_max_deg(rec.sole_normals)
     if rec.settings.physics:
-        out["fell"] = fallen(rec.base_height, out["base_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
+        out["fell"] = fallen(rec.base_height, out["sole_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
     else:  # a kinematic robot cannot topple: only a sunk base is a fall (its waist may bow, its base be held)
         out["fell"] = bool(fell(rec.base_height, FALL_HEIGHT_FRACTION * rec.base_height[0]))
     if rec.settings.physics and objects and model.object_trajectory is not None:

@@ -536,7 +536,8 @@ def _robot_metrics(robot_name: str, states) -> dict:
     self-collision fields): did it fall, leave its support polygon, slide its feet, pass a
     limit or hit itself."""
     from controller.metrics import (base_tilt_deg, capsule_segments, com_margin_min, feet_drift_max,
-                                    limit_violations, peak_joint_speed, self_collisions, support_polygon)
+                                    limit_violations, peak_joint_speed, self_collisions, sole_tilt_max_deg,
+                                    support_polygon)
     from motionmesh.kinematics import RobotKinematics
     from motionmesh.robots.registry import load_robot
     from motionmesh.app.reproduce import MEASURED_LIMIT_TOL_RAD, fallen
@@ -547,11 +548,12 @@ def _robot_metrics(robot_name: str, states) -> dict:
     kin = RobotKinematics(robot, ())
     angles = np.array([s.joint_positions for s in states])
     dt = float(np.median(np.diff([s.time_s for s in states]))) or 0.005
-    q_all, com, soles, segments = [], [], [], []
+    q_all, com, soles, sole_normals, segments = [], [], [], [], []
     for state in states:
         q = kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
         segments.append(capsule_segments(robot, kin, q))  # also places the frames at q
         soles.append([kin.frame_placement(f).translation.copy() for f in kin.sole_frame_ids])
+        sole_normals.append([kin.frame_placement(f).rotation[:, 2].copy() for f in kin.sole_frame_ids])
         com.append(kin.center_of_mass(q)[:2])
         q_all.append(q)
     kin.update(q_all[0], jacobians=False)
@@ -559,8 +561,9 @@ def _robot_metrics(robot_name: str, states) -> dict:
     heights = np.array([q[2] for q in q_all])
     radii = np.array([c.radius for c in robot.cylinders])
     out = {"com_margin_min": com_margin_min(np.array(com), support), "feet_drift_max": feet_drift_max(np.array(soles)),
-           "base_tilt_max_deg": float(base_tilt_deg(np.array(q_all)).max())}
-    out["fell"] = fallen(heights, out["base_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
+           "base_tilt_max_deg": float(base_tilt_deg(np.array(q_all)).max()),
+           "sole_tilt_max_deg": sole_tilt_max_deg(np.array(sole_normals))}
+    out["fell"] = fallen(heights, out["sole_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
     return {**out,
             "peak_joint_speed": peak_joint_speed(angles, dt),
             "limit_violations": limit_violations(angles, robot.lower, robot.upper, robot.velocity_limit, dt,
