@@ -283,30 +283,35 @@ class SafetyFilter:
 @dataclass(frozen=True)
 class TripLimits:
     """What the robot measures that trips a hold (:class:`StateWatch`); the defaults trip in no
-    run of ``motionmesh experiments`` (there the fingers pressed by the box sit a few mrad past
-    their limits, the base pitches up to 17 degrees while lifting, the soles slide < 3 mm).
+    run of ``motionmesh experiments`` at seeds 0-2 where the robot kept its feet (there the
+    fingers pressed by the box sit a few mrad past their limits, the base bows up to 25 degrees
+    with the box 10 cm along the table, the soles stay within 1.3 degrees of flat and slide < 5 mm).
 
     Attributes:
         joint_beyond_rad: a measured joint this far beyond its hard limit, rad.
-        tilt_deg: the base's z axis this far from the vertical, degrees.
+        tilt_deg: the base's z axis this far from the vertical, degrees (a bow is no fall: the
+            box plan bows 21-23 degrees; this is the backstop of the sole's tilt).
+        sole_tilt_deg: a sole's z axis this far from the vertical, degrees: the robot rocks over
+            a sole's edge (the run whose feet slid 8.6 cm tilted one 5 degrees).
         sole_slip_m: a sole this far from where it stood at activation, m.
         com_outside_m: the COM's ground projection this far outside the support polygon, m.
     """
 
     joint_beyond_rad: float = 0.05
-    tilt_deg: float = 25.0
+    tilt_deg: float = 35.0
+    sole_tilt_deg: float = 4.0
     sole_slip_m: float = 0.03
     com_outside_m: float = 0.03
 
     def __post_init__(self):
-        for name in ("joint_beyond_rad", "tilt_deg", "sole_slip_m", "com_outside_m"):
+        for name in ("joint_beyond_rad", "tilt_deg", "sole_tilt_deg", "sole_slip_m", "com_outside_m"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"trip limit {name} must be > 0, got {getattr(self, name)}")
 
 
 class StateWatch:
     """Watches each measured state (not only the commands): a joint beyond its limit, the base
-    tilting, a sole slipping or the COM leaving the support polygon trips the filter's hold
+    tilting, a sole tilting or slipping or the COM leaving the support polygon trips the filter's hold
     (latched like the estop, until reset) with its reason. Tilt, soles and COM need the base
     pose; a backend without one (``base_pose=False``) leaves them off.
 
@@ -317,7 +322,7 @@ class StateWatch:
         base_pose: the backend measures the base pose (the simulator does).
     """
 
-    REASONS = ("joint_beyond_limit", "base_tilt", "sole_slip", "com_outside_support")
+    REASONS = ("joint_beyond_limit", "base_tilt", "sole_tilt", "sole_slip", "com_outside_support")
 
     def __init__(self, robot: RobotDescription, safety: SafetyFilter, limits: TripLimits = TripLimits(),
                  base_pose: bool = True):
@@ -365,6 +370,9 @@ class StateWatch:
         q = self.kin.configuration(state.base_position, quat, joints)
         self.kin.update(q, jacobians=False)
         soles = [self.kin.frame_placement(f) for f in self.kin.sole_frame_ids]
+        sole_tilt = float(np.degrees(np.arccos(np.clip(min(sole.rotation[2, 2] for sole in soles), -1.0, 1.0))))
+        if sole_tilt > self.limits.sole_tilt_deg:
+            return f"sole_tilt: {sole_tilt:.0f} degrees"
         positions = np.array([sole.translation for sole in soles])
         if self._soles0 is None:
             self._soles0 = positions.copy()

@@ -106,12 +106,21 @@ def test_joints_named_otherwise_on_the_robot_are_mapped_by_config(peers, robot, 
     peer = peers("zenoh_bridge", "--omit", "NECK_Y", "--extra-joint", "HEAD_YAW=0.2", "--lockstep")
     order = tuple(n for n in robot.joint_names if n != "NECK_Y") + ("HEAD_YAW",)
     backend = _backend(robot, peer, "zenoh_bridge", joint_names={"NECK_Y": "HEAD_YAW"}, command_joints=order)
+    neck = robot.joint_names.index("NECK_Y")
     with backend:
-        assert backend.read().joint_positions[robot.joint_names.index("NECK_Y")] == pytest.approx(0.2)
         state = backend.read()
-        backend.write(state.joint_positions, state.seq)
-        backend.step()
-    assert peer.stop()["commands_received"] == 1
+        assert state.joint_positions[neck] == pytest.approx(0.2)
+        target = state.joint_positions.copy()
+        target[neck] += 0.001
+        assert backend.write(target, state.seq)
+        deadline = time.monotonic() + 10  # until the robot's HEAD_YAW moves: the command reached it
+        while backend.read().joint_positions[neck] < 0.2005 and time.monotonic() < deadline:
+            backend.step()
+        assert backend.read().joint_positions[neck] == pytest.approx(0.201, abs=2e-4)
+    seen = peer.stop()
+    assert seen["commands_received"] >= 1
+    head_yaw = seen["command_joints"].index("HEAD_YAW")
+    assert seen["commanded_max"][head_yaw] == pytest.approx(0.201)  # NECK_Y's target, on HEAD_YAW
 
 
 def test_a_robot_that_is_not_there_is_a_clear_error(robot):
@@ -184,7 +193,8 @@ def test_the_velocity_scale_slows_a_step_as_a_whole(robot):
 
 def test_an_imu_turns_the_tilt_trip_on(peers, robot):
     """With the IMU's topic configured the base's orientation is measured: the peer's IMU pitching
-    30 degrees trips base_tilt (without one the tilt trip is off, said by base_pose False)."""
+    30 degrees tips the soles with it and trips sole_tilt (without one the tilt trips are off,
+    said by base_pose False)."""
     from robot_bridge.safety import StateWatch, TripLimits
 
     peer = peers("rmw_zenoh", "--imu-topic", "/imu", "--tilt-at", "3.0")
@@ -199,7 +209,7 @@ def test_an_imu_turns_the_tilt_trip_on(peers, robot):
             watch.observe(state)
             backend.write(state.joint_positions, state.seq)
             backend.step()
-        assert watch.tripped == "base_tilt: 30 degrees"
+        assert watch.tripped == "sole_tilt: 30 degrees"
         assert state.seq > 100  # upright at first
     peer.stop()
     without = Ros2Backend(robot, Ros2Config())

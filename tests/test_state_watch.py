@@ -53,13 +53,31 @@ def test_a_joint_beyond_its_limit_trips_with_its_name(robot, standing):
     assert watch.tripped is None and safety.check(standing.joint_positions, None).accepted
 
 
-def test_a_tilted_base_trips(robot, standing):
+def _about_y(degrees: float) -> np.ndarray:
+    angle = np.radians(degrees)
+    return np.array([0.0, np.sin(angle / 2), 0.0, np.cos(angle / 2)])
+
+
+def test_a_robot_rocking_over_its_soles_trips_and_a_bow_does_not(robot, standing):
+    """The whole robot pitched 30 degrees tilts its soles with it: a fall. A base bowed 25
+    degrees over ankles that keep the soles flat (the box plan bows 21-23) is none."""
     watch, safety = _watch(robot)
     watch.observe(standing)
-    angle = np.radians(30.0)
-    tilted = np.array([0.0, np.sin(angle / 2), 0.0, np.cos(angle / 2)])  # 30 degrees about y
-    reason = watch.observe(State(standing.joint_positions, standing.base_position, tilted))
-    assert reason == "base_tilt: 30 degrees" and safety.mode == STOPPED
+    reason = watch.observe(State(standing.joint_positions, standing.base_position, _about_y(30.0)))
+    assert reason == "sole_tilt: 30 degrees" and safety.mode == STOPPED
+    bowed = standing.joint_positions.copy()
+    for ankle in ("L_ANKLE_P", "R_ANKLE_P"):
+        bowed[robot.joint_names.index(ankle)] -= np.radians(25.0)  # the ankles undo the base's pitch
+    watch, safety = _watch(robot, com_outside_m=1.0)  # (the COM of this made-up bow leaves the soles)
+    assert watch.observe(State(bowed, standing.base_position, _about_y(25.0))) is None
+    assert safety.mode != STOPPED
+
+
+def test_a_base_tilted_past_its_backstop_trips(robot, standing):
+    watch, safety = _watch(robot)
+    watch.observe(standing)
+    reason = watch.observe(State(standing.joint_positions, standing.base_position, _about_y(40.0)))
+    assert reason == "base_tilt: 40 degrees" and safety.mode == STOPPED
 
 
 def test_a_slipping_sole_trips(robot, standing):
