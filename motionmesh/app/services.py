@@ -188,14 +188,15 @@ def cmd_status(args) -> int:
 
         def heard_all() -> bool:
             wanted = {"bridge": f"/alive/bridge/{args.robot}-", "controller": f"/alive/controller/{args.name}-"}
-            return all(who in received for who, token in wanted.items() if any(token in key for key in alive))
+            seen = tuple(alive)  # (a snapshot: the liveliness callback adds to it meanwhile)
+            return all(who in received for who, token in wanted.items() if any(token in key for key in seen))
 
         while time.monotonic() - started < args.wait and (time.monotonic() - started < STATUS_SETTLE_S
                                                           or not heard_all()):
             time.sleep(0.05)
         for sub in subs:
             sub.undeclare()
-        alive = sorted(alive)
+        alive = sorted(tuple(alive))
     finally:
         session.close()
     print("alive: " + (", ".join(k.split("/", 2)[2] for k in alive) if alive else "nothing"))
