@@ -413,7 +413,7 @@ def add_parsers(sub, formatter) -> None:
     robot_option(status)
     status.add_argument("--name", default="main", help="the controller's name")
     status.add_argument("--wait", type=float, default=5.0, metavar="S",
-                        help="listen at most this long for the alive bridge's and controller's word (default 5)")
+                        help="listen at most this long for the alive bridge's and controller's word")
     wire_options(status)
     status.set_defaults(handler=cmd_status)
     for name, handler, text in (("estop", cmd_estop, "stop the robot and hold until reset"),
