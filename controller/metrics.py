@@ -204,13 +204,16 @@ def feet_drift_max(sole_positions) -> float:
 
 
 def sole_tilt_max_deg(sole_normals) -> float:
-    """Largest angle of any sole's normal from the vertical, degrees: a sole flat on the floor
-    stays near 0; one rocking over its edge (a robot toppling) tilts.
+    """Largest angle any sole's normal turned from the first frame's, degrees: a sole standing
+    on the floor stays near 0; one rocking over its edge (a robot toppling) tilts. (Against
+    the first frame, not the vertical: HRP-4's sole frames stand 0.3 degrees off it at
+    half-sitting, and a real robot's IMU has its bias.)
 
     ``sole_normals`` (T, n_soles, 3): the sole frames' z axes in the world.
     """
     n = _as(sole_normals, 3, "sole_normals", (3,))
-    cos = n[..., 2] / np.linalg.norm(n, axis=-1)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    cos = np.einsum("tsk,sk->ts", n, n[0])
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).max())
 
 

@@ -44,7 +44,7 @@ class LearnSettings:
             (:func:`learning.weighting.movement_relative_variance`), so that the edges the
             demonstrations merely held still do not top the weights. Not the default: those
             edges carry the posture, and without them the robot bows deeper; in PyBullet it
-            tilted past 20 degrees or slid its soles in 3 of 9 box runs over 3 seeds (4 of 9
+            tilted past 20 degrees (the fall line then) or slid its soles in 3 of 9 box runs over 3 seeds (4 of 9
             aligned), against 0 of 9 with ``precision``.
         retarget: the retargeting IK's parameters.
     """

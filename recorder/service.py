@@ -32,6 +32,10 @@ from motionmesh.wire.session import open_session
 
 #: Until a model is drawn, the learning service's newest is asked for this often, s.
 MODEL_ASK_PERIOD_S = 1.0
+#: How long the recorder waits for the learning service's answer before it says it is alive, s
+#: (``up`` starts the robot's clock then: a model that came after the run's first states, on a
+#: loaded machine, drew the mesh from later on; the ask's own timeout is 2 s).
+FIRST_MODEL_WAIT_S = 2.5
 
 
 @dataclass(frozen=True)
@@ -97,6 +101,7 @@ class RecorderService:
         self.bad_messages = 0
         self.recording = None
         self.has_model = False  # a model drawn as the distance mesh (asked for until one is)
+        self._model_answered = threading.Event()
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -119,12 +124,14 @@ class RecorderService:
                 session.liveliness().declare_subscriber(keys.ALIVE_ALL, lambda s: put(
                     ("alive", (str(s.key_expr), s.kind == zenoh.SampleKind.PUT)))),
             ]
-            # after the subscribers: alive means listening (``up`` starts the robot's clock then)
-            self._token = session.liveliness().declare_token(keys.alive("recorder", uuid.uuid4().hex[:8]))
             # asked first: the recording's setup may take seconds on a loaded machine, and a reply
             # that came after the run's last message would be lost
             self._ask_for_the_newest_model(session)
             asked = time.monotonic()
+            self._model_answered.wait(FIRST_MODEL_WAIT_S)
+            # after the subscribers and the model's answer: alive means listening, with the mesh
+            # to draw (``up`` starts the robot's clock then)
+            self._token = session.liveliness().declare_token(keys.alive("recorder", uuid.uuid4().hex[:8]))
             meta = wait_for_meta(session, robot, self.config.meta_timeout_s, self.stop_event)
             self.recording = RunRecording(self.out, self.robot, mesh_rate_hz=self.config.mesh_rate_hz,
                                           live_url=self.config.live_url)
@@ -149,7 +156,11 @@ class RecorderService:
 
     def _ask_for_the_newest_model(self, session) -> None:
         """The learning service's newest model, its reply to the inbox (no wait)."""
-        ask_for_newest_model(session, self.config.robot, self.config.task, lambda data: self._inbox.put(("model", data)))
+        def take(data: bytes) -> None:
+            self._inbox.put(("model", data))
+            self._model_answered.set()
+
+        ask_for_newest_model(session, self.config.robot, self.config.task, take)
 
     def _take(self, kind: str, data: bytes) -> None:
         recording = self.recording

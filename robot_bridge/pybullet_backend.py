@@ -54,7 +54,7 @@ GRAVITY_M_S2 = 9.81
 #: (``physics_step_s``, ``solver_iterations``; ``motionmesh up --physics-step 0.001``).
 #: With the friction-bounded sponge (2026-12-19, lockstep up, the 5-demo model, 4 box places)
 #: 5 ms / 100 carried all four with 0-3 limit samples and none fell; 1 ms / 20 carried them with
-#: 10-19 limit samples each and one tilted past 20 degrees (fell); 1 ms / 10 had 72-325.
+#: 10-19 limit samples each and one tilted its base past 20 degrees (the fall line then); 1 ms / 10 had 72-325.
 #: With the soles anchored (:func:`anchor_soles`, 2026-12-19) 1 ms / 20 carries all four and
 #: none falls, but the measured arms overshoot their speed limits by 0.01-0.07 rad/s (10-22
 #: samples a run; 0 at 5 ms / 100). Carrying the box in a lockstep ``reproduce``, the whole

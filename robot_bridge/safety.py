@@ -284,15 +284,16 @@ class SafetyFilter:
 class TripLimits:
     """What the robot measures that trips a hold (:class:`StateWatch`); the defaults trip in no
     run of ``motionmesh experiments`` at seeds 0-2 where the robot kept its feet (there the
-    fingers pressed by the box sit a few mrad past their limits, the base bows up to 25 degrees
-    with the box 10 cm along the table, the soles stay within 1.3 degrees of flat and slide < 5 mm).
+    fingers pressed by the box sit a few mrad past their limits, HRP-4's base bows up to 25
+    degrees in PyBullet with the box 10 cm along the table (its plan: 21-23; JVRC-1's plan: 25),
+    the soles turn less than 1.3 degrees and slide < 5 mm).
 
     Attributes:
         joint_beyond_rad: a measured joint this far beyond its hard limit, rad.
         tilt_deg: the base's z axis this far from the vertical, degrees (a bow is no fall: the
             box plan bows 21-23 degrees; this is the backstop of the sole's tilt).
-        sole_tilt_deg: a sole's z axis this far from the vertical, degrees: the robot rocks over
-            a sole's edge (the run whose feet slid 8.6 cm tilted one 5 degrees).
+        sole_tilt_deg: a sole's z axis turned this far from how it stood at activation, degrees:
+            the robot rocks over a sole's edge (the run whose feet slid 8.6 cm tilted one 5 degrees).
         sole_slip_m: a sole this far from where it stood at activation, m.
         com_outside_m: the COM's ground projection this far outside the support polygon, m.
     """
@@ -333,6 +334,7 @@ class StateWatch:
         self.lower = np.array(robot.lower, dtype=float) - limits.joint_beyond_rad
         self.upper = np.array(robot.upper, dtype=float) + limits.joint_beyond_rad
         self._soles0 = None
+        self._normals0 = None
         self._support = None
         self.tripped: str | None = None
 
@@ -370,13 +372,17 @@ class StateWatch:
         q = self.kin.configuration(state.base_position, quat, joints)
         self.kin.update(q, jacobians=False)
         soles = [self.kin.frame_placement(f) for f in self.kin.sole_frame_ids]
-        sole_tilt = float(np.degrees(np.arccos(np.clip(min(sole.rotation[2, 2] for sole in soles), -1.0, 1.0))))
-        if sole_tilt > self.limits.sole_tilt_deg:
-            return f"sole_tilt: {sole_tilt:.0f} degrees"
         positions = np.array([sole.translation for sole in soles])
+        normals = np.array([sole.rotation[:, 2] for sole in soles])
         if self._soles0 is None:
             self._soles0 = positions.copy()
+            self._normals0 = normals.copy()
             self._support = support_polygon([sole.homogeneous for sole in soles], self.robot.sole_size)
+        # against how each sole stood at activation: an IMU's bias or mounting offset is no tilt
+        turned = float(np.clip(np.einsum("ij,ij->i", normals, self._normals0).min(), -1.0, 1.0))
+        sole_tilt = float(np.degrees(np.arccos(turned)))
+        if sole_tilt > self.limits.sole_tilt_deg:
+            return f"sole_tilt: {sole_tilt:.0f} degrees"
         slip = float(np.linalg.norm(positions - self._soles0, axis=1).max())
         if slip > self.limits.sole_slip_m:
             return f"sole_slip: {slip * 100:.1f} cm"

@@ -220,6 +220,8 @@ class BridgeService:
                 self._loop()
             for entity in declared:
                 entity.undeclare()
+            self.stop_event.set()
+            status_thread.join(1.0)  # its last status must not land after the final one
             self._status_pub.put(encode_json(self.status()))
             return self.status()
         finally:

@@ -77,17 +77,15 @@ def test_only_the_controller_commands_and_only_the_learning_service_publishes_mo
     try:
         commands = _heard(sessions["bridge"], keys.robot_command("hrp4"))
         models = _heard(sessions["recorder"], keys.model("hrp4", "box"))
-        # the owners' puts go once the router has told them of the listeners (a loaded machine's
-        # router may take longer than a fixed pause); the others' go first
-        owned = {"controller": sessions["controller"].declare_publisher(keys.robot_command("hrp4")),
-                 "learning": sessions["learning"].declare_publisher(keys.model("hrp4", "box"))}
-        _wait_for(lambda: all(publisher.matching_status.matching for publisher in owned.values()))
-        for user in ("operator", "learning"):
-            sessions[user].put(keys.robot_command("hrp4"), f"command from {user}".encode())
-        for user in ("operator", "controller"):
-            sessions[user].put(keys.model("hrp4", "box"), f"model from {user}".encode())
-        owned["controller"].put(b"command from controller")
-        owned["learning"].put(b"model from learning")
+        # every put goes once the router has told its sender of the listeners (a loaded machine's
+        # router may take longer than a fixed pause; the rules deny puts, not declarations)
+        publishers = {(user, "command"): sessions[user].declare_publisher(keys.robot_command("hrp4"))
+                      for user in ("operator", "learning", "controller")}
+        publishers.update({(user, "model"): sessions[user].declare_publisher(keys.model("hrp4", "box"))
+                           for user in ("operator", "controller", "learning")})
+        _wait_for(lambda: all(publisher.matching_status.matching for publisher in publishers.values()))
+        for (user, what), publisher in publishers.items():  # the owners' last
+            publisher.put(f"{what} from {user}".encode())
         # a rogue queryable answering for the newest model is not heard either
         sessions["operator"].declare_queryable(keys.model_latest("hrp4", "box"),
                                                lambda query: query.reply(query.key_expr, b"rogue model"))

@@ -283,7 +283,7 @@ def screenshot_at(viewer, time_s: float, out, timeout_s: float = 60.0) -> None:
         state = viewer.get_state()
         ends = [t.end for r in state.recordings if r.store_id == state.active_recording
                 for t in r.timelines if t.name == "sim_time"]
-        if ends and ends[0] >= time_s * 1e9 and not state.loading and state.views:
+        if ends and ends[0] is not None and ends[0] >= time_s * 1e9 and not state.loading and state.views:
             break
         time.sleep(0.2)
     viewer.set_time("sim_time", duration=time_s, play_state="paused")

@@ -143,10 +143,12 @@ def test_metrics_of_a_recording_with_known_faults(box_model, mesh_run):
     steady = replace(physical, com_xy=mesh_run.com_xy, soles=mesh_run.soles, support=mesh_run.support)
     assert metrics(box_model, steady)["fell"] is False
     # ... and so is a sole rocking over its edge, however the base leans
+    from scipy.spatial.transform import Rotation
+
     rocking = steady.sole_normals.copy()
-    rocking[900, 0] = [np.sin(np.radians(4.0)), 0.0, np.cos(np.radians(4.0))]
+    rocking[900, 0] = Rotation.from_euler("y", 4.0, degrees=True).apply(rocking[0, 0])  # over its toes
     result = metrics(box_model, replace(steady, sole_normals=rocking))
-    assert result["fell"] is True and result["sole_tilt_max_deg"] == pytest.approx(4.0, abs=0.2)
+    assert result["fell"] is True and result["sole_tilt_max_deg"] == pytest.approx(4.0, abs=1e-6)
 
 
 @pytest.mark.parametrize("shift", [(0.0, 0.10, 0.0), (-0.05, 0.0, 0.0)], ids=["10cm-along", "5cm-closer"])
@@ -580,9 +582,10 @@ def test_a_simulated_robot_has_fallen_when_it_sinks_tilts_a_sole_leaves_its_supp
     assert not fallen(heights, 1.3, 0.05, 0.005)  # standing soles, however deep the bow
     assert fallen(heights * np.linspace(1.0, 0.5, 10), 0.0, 0.05, 0.0)
     assert fallen(heights, 3.5, 0.05, 0.0)  # a sole rocking over its edge
-    rocking = np.tile([0.0, 0.0, 1.0], (10, 2, 1))
+    rocking = np.tile([0.0, np.sin(np.radians(0.3)), np.cos(np.radians(0.3))], (10, 2, 1))  # HRP-4's stance
+    assert sole_tilt_max_deg(rocking) == pytest.approx(0.0, abs=1e-6)  # how they stood is no tilt
     rocking[-1, 1] = [np.sin(np.radians(4.0)), 0.0, np.cos(np.radians(4.0))]
-    assert sole_tilt_max_deg(rocking) == pytest.approx(4.0)
+    assert sole_tilt_max_deg(rocking) == pytest.approx(4.0, abs=0.05)
     assert fallen(heights, 0.0, -0.001, 0.0)
     assert fallen(heights, 0.0, 0.05, 0.021)
     assert not fallen(heights, 0.0, None, 0.0)  # no support polygon (sitting): not judged

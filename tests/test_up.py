@@ -212,9 +212,9 @@ def test_up_live_streams_the_run_to_a_viewer_at_an_address(model_file, tmp_path)
 
 
 def test_up_starts_the_robots_clock_only_once_the_recorder_listens(tmp_path):
-    """``up`` waits for the recorder's token (declared after its subscribers) before the bridge
-    starts, so that a slow recorder still hears the run from its first state; one that exits
-    meanwhile is a one-line error naming its log."""
+    """``up`` waits for the recorder's token (declared after its subscribers and the model's
+    answer) before the bridge starts, so that a slow recorder still hears the run from its first
+    state; one that exits meanwhile is a one-line error naming its log."""
     from motionmesh.app.up import Supervisor
     from motionmesh.errors import MotionMeshError
     from motionmesh.wire.session import open_session

@@ -90,10 +90,13 @@ class PeerConfig:
             raise ConfigError(f"--mode must be rmw_zenoh or zenoh_bridge, got {self.mode!r}")
         if not self.rate_hz > 0 or not self.lockstep_timeout_s > 0:
             raise ConfigError("--rate and --lockstep-timeout must be > 0")
+        if not self.joint_states_topic or not self.command_topic:
+            raise ConfigError("--joint-states-topic and --command-topic must name a topic")
 
 
 class Ros2Peer:
-    """The stand-in robot (module docstring); :meth:`run` until :meth:`stop` or the duration."""
+    """The stand-in robot (module docstring); :meth:`run` until :meth:`stop`, or the duration
+    once something subscribes to its JointState (never, if nothing does)."""
 
     def __init__(self, config: PeerConfig, on_ready=None):
         from motionmesh.robots.registry import load_robot
@@ -383,7 +386,7 @@ def add_parser(sub, formatter) -> None:
     peer.add_argument("--lockstep", action="store_true",
                       help="publish the next state once a command came (at most --lockstep-timeout later)")
     peer.add_argument("--lockstep-timeout", type=float, default=0.02, metavar="S")
-    peer.add_argument("--duration", type=float, default=None, metavar="S", help="stop this long after its JointState first has a subscriber (wall time)")
+    peer.add_argument("--duration", type=float, default=None, metavar="S", help="stop this long after its JointState first has a subscriber (wall time; never, if none comes)")
     peer.add_argument("--extra-joint", action="append", type=_extra_joint, metavar="NAME=RAD",
                       help="a joint it reports and commands that the model does not drive (a finger); repeat")
     peer.add_argument("--omit", action="append", metavar="JOINT", help="a model joint this robot lacks; repeat")

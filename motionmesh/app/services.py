@@ -156,40 +156,51 @@ def _session(args, settle_s: float = 0.5):
 
 
 #: ``status`` hears the liveliness tokens for at least this long, s (a peer found through gossip
-#: shows up late: a query sent at once reached only some of them).
+#: shows up late: a query sent at once reached only some of them), and until none came for
+#: :data:`STATUS_QUIET_S`.
 STATUS_SETTLE_S = 1.0
+STATUS_QUIET_S = 0.3
 
 
-def _token_seen(alive: set, sample) -> None:
-    import zenoh
-
-    if sample.kind == zenoh.SampleKind.DELETE:  # the service went away while we listened
-        alive.discard(str(sample.key_expr))
-    else:
-        alive.add(str(sample.key_expr))
+def _instance(key: str) -> tuple[str, str]:
+    """(service, instance name) of a liveliness token ``.../alive/<service>/<name>-<id>``."""
+    service, instance = key.rsplit("/", 2)[-2:]
+    return service, instance.rsplit("-", 1)[0]
 
 
 def cmd_status(args) -> int:
     """Who is alive, the bridge's mode and counters, the controller's phase and statistics:
     it listens until the alive bridge and controller have each said how they are (10 times
     a second), at most ``--wait`` s."""
+    import zenoh
+
     from motionmesh.wire.session import open_session
 
     session = open_session(args.connect, config_file=args.zenoh_config)
     try:
         received: dict = {}
         alive: set = set()
+        changed = [time.monotonic()]
+
+        def on_token(sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:  # the service went away while we listened
+                alive.discard(str(sample.key_expr))
+            else:
+                alive.add(str(sample.key_expr))
+            changed[0] = time.monotonic()
+
         subs = [session.declare_subscriber(keys.robot_status(args.robot),
                                            lambda s: received.__setitem__("bridge", decode_json(s.payload.to_bytes()))),
                 session.declare_subscriber(keys.controller_telemetry(args.name),
                                            lambda s: received.__setitem__("controller", decode_json(s.payload.to_bytes()))),
-                session.liveliness().declare_subscriber(keys.ALIVE_ALL, lambda s: _token_seen(alive, s), history=True)]
+                session.liveliness().declare_subscriber(keys.ALIVE_ALL, on_token, history=True)]
         started = time.monotonic()
 
         def heard_all() -> bool:
-            wanted = {"bridge": f"/alive/bridge/{args.robot}-", "controller": f"/alive/controller/{args.name}-"}
-            seen = tuple(alive)  # (a snapshot: the liveliness callback adds to it meanwhile)
-            return all(who in received for who, token in wanted.items() if any(token in key for key in seen))
+            instances = {_instance(key) for key in tuple(alive)}  # (a snapshot: the callback adds meanwhile)
+            wanted = {"bridge": ("bridge", args.robot), "controller": ("controller", args.name)}
+            return (time.monotonic() - changed[0] >= STATUS_QUIET_S
+                    and all(who in received for who, instance in wanted.items() if instance in instances))
 
         while time.monotonic() - started < args.wait and (time.monotonic() - started < STATUS_SETTLE_S
                                                           or not heard_all()):

@@ -270,11 +270,12 @@ class _Recorder:
             return  # the bridge repeats its first state until a controller answers
         self.states.append(state)
 
-    def wait_for_last_tick(self, timeout_s: float) -> bool:
+    def wait_for_last_tick(self, timeout_s: float, give_up=lambda: False) -> bool:
         """Wait until the controller's telemetry reports the tick of the last state recorded
-        (its counts lag by up to a telemetry period); False if it did not within ``timeout_s``."""
+        (its counts lag by up to a telemetry period); False if it did not within ``timeout_s``
+        or ``give_up()`` says it never will (the controller is gone)."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not give_up():
             tick = (self.telemetry or {}).get("tick") or {}
             sent = (self.bridge_status or {}).get("states_sent")
             if self.states and tick.get("seq", -1) >= self.states[-1].seq and sent == len(self.states):
@@ -409,7 +410,11 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
             said = bridge.last_line()
             raise MotionMeshError(f"the robot bridge failed (exit {bridge.process.returncode}"
                                   f"{': ' + said if said else ''}): see {bridge.log}")
-        recorder.wait_for_last_tick(timeout_s=30.0)  # the telemetry counted the last state's tick (at once, if it has)
+        # the telemetry counted the last state's tick (at once, if it has; a loaded machine's
+        # lockstep run may take seconds)
+        controller_gone = lambda: supervisor.services["controller"].process.poll() is not None  # noqa: E731
+        if not recorder.wait_for_last_tick(30.0 if settings.lockstep else 3.0, give_up=controller_gone):
+            supervisor.say("the controller's telemetry did not reach the last state: its counts in summary.json lag")
     finally:
         supervisor.stop_all()
         hub.close()
