@@ -106,6 +106,8 @@ def test_a_job_trains_reports_progress_stores_and_publishes_the_model(service, t
         time.sleep(0.2)
     states = [p["state"] for p in progress if p["job"] == reply["job"]]
     assert states[0] == "queued" and "running" in states and states[-1] == "done", progress[-1]
+    while not published and time.monotonic() < deadline:  # the model (MB) may come after "done" (bytes)
+        time.sleep(0.05)
     assert published and MeshModel.from_bytes(published[0]).scenario == "clap"
     model = learning.store.latest("hrp4", "clap")
     assert model is not None and model.model_id == progress[-1]["model_id"]

@@ -44,10 +44,14 @@ def test_up_runs_the_services_and_summarises_the_run(model_file, tmp_path, capsy
     box_z = np.array(recording["/transforms/objects/box"]["Transform3D:translation"]).reshape(-1, 3)[:, 2]
     assert box_z.max() - box_z[0] == pytest.approx(summary["task"]["object_lifted_m"], abs=1e-9)
     assert len(recording["/controller/c_cf"]["Scalars:scalars"]) > 10  # telemetry at 10 Hz while it stepped
-    # the mesh of the model the learning service published, drawn while the controller ran it
-    # (from 0.5 s on, at 20 Hz), and the COM per state
+    # the mesh of the model the learning service published, drawn at 20 Hz from when the
+    # recorder heard the controller run it (its telemetry, 10 a second of wall time: at 0.5 s
+    # here, at 0.84 s once on 2 cores busy twice over) to the end, and the COM per state
     mesh = recording["/world/mesh/weight"]
-    assert 35 <= len(mesh["sim_time"]) <= 41 and all(len(s) == 496 for s in mesh["LineStrips3D:strips"])
+    first, last = mesh["sim_time"][0].total_seconds(), mesh["sim_time"][-1].total_seconds()
+    assert 0.5 <= first <= 1.0 and last == pytest.approx(2.495, abs=0.05)
+    assert abs(len(mesh["sim_time"]) - ((last - first) / 0.05 + 1)) <= 1
+    assert all(len(s) == 496 for s in mesh["LineStrips3D:strips"])
     assert len(recording["/world/balance/com"]["Points3D:positions"]) == 500
 
 
