@@ -33,7 +33,7 @@ from motionmesh.errors import MotionMeshError
 from motionmesh.model_artifact import MeshModel, artifact_id, load_model
 from motionmesh.realtime import raise_priority, realtime_loop, yielding_to_the_loop
 from motionmesh.wire import WireError, decode_json, decode_state, encode_command, encode_json, keys
-from motionmesh.wire.queries import ask_for_newest_model, wait_for_meta
+from motionmesh.wire.queries import MODEL_ASK_PERIOD_S, ask_for_newest_model, wait_for_meta
 from motionmesh.wire.session import open_session
 
 log = logging.getLogger(__name__)
@@ -50,10 +50,6 @@ RESTART_GAP = 200
 STATS_WINDOW = 12000
 #: Where the newest misses began, kept for telemetry (where to look in a run's logs).
 MISSES_KEPT = 20
-#: Until a model arrives, the learning service's newest is asked for again this often, s: the
-#: first ask can reach no learning service (not up yet, or not yet routed on a loaded machine,
-#: where a lockstep run then waited forever) and a publication before the subscription is lost.
-MODEL_ASK_PERIOD_S = 1.0
 
 
 class Statistics:

@@ -26,12 +26,10 @@ from pathlib import Path
 
 from motionmesh.errors import ConfigError, MotionMeshError
 from motionmesh.wire import WireError, decode_command, decode_json, decode_state, keys
-from motionmesh.wire.queries import ask_for_newest_model, wait_for_meta
+from motionmesh.wire.queries import MODEL_ASK_PERIOD_S, ask_for_newest_model, wait_for_meta
 from motionmesh.wire.session import open_session
 
 
-#: Until a model is drawn, the learning service's newest is asked for this often, s.
-MODEL_ASK_PERIOD_S = 1.0
 #: How long the recorder waits for the learning service's answer before it says it is alive, s
 #: (``up`` starts the robot's clock then: a model that came after the run's first states, on a
 #: loaded machine, drew the mesh from later on; the ask's own timeout is 2 s).

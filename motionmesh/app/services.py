@@ -16,6 +16,7 @@ import time
 
 from motionmesh.errors import MotionMeshError
 from motionmesh.wire import decode_json, keys
+from motionmesh.wire.queries import token_alive
 
 
 def serve(service, name: str) -> int:
@@ -256,7 +257,7 @@ def _wait_for_token(session, key: str, timeout_s: float) -> bool:
     reachable), at most ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if any(r.ok is not None for r in session.liveliness().get(key, timeout=0.5)):
+        if token_alive(session, key):
             return True
         time.sleep(0.1)
     return False

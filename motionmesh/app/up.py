@@ -32,6 +32,7 @@ import numpy as np
 
 from motionmesh.errors import MotionMeshError
 from motionmesh.wire import decode_json, decode_state, encode_json, keys
+from motionmesh.wire.queries import token_alive
 from motionmesh.wire.session import DEFAULT_ENDPOINT, open_session
 
 #: Robot time at which the controller starts the motion, s (the robot settles on its feet first).
@@ -211,7 +212,7 @@ class Supervisor:
         exits or stays silent meanwhile is a one-line error naming its log."""
         service, key = self.services[name], keys.alive_any(name)
         deadline = time.monotonic() + timeout_s
-        while not any(reply.ok is not None for reply in hub.liveliness().get(key, timeout=1.0)):
+        while not token_alive(hub, key, timeout_s=1.0):
             if service.process.poll() is not None or time.monotonic() > deadline:
                 said = service.last_line()
                 state = (f"exited ({service.process.returncode})" if service.process.poll() is not None

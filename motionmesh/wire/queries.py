@@ -1,6 +1,6 @@
 """Asking the running system on the wire: a JSON query, the bridge's meta (every service that
-needs the robot's static facts waits for it the same way), and the learning service's newest
-model."""
+needs the robot's static facts waits for it the same way), the learning service's newest
+model, and whether a service's liveliness token is visible."""
 
 from __future__ import annotations
 
@@ -32,6 +32,17 @@ def wait_for_meta(session, robot: str, timeout_s: float, stop: threading.Event) 
                                   f"(is `motionmesh bridge` running on the same Zenoh endpoint?)")
         time.sleep(0.2)
     raise MotionMeshError("stopped before the robot bridge answered")
+
+
+#: Until a service has a model, it asks the learning service for the newest this often, s: the
+#: first ask can reach no learning service (not up yet, or not yet routed on a loaded machine,
+#: where a lockstep run then waited forever) and a publication before the subscription is lost.
+MODEL_ASK_PERIOD_S = 1.0
+
+
+def token_alive(session, key: str, timeout_s: float = 0.5) -> bool:
+    """A liveliness token matching ``key`` is visible from ``session`` (its service reachable)."""
+    return any(reply.ok is not None for reply in session.liveliness().get(key, timeout=timeout_s))
 
 
 def ask_for_newest_model(session, robot: str, task: str, take, timeout_s: float = 2.0) -> None:
