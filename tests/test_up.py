@@ -155,9 +155,13 @@ def test_operators_pause_resume_and_read_the_status_of_a_running_system(model_fi
             said["paused_at"] = len(recorder.states)
         elif "pause" in said and "resume" not in said and count > said["paused_at"] + 40:
             said["resume"] = main(["motion", "resume", "--connect", endpoint])
+        elif "resume" in said and "again" not in said and (recorder.telemetry or {}).get("phase") == "running":
+            # once a tick applied the resume (a fast machine's lockstep run had none in between)
             said["again"] = main(["motion", "resume", "--connect", endpoint])  # nothing to resume
 
-    settings = UpSettings(model=str(model_file), lockstep=True, duration_s=8.0, out=str(tmp_path / "run"),
+    # (robot time long enough for the operator's commands, each a session of its own, on a fast
+    # machine whose lockstep run goes at 500 states a second)
+    settings = UpSettings(model=str(model_file), lockstep=True, duration_s=16.0, out=str(tmp_path / "run"),
                           endpoint=endpoint, quiet=True)
     summary = json.loads(run_up(settings, on_watch=operate).read_text())
     out, err = capsys.readouterr()
