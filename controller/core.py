@@ -30,15 +30,16 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
+from controller.build import build_controller
+from controller.config import ControllerConfig
 from controller.object_points import ObjectPoints
-from controller.settings import IKSettings
 from controller.solve_ik import lockstep_clock
 from controller.whole_body import MeshIKController, settle_fraction
-from motionmesh.errors import ConfigError, MotionMeshError
+from motionmesh.errors import MotionMeshError
 from motionmesh.lifecycle import LifecycleState, require
 from motionmesh.model_artifact import MeshModel
 from motionmesh.robots.registry import half_sitting_configuration, load_robot
@@ -47,51 +48,7 @@ from motionmesh.wire import CommandMessage, StateMessage
 IDLE, RUNNING, PAUSED, DONE = "idle", "running", "paused", "done"
 ACTIONS = ("start", "pause", "resume", "restart")
 
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    """The ``[controller]`` section of a service config.
-
-    Attributes:
-        name: this controller's key chunk (``motionmesh/controller/<name>/...``).
-        robot: the robot name whose state it answers (``motionmesh/robot/<robot>/...``).
-        task: the model's task (``motionmesh/models/<robot>/<task>``).
-        settle_s: time to move from the measured posture onto the model's first frame, s
-            (``reproduce``'s default).
-        start_at_s: the robot time (the states' ``time_s``) at which the motion starts, what
-            ``up`` runs; None: wait for ``start`` on the control queryable. A controller that
-            first sees the robot after that time (restarted after a crash) joins the motion at
-            the robot's current time, from the measured posture.
-        speed: how fast the motion plays, its settle included (1: as demonstrated); None: at the
-            bridge's ``velocity_scale`` (its meta; a robot's first runs are slow, the
-            simulation's are not), so that its safety filter seldom has to cut a step.
-        tick_budget_s: the solver's budget per tick (``IKSettings.tick_budget_s``), s: the 5 ms
-            period less the bridge's step reserve (1.5 ms) and the wire's round trip; the box
-            scene's table and object guard make a tick 0.6 ms slower than the bench's.
-    """
-
-    name: str = "main"
-    robot: str = "hrp4"
-    task: str = "box"
-    settle_s: float = 1.0
-    start_at_s: float | None = None
-    speed: float | None = None
-    tick_budget_s: float = 0.003
-
-    def __post_init__(self):
-        from motionmesh.config import KNOWN_SCENARIOS
-
-        if self.task not in KNOWN_SCENARIOS:
-            raise ConfigError(f"the controller's task must be one of {', '.join(KNOWN_SCENARIOS)}, got {self.task!r}")
-        if not self.settle_s >= 0:
-            raise ConfigError(f"the controller's settle_s must be >= 0, got {self.settle_s}")
-        if self.speed is not None and not 0 < self.speed <= 1:
-            raise ConfigError(f"the controller's speed must be in (0, 1], got {self.speed}")
-        if self.start_at_s is not None and not self.start_at_s >= 0:
-            raise ConfigError(f"the controller's start_at_s must be >= 0, got {self.start_at_s}")
-        if not 0 < self.tick_budget_s < 0.005:  # the wire's 5 ms period
-            raise ConfigError("the controller's tick_budget_s must be within (0, 0.005) s, "
-                              f"got {self.tick_budget_s}")
+__all__ = ["ACTIONS", "ControllerConfig", "ControllerCore", "TickRecord"]
 
 
 @dataclass
@@ -108,14 +65,14 @@ class TickRecord:
     outcome: str
     reason: str
     model_id: str
+    d_man: float = math.nan  # the tick's median D_man over the active edges (manipulability on), m/s per rad/s
 
 
 class ControllerCore:
     """The pure core of the controller service (module docstring).
 
     Args:
-        config: the ``[controller]`` section.
-        ik_settings: gains and solver settings (the paper's by default).
+        config: the ``[controller]`` section: the method's options, ``config.ik`` its gains.
         clock: the solver budget's clock (``time.perf_counter``; lockstep tests may inject
             :func:`controller.solve_ik.lockstep_clock`). A bridge whose meta says ``lockstep``
             (its robot's clock waits for each command) replaces it with
@@ -124,10 +81,9 @@ class ControllerCore:
             the run (a descheduled tick fell back to stage 1 and moved a box run's lift).
     """
 
-    def __init__(self, config: ControllerConfig = ControllerConfig(), ik_settings: IKSettings | None = None,
-                 clock=time.perf_counter):
+    def __init__(self, config: ControllerConfig = ControllerConfig(), clock=time.perf_counter):
         self.config = config
-        self.ik = replace(ik_settings or IKSettings(), tick_budget_s=config.tick_budget_s)
+        self.ik = config.ik
         self.clock = clock
         self.state = LifecycleState.UNCONFIGURED
         self.meta: dict | None = None
@@ -155,7 +111,8 @@ class ControllerCore:
     # -- lifecycle ------------------------------------------------------------------------
     def configure(self, meta: dict) -> None:
         """Take the bridge's static facts (its ``meta`` reply): robot, joint order, objects,
-        obstacles. A robot whose joint order differs from our model of it is refused."""
+        obstacles. A robot whose joint order differs from our model of it is refused, and so is
+        constraints off on any robot but a kinematic one (the meta's ``kinematic``)."""
         require(self, self.state, LifecycleState.UNCONFIGURED, "configure")
         try:
             robot = load_robot(meta["robot"])
@@ -176,6 +133,13 @@ class ControllerCore:
         lockstep = meta.get("lockstep", False)
         if not isinstance(lockstep, bool):
             raise MotionMeshError(f"the bridge's meta has a lockstep of {lockstep!r}, not true or false")
+        posture = meta.get("posture", "standing")
+        if posture != self.config.posture:
+            raise MotionMeshError(f"the bridge's robot is {posture}, this controller runs the {self.config.posture} "
+                                  f"posture: start both with the same --posture")
+        if not self.config.constraints and meta.get("kinematic") is not True:
+            raise MotionMeshError("constraints off holds the robot's base in place (Fig. 6, left), which only a "
+                                  "kinematic robot can do: this robot stands on its own feet (use constraints on)")
         if lockstep:
             self.clock = lockstep_clock
         self.meta, self.robot = meta, robot
@@ -199,8 +163,11 @@ class ControllerCore:
 
     # -- from other threads -----------------------------------------------------------------
     def prepare(self, model: MeshModel) -> MeshIKController:
-        """Build the controller for ``model`` (tens of ms: call it off the tick's thread).
-        Raises :class:`MotionMeshError` for a model of another robot or task."""
+        """Build the controller for ``model`` with the config's options
+        (:func:`controller.build.build_controller`; its edge selection included: tens of ms to
+        seconds, so call it off the tick's thread). Raises :class:`MotionMeshError` for a model
+        of another robot or task, or one the options do not fit (the joint method without a
+        joint baseline)."""
         if self.robot is None:
             raise MotionMeshError("configure the controller before giving it a model")
         if model.robot != self.robot.name:
@@ -211,7 +178,7 @@ class ControllerCore:
         if n_objects and (len(self._object_local) != 1 or len(self._object_local[0][1]) != n_objects):
             raise MotionMeshError(f"the model has {n_objects} object points, the bridge's objects "
                                   f"{[(n, len(p)) for n, p in self._object_local]}")
-        controller = MeshIKController(self.robot, model, self.ik, obstacles=self._obstacles or None,
+        controller = build_controller(self.robot, model, self.config, obstacles=self._obstacles or None,
                                       guard_object=n_objects == 8, clock=self.clock)
         # one tick here, so that the first real one finds its solvers' workspaces set up
         q = half_sitting_configuration(self.robot, controller.kin.model)
@@ -282,8 +249,10 @@ class ControllerCore:
         hold = outcome == "hold"
         model_id = self.model_id
         command = CommandMessage(state.seq, self._target, model_id, hold)
+        weighting = self.controller.weighting if self.controller is not None else None
+        d_man = weighting.d_man_median if weighting is not None and outcome != "hold" else math.nan
         record = TickRecord(state.seq, float(state.time_s), self.phase, frame, c_cf, time.perf_counter() - start,
-                            iterations, outcome, reason, model_id[:16])
+                            iterations, outcome, reason, model_id[:16], d_man)
         return command, record
 
     def _take_pending(self, state: StateMessage) -> None:

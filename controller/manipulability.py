@@ -51,10 +51,12 @@ from motionmesh.errors import MotionMeshError
 
 __all__ = [
     "DEFAULT_DAMPING",
+    "ManipulabilityReweighting",
     "ManipulabilityWeighting",
     "apply",
     "directional_manipulability",
     "manipulability_weights",
+    "reweight",
     "relative_jacobians",
 ]
 
@@ -352,3 +354,44 @@ def apply(weights_t: np.ndarray, d_man: np.ndarray, normalise: bool = False) -> 
         if active.any():
             out /= np.median(d[active])
     return out
+
+
+class ManipulabilityReweighting:
+    """A controller's per-tick ``weighting``: W_t = D_man f(S_t^-1) (eq. 21) at the measured q.
+
+    Called by :class:`controller.whole_body.MeshIKController` after its forward kinematics, so
+    that D_man (eq. 20) is that of this tick's configuration. ``scaling`` is
+    :attr:`controller.config.ControllerConfig.manipulability_scaling`: ``none`` (eq. 21 as
+    written), ``median`` (D_man over its median on the active edges) or ``scale-only`` (every
+    weight times that median: the control). ``d_man_median`` is the last tick's median D_man over
+    the active edges, m/s per rad/s, for telemetry.
+
+    Args:
+        kinematics: the controller's :class:`~motionmesh.kinematics.RobotKinematics`.
+        edges: (E, 2) the model's edges.
+        n_robot_points: the mesh's robot points (the rest are object points).
+        scaling: see above.
+    """
+
+    def __init__(self, kinematics, edges: np.ndarray, n_robot_points: int, scaling: str = "none"):
+        if scaling not in ("none", "median", "scale-only"):
+            raise MotionMeshError(f"manipulability scaling must be none, median or scale-only, got {scaling!r}")
+        self.d_man = ManipulabilityWeighting(kinematics, edges, n_robot_points)
+        self.scaling = scaling
+        self.d_man_median = float("nan")
+
+    def __call__(self, kinematics, weights_t: np.ndarray, object_points: np.ndarray) -> np.ndarray:
+        d_man = self.d_man(kinematics, object_points if len(object_points) else None)
+        active = weights_t > 0
+        self.d_man_median = float(np.median(d_man[active])) if active.any() else float("nan")
+        return reweight(weights_t, d_man, self.scaling)
+
+
+def reweight(weights_t: np.ndarray, d_man: np.ndarray, scaling: str = "none") -> np.ndarray:
+    """W_t from f(S_t^-1) and D_man (eq. 21) under a scaling (:class:`ManipulabilityReweighting`):
+    ``none`` and ``median`` are :func:`apply` without and with ``normalise``; ``scale-only``
+    multiplies every weight by the median D_man over the active edges (weight > 0)."""
+    if scaling == "scale-only":
+        active = weights_t > 0
+        return weights_t * (np.median(d_man[active]) if active.any() else 1.0)
+    return apply(weights_t, d_man, normalise=scaling == "median")

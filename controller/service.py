@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 import queue
 import threading
 import time
@@ -63,9 +64,14 @@ class Statistics:
         self.holds: collections.Counter = collections.Counter()
         self.outcomes: collections.Counter = collections.Counter()
         self.worst: TickRecord | None = None
+        self.d_man_ticks, self.d_man_sum, self.d_man_min = 0, 0.0, math.inf  # manipulability on (eq. 20)
 
     def add(self, record: TickRecord) -> None:
         self.ticks += 1
+        if record.d_man == record.d_man:  # not NaN: a tick that weighted by manipulability
+            self.d_man_ticks += 1
+            self.d_man_sum += record.d_man
+            self.d_man_min = min(self.d_man_min, record.d_man)
         if self.worst is None or record.compute_s > self.worst.compute_s:
             self.worst = record
         self.compute_s.append(record.compute_s)
@@ -83,8 +89,10 @@ class Statistics:
     def counts(self) -> dict:
         """The counts (cheap: every telemetry message carries them up to date)."""
         # tuple() copies in one C call: the tick thread may append while this thread iterates
+        d_man = ({"ticks": self.d_man_ticks, "mean": self.d_man_sum / self.d_man_ticks, "min": self.d_man_min}
+                 if self.d_man_ticks else None)  # the ticks' median D_man over the active edges, m/s per rad/s
         return {"ticks": self.ticks, "missed": self.missed, "missed_at": [list(gap) for gap in tuple(self.missed_at)],
-                "holds": dict(self.holds), "outcomes": dict(self.outcomes)}
+                "holds": dict(self.holds), "outcomes": dict(self.outcomes), "d_man": d_man}
 
     def summary(self) -> dict:
         """The counts, the tick's percentiles and the worst tick (a sort: once a second)."""
@@ -200,12 +208,16 @@ class ControllerService:
     def _telemetry_loop(self) -> None:
         period = 1.0 / TELEMETRY_HZ
         bad_states = 0
+        options = self.config.options()
         newest, summary, summarised = None, self.stats.summary(), time.monotonic()
         while not self.stop_event.wait(period):
             bad_states, newest = self._collect_records(bad_states, newest)
             if time.monotonic() - summarised >= 1.0 / STATISTICS_HZ or self.stop_event.is_set():
                 summary, summarised = self.stats.summary(), time.monotonic()
-            message = {"controller": self.config.name, "phase": self.core.phase, **summary, **self.stats.counts(),
+            running = self.core.controller
+            message = {"controller": self.config.name, "phase": self.core.phase, "options": options,
+                       "edges_in_cost": None if running is None else running.edges_in_cost,
+                       **summary, **self.stats.counts(),
                        "bad_states": bad_states,
                        "priority": self.priority,
                        "error": self.error}

@@ -97,9 +97,10 @@ class IKSettings:
         qp_solver: the QP backend of both stages (:mod:`controller.qp`): ``daqp`` (default; a dense
             active-set solver: exact, warm started by the working set, 3.5x faster than OSQP on
             the box's ticks, measured side by side) or ``osqp`` (ADMM, the first solver).
-        tick_budget_s: time budget of one tick's IK, s (:mod:`controller.solve_ik`: stage 2 is
-            skipped once it is spent, and each stage's time limit is what is left); 2 ms leaves
-            a 200 Hz tick's other 3 ms to the robot's state and command.
+        tick_budget_s: the one time budget of a tick's IK, s (:mod:`controller.solve_ik`: stage 2
+            is skipped once it is spent, and each stage's time limit is what is left); 3 ms is the
+            5 ms period less the bridge's step reserve (1.5 ms) and the wire's round trip (0.5 ms).
+            A lockstep run (:func:`controller.solve_ik.lockstep_clock`) never spends it.
         daqp_max_iter: DAQP's iteration cap per stage; a warm-started tick takes 1-11
             (box, HRP-4), a cold start some 40, and each iteration costs a few microseconds.
         osqp_eps: OSQP's absolute and relative tolerances. Polishing returns the exact
@@ -137,7 +138,7 @@ class IKSettings:
     collision_damper_gain: float = 0.2
     rank_tolerance: float = 1e-6
     qp_solver: str = "daqp"
-    tick_budget_s: float = 0.002
+    tick_budget_s: float = 0.003
     daqp_max_iter: int = 200
     osqp_eps: float = 1e-5
     osqp_max_iter: int = 4000

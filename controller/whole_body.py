@@ -56,7 +56,7 @@ from controller.tasks import (
 )
 from motionmesh.distance_mesh import edge_lengths
 from motionmesh.kinematics import RobotKinematics
-from motionmesh.postures import leg_joint_names
+from motionmesh.postures import POSTURES, leg_joint_names
 from motionmesh.model_artifact import MeshModel
 from controller.tasks.environment_collision_task import (
     FOREARM_KEYPOINTS,
@@ -66,7 +66,6 @@ from controller.tasks.environment_collision_task import (
 )
 from motionmesh.robots.registry import RobotDescription
 
-POSTURES = ("standing", "sitting")
 @dataclass
 class StepInfo:
     """What one tick did (all at the measured q, before the step).
@@ -173,6 +172,8 @@ class _PrioritizedController:
             if not (np.all(np.isfinite(weights_override)) and np.all(weights_override >= 0)):
                 raise ValueError("weights_override must be finite and >= 0")
         self.weights = model.weights if weights_override is None else weights_override
+        #: edges the cost weights at some frame (the rest were left out or not selected, sec. II-E)
+        self.edges_in_cost = int(np.count_nonzero(self.weights.any(axis=0)))
         self.weighting = weighting
 
         self.constraints = bool(constraints)

@@ -91,7 +91,7 @@ def _build(config_class, table: dict, where: str):
         values[name] = _value(hints[name], value, f"{where} {name}")
     try:
         return config_class(**values)
-    except ConfigError as exc:  # its own range checks, said with the file
+    except (ConfigError, ValueError) as exc:  # its own range checks, said with the file
         raise ConfigError(f"{where}: {exc}") from None
 
 

@@ -321,15 +321,19 @@ class StateWatch:
         safety: the :class:`SafetyFilter` to trip.
         limits: the thresholds.
         base_pose: the backend measures the base pose (the simulator does).
+        seated: the robot sits, its base welded on a seat: its soles and COM no longer carry it,
+            so the sole-tilt, sole-slip and COM trips are off (its joints and the base's tilt stay
+            watched).
     """
 
     REASONS = ("joint_beyond_limit", "base_tilt", "sole_tilt", "sole_slip", "com_outside_support")
 
     def __init__(self, robot: RobotDescription, safety: SafetyFilter, limits: TripLimits = TripLimits(),
-                 base_pose: bool = True):
+                 base_pose: bool = True, seated: bool = False):
         from motionmesh.kinematics import RobotKinematics
 
         self.robot, self.safety, self.limits, self.base_pose = robot, safety, limits, bool(base_pose)
+        self.seated = bool(seated)
         self.kin = RobotKinematics(robot, ())
         self.lower = np.array(robot.lower, dtype=float) - limits.joint_beyond_rad
         self.upper = np.array(robot.upper, dtype=float) + limits.joint_beyond_rad
@@ -337,6 +341,12 @@ class StateWatch:
         self._normals0 = None
         self._support = None
         self.tripped: str | None = None
+
+    def watched(self) -> tuple[str, ...]:
+        """The trips this watch can make (what the bridge says at start)."""
+        if not self.base_pose:
+            return self.REASONS[:1]
+        return self.REASONS[:2] if self.seated else self.REASONS
 
     def reset(self) -> None:
         """Stand where the robot is now: soles and support polygon from the next state."""
@@ -369,6 +379,8 @@ class StateWatch:
         tilt = float(np.degrees(np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0))))
         if tilt > self.limits.tilt_deg:
             return f"base_tilt: {tilt:.0f} degrees"
+        if self.seated:
+            return None
         q = self.kin.configuration(state.base_position, quat, joints)
         self.kin.update(q, jacobians=False)
         soles = [self.kin.frame_placement(f) for f in self.kin.sole_frame_ids]

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from motionmesh.errors import ConfigError, MotionMeshError
+from motionmesh.postures import POSTURES
 from motionmesh.realtime import LatenessHistogram, PeriodicClock, raise_priority, realtime_loop
 from motionmesh.wire import StateMessage, WireError, decode_command, encode_json, encode_state, keys
 from motionmesh.wire.session import open_session
@@ -70,6 +71,10 @@ class BridgeConfig:
             On a robot the first period waits the same way (nothing is sent meanwhile).
         backend: ``pybullet`` (the simulation) or ``ros2`` (a ros2_control robot, ``[bridge.ros2]``).
         ros2: how to reach the ros2 backend's robot (:class:`~robot_bridge.ros2_backend.Ros2Config`).
+        posture: ``standing``, or ``sitting``: the seated scene (the base welded on a seat, the
+            legs at their seated angles), watched by the trips that apply to a seated robot (its
+            joints; not its soles or COM, which no longer carry it). The meta says which, and a
+            controller of the other posture refuses the robot.
     """
 
     robot: str = "hrp4"
@@ -82,8 +87,11 @@ class BridgeConfig:
     physics_step_s: float | None = None
     solver_iterations: int | None = None
     ros2: Ros2Config = field(default_factory=Ros2Config)
+    posture: str = "standing"
 
     def __post_init__(self):
+        if self.posture not in POSTURES:
+            raise ConfigError(f"the bridge's posture must be one of {', '.join(POSTURES)}, got {self.posture!r}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"the bridge's backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         if not self.lockstep_wait_s > 0:
@@ -120,7 +128,8 @@ class BridgeService:
         self.connect, self.zenoh_config = connect, zenoh_config
         from robot_bridge.safety import StateWatch
 
-        self.watch = StateWatch(robot, backend.safety, config.trips, base_pose=description.base_pose)
+        self.watch = StateWatch(robot, backend.safety, config.trips, base_pose=description.base_pose,
+                                seated=config.posture == "sitting")
         self.stop_event = threading.Event()
         self._lock = threading.Condition()
         self._seq = 0  # the newest state's seq
@@ -146,6 +155,7 @@ class BridgeService:
     def meta(self) -> dict:
         backend, robot = self.backend, self.robot
         return {"robot": robot.name, "backend": backend.kind, "period_s": backend.period_s,
+                "posture": self.config.posture,
                 "lockstep": self.lockstep_clock, "joint_names": list(backend.joint_names),
                 "lower": list(map(float, robot.lower)), "upper": list(map(float, robot.upper)),
                 "velocity_limit": list(map(float, robot.velocity_limit)),
@@ -338,14 +348,19 @@ class BridgeService:
                 return
 
 
-def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0)):
-    """The scene of ``model``'s task: the box on its table where the demonstrations had it,
-    moved by ``object_offset``, or the robot alone. A scene that cannot start safely (the box
-    inside the robot, below the floor) is a :class:`~robot_bridge.scene.SceneError` here,
-    before anything moves."""
+def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0), posture: str = "standing"):
+    """The scene of ``model``'s task: the seated robot (``posture`` sitting), the box on its
+    table where the demonstrations had it, moved by ``object_offset``, or the robot alone. A
+    scene that cannot start safely (the box inside the robot, below the floor) is a
+    :class:`~robot_bridge.scene.SceneError` here, before anything moves."""
     from robot_bridge.scene import Scene
 
-    if model.object_trajectory is not None:
+    if posture == "sitting":
+        if model.object_trajectory is not None:
+            raise MotionMeshError(f"the seated scene has no table: the {model.scenario} model's object has nowhere "
+                                  f"to stand (sitting runs a task without an object, such as clap)")
+        scene = Scene.sitting()
+    elif model.object_trajectory is not None:
         scene = Scene.reproduction_box(model.object_trajectory[0], object_offset, end_corners=model.object_trajectory[-1])
     else:
         scene = Scene.free()
@@ -366,7 +381,7 @@ def robot_bridge(model, config: BridgeConfig, object_offset=(0.0, 0.0, 0.0), con
     robot = load_robot(config.robot)
     if model.robot != robot.name:
         raise MotionMeshError(f"the model is for {model.robot}, the bridge drives {robot.name}")
-    scene = simulated_scene(model, robot, object_offset)
+    scene = simulated_scene(model, robot, object_offset, config.posture)
     objects, poses, halves = {}, {}, {}
     if scene.kind == "box":
         objects["box"] = BOX_CORNER_OFFSETS.copy()
@@ -392,7 +407,7 @@ def simulated_bridge(model, config: BridgeConfig = BridgeConfig(), object_offset
     robot = load_robot(config.robot)
     if model.robot != robot.name:
         raise MotionMeshError(f"the model is for {model.robot}, the bridge simulates {robot.name}")
-    scene = simulated_scene(model, robot, object_offset)
+    scene = simulated_scene(model, robot, object_offset, config.posture)
     physics = {k: v for k, v in (("physics_step_s", config.physics_step_s),
                                  ("solver_iterations", config.solver_iterations)) if v is not None}
     backend = PyBulletBackend(robot, scene, lockstep=True, **physics)  # the bridge's loop paces the clock

@@ -213,3 +213,52 @@ def test_a_lockstep_robots_ticks_are_budgeted_by_its_clock_not_the_machines_load
 def test_a_meta_whose_lockstep_is_not_a_flag_is_refused(robot):
     with pytest.raises(Exception, match="lockstep of 'yes', not true or false"):
         ControllerCore().configure({**_meta(robot), "lockstep": "yes"})
+
+
+def _run(config, robot, box_model, ticks=40):
+    """The joint targets of ``ticks`` running ticks of a core with ``config``, and its records."""
+    core = ControllerCore(config, clock=lockstep_clock)
+    core.configure(_meta(robot))
+    core.activate()
+    states = Robot(robot, box_model)
+    core.offer(box_model)
+    core.tick(states.state())
+    core.request("start")
+    out = [core.tick(states.state()) for _ in range(ticks)]
+    return core, np.array([c.joint_positions for c, _ in out]), [r for _, r in out]
+
+
+def test_every_option_of_the_method_runs_in_the_core_and_changes_what_it_commands(robot, box_model):
+    from controller.whole_body import JointIKController, MeshIKController
+
+    base = ControllerConfig(settle_s=0.05)
+    core, mesh, records = _run(base, robot, box_model)
+    assert type(core.controller) is MeshIKController and core.controller.edges_in_cost == 438  # the free edges
+    assert all(r.d_man != r.d_man for r in records)  # no manipulability: no D_man
+    core, joint, _ = _run(replace(base, method="joint"), robot, box_model)
+    assert type(core.controller) is JointIKController
+    assert np.abs(joint - mesh).max() > 1e-3
+    core, weighted, records = _run(replace(base, manipulability=True), robot, box_model)
+    d_man = [r.d_man for r in records if r.outcome == "full"]
+    assert len(d_man) > 30 and all(0.01 < d < 1.0 for d in d_man)  # m/s per rad/s (~0.1-0.2 on HRP-4)
+    assert np.abs(weighted - mesh).max() > 1e-4
+    core, sparse, _ = _run(replace(base, edges_fraction=0.1, selection="spring"), robot, box_model)
+    assert core.controller.edges_in_cost == 50  # round(0.1 x 496), chosen when the model was prepared
+    assert np.abs(sparse - mesh).max() > 1e-4
+
+
+def test_constraints_off_is_only_for_a_kinematic_robot(robot, box_model):
+    from motionmesh.errors import MotionMeshError
+
+    with pytest.raises(MotionMeshError, match="only a kinematic robot"):
+        ControllerCore(ControllerConfig(constraints=False)).configure(_meta(robot))
+    ControllerCore(ControllerConfig(constraints=False)).configure({**_meta(robot), "kinematic": True})
+
+
+def test_a_bridge_of_the_other_posture_is_refused(robot):
+    from motionmesh.errors import MotionMeshError
+
+    with pytest.raises(MotionMeshError, match="the bridge's robot is standing, this controller runs the sitting"):
+        ControllerCore(ControllerConfig(posture="sitting", task="clap")).configure(_meta(robot, with_box=False))
+    ControllerCore(ControllerConfig(posture="sitting", task="clap")).configure(
+        {**_meta(robot, with_box=False), "posture": "sitting"})

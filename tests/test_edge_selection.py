@@ -8,7 +8,7 @@ import pytest
 
 from learning import pipeline
 from learning.demos.generate import generate_demonstrations
-from learning.edge_selection import (
+from controller.edge_selection import (
     DEFAULT_REGULARISATION,
     greedy_spring_removal,
     mean_points_from_prototype,

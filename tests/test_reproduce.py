@@ -333,16 +333,16 @@ def test_cli_options_map_onto_the_settings():
     argv = ["reproduce", "--model", "m.mmm", "--out", "o", "--method", "joint", "--posture", "sitting",
             "--object-offset", "-0.05,0,0.01", "--edges-fraction", "0.1", "--selection", "simple",
             "--physics", "on"]
-    s = _reproduction_settings(build_parser().parse_args(_attach_negative_values(argv)))
+    s, _ = _reproduction_settings(build_parser().parse_args(_attach_negative_values(argv)))
     assert s == ReproductionSettings(method="joint", posture="sitting", object_offset=(-0.05, 0.0, 0.01),
                                      edges_fraction=0.1, selection="simple", physics=True)
     argv = ["reproduce", "--model", "m.mmm", "--out", "o", "--constraints", "off"]
-    assert _reproduction_settings(build_parser().parse_args(argv)) == ReproductionSettings(constraints=False)
+    assert _reproduction_settings(build_parser().parse_args(argv))[0] == ReproductionSettings(constraints=False)
     argv = ["reproduce", "--model", "m.mmm", "--out", "o", "--manipulability", "on",
             "--manipulability-scaling", "median"]
-    s = _reproduction_settings(build_parser().parse_args(argv))
+    s, _ = _reproduction_settings(build_parser().parse_args(argv))
     assert s == ReproductionSettings(manipulability=True, manipulability_scaling="median")
-    assert _reproduction_settings(build_parser().parse_args(argv[:5])) == ReproductionSettings()
+    assert _reproduction_settings(build_parser().parse_args(argv[:5]))[0] == ReproductionSettings()
     assert _attach_negative_values(["--object-offset", "-.1,0,0", "--x", "-1"]) == ["--object-offset=-.1,0,0", "--x", "-1"]
     assert _attach_negative_values(["--obj", "-0.05,0,0", "--o", "-1"]) == ["--obj=-0.05,0,0", "--o", "-1"]
 
@@ -512,13 +512,13 @@ def test_fastest_joint_row_names_the_peak(box_model, mesh_run):
 
 def test_manipulability_scalings():
     from motionmesh.errors import MotionMeshError
-    from motionmesh.app.reproduce import _manipulability_weights
+    from controller.manipulability import reweight
 
     w = np.array([1.0, 2.0, 0.0, 4.0])  # edge 2 left out
     d = np.array([0.1, 0.2, 9.0, 0.4])
-    np.testing.assert_allclose(_manipulability_weights(w, d, "none"), w * d)
-    np.testing.assert_allclose(_manipulability_weights(w, d, "median"), w * d / 0.2)  # median over active edges
-    np.testing.assert_allclose(_manipulability_weights(w, d, "scale-only"), w * 0.2)  # same scale, no per-edge D_man
+    np.testing.assert_allclose(reweight(w, d, "none"), w * d)
+    np.testing.assert_allclose(reweight(w, d, "median"), w * d / 0.2)  # median over active edges
+    np.testing.assert_allclose(reweight(w, d, "scale-only"), w * 0.2)  # same scale, no per-edge D_man
     with pytest.raises(MotionMeshError):
         ReproductionSettings(manipulability=True, manipulability_scaling="max")
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from controller.core import ControllerConfig
+from controller.settings import IKSettings
 from learning.service import LearningConfig
 from motionmesh.app.services import service_config
 from motionmesh.app.up import SERVICE_SECTIONS, UpSettings, check_services_config, run_up
@@ -54,7 +55,10 @@ def test_a_table_sets_what_it_names_and_nested_tables_set_nested_configs(tmp_pat
     ('[bridge.trips]\ntilt = 10\n', ["trips: unknown key 'tilt'"]),
     ('[bridge.trips]\nsole_slip_m = -0.01\n', ["sole_slip_m must be > 0"]),
     ('[bridge]\ntrips = 3\n', ["trips must be a table"]),
-    ('[controller]\ntick_budget_s = 0.01\n', ["tick_budget_s must be within (0, 0.005)"]),
+    ('[controller.ik]\ntick_budget_s = 0.01\n', ["tick budget (0.01 s) must be shorter than its period"]),
+    ('[controller.ik]\nk_cf = 2\n', ["[controller]", "k_cf is a gain", "got 2"]),
+    ('[controller]\nmethod = "joints"\n', ["method must be one of mesh, joint", "'joints'"]),
+    ('[controller]\ntick_budget_s = 0.002\n', ["unknown key 'tick_budget_s'"]),
     ('[recorder]\nmeta_timeout_s = 0\n', ["meta_timeout_s must be > 0"]),
     ('[controler]\nname = "a"\n', ["unknown section [controler]"]),
     ('[bridge\nrobot = 1\n', ["not valid TOML"]),
@@ -78,10 +82,10 @@ def test_a_service_pointed_at_a_file_without_its_table_is_told_so(tmp_path):
 
 
 def test_flags_given_on_the_command_line_win_over_the_file(tmp_path):
-    path = write(tmp_path, '[controller]\nname = "left"\nsettle_s = 2.5\ntick_budget_s = 0.002\n')
+    path = write(tmp_path, '[controller]\nname = "left"\nsettle_s = 2.5\n[controller.ik]\ntick_budget_s = 0.002\n')
     args = argparse.Namespace(config=str(path))
     config = service_config(args, "controller", ControllerConfig, name="right", settle_s=None, task=None)
-    assert config == ControllerConfig(name="right", settle_s=2.5, tick_budget_s=0.002)
+    assert config == ControllerConfig(name="right", settle_s=2.5, ik=IKSettings(tick_budget_s=0.002))
     assert service_config(argparse.Namespace(config=None), "controller", ControllerConfig, name=None) == ControllerConfig()
 
 

@@ -101,3 +101,19 @@ def test_without_a_base_pose_only_the_joints_are_watched(robot, standing):
     watch = StateWatch(robot, safety, base_pose=False)
     tilted = np.array([0.0, 0.5, 0.0, 0.87])
     assert watch.observe(State(standing.joint_positions, standing.base_position + 1.0, tilted)) is None
+
+
+def test_a_seated_robot_is_watched_by_its_joints_not_by_soles_or_com_that_no_longer_carry_it(robot, standing):
+    safety = SafetyFilter(robot, 0.005)
+    seated = StateWatch(robot, safety, TripLimits(), seated=True)
+    assert seated.watched() == ("joint_beyond_limit", "base_tilt")
+    assert StateWatch(robot, SafetyFilter(robot, 0.005), TripLimits()).watched() == StateWatch.REASONS
+    seated.observe(standing)
+    slid = State(standing.joint_positions, standing.base_position + [0.0, 0.0, 0.3], standing.base_quaternion_xyzw)
+    assert seated.observe(slid) is None  # soles 30 cm off the floor: a standing robot's sole_slip
+    standing_watch, _ = _watch(robot)
+    standing_watch.observe(standing)
+    assert standing_watch.observe(slid).startswith("sole_slip")
+    joints = standing.joint_positions.copy()
+    joints[3] = robot.upper[3] + 0.06
+    assert seated.observe(State(joints, slid.base_position, slid.base_quaternion_xyzw)).startswith("joint_beyond_limit")

@@ -55,6 +55,60 @@ def test_up_runs_the_services_and_summarises_the_run(model_file, tmp_path, capsy
     assert len(recording["/world/balance/com"]["Points3D:positions"]) == 500
 
 
+def test_up_runs_the_methods_options_in_the_controller_service(model_file, tmp_path):
+    out = tmp_path / "run"
+    code = main(["up", "--model", str(model_file), "--lockstep", "--duration", "2.0", "--out", str(out),
+                 "--endpoint", _free_endpoint(), "--quiet", "--manipulability", "on", "--edges-fraction", "0.1",
+                 "--selection", "spring"])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    # what the controller said it ran, in its telemetry
+    assert summary["settings"]["controller"] == {
+        "method": "mesh", "posture": "standing", "constraints": True, "manipulability": True,
+        "manipulability_scaling": "none", "edges_fraction": 0.1, "selection": "spring"}
+    controller = summary["controller"]
+    assert controller["edges_in_cost"] == 50  # round(0.1 x 496) springs, chosen when the model was prepared
+    assert controller["outcomes"].get("full", 0) > 200 and controller["missed"] == 0
+    d_man = controller["d_man"]  # the ticks' median D_man over the kept edges, m/s per rad/s
+    assert d_man["ticks"] == controller["outcomes"]["full"] and 0.01 < d_man["min"] <= d_man["mean"] < 1.0
+
+
+@pytest.mark.parametrize("flags, said", [
+    (["--constraints", "off"], "constraints off holds the robot's base in place"),
+    (["--manipulability-scaling", "median"], "--manipulability-scaling applies with --manipulability on"),
+    (["--method", "joint", "--manipulability", "on"], "manipulability weighting (eq. 21) weights the distance mesh"),
+    (["--posture", "sitting"], "the seated scene has no table"),
+])
+def test_up_refuses_options_it_cannot_run_before_anything_starts(model_file, tmp_path, capsys, flags, said):
+    code = main(["up", "--model", str(model_file), "--out", str(tmp_path / "r"), "--quiet", *flags])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and said in err, err
+    assert not (tmp_path / "r").exists()
+
+
+def test_up_seats_the_robot_for_a_sitting_task(tmp_path):
+    from learning.demos.generate import generate_demonstrations
+    from learning.pipeline import learn
+    from learning.settings import load_learn_settings
+
+    files = generate_demonstrations("clap", tmp_path / "demos", count=3, seed=0)
+    clap = save_model(learn(files, "clap", "hrp4", load_learn_settings()), tmp_path / "clap.mmm")
+    out = tmp_path / "run"
+    code = main(["up", "--scenario", "clap", "--model", str(clap), "--lockstep", "--duration", "2.0",
+                 "--out", str(out), "--endpoint", _free_endpoint(), "--quiet", "--posture", "sitting"])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["settings"]["controller"]["posture"] == "sitting"
+    assert summary["controller"]["outcomes"].get("full", 0) > 200 and summary["bridge"]["tripped"] is None
+    bridge_log = (out / "logs" / "bridge.log").read_text()
+    assert "sitting (seated: its soles and COM no longer carry it); the trips watched: joint_beyond_limit, base_tilt" \
+        in bridge_log
+    from tests.test_recording import read_recording
+
+    base = np.array(read_recording(out / "run.rrd")["/transforms/base"]["Transform3D:translation"]).reshape(-1, 3)
+    assert np.abs(base - base[0]).max() < 1e-3  # welded on its seat while the arms clap
+
+
 def _kill_once(service: str, after_states: int, killed: list):
     """An ``on_watch`` that SIGKILLs ``service`` once the run has recorded ``after_states``."""
     def watch(supervisor, recorder):

@@ -208,21 +208,19 @@ def _parse_offset(text: str) -> tuple[float, float, float]:
 
 
 def _reproduction_settings(args):
-    """The command line's options as :class:`ReproductionSettings` (which checks them); an
-    option given that would have no effect is an error, not silently ignored."""
+    """The command line's options as (:class:`ReproductionSettings`, the controller's
+    :class:`~controller.settings.IKSettings`): ``--config``'s ``[controller]`` table, then the
+    flags (which the settings check); an option given that would have no effect is an error."""
     from motionmesh.app.reproduce import ReproductionSettings
+    from motionmesh.app.services import controller_config
 
-    if args.manipulability_scaling is not None and args.manipulability != "on":
-        raise MotionMeshError("--manipulability-scaling applies with --manipulability on")
-    if args.selection is not None and not args.edges_fraction < 1.0:
-        raise MotionMeshError("--selection chooses the edges kept with --edges-fraction below 1")
-    defaults = ReproductionSettings()
-    return ReproductionSettings(
-        method=args.method, posture=args.posture, object_offset=_parse_offset(args.object_offset),
-        edges_fraction=args.edges_fraction, selection=args.selection or defaults.selection,
-        manipulability=args.manipulability == "on",
-        manipulability_scaling=args.manipulability_scaling or defaults.manipulability_scaling,
-        constraints=args.constraints == "on", physics=args.physics == "on")
+    config = controller_config(args)
+    settings = ReproductionSettings(
+        method=config.method, posture=config.posture, object_offset=_parse_offset(args.object_offset),
+        edges_fraction=config.edges_fraction, selection=config.selection, manipulability=config.manipulability,
+        manipulability_scaling=config.manipulability_scaling, constraints=config.constraints,
+        physics=args.physics == "on", settle_s=config.settle_s)
+    return settings, config.ik
 
 
 def _cmd_reproduce(args) -> int:
@@ -234,7 +232,7 @@ def _cmd_reproduce(args) -> int:
     if args.robot and args.robot != model.robot:
         raise MotionMeshError(f"the model was learned for {model.robot!r}, not {args.robot!r}: "
                               f"learn it again with --robot {args.robot}")
-    settings = _reproduction_settings(args)  # reproduce() checks it fits the model before it runs
+    settings, ik = _reproduction_settings(args)  # reproduce() checks it fits the model before it runs
     out = Path(args.out)
     _check_out_folder(out)
     from tqdm import tqdm
@@ -242,7 +240,7 @@ def _cmd_reproduce(args) -> int:
     runs = 2 if settings.edges_fraction < 1.0 else 1  # a reduced mesh is scored against the full one
     with tqdm(total=runs * model.n_frames, desc="reproducing", unit="frame", disable=None if not args.quiet else True,
               file=sys.stderr, leave=False) as bar:
-        rec, reference = run_with_reference(model, settings, progress=bar.update)
+        rec, reference = run_with_reference(model, settings, progress=bar.update, ik_settings=ik)
     result = metrics(model, rec, reference)
     from motionmesh.atomic_file import write_atomic
 
@@ -335,6 +333,7 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_up(args) -> int:
+    from motionmesh.app.services import check_method_flags, method_flags
     from motionmesh.app.up import UpSettings, run_up
 
     if args.model and args.demos:
@@ -344,7 +343,8 @@ def _cmd_up(args) -> int:
                           out=args.out, endpoint=args.endpoint, quiet=args.quiet, physics_step_s=args.physics_step,
                           solver_iterations=args.solver_iterations, config=args.config, live=args.live,
                           zenoh_config=args.zenoh_config, backend=args.backend or "pybullet", ros2_mode=args.ros2_mode,
-                          ros2_connect=args.ros2_connect, dry_run=args.dry_run)
+                          ros2_connect=args.ros2_connect, dry_run=args.dry_run, method=method_flags(args))
+    check_method_flags(args, settings.controller_config())
     path = run_up(settings)
     summary = json.loads(path.read_text())
     controller, bridge, task = summary["controller"], summary["bridge"], summary.get("task")
@@ -482,28 +482,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "learned for one robot.",
         formatter_class=_DefaultsHelpFormatter)
     rep.add_argument("--model", required=True, metavar="MODEL", help="model file from motionmesh learn")
-    rep.add_argument("--method", choices=("mesh", "joint"), default="mesh",
-                     help="mesh: the distance mesh (eq. 10-17); joint: the joint-angle baseline (eq. 29)")
-    rep.add_argument("--posture", choices=("standing", "sitting"), default="standing",
-                     help="sitting: the waist fixed on a seat and the leg joints locked (Fig. 4, bottom)")
     rep.add_argument("--object-offset", default="0,0,0", metavar="DX,DY,DZ",
                      help="shift the box from its demonstrated place, m, in the robot's start frame: x forward, "
                           "y to the robot's left, z up (e.g. 0,0.1,0 = 10 cm along the table; -0.05,0,0 = 5 cm "
                           "closer)")
-    rep.add_argument("--edges-fraction", type=float, default=1.0, metavar="F",
-                     help="fraction of the mesh's edges kept (sec. II-E), 0 < F <= 1")
-    rep.add_argument("--selection", choices=("simple", "spring"), default=None,
-                     help="with --edges-fraction below 1: keep the largest weights (simple) or the springs that "
-                          "hold the points best (spring, eq. 23-28; the default)")
-    rep.add_argument("--manipulability", choices=("on", "off"), default="off",
-                     help="W = D_man S^-1 (eq. 21), with --method mesh")
-    rep.add_argument("--manipulability-scaling", choices=("none", "median", "scale-only"), default=None,
-                     help="with --manipulability on: D_man as eq. 21 writes it (none, the default; it also "
-                          "scales the whole cost), D_man over its median (the typical edge keeps its "
-                          "weight), or the control that applies only the median's global scale")
-    rep.add_argument("--constraints", choices=("on", "off"), default="on",
-                     help="balance and feet tasks (eq. 15-16); off holds the base (Fig. 6, left; kinematic "
-                          "runs only). Self-collision avoidance (eq. 17) always stays on")
+    rep.add_argument("--config", default=None, metavar="FILE.toml",
+                     help="the controller's settings from the [controller] table of a TOML file (the method's "
+                          "options and [controller.ik]'s gains; configs/services.toml lists them all); flags given "
+                          "here win over it")
     rep.add_argument("--physics", choices=("on", "off"), default="off",
                      help="run in PyBullet's physics through the robot bridge's position-control interface, the "
                           "box a real body held by sponge-like pads while both palms touch it; off: kinematic")
@@ -511,6 +497,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the robot you expect the model to be for (an error if it is not); default: the model's")
     rep.add_argument("--out", required=True, metavar="DIR", help="output folder (made when the run has finished)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
+    from motionmesh.app.services import method_options
+
+    method_options(rep)
     rep.set_defaults(handler=_cmd_reproduce)
 
     exp = sub.add_parser("experiments", help="run the paper's experiments (Fig. 4-7) and write a report",
@@ -576,8 +565,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "[bridge], [controller]; configs/services.toml lists every key); what up sets itself "
                          "wins over it: the robot, task and controller name, lockstep, duration, physics, the "
                          "settle and start times, the wait for the controller and the model store")
-    from motionmesh.app.services import add_parsers, physics_options, ros2_options
+    from motionmesh.app.services import add_parsers, method_options, physics_options, ros2_options
 
+    method_options(up)
     physics_options(up)
     ros2_options(up)
     up.set_defaults(handler=_cmd_up)

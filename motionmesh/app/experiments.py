@@ -21,8 +21,9 @@ import numpy as np
 from controller.settings import IKSettings
 from motionmesh.atomic_file import write_atomic
 from motionmesh.model_artifact import MeshModel
-from motionmesh.app.reproduce import (MEASURED_LIMIT_TOL_RAD, ReproductionSettings, Recording, controller_weights,
-                                      metrics, pybullet_backend_factory, reproduce)
+from controller.build import controller_weights
+from motionmesh.app.reproduce import (MEASURED_LIMIT_TOL_RAD, ReproductionSettings, Recording, metrics,
+                                      pybullet_backend_factory, reproduce)
 
 #: Box shifts of Fig. 5 (m): as demonstrated, 10 cm along the table, 5 cm closer.
 BOX_OFFSETS = {"as demonstrated": (0.0, 0.0, 0.0), "10 cm along the table": (0.0, 0.10, 0.0),
@@ -82,7 +83,7 @@ class Experiments:
         model = self.models[scenario]
         s = ReproductionSettings(**settings)
         rec = reproduce(model, s, ik_settings=ik, backend_factory=pybullet_backend_factory if s.physics else None)
-        kept = controller_weights(model, s).sum(axis=0) > 0
+        kept = controller_weights(model, s.controller_config()).sum(axis=0) > 0
         run = Run(name, model, s, rec, metrics(model, rec, reference.recording if reference else None), kept)
         self.runs.append(run)
         return run

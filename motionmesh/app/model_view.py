@@ -2,7 +2,7 @@
 
 A model keeps distances, not points: the prototype d^_t (eq. 2) of every pair. So each drawn
 frame places the points by multidimensional scaling of its own d^_t (classical MDS refined by
-SMACOF, :func:`learning.edge_selection.mean_points_from_prototype`), turned onto the model's
+SMACOF, :func:`controller.edge_selection.mean_points_from_prototype`), turned onto the model's
 object trajectory where it has one (a rigid fit on the object points; elsewhere onto the
 previous frame), and draws every edge between them coloured by its weight W_t
 (:class:`motionmesh.recording_mesh.MeshColours`). Beside it, for the edges a user picks by name
@@ -59,7 +59,7 @@ def _fit(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 def frame_points(model, frames) -> np.ndarray:
     """(len(frames), n, 3) points for the frames: MDS of each d^_t, fitted as the module says."""
-    from learning.edge_selection import mean_points_from_prototype
+    from controller.edge_selection import mean_points_from_prototype
 
     objects = [k for k, kind in enumerate(model.point_kinds) if kind == "object"]
     previous, out = None, []

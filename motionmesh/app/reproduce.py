@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.build import build_controller, check_model_fits as check_controller_fits
+from controller.config import ControllerConfig
 from controller.cost import DistanceMeshCost
-from controller.manipulability import ManipulabilityWeighting, apply as apply_manipulability
 from controller.object_points import ObjectPoints
 from controller.metrics import (
     box_task,
@@ -42,17 +43,15 @@ from controller.metrics import (
 )
 from controller.settings import IKSettings
 from controller.solve_ik import lockstep_clock
-from controller.whole_body import JointIKController, MeshIKController, settle_fraction
+from controller.whole_body import settle_fraction
 from motionmesh.postures import sitting_configuration
-from learning.edge_selection import select_edges, selected_weights
 from motionmesh.errors import MotionMeshError
 from motionmesh.kinematics import RobotKinematics
 from motionmesh.model_artifact import MeshModel
 from motionmesh.robots.registry import half_sitting_configuration, load_robot
 
-METHODS = ("mesh", "joint")
-SELECTIONS = ("simple", "spring")
-MANIPULABILITY_SCALINGS = ("median", "none", "scale-only")
+#: The controller's defaults, written once (:class:`controller.config.ControllerConfig`).
+_CONTROLLER = ControllerConfig()
 #: A base below this fraction of its starting height has fallen (a fallen humanoid's waist
 #: is near the ground; a deep squat keeps it above ~0.7 of its half-sitting height).
 FALL_HEIGHT_FRACTION = 0.6
@@ -71,48 +70,30 @@ MAX_OBJECT_OFFSET_M = 1.0
 class ReproductionSettings:
     """What ``motionmesh reproduce`` varies (each maps to one command-line option).
 
+    The method's options are :class:`~controller.config.ControllerConfig`'s, under its names and
+    with its defaults and checks (:meth:`controller_config`); a reproduction adds where the
+    object is and whether the robot is simulated.
+
     Attributes:
-        method: ``mesh`` (the paper's method, eq. 10-17) or ``joint`` (the baseline, eq. 29).
-        posture: ``standing`` or ``sitting`` (waist on a seat, legs locked).
+        method, posture, edges_fraction, selection, manipulability, manipulability_scaling,
+            constraints, settle_s: :class:`~controller.config.ControllerConfig`'s.
         object_offset: (dx, dy, dz) m added to the box's demonstrated pose (Fig. 5).
-        edges_fraction: fraction of the distance-mesh edges kept (sec. II-E), 1 = all.
-        selection: ``simple`` (largest weights) or ``spring`` (eq. 23-28).
-        manipulability: W_t = D_man S^-1 (eq. 21) instead of f(S^-1).
-        manipulability_scaling: how D_man enters: ``none`` (default: D_man in m/s per rad/s as
-            eq. 21 writes it; it also scales the whole cost, by ~0.1-0.2 on HRP-4, which acts
-            like a lower gain and is part of the paper's effect), ``median`` (D_man over its
-            median on the active edges, so the typical edge keeps its weight and K_cf its
-            meaning; it raised the peak on our box runs), or ``scale-only`` (a control, not the
-            method: every weight times the median D_man, so only that global scale changes and
-            no edge is weighted by its own manipulability).
-        constraints: the primary task (COM, feet, self-collision); off for Fig. 6's left side.
         physics: run in PyBullet (box a real body) instead of kinematically.
-        settle_s: time to move from the start posture onto the first frame, s (not scored).
     """
 
-    method: str = "mesh"
-    posture: str = "standing"
+    method: str = _CONTROLLER.method
+    posture: str = _CONTROLLER.posture
     object_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    edges_fraction: float = 1.0
-    selection: str = "spring"
-    manipulability: bool = False
-    manipulability_scaling: str = "none"
-    constraints: bool = True
+    edges_fraction: float = _CONTROLLER.edges_fraction
+    selection: str = _CONTROLLER.selection
+    manipulability: bool = _CONTROLLER.manipulability
+    manipulability_scaling: str = _CONTROLLER.manipulability_scaling
+    constraints: bool = _CONTROLLER.constraints
     physics: bool = False
-    settle_s: float = 1.0
+    settle_s: float = _CONTROLLER.settle_s
 
     def __post_init__(self):
-        if self.method not in METHODS:
-            raise MotionMeshError(f"method must be one of {METHODS}, not {self.method!r}")
-        if self.posture not in ("standing", "sitting"):
-            raise MotionMeshError(f"posture must be standing or sitting, not {self.posture!r}")
-        if self.selection not in SELECTIONS:
-            raise MotionMeshError(f"selection must be one of {SELECTIONS}, not {self.selection!r}")
-        if self.manipulability_scaling not in MANIPULABILITY_SCALINGS:
-            raise MotionMeshError(f"manipulability scaling must be one of {MANIPULABILITY_SCALINGS}, "
-                                  f"not {self.manipulability_scaling!r}")
-        if not 0 < self.edges_fraction <= 1:
-            raise MotionMeshError(f"edges fraction must be in (0, 1], got {self.edges_fraction}")
+        self.controller_config()  # the method's checks, said once
         if len(self.object_offset) != 3 or not np.all(np.isfinite(self.object_offset)):
             raise MotionMeshError("object offset must be three finite numbers DX,DY,DZ (m)")
         if np.max(np.abs(self.object_offset)) > MAX_OBJECT_OFFSET_M:
@@ -121,11 +102,13 @@ class ReproductionSettings:
         if self.physics and not self.constraints:
             raise MotionMeshError("constraints off holds the robot's base in place (Fig. 6, left), which only a "
                                   "kinematic run can do: a simulated robot stands on its own feet (use physics off)")
-        if self.manipulability and self.method != "mesh":
-            raise MotionMeshError("manipulability weighting (eq. 21) weights the distance mesh: it needs "
-                                  "method mesh, not joint")
-        if self.settle_s < 0:
-            raise MotionMeshError("settle time must be >= 0")
+
+    def controller_config(self, ik: IKSettings | None = None, **fields) -> ControllerConfig:
+        """The controller's settings of this run (``ik``: its gains; default the paper's)."""
+        return ControllerConfig(method=self.method, posture=self.posture, constraints=self.constraints,
+                                manipulability=self.manipulability, manipulability_scaling=self.manipulability_scaling,
+                                edges_fraction=self.edges_fraction, selection=self.selection, settle_s=self.settle_s,
+                                ik=ik or IKSettings(), **fields)
 
 
 @dataclass
@@ -168,20 +151,9 @@ def check_model_fits(model: MeshModel, settings: ReproductionSettings, ik_settin
         raise MotionMeshError(f"the model runs at {model.rate_hz:g} Hz but the reproduction ticks at "
                               f"{1 / dt:g} Hz: a reproduction records one model frame per tick (the controller "
                               f"itself runs at any rate)")
-    if settings.method == "joint" and model.joint_baseline is None:
-        raise MotionMeshError("the model has no joint-angle baseline (eq. 29) for the joint method: "
-                              "learn it again with the baseline")
+    check_controller_fits(model, settings.controller_config(ik_settings))
     if np.any(settings.object_offset) and model.object_trajectory is None:
         raise MotionMeshError(f"the {model.scenario} model has no object to move: drop the object offset")
-
-
-def controller_weights(model: MeshModel, settings: ReproductionSettings,
-                       mean_points: np.ndarray | None = None) -> np.ndarray:
-    """The (T, E) weights the controller uses: the model's, restricted to the selected edges."""
-    if settings.edges_fraction >= 1.0:
-        return model.weights
-    mask = select_edges(model, settings.edges_fraction, method=settings.selection, mean_points=mean_points)
-    return selected_weights(model.weights, mask)
 
 
 def reproduce(
@@ -207,21 +179,12 @@ def reproduce(
     check_model_fits(model, settings, ik_settings)
     robot = load_robot(model.robot)
     ik = ik_settings or IKSettings()
-    weights = controller_weights(model, settings, mean_points)
-    cls = MeshIKController if settings.method == "mesh" else JointIKController
+    config = settings.controller_config(ik)
 
     def make_controller(obstacles=None, guard_object=False):
         # lockstep: no tick is late, so a run's result never depends on the machine's load
-        controller = cls(robot, model, ik, posture=settings.posture, weights_override=weights,
-                         constraints=settings.constraints, obstacles=obstacles, guard_object=guard_object,
-                         clock=lockstep_clock)
-        if settings.manipulability:  # mesh only (ReproductionSettings checks)
-            # W_t = D_man S_t^-1 (eq. 21): D_man depends on the configuration, so the controller
-            # reweights every tick, after its forward kinematics.
-            d_man = ManipulabilityWeighting(controller.kin, model.edges, len(controller.kin.point_names))
-            controller.weighting = lambda kin, w, objects: _manipulability_weights(
-                w, d_man(kin, objects if len(objects) else None), settings.manipulability_scaling)
-        return controller
+        return build_controller(robot, model, config, obstacles=obstacles, guard_object=guard_object,
+                                clock=lockstep_clock, mean_points=mean_points)
 
     offset = np.asarray(settings.object_offset, dtype=float)
     objects_script = (model.object_trajectory + offset) if model.object_trajectory is not None else None
@@ -331,14 +294,6 @@ def fallen(base_heights, sole_tilt_max_deg: float, com_margin_min: float | None,
                 or (com_margin_min is not None and com_margin_min < 0) or feet_drift_max > FALL_FEET_SLID_M)
 
 
-def _manipulability_weights(weights_t: np.ndarray, d_man: np.ndarray, scaling: str) -> np.ndarray:
-    """This tick's W_t from f(S_t^-1) and D_man (eq. 21) under ``ReproductionSettings.manipulability_scaling``."""
-    if scaling == "scale-only":
-        active = weights_t > 0
-        return weights_t * (np.median(d_man[active]) if active.any() else 1.0)
-    return apply_manipulability(weights_t, d_man, normalise=scaling == "median")
-
-
 def _objects(state, object_points, script, frame, held) -> np.ndarray:
     """This tick's object points: the measured object's, by the controller's policy
     (:class:`controller.object_points.ObjectPoints`) against the ``script``'s plan, or the plan
@@ -429,7 +384,8 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
 
 
 def run_with_reference(model: MeshModel, settings: ReproductionSettings, progress=None,
-                       backend_factory: Callable | None = None) -> tuple[Recording, Recording | None]:
+                       backend_factory: Callable | None = None,
+                       ik_settings: IKSettings | None = None) -> tuple[Recording, Recording | None]:
     """The run, and for a reduced mesh also the full-mesh run it is scored against (Fig. 7).
 
     ``progress`` ticks through both runs. The spring method takes its directions from the model
@@ -442,9 +398,9 @@ def run_with_reference(model: MeshModel, settings: ReproductionSettings, progres
     if settings.edges_fraction < 1.0:
         from dataclasses import replace
 
-        reference = reproduce(model, replace(settings, edges_fraction=1.0), progress=progress,
+        reference = reproduce(model, replace(settings, edges_fraction=1.0), ik_settings, progress=progress,
                               backend_factory=backend_factory)
-    rec = reproduce(model, settings, progress=progress, backend_factory=backend_factory)
+    rec = reproduce(model, settings, ik_settings, progress=progress, backend_factory=backend_factory)
     return rec, reference
 
 

@@ -65,7 +65,7 @@ def cmd_bridge(args) -> int:
     config = service_config(args, "bridge", BridgeConfig, robot=args.robot, lockstep=args.lockstep,
                             duration_s=args.duration, wait_for_controller_s=args.wait_for_controller,
                             physics_step_s=args.physics_step, solver_iterations=args.solver_iterations,
-                            backend=args.backend)
+                            backend=args.backend, posture=args.posture)
     ros2 = {"mode": args.ros2_mode, "connect": args.ros2_connect, "domain": args.ros2_domain,
             "dry_run": True if args.dry_run else None}
     config = dataclasses.replace(config, ros2=dataclasses.replace(config.ros2, **{k: v for k, v in ros2.items()
@@ -97,20 +97,26 @@ def cmd_bridge(args) -> int:
         else:
             print(f"bridge: {config.robot} in PyBullet, {'lockstep' if config.lockstep else 'paced to the wall clock'}, "
                   f"{where}", flush=True)
+        seated = " (seated: its soles and COM no longer carry it)" if config.posture == "sitting" else ""
+        print(f"bridge: {config.posture}{seated}; the trips watched: {', '.join(bridge.watch.watched())}", flush=True)
         return serve(bridge, "bridge")
     finally:
         bridge.backend.shutdown()
 
 
 def cmd_controller(args) -> int:
-    from controller.core import ControllerConfig
     from controller.service import ControllerService
 
-    config = service_config(args, "controller", ControllerConfig, name=args.name, robot=args.robot, task=args.task,
-                            settle_s=args.settle, start_at_s=args.start_at)
+    config = controller_config(args, name=args.name, robot=args.robot, task=args.task, settle_s=args.settle,
+                               start_at_s=args.start_at)
+    if not config.constraints:
+        raise MotionMeshError("constraints off holds the robot's base in place (Fig. 6, left), which only a "
+                              "kinematic run can do: the bridge's robot stands on its own feet (use "
+                              "`motionmesh reproduce --constraints off`)")
     service = ControllerService(config, model_path=args.model, connect=args.connect, zenoh_config=args.zenoh_config,
                                 meta_timeout_s=args.wait)
-    print(f"controller {config.name}: {config.robot} / {config.task}, model "
+    options = ", ".join(f"{k} {v}" for k, v in config.options().items() if v is not None)
+    print(f"controller {config.name}: {config.robot} / {config.task} ({options}), model "
           f"{args.model or 'from the learning service'}", flush=True)
     return serve(service, "controller")
 
@@ -297,6 +303,83 @@ def physics_options(parser) -> None:
                         help="PyBullet's constraint-solver iterations per step (default: the backend's)")
 
 
+#: The method's flags: (flag, ControllerConfig field, parse), the same in ``controller``, ``up``
+#: and ``reproduce``.
+METHOD_FLAGS = (("--method", "method", str), ("--posture", "posture", str),
+                ("--constraints", "constraints", lambda v: v == "on"),
+                ("--manipulability", "manipulability", lambda v: v == "on"),
+                ("--manipulability-scaling", "manipulability_scaling", str),
+                ("--edges-fraction", "edges_fraction", float), ("--selection", "selection", str))
+
+
+def method_options(parser) -> None:
+    """The method's options (:class:`controller.config.ControllerConfig`), flags over ``--config``'s
+    ``[controller]`` table; each default is the config's."""
+    from controller.config import MANIPULABILITY_SCALINGS, METHODS, POSTURES, SELECTIONS, ControllerConfig
+
+    d = ControllerConfig()
+    on_off = lambda value: "on" if value else "off"  # noqa: E731
+    group = parser.add_argument_group("the method (ControllerConfig: [controller] in --config; flags win over it)")
+    group.add_argument("--method", default=None, choices=METHODS,
+                       help=f"mesh: the distance mesh (eq. 10-17); joint: the joint-angle baseline (eq. 29) "
+                            f"(default: {d.method})")
+    group.add_argument("--posture", default=None, choices=POSTURES,
+                       help=f"sitting: the waist fixed on a seat and the leg joints locked (Fig. 4, bottom) "
+                            f"(default: {d.posture})")
+    group.add_argument("--constraints", default=None, choices=("on", "off"),
+                       help="balance and feet tasks (eq. 15-16); off holds the base (Fig. 6, left): a kinematic "
+                            f"robot's only. Self-collision avoidance (eq. 17) always stays on (default: "
+                            f"{on_off(d.constraints)})")
+    group.add_argument("--manipulability", default=None, choices=("on", "off"),
+                       help=f"W = D_man S^-1 (eq. 21), reweighted every tick; with --method mesh (default: "
+                            f"{on_off(d.manipulability)})")
+    group.add_argument("--manipulability-scaling", default=None, choices=MANIPULABILITY_SCALINGS,
+                       help="with --manipulability on: D_man as eq. 21 writes it (none; it also scales the whole "
+                            "cost), D_man over its median (the typical edge keeps its weight), or the control that "
+                            f"applies only the median's global scale (default: {d.manipulability_scaling})")
+    group.add_argument("--edges-fraction", type=float, default=None, metavar="F",
+                       help=f"fraction of the mesh's edges kept (sec. II-E), 0 < F <= 1 (default: {d.edges_fraction:g})")
+    group.add_argument("--selection", default=None, choices=SELECTIONS,
+                       help="with --edges-fraction below 1: keep the largest weights (simple) or the springs that "
+                            f"hold the points best (spring, eq. 23-28) (default: {d.selection})")
+
+
+def method_flags(args) -> dict:
+    """The method's flags given on the command line, as ControllerConfig fields."""
+    return {name: parse(getattr(args, name)) for _, name, parse in METHOD_FLAGS if getattr(args, name, None) is not None}
+
+
+def method_argv(fields: dict) -> list[str]:
+    """ControllerConfig's method ``fields`` (:func:`method_flags`) as the flags that give them,
+    to hand to a controller process."""
+    argv: list[str] = []
+    for flag, name, _ in METHOD_FLAGS:
+        if name in fields:
+            value = fields[name]
+            argv += [flag, ("on" if value else "off") if isinstance(value, bool) else repr(value)
+                     if isinstance(value, float) else str(value)]
+    return argv
+
+
+def controller_config(args, **fields):
+    """The controller's settings: ``--config``'s ``[controller]`` table (or the defaults), the
+    method's flags and ``fields`` over it. A flag that would have no effect under the others is
+    an error, not silently ignored."""
+    from controller.core import ControllerConfig
+
+    config = service_config(args, "controller", ControllerConfig, **method_flags(args), **fields)
+    check_method_flags(args, config)
+    return config
+
+
+def check_method_flags(args, config) -> None:
+    """A method flag that has no effect under ``config`` (the merged settings) is an error."""
+    if getattr(args, "manipulability_scaling", None) is not None and not config.manipulability:
+        raise MotionMeshError("--manipulability-scaling applies with --manipulability on")
+    if getattr(args, "selection", None) is not None and not config.edges_fraction < 1.0:
+        raise MotionMeshError("--selection chooses the edges kept with --edges-fraction below 1")
+
+
 def ros2_options(parser) -> None:
     """The bridge's backend and how to reach a ros2_control robot (``[bridge.ros2]`` otherwise)."""
     parser.add_argument("--backend", default=None, choices=("pybullet", "ros2"),
@@ -345,6 +428,9 @@ def add_parsers(sub, formatter) -> None:
     bridge.add_argument("--scene-model", required=True, metavar="MODEL.mmm",
                         help="a model whose task places the scene (the box on its table where the demonstrations had it)")
     bridge.add_argument("--object-offset", default="0,0,0", metavar="DX,DY,DZ", help="move the box by this much, m")
+    bridge.add_argument("--posture", default=None, choices=("standing", "sitting"),
+                        help="sitting: the seated scene (the base welded on a seat, the legs locked), watched by a "
+                             "seated robot's trips (its joints, not its soles or COM) (default: standing)")
     bridge.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=None,
                         help="wait for each command (at most the watchdog period) instead of pacing the wall clock")
     bridge.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this much robot time")
@@ -388,6 +474,7 @@ def add_parsers(sub, formatter) -> None:
     ctl.add_argument("--start-at", type=float, default=None, metavar="S",
                      help="start the motion at this robot time (default: on `motionmesh motion start`)")
     ctl.add_argument("--wait", type=float, default=30.0, metavar="S", help="how long to wait for the robot bridge")
+    method_options(ctl)
     wire_options(ctl)
     ctl.set_defaults(handler=cmd_controller)
 

@@ -25,7 +25,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -71,6 +71,19 @@ class UpSettings:
     ros2_mode: str | None = None
     ros2_connect: str | None = None
     dry_run: bool = False
+    #: the method's options given as flags (:class:`controller.config.ControllerConfig` fields),
+    #: over ``config``'s ``[controller]`` table
+    method: dict = field(default_factory=dict)
+
+    def controller_config(self):
+        """The controller's settings this run gives it: ``config``'s ``[controller]`` table (or
+        the defaults) with the method's flags over it."""
+        from controller.config import ControllerConfig
+        from motionmesh.config import section_from_toml, sections_in_toml
+
+        has_table = self.config is not None and "controller" in sections_in_toml(self.config, SERVICE_SECTIONS)
+        config = section_from_toml(self.config, "controller", ControllerConfig) if has_table else ControllerConfig()
+        return replace(config, **self.method)
 
     @property
     def settle(self) -> float:
@@ -314,6 +327,8 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
     """The whole run (module docstring); returns the path of ``summary.json``.
 
     ``on_watch(supervisor, recorder)``: called at every watch while the motion runs (tests)."""
+    from controller.build import check_model_fits
+    from motionmesh.app.services import method_argv
     from motionmesh.model_artifact import load_model
     from motionmesh.robots.registry import load_robot
     from robot_bridge.service import simulated_scene
@@ -330,6 +345,11 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         raise MotionMeshError("--dry-run, --ros2-mode and --ros2-connect need --backend ros2")
     check_physics(DEFAULT_PERIOD_S, settings.physics_step_s, settings.solver_iterations)
     configs = check_services_config(settings.config) if settings.config else {name: [] for name in SERVICE_SECTIONS}
+    controller = settings.controller_config()
+    if not controller.constraints:
+        raise MotionMeshError("constraints off holds the robot's base in place (Fig. 6, left), which only a kinematic "
+                              "run can do: the bridge's robot stands on its own feet (use `motionmesh reproduce "
+                              "--constraints off`)")
     if settings.live == "spawn":
         check_display()
     elif settings.live is not None:
@@ -342,9 +362,11 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         if model.robot != settings.robot or model.scenario != settings.scenario:
             raise MotionMeshError(f"{settings.model} is a {model.scenario} model for {model.robot}, not "
                                   f"{settings.scenario} for {settings.robot}")
+        check_model_fits(model, controller)
     robot = load_robot(settings.robot)
     if model is not None:
-        simulated_scene(model, robot, settings.object_offset)  # a box inside the robot: refused before anything runs
+        # a box inside the robot, a seated box task: refused before anything runs
+        simulated_scene(model, robot, settings.object_offset, controller.posture)
     if settings.zenoh_config is not None:  # through a router: up is one more client of it
         zenoh_configs = service_zenoh_configs(settings.zenoh_config)
         hub = open_session(config_file=zenoh_configs["up"])
@@ -367,7 +389,8 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         supervisor.wait_until_alive(hub, "learning", SERVICE_START_TIMEOUT_S)
         if model is None:
             model = _learn_on_the_wire(hub, supervisor, recorder, settings, out)
-        simulated_scene(model, robot, settings.object_offset)  # the learned task's scene, checked before it moves
+        check_model_fits(model, controller)
+        simulated_scene(model, robot, settings.object_offset, controller.posture)  # checked before it moves
         model_file = _store_file(store, model)
         supervisor.say(f"model {model.model_id[:12]}: {model.n_frames / model.rate_hz:.1f} s of motion, "
                        f"{model.n_edges} edges")
@@ -387,13 +410,15 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
                                     f"--object-offset={offset}", "--duration", f"{duration:g}",
                                     "--wait-for-controller", "120",
+                                    "--posture", controller.posture,
                                     "--lockstep" if settings.lockstep else "--no-lockstep", *_physics_flags(settings),
                                     *_backend_flags(settings),
                                     *configs["bridge"], *wire["bridge"]])
         supervisor.start("controller", ["controller", "--name", CONTROLLER_NAME, "--robot", settings.robot,
                                         "--task", settings.scenario,
                                         "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle:g}",
-                                        *configs["controller"], *wire["controller"]])
+                                        *configs["controller"], *method_argv(settings.method),
+                                        *wire["controller"]])
         if settings.backend == "ros2":
             supervisor.say(f"on the ros2_control robot at {settings.ros2_connect or 'the [bridge.ros2] endpoint'}"
                            f"{' (DRY RUN: no command is sent)' if settings.dry_run else ''}")
@@ -515,9 +540,12 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
     bridge = recorder.bridge_status or {}
     summary = {"settings": {"scenario": settings.scenario, "robot": settings.robot,
                             "object_offset": list(settings.object_offset), "lockstep": settings.lockstep,
-                            "model_id": model.model_id, "backend": settings.backend, "dry_run": settings.dry_run},
+                            "model_id": model.model_id, "backend": settings.backend, "dry_run": settings.dry_run,
+                            # what the controller said it ran (its telemetry), not what up asked for
+                            "controller": telemetry.get("options")},
                "controller": {k: telemetry.get(k) for k in ("ticks", "missed", "missed_at", "tick_ms_p50", "tick_ms_p99",
-                                                             "tick_ms_max", "worst_tick", "holds", "outcomes")},
+                                                             "tick_ms_max", "worst_tick", "holds", "outcomes",
+                                                             "edges_in_cost", "d_man")},
                "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_received", "commands_malformed",
                                                      "commands_applied", "commands_rejected",
                                                      "missed", "late_commands", "overruns", "command_latency_ms",

@@ -45,6 +45,7 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     """Every figure, measured in this process one after the other (never in parallel)."""
     import numpy as np
 
+    from controller.config import ControllerConfig
     from motionmesh.app.bench import learn_bench, physics, pink_peer, scaling, tick
     from motionmesh.app.bench.box_scene import learned_model
 
@@ -59,7 +60,8 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     say(f"controller tick (manipulability off, on) and pink (daqp, osqp), interleaved ({ticks} ticks each)")
     controller, q = tick.make_controller(model)
     runners = {"controller_tick_ms": tick.TickRunner(controller, q),
-               "manipulability_tick_ms": tick.TickRunner(*tick.make_controller(model, manipulability=True)),
+               "manipulability_tick_ms": tick.TickRunner(*tick.make_controller(
+                   model, ControllerConfig(manipulability=True))),
                "pink_daqp_ms": pink_peer.PinkRunner(model, "daqp"), "pink_osqp_ms": pink_peer.PinkRunner(model, "osqp")}
     results.update(tick.interleaved(runners, ticks))
     say(f"controller tick within its budget ({ticks // 4} ticks)")
@@ -67,16 +69,14 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     results["budgeted_tick_ms"], results["budgeted_tick_outcomes"] = tick.time_ticks(controller, q, ticks // 4)
     results["ratio_p50_vs_pink_daqp"] = results["controller_tick_ms"]["p50"] / results["pink_daqp_ms"]["p50"]
     say("scaling by points and edges, interleaved")
-    from learning.edge_selection import select_edges, selected_weights
-
     runners = {}
     for n in SCALING_POINTS:
         sized = model if n == model.n_points else scaling.resized_model(model, n)
         runners["points", str(n), sized.n_edges] = tick.TickRunner(*tick.make_controller(sized))
     for fraction in EDGE_FRACTIONS:
-        weights = selected_weights(model.weights, select_edges(model, fraction, method="simple"))
-        runners["edges_fraction", str(fraction), int((weights.sum(axis=0) > 0).sum())] = tick.TickRunner(
-            *tick.make_controller(model, weights=weights))
+        controller, q = tick.make_controller(model, ControllerConfig(edges_fraction=fraction, selection="simple"))
+        runners["edges_fraction", str(fraction), int((controller.weights.sum(axis=0) > 0).sum())] = tick.TickRunner(
+            controller, q)
     timings = tick.interleaved(runners, ticks // 5)
     scaling_results: dict = {"points": {}, "edges_fraction": {}}
     for (kind, key, edges), timing in timings.items():

@@ -12,27 +12,21 @@ from motionmesh.app.bench.box_scene import ping_pong
 from motionmesh.realtime import percentiles_ms, realtime_loop
 
 
-def make_controller(model, settings=None, weights=None, manipulability: bool = False, budget: bool = False):
-    """A mesh controller (all constraints) reset at half-sitting, and that q.
+def make_controller(model, config=None, budget: bool = False):
+    """The controller of ``config`` (:class:`~controller.config.ControllerConfig`; default: the
+    mesh with all constraints) built as the service builds it, reset at half-sitting, and that q.
 
     ``budget``: the tick's budget runs on the wall clock (as in the service: a late tick skips
     stage 2); otherwise every tick solves both stages (the method's own cost, what the
     figures compare)."""
-    from controller.manipulability import ManipulabilityWeighting
-    from controller.settings import IKSettings
+    from controller.build import build_controller
+    from controller.config import ControllerConfig
     from controller.solve_ik import lockstep_clock
-    from controller.whole_body import MeshIKController
     from motionmesh.robots.registry import half_sitting_configuration, load_robot
 
     robot = load_robot(model.robot)
-    controller = MeshIKController(robot, model, settings or IKSettings(), weights_override=weights,
+    controller = build_controller(robot, model, config or ControllerConfig(),
                                   clock=time.perf_counter if budget else lockstep_clock)
-    if manipulability:
-        from motionmesh.app.reproduce import _manipulability_weights
-
-        d_man = ManipulabilityWeighting(controller.kin, model.edges, len(controller.kin.point_names))
-        controller.weighting = lambda kin, w, objects: _manipulability_weights(
-            w, d_man(kin, objects if len(objects) else None), None)
     q = half_sitting_configuration(robot, controller.kin.model)
     controller.reset(q)
     return controller, q
