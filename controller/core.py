@@ -47,6 +47,9 @@ from motionmesh.wire import CommandMessage, StateMessage
 
 IDLE, RUNNING, PAUSED, DONE = "idle", "running", "paused", "done"
 ACTIONS = ("start", "pause", "resume", "restart")
+#: The reasons of the holds a motion's phase makes (no model or motion yet, the start's tick,
+#: paused, done); any other hold is a failure: the solver's, or a state that is not finite.
+PHASE_HOLDS = ("no model", "not started", "starting", PAUSED, DONE)
 
 __all__ = ["ACTIONS", "ControllerConfig", "ControllerCore", "TickRecord"]
 
@@ -107,6 +110,11 @@ class ControllerCore:
         self._last_time: float | None = None
         self.hold_reason = "no model"
         self.speed = 1.0  # the motion's playback rate (configure: the config's or the bridge's)
+
+    @property
+    def motion_time_s(self) -> float:
+        """How far the motion has gone, s of motion time (its settle included; 0 until it starts)."""
+        return self._motion_time
 
     # -- lifecycle ------------------------------------------------------------------------
     def configure(self, meta: dict) -> None:

@@ -102,6 +102,25 @@ class BridgeConfig:
             raise ConfigError(f"the bridge's wait_for_controller_s must be >= 0, got {self.wait_for_controller_s}")
 
 
+def robot_meta(backend, robot, posture: str = "standing", lockstep: bool = False) -> dict:
+    """The robot's static facts, the ``meta`` a controller configures from (docs/wire.md): its
+    joints and limits, its objects with their points and its obstacles (the backend's
+    :meth:`~robot_bridge.backend.RobotBackend.description`), its posture, whether its clock waits
+    for each command (``lockstep``) and whether it is a kinematic robot (``kinematic``: one that
+    can hold its base in place, as constraints off needs)."""
+    description = backend.description()
+    return {"robot": robot.name, "backend": backend.kind, "period_s": backend.period_s,
+            "posture": posture, "kinematic": backend.kind == "kinematic",
+            "lockstep": lockstep, "joint_names": list(backend.joint_names),
+            "lower": list(map(float, robot.lower)), "upper": list(map(float, robot.upper)),
+            "velocity_limit": list(map(float, robot.velocity_limit)),
+            "velocity_scale": float(backend.safety.velocity_scale),
+            "objects": [{"name": name, "points": np.asarray(points, dtype=float).tolist()}
+                        for name, points in description.objects.items()],
+            "obstacles": [{"centre": np.asarray(c).tolist(), "half_extents": np.asarray(h).tolist(),
+                           "rotation": np.asarray(r).tolist()} for c, h, r in description.obstacles]}
+
+
 def state_message(state, object_names) -> StateMessage:
     """A backend's :class:`~robot_bridge.backend.RobotState` on the wire (objects in the meta's order)."""
     poses = np.array([np.concatenate(state.object_poses[name]) for name in object_names]).reshape(-1, 7)
@@ -153,16 +172,7 @@ class BridgeService:
         return self.config.lockstep and not self.backend.paced_by_robot
 
     def meta(self) -> dict:
-        backend, robot = self.backend, self.robot
-        return {"robot": robot.name, "backend": backend.kind, "period_s": backend.period_s,
-                "posture": self.config.posture,
-                "lockstep": self.lockstep_clock, "joint_names": list(backend.joint_names),
-                "lower": list(map(float, robot.lower)), "upper": list(map(float, robot.upper)),
-                "velocity_limit": list(map(float, robot.velocity_limit)),
-                "velocity_scale": float(backend.safety.velocity_scale),
-                "objects": [{"name": name, "points": points.tolist()} for name, points in self.objects.items()],
-                "obstacles": [{"centre": np.asarray(c).tolist(), "half_extents": np.asarray(h).tolist(),
-                               "rotation": np.asarray(r).tolist()} for c, h, r in self.obstacles]}
+        return robot_meta(self.backend, self.robot, self.config.posture, self.lockstep_clock)
 
     def status(self) -> dict:
         """Mode, counters, the safety filter's counts, and over the whole run the percentiles
@@ -397,20 +407,31 @@ def robot_bridge(model, config: BridgeConfig, object_offset=(0.0, 0.0, 0.0), con
         raise
 
 
-def simulated_bridge(model, config: BridgeConfig = BridgeConfig(), object_offset=(0.0, 0.0, 0.0),
-                     connect: str | None = None, zenoh_config=None) -> BridgeService:
-    """The PyBullet backend with the scene of ``model``'s task (:func:`simulated_scene`),
-    configured, activated and served."""
-    from motionmesh.robots.registry import load_robot
+def simulated_backend(model, robot, object_offset=(0.0, 0.0, 0.0), posture: str = "standing",
+                      physics_step_s: float | None = None, solver_iterations: int | None = None):
+    """The PyBullet robot with the scene of ``model``'s task (:func:`simulated_scene`), in
+    lockstep (its caller paces the clock), configured and activated: what the bridge serves and
+    ``reproduce --physics on`` drives."""
     from robot_bridge.pybullet_backend import PyBulletBackend
 
-    robot = load_robot(config.robot)
     if model.robot != robot.name:
         raise MotionMeshError(f"the model is for {model.robot}, the bridge simulates {robot.name}")
-    scene = simulated_scene(model, robot, object_offset, config.posture)
-    physics = {k: v for k, v in (("physics_step_s", config.physics_step_s),
-                                 ("solver_iterations", config.solver_iterations)) if v is not None}
-    backend = PyBulletBackend(robot, scene, lockstep=True, **physics)  # the bridge's loop paces the clock
+    scene = simulated_scene(model, robot, object_offset, posture)
+    physics = {k: v for k, v in (("physics_step_s", physics_step_s), ("solver_iterations", solver_iterations))
+               if v is not None}
+    backend = PyBulletBackend(robot, scene, lockstep=True, **physics)
     backend.configure()
     backend.activate()
+    return backend
+
+
+def simulated_bridge(model, config: BridgeConfig = BridgeConfig(), object_offset=(0.0, 0.0, 0.0),
+                     connect: str | None = None, zenoh_config=None) -> BridgeService:
+    """The PyBullet backend with the scene of ``model``'s task (:func:`simulated_backend`),
+    served."""
+    from motionmesh.robots.registry import load_robot
+
+    robot = load_robot(config.robot)
+    backend = simulated_backend(model, robot, object_offset, config.posture, config.physics_step_s,
+                                config.solver_iterations)
     return BridgeService(backend, robot, config, connect, zenoh_config)

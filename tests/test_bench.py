@@ -44,11 +44,23 @@ def test_a_resized_model_keeps_the_box_rows_of_each_edges_sources(box_model, n_p
 
 def test_the_tick_loop_runs_the_controller_and_counts_its_outcomes(box_model):
     controller, q = tick.make_controller(box_model)
-    timing, outcomes = tick.time_ticks(controller, q, 30, warmup=5)
+    timing, outcomes = tick.time_ticks(tick.TickRunner(controller, q, warmup=5), 30)
     assert timing["n"] == 30 and 0 < timing["p50"] <= timing["p99"] <= timing["max"]
     assert outcomes == {"full": 35}  # the method's own cost: both stages every tick, warm-up included
-    controller, q = tick.make_controller(box_model, budget=True)
-    _, outcomes = tick.time_ticks(controller, q, 30, warmup=5)
+
+
+def test_the_services_tick_runs_the_core_on_the_box_and_restarts_the_motion(box_model):
+    from controller.config import ControllerConfig
+
+    runner = tick.CoreRunner(box_model, warmup=5)
+    assert runner.core.controller.object_guard is not None  # the box's points and guard, as the service runs
+    timing, outcomes = tick.time_ticks(runner, 30)
+    assert timing["n"] == 30 and outcomes == {"full": 35}  # the start's tick, which only resets, is not one
+    runner.run(box_model.n_frames + 50, timed=False)  # through the end and the restart
+    assert runner.core.phase == "running" and runner.outcomes() == {"full": box_model.n_frames + 85}
+    sparse = tick.CoreRunner(box_model, ControllerConfig(edges_fraction=0.1), warmup=5)
+    assert sparse.core.controller.edges_in_cost == 50
+    _, outcomes = tick.time_ticks(tick.CoreRunner(box_model, budget=True, warmup=5), 30)
     assert sum(outcomes.values()) == 35
     assert set(outcomes) <= {"full", "primary: budget"}  # wall-clock budget: a slow tick skips stage 2
 

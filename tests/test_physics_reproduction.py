@@ -34,8 +34,8 @@ def physics_run(box_model, request):
     """(metrics, per-tick trace of the simulated box and the grasp) of one physics run."""
     trace = []
 
-    def factory(robot, model, settings, q0):
-        backend = rp.pybullet_backend_factory(robot, model, settings, q0)
+    def factory(robot, model, settings):
+        backend = rp.pybullet_backend_factory(robot, model, settings)
         inst, step = backend.scene_instance, backend.step
 
         def traced_step():

@@ -94,11 +94,12 @@ def test_up_seats_the_robot_for_a_sitting_task(tmp_path):
     files = generate_demonstrations("clap", tmp_path / "demos", count=3, seed=0)
     clap = save_model(learn(files, "clap", "hrp4", load_learn_settings()), tmp_path / "clap.mmm")
     out = tmp_path / "run"
-    code = main(["up", "--scenario", "clap", "--model", str(clap), "--lockstep", "--duration", "2.0",
+    code = main(["up", "--scenario", "clap", "--model", str(clap), "--lockstep",
                  "--out", str(out), "--endpoint", _free_endpoint(), "--quiet", "--posture", "sitting"])
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["settings"]["controller"]["posture"] == "sitting"
+    assert summary["metrics"]["lap_gap_mean"] < 0.015  # the hands rest on the lap, as demonstrated (Fig. 4)
     assert summary["controller"]["outcomes"].get("full", 0) > 200 and summary["bridge"]["tripped"] is None
     bridge_log = (out / "logs" / "bridge.log").read_text()
     assert "sitting (seated: its soles and COM no longer carry it); the trips watched: joint_beyond_limit, base_tilt" \
@@ -317,3 +318,31 @@ def test_stopping_gives_the_recorder_time_to_write_and_kills_what_will_not_stop(
     supervisor.stop_all()
     assert supervisor.killed == ["bridge"]
     assert supervisor.services["recorder"].process.returncode == 0  # finished on its own
+
+
+def test_reproduce_and_the_services_run_the_same_controller_on_the_same_robot(model_file, tmp_path):
+    """One path: ``reproduce --physics on`` drives the same ControllerCore in process as the
+    controller service drives over the wire in ``up --lockstep``; the same model and options
+    (the joint baseline here) give the same commanded joints, and summary.json's metrics are
+    metrics.json's. The baseline tracks its joint prototype closer than the mesh method does."""
+    from motionmesh.app import reproduce as rp
+    from motionmesh.model_artifact import load_model
+
+    model = load_model(model_file)
+    settings = rp.ReproductionSettings(physics=True, method="joint")
+    rec = rp.reproduce(model, settings)
+    heard = []
+    up = UpSettings(model=str(model_file), lockstep=True, out=str(tmp_path / "run"), endpoint=_free_endpoint(),
+                    quiet=True, method={"method": "joint"})
+    summary = json.loads(run_up(up, on_watch=lambda supervisor, recorder: heard.append(recorder)).read_text())
+    assert summary["settings"]["controller"]["method"] == "joint"
+    recorder = heard[-1]
+    times = rp.MotionTimes(model, settings.settle_s, 1.0, 0.005)
+    commanded = np.array([recorder.commands[int(seq) - 1] for seq in times.seqs])
+    assert commanded.shape == rec.commanded.shape == (model.n_frames, 34)
+    assert np.abs(commanded - rec.commanded).max() <= 1e-9
+    expected = rp.metrics(model, rec)
+    for key in ("c_cf_mean", "joint_error_cumulative", "hand_object_error_mean", "peak_joint_speed", "task"):
+        assert summary["metrics"][key] == pytest.approx(expected[key], abs=1e-9), key
+    mesh = rp.metrics(model, rp.reproduce(model, rp.ReproductionSettings(physics=True)))
+    assert summary["metrics"]["joint_error_cumulative"] < 0.8 * mesh["joint_error_cumulative"]

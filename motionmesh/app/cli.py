@@ -215,12 +215,7 @@ def _reproduction_settings(args):
     from motionmesh.app.services import controller_config
 
     config = controller_config(args)
-    settings = ReproductionSettings(
-        method=config.method, posture=config.posture, object_offset=_parse_offset(args.object_offset),
-        edges_fraction=config.edges_fraction, selection=config.selection, manipulability=config.manipulability,
-        manipulability_scaling=config.manipulability_scaling, constraints=config.constraints,
-        physics=args.physics == "on", settle_s=config.settle_s)
-    return settings, config.ik
+    return ReproductionSettings.of(config, _parse_offset(args.object_offset), args.physics == "on"), config.ik
 
 
 def _cmd_reproduce(args) -> int:

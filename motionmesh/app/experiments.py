@@ -94,33 +94,6 @@ class Experiments:
 ON_LAP_M = 0.01
 
 
-def lap_phase(model: MeshModel) -> np.ndarray:
-    """Frames where the demonstrations had the hands on the lap: in the first half, where the
-    prototype's hand-thigh score d(hand, hip) + d(hand, knee) - d(hip, knee) (zero on the thigh's
-    axis) is within 3 cm of its minimum."""
-    names = list(model.point_names)
-    edge_index = {tuple(sorted((int(i), int(j)))): e for e, (i, j) in enumerate(model.edges)}
-
-    def proto(a, b):
-        return model.prototype[:, edge_index[tuple(sorted((names.index(a), names.index(b))))]]
-
-    score = np.mean([proto(f"{s}_hand", f"{s}_hip") + proto(f"{s}_hand", f"{s}_knee") - proto(f"{s}_hip", f"{s}_knee")
-                     for s in ("l", "r")], axis=0)
-    half = len(score) // 2
-    return np.flatnonzero(score[:half] <= score[:half].min() + 0.03)
-
-
-def lap_distance(model: MeshModel, rec: Recording) -> float:
-    """Mean gap between the hands and their thighs (m) while the demonstrations had them on the
-    lap: the exact distance between the URDF's hand shapes (palm, gripper, thumb) and thigh
-    cylinder (:func:`controller.metrics.hand_thigh_gap`), over :func:`lap_phase`."""
-    from controller.metrics import hand_thigh_gap
-    from motionmesh.robots.registry import load_robot
-
-    phase = lap_phase(model)
-    return float(hand_thigh_gap(load_robot(model.robot), rec.q[phase]).mean())
-
-
 def _carried_frames(model: MeshModel, lift_m: float) -> tuple[np.ndarray, list[int], list[int]]:
     """(frames where the planned box is lifted more than ``lift_m`` above its start, the two
     hand points' indices, the object points' indices)."""
@@ -230,7 +203,7 @@ def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], 
         "fig6": _plot_fig6(fig6, out / "fig6_joint_speed.png"),
         "fig7": _plot_fig7(fig7, out / "fig7_edge_fraction.png"),
     }
-    laps = {k: lap_distance(r.model, r.recording) for k, r in fig4.items()}
+    laps = {k: r.metrics["lap_gap_mean"] for k, r in fig4.items() if k[0] == "sitting"}
     findings = _findings(fig4, laps, fig5, fig6, fig7, ex.runs)
     metrics = {r.name: r.metrics for r in ex.runs}
     changes = metric_changes(previous, json.loads(json.dumps(metrics))) if previous is not None else None

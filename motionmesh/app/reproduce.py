@@ -1,13 +1,17 @@
 """Reproducing a learned task on the robot (paper sec. II-C..E, III), kinematic or in PyBullet.
 
-One run: the robot starts in half-sitting (or seated), takes ``settle_s`` to move onto the
-model's first frame, then the controller runs one model frame per 5 ms tick. Object points
-come from the object's current pose every tick (environment adaption): in the kinematic
-mode the box follows its demonstrated path shifted by ``object_offset``; with physics it is
-a real PyBullet body carried by the hands, and until it is held the hands may touch it but
-not push it (the controller's object guard, ``IKSettings.d_min_object``).
+One driver, the services' own: the controller service's core (:class:`controller.core.ControllerCore`,
+built from the run's :class:`~controller.config.ControllerConfig`) answers each state of a robot
+backend in lockstep, in process, as the service answers the bridge's in ``up --lockstep``. The
+backend is the PyBullet robot the bridge serves (``--physics on``: the box a real body carried
+by the hands, which may touch it but not push it until it is held: the object guard,
+``IKSettings.d_min_object``), or an ideal position-controlled robot
+(:class:`robot_bridge.kinematic_backend.KinematicBackend`: the box follows its demonstrated path
+shifted by ``object_offset``). The robot stands for :data:`START_AT_S`, takes ``settle_s`` to
+move onto the model's first frame, then the controller runs one model frame per 5 ms tick.
 
-The run is recorded (configurations, mesh points, COM, soles) and summarised by
+The run is read off the robot's states (configurations, mesh points, COM, soles) by
+:func:`recording_from_states`, as ``up``'s summary reads its run, and summarised by
 :func:`metrics` into what ``metrics.json`` holds.
 """
 
@@ -18,9 +22,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
-from controller.build import build_controller, check_model_fits as check_controller_fits
+from controller.build import check_model_fits as check_controller_fits
 from controller.config import ControllerConfig
+from controller.core import PHASE_HOLDS, ControllerCore
 from controller.cost import DistanceMeshCost
 from controller.object_points import ObjectPoints
 from controller.metrics import (
@@ -43,15 +49,19 @@ from controller.metrics import (
 )
 from controller.settings import IKSettings
 from controller.solve_ik import lockstep_clock
-from controller.whole_body import settle_fraction
 from motionmesh.postures import sitting_configuration
 from motionmesh.errors import MotionMeshError
 from motionmesh.kinematics import RobotKinematics
 from motionmesh.model_artifact import MeshModel
 from motionmesh.robots.registry import half_sitting_configuration, load_robot
+from robot_bridge.backend import DEFAULT_PERIOD_S
 
 #: The controller's defaults, written once (:class:`controller.config.ControllerConfig`).
 _CONTROLLER = ControllerConfig()
+#: Robot time at which a run starts the motion, s: the robot stands on its feet first (``up``'s
+#: too, so that a reproduction and a run of the services see the same states).
+START_AT_S = 0.5
+
 #: A base below this fraction of its starting height has fallen (a fallen humanoid's waist
 #: is near the ground; a deep squat keeps it above ~0.7 of its half-sitting height).
 FALL_HEIGHT_FRACTION = 0.6
@@ -102,6 +112,14 @@ class ReproductionSettings:
         if self.physics and not self.constraints:
             raise MotionMeshError("constraints off holds the robot's base in place (Fig. 6, left), which only a "
                                   "kinematic run can do: a simulated robot stands on its own feet (use physics off)")
+
+    @classmethod
+    def of(cls, config: ControllerConfig, object_offset=(0.0, 0.0, 0.0), physics: bool = False) -> "ReproductionSettings":
+        """The settings of a run of ``config``'s method (its ``ik`` apart)."""
+        return cls(method=config.method, posture=config.posture, object_offset=tuple(object_offset),
+                   edges_fraction=config.edges_fraction, selection=config.selection,
+                   manipulability=config.manipulability, manipulability_scaling=config.manipulability_scaling,
+                   constraints=config.constraints, physics=physics, settle_s=config.settle_s)
 
     def controller_config(self, ik: IKSettings | None = None, **fields) -> ControllerConfig:
         """The controller's settings of this run (``ik``: its gains; default the paper's)."""
@@ -160,7 +178,6 @@ def reproduce(
     model: MeshModel,
     settings: ReproductionSettings,
     ik_settings: IKSettings | None = None,
-    mean_points: np.ndarray | None = None,
     progress: Callable[[int], None] | None = None,
     backend_factory: Callable | None = None,
 ) -> Recording:
@@ -170,93 +187,124 @@ def reproduce(
         model: the learned task (its robot must be a known robot).
         settings: what to vary.
         ik_settings: gains; default the paper's (K_cf 0.2, K_com = K_f 0.3, K_ca 0.5).
-        mean_points: (n, 3) mean mesh-point positions for the spring selection's directions;
-            None (what the CLI and the report use) rebuilds them from the prototype.
-        progress: called with 1 per tick.
-        backend_factory: ``(robot, model, settings) -> RobotBackend`` for physics runs
-            (the CLI passes the PyBullet backend; the controller never knows which).
+        progress: called with 1 per model frame recorded.
+        backend_factory: ``(robot, model, settings) -> RobotBackend``, configured and active
+            (default: :func:`pybullet_backend_factory` with physics, else
+            :func:`kinematic_backend_factory`; the controller never knows which).
     """
     check_model_fits(model, settings, ik_settings)
     robot = load_robot(model.robot)
     ik = ik_settings or IKSettings()
-    config = settings.controller_config(ik)
+    config = settings.controller_config(ik, start_at_s=START_AT_S, task=model.scenario, robot=model.robot)
+    if backend_factory is None:
+        backend_factory = pybullet_backend_factory if settings.physics else kinematic_backend_factory
+    backend = backend_factory(robot, model, settings)
+    try:
+        with threadpool_limits(limits=1):  # one BLAS thread, as the service's tick: the same numbers
+            return _drive(model, settings, config, robot, backend, progress)
+    finally:
+        backend.shutdown()
 
-    def make_controller(obstacles=None, guard_object=False):
-        # lockstep: no tick is late, so a run's result never depends on the machine's load
-        return build_controller(robot, model, config, obstacles=obstacles, guard_object=guard_object,
-                                clock=lockstep_clock, mean_points=mean_points)
 
-    offset = np.asarray(settings.object_offset, dtype=float)
-    objects_script = (model.object_trajectory + offset) if model.object_trajectory is not None else None
+def _drive(model, settings, config, robot, backend, progress) -> Recording:
+    """The one driver: :meth:`ControllerCore.tick` answers each of ``backend``'s states in
+    lockstep, as the controller service answers the bridge's (``up --lockstep``); the run is
+    then read off the states as ``up``'s summary reads it (:func:`recording_from_states`)."""
+    from robot_bridge.in_process import run_lockstep
+    from robot_bridge.service import robot_meta
 
-    start = RobotKinematics(robot, ())
-    q = sitting_configuration(start) if settings.posture == "sitting" else half_sitting_configuration(robot, start.model)
-    backend, obstacles, guard, object_points = None, [], False, []
-    if settings.physics:
-        if backend_factory is None:
-            raise MotionMeshError("a physics run needs a robot backend")
-        backend = backend_factory(robot, model, settings, q)
-        # The environment's static geometry as the backend knows it (the table slabs): the
-        # controller keeps the hands off it (an extension beyond the paper, whose runs are
-        # kinematic without a table). Kinematic runs have no obstacles.
-        description = backend.description()
-        obstacles = description.obstacles
-        # While the object is not held, the hands may touch it but not push it (the object
-        # guard, IKSettings.d_min_object); kinematic runs push nothing and have no guard.
-        guard = bool(description.objects) and model.object_trajectory is not None
-        # the object points the mesh sees: measured while free, planned and anchored while held
-        # (the controller's policy, as the controller service runs it)
-        object_points = [ObjectPoints(points) for points in description.objects.values()][:1]
-    controller = make_controller(obstacles, guard_object=guard)
-    kin = controller.kin
-    if backend is not None:
-        q = _measured_q(kin, backend.read())
-    controller.reset(q)
+    core = ControllerCore(config, clock=lockstep_clock)
+    meta = robot_meta(backend, robot, settings.posture, lockstep=True)
+    core.configure(meta)
+    core.activate()
+    core.offer(model)
+    times = MotionTimes(model, config.settle_s, core.speed, backend.period_s)
+    commands, failures, step_time = {}, 0, []
 
+    def answer(state):
+        nonlocal failures
+        command, record = core.tick(state)
+        commands[state.seq] = np.array(command.joint_positions, dtype=float)
+        failures += record.outcome == "hold" and record.reason not in PHASE_HOLDS  # the solver's, or a bad state
+        if times.frame_of(state.seq + 1) is not None:
+            step_time.append(record.compute_s)
+            if progress is not None:
+                progress(1)
+        return command.joint_positions
+
+    states = run_lockstep(backend, answer, [o["name"] for o in meta["objects"]], times.last_seq)
+    object_points = meta["objects"][0]["points"] if meta["objects"] else None
+    return recording_from_states(model, settings, states, commands, times, object_points, config.ik,
+                                 solver_failures=failures, step_time_s=np.array(step_time))
+
+
+class MotionTimes:
+    """When a run's model frames are, in the robot's states (``reproduce`` and ``up`` alike).
+
+    The motion starts at :data:`START_AT_S` (that state's tick only resets), settles for
+    ``settle_s``, then frame k's command answers the state at START_AT_S + (settle_s + k /
+    rate) / speed; the state after it, one period later, is how the robot measured frame k.
+
+    Args:
+        model: the task (its frames and rate).
+        settle_s, speed: the controller's settle and playback speed.
+        period_s: the robot's period, s.
+    """
+
+    def __init__(self, model: MeshModel, settle_s: float, speed: float, period_s: float):
+        self.n_frames, self.period_s = model.n_frames, period_s
+        first = START_AT_S + settle_s / speed
+        self.seqs = np.array([int(round((first + k / (model.rate_hz * speed)) / period_s)) + 1
+                              for k in range(model.n_frames)])
+        self._frame = {int(seq): k for k, seq in enumerate(self.seqs)}
+        self.last_seq = int(self.seqs[-1])
+
+    def frame_of(self, seq: int) -> int | None:
+        """The frame the state ``seq`` measured, or None (standing, settling, between frames)."""
+        return self._frame.get(int(seq))
+
+
+def recording_from_states(model: MeshModel, settings: ReproductionSettings, states, commands: dict,
+                          times: MotionTimes, object_points=None, ik_settings: IKSettings | None = None,
+                          solver_failures: int = 0, step_time_s=None) -> Recording:
+    """The :class:`Recording` of a run from the robot's states (:class:`~motionmesh.wire.StateMessage`,
+    in seq order) and the joint targets commanded in answer to each (``commands``: seq -> (n,)):
+    at each of ``times``' frames the measured configuration, mesh points (the object's from its
+    measured pose and ``object_points``, its (k, 3) points in its own frame), COM and soles.
+    The support polygon is the soles' as the robot stood when the motion started."""
+    from motionmesh.support import support_polygon
+
+    robot = load_robot(model.robot)
+    kin = RobotKinematics(robot, model.point_names[:sum(k == "robot" for k in model.point_kinds)])
     cost = DistanceMeshCost(model.edges, kin.nv)
-    n_frames = model.n_frames
-    settle = int(round(settings.settle_s / ik.dt))
-    rec = {k: [] for k in ("q", "points", "c_cf", "com", "soles", "sole_normals", "base_z", "step_time", "commanded")}
-    failures = 0
-    state = backend.read() if backend is not None else None
-    for tick in range(settle + n_frames):
-        frame = max(0, tick - settle)
-        held = bool(state is not None and state.objects_held)
-        objects = _objects(state, object_points if backend is not None else [], objects_script, frame, held)
-        q_next, info = controller.step(q, frame, objects, object_free=backend is not None and not held,
-                                       settle=settle_fraction(tick * ik.dt, settings.settle_s))
-        failures += not info.ok
-        q = q_next
-        measured = q
-        target = kin.joint_angles(q)
-        if backend is not None:
-            # Open loop on the reference, as position-controlled humanoids run (mc_rtc's
-            # default): feeding the measured floating base back into the differential IK
-            # would let the contact dynamics excite it; the robot's joints track q.
-            backend.write(target)
-            backend.step()
-            state = backend.read()
-            measured = _measured_q(kin, state)
-            if object_points and len(objects):  # record the real box
-                objects = object_points[0].measured(np.concatenate(next(iter(state.object_poses.values()))))
-        if tick < settle:
-            continue
-        q_rec = measured
-        rec["commanded"].append(target)
-        kin.update(q_rec, jacobians=False)
-        points = np.vstack([kin.point_positions(), objects]) if len(objects) else kin.point_positions()
-        rec["q"].append(q_rec.copy())
+    by_seq = {int(s.seq): s for s in states}
+    missing = [int(seq) for seq in times.seqs if int(seq) not in by_seq or int(seq) - 1 not in commands]
+    if missing:
+        raise MotionMeshError(f"the run has no state or command for {len(missing)} of the model's {times.n_frames} "
+                              f"frames (the first at seq {missing[0]})")
+    local = None if object_points is None else ObjectPoints(object_points)
+    rec = {k: [] for k in ("q", "points", "c_cf", "com", "soles", "sole_normals", "base_z", "commanded")}
+    for frame, seq in enumerate(times.seqs):
+        state = by_seq[int(seq)]
+        q = kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
+        kin.update(q, jacobians=False)
+        points = kin.point_positions()
+        if local is not None and len(state.object_poses):
+            points = np.vstack([points, local.measured(state.object_poses[0])])
+        rec["commanded"].append(commands[int(seq) - 1])
+        rec["q"].append(q)
         rec["points"].append(points)
         rec["c_cf"].append(cost.compute_cost(points, model.prototype[frame], model.weights[frame]))
-        rec["com"].append(kin.center_of_mass(q_rec)[:2])
+        rec["com"].append(kin.center_of_mass(q)[:2])
         rec["soles"].append([kin.frame_placement(f).translation.copy() for f in kin.sole_frame_ids])
         rec["sole_normals"].append([kin.frame_placement(f).rotation[:, 2].copy() for f in kin.sole_frame_ids])
-        rec["base_z"].append(q_rec[2])
-        rec["step_time"].append(info.step_time_s)
-        if progress is not None:
-            progress(1)
-    if backend is not None:
-        backend.shutdown()
+        rec["base_z"].append(q[2])
+    support = None
+    if settings.posture == "standing":
+        start = by_seq.get(int(round(START_AT_S / times.period_s)), states[0])
+        kin.update(kin.configuration(start.base_position, start.base_quaternion_xyzw, start.joint_positions),
+                   jacobians=False)
+        support = support_polygon([kin.frame_placement(f).homogeneous for f in kin.sole_frame_ids], robot.sole_size)
     q_all = np.array(rec["q"])
     return Recording(
         times_s=model.times_s.copy(),
@@ -268,11 +316,11 @@ def reproduce(
         soles=np.array(rec["soles"]),
         sole_normals=np.array(rec["sole_normals"]),
         base_height=np.array(rec["base_z"]),
-        support=getattr(controller, "support", None),
-        solver_failures=failures,
-        step_time_s=np.array(rec["step_time"]),
+        support=support,
+        solver_failures=solver_failures,
+        step_time_s=np.zeros(times.n_frames) if step_time_s is None else np.asarray(step_time_s, dtype=float),
         settings=settings,
-        ik_settings=ik,
+        ik_settings=ik_settings or IKSettings(),
         commanded=np.array(rec["commanded"]),
     )
 
@@ -294,21 +342,31 @@ def fallen(base_heights, sole_tilt_max_deg: float, com_margin_min: float | None,
                 or (com_margin_min is not None and com_margin_min < 0) or feet_drift_max > FALL_FEET_SLID_M)
 
 
-def _objects(state, object_points, script, frame, held) -> np.ndarray:
-    """This tick's object points: the measured object's, by the controller's policy
-    (:class:`controller.object_points.ObjectPoints`) against the ``script``'s plan, or the plan
-    itself in a kinematic run."""
-    planned = None if script is None else script[min(frame, len(script) - 1)]
-    if state is not None and object_points and state.object_poses:
-        pose = np.concatenate(next(iter(state.object_poses.values())))
-        return object_points[0](pose, held, planned)
-    if planned is None:
-        return np.zeros((0, 3))
-    return planned
+def lap_phase(model: MeshModel) -> np.ndarray:
+    """Frames where the demonstrations had the hands on the lap: in the first half, where the
+    prototype's hand-thigh score d(hand, hip) + d(hand, knee) - d(hip, knee) (zero on the thigh's
+    axis) is within 3 cm of its minimum."""
+    names = list(model.point_names)
+    edge_index = {tuple(sorted((int(i), int(j)))): e for e, (i, j) in enumerate(model.edges)}
+
+    def proto(a, b):
+        return model.prototype[:, edge_index[tuple(sorted((names.index(a), names.index(b))))]]
+
+    score = np.mean([proto(f"{s}_hand", f"{s}_hip") + proto(f"{s}_hand", f"{s}_knee") - proto(f"{s}_hip", f"{s}_knee")
+                     for s in ("l", "r")], axis=0)
+    half = len(score) // 2
+    return np.flatnonzero(score[:half] <= score[:half].min() + 0.03)
 
 
-def _measured_q(kin, state) -> np.ndarray:
-    return kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
+def lap_gap_mean(model: MeshModel, rec: Recording) -> float:
+    """Mean gap between the hands and their thighs (m) while the demonstrations had them on the
+    lap: the exact distance between the URDF's hand shapes (palm, gripper, thumb) and thigh
+    cylinder (:func:`controller.metrics.hand_thigh_gap`), over :func:`lap_phase`."""
+    from controller.metrics import hand_thigh_gap
+    from motionmesh.robots.registry import load_robot
+
+    phase = lap_phase(model)
+    return float(hand_thigh_gap(load_robot(model.robot), rec.q[phase]).mean())
 
 
 def ik_summary(ik: IKSettings) -> dict:
@@ -327,7 +385,8 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
     self_collisions (frames with two enclosing capsules of a checked pair interpenetrating),
     self_collisions_urdf (checked frames with two of the URDF's real collision shapes interpenetrating:
     every frame on HRP-4, every 20th on a mesh-shaped robot such as JVRC-1),
-    limit_violations (samples), base_tilt_max_deg, sole_tilt_max_deg, fell (with physics :func:`fallen`: sank, a sole tilted, COM
+    limit_violations (samples), base_tilt_max_deg, sole_tilt_max_deg, lap_gap_mean (m, sitting runs
+    of a model with hands, hips and knees: :func:`lap_gap_mean`; None otherwise), fell (with physics :func:`fallen`: sank, a sole tilted, COM
     outside the support polygon or soles slid; kinematic: sank), and the settings (with the IK's gains and forms; null for
     an option that had no effect).
     """
@@ -371,6 +430,9 @@ def metrics(model: MeshModel, rec: Recording, reference: Recording | None = None
         # the box's centre: the mean of its measured corners (the model's object points)
         planned_end = model.object_trajectory[-1].mean(axis=0) + np.asarray(rec.settings.object_offset, dtype=float)
         out["task"] = box_task(rec.points[:, objects].mean(axis=1), planned_end)
+    hands_and_legs = {f"{side}_{part}" for side in "lr" for part in ("hand", "hip", "knee")}
+    out["lap_gap_mean"] = (lap_gap_mean(model, rec) if rec.settings.posture == "sitting"
+                           and hands_and_legs <= set(names) else None)
     out["solver_failures"] = rec.solver_failures
     out["step_time_median_ms"] = float(np.median(rec.step_time_s) * 1e3)
     settings = asdict(rec.settings)
@@ -404,20 +466,41 @@ def run_with_reference(model: MeshModel, settings: ReproductionSettings, progres
     return rec, reference
 
 
-def pybullet_backend_factory(robot, model: MeshModel, settings: ReproductionSettings, q0: np.ndarray):
-    """A PyBullet backend with the scenario's scene (box on a table, seat, or nothing)."""
-    from robot_bridge.pybullet_backend import PyBulletBackend
-    from robot_bridge.scene import Scene
+def pybullet_backend_factory(robot, model: MeshModel, settings: ReproductionSettings):
+    """The simulated robot the bridge serves (:func:`robot_bridge.service.simulated_backend`):
+    the model's scene (the box on its table, the seat, or nothing), in lockstep."""
+    from robot_bridge.service import simulated_backend
 
-    if settings.posture == "sitting":
-        scene = Scene.sitting()
-    elif model.object_trajectory is not None:
-        scene = Scene.reproduction_box(model.object_trajectory[0], settings.object_offset,
-                                       end_corners=model.object_trajectory[-1])
-    else:
-        scene = Scene.free()
-    scene.check(robot)  # a box inside the robot is refused before anything moves
-    backend = PyBulletBackend(robot, scene)
+    return simulated_backend(model, robot, settings.object_offset, settings.posture)
+
+
+def kinematic_backend_factory(robot, model: MeshModel, settings: ReproductionSettings):
+    """An ideal position-controlled robot (:class:`robot_bridge.kinematic_backend.KinematicBackend`)
+    in half-sitting or seated, its base on its sole, or held (sitting; constraints off), and the
+    box, if the model has one, moving along its demonstrated path shifted by the run's offset: at
+    the robot's time, where the motion's frame is that of the controller's last command."""
+    from robot_bridge.kinematic_backend import KinematicBackend
+    from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
+
+    kin = RobotKinematics(robot, ())
+    sitting = settings.posture == "sitting"
+    q = sitting_configuration(kin) if sitting else half_sitting_configuration(robot, kin.model)
+    objects, script = None, None
+    if model.object_trajectory is not None:
+        offset = np.asarray(settings.object_offset, dtype=float)
+        poses = [np.concatenate(box_pose_from_corners(corners + offset, level=False))
+                 for corners in model.object_trajectory]
+        # the state after frame k's command shows the box at frame k (the motion starts at
+        # START_AT_S and settles for settle_s; a kinematic robot plays at speed 1)
+        first = START_AT_S + settings.settle_s + DEFAULT_PERIOD_S
+
+        def script(time_s: float) -> dict:
+            k = min(max(int(round((time_s - first) * model.rate_hz)), 0), len(poses) - 1)
+            return {"box": (poses[k][:3], poses[k][3:])}
+
+        objects = {"box": BOX_CORNER_OFFSETS.copy()}
+    base = "fixed" if sitting or not settings.constraints else "soles"
+    backend = KinematicBackend(robot, q, base=base, objects=objects, object_script=script)
     backend.configure()
     backend.activate()
     return backend

@@ -30,13 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
+from motionmesh.app.reproduce import START_AT_S  # a run of the services starts as a reproduction does
 from motionmesh.errors import MotionMeshError
-from motionmesh.wire import decode_json, decode_state, encode_json, keys
+from motionmesh.wire import WireError, decode_command, decode_json, decode_state, encode_json, keys
 from motionmesh.wire.queries import token_alive
 from motionmesh.wire.session import DEFAULT_ENDPOINT, open_session
 
-#: Robot time at which the controller starts the motion, s (the robot settles on its feet first).
-START_AT_S = 0.5
 #: Robot time after the motion's last frame before the run ends, s.
 TAIL_S = 1.0
 #: How long a stopping service gets before it is killed, s.
@@ -268,11 +267,13 @@ class _Recorder:
 
     def __init__(self, session, robot: str, controller: str = CONTROLLER_NAME):
         self.states: list = []
+        self.commands: dict = {}  # seq of the state answered -> the joint targets (the newest answer)
         self.bridge_status: dict | None = None
         self.telemetry: dict | None = None
         self.progress: list[dict] = []
         self._subs = [
             session.declare_subscriber(keys.robot_state(robot), self._on_state),
+            session.declare_subscriber(keys.robot_command(robot), self._on_command),
             session.declare_subscriber(keys.robot_status(robot), lambda s: self._keep("bridge_status", s)),
             session.declare_subscriber(keys.controller_telemetry(controller), lambda s: self._keep("telemetry", s)),
             session.declare_subscriber(keys.learning_progress(), lambda s: self.progress.append(decode_json(s.payload.to_bytes()))),
@@ -283,6 +284,13 @@ class _Recorder:
         if self.states and state.seq <= self.states[-1].seq:
             return  # the bridge repeats its first state until a controller answers
         self.states.append(state)
+
+    def _on_command(self, sample) -> None:
+        try:
+            command = decode_command(sample.payload.to_bytes())
+        except WireError:
+            return  # the bridge counts what it cannot read; so does the summary's bridge section
+        self.commands[int(command.seq)] = command.joint_positions
 
     def wait_for_last_tick(self, timeout_s: float, give_up=lambda: False) -> bool:
         """Wait until the controller's telemetry reports the tick of the last state recorded
@@ -461,17 +469,15 @@ def _playback_speed(settings: UpSettings) -> float:
     """How fast the controller plays the motion, as it decides (``ControllerConfig.speed``): the
     config's ``[controller] speed`` if it sets one, else the bridge's velocity scale (the ros2
     backend's ``[bridge.ros2]``, or its default; 1 in the simulation)."""
-    from controller.core import ControllerConfig
     from motionmesh.config import section_from_toml, sections_in_toml
     from robot_bridge.service import BridgeConfig
 
-    sections = sections_in_toml(settings.config, SERVICE_SECTIONS) if settings.config else ()
-    if "controller" in sections:
-        speed = section_from_toml(settings.config, "controller", ControllerConfig).speed
-        if speed is not None:
-            return speed
+    speed = settings.controller_config().speed
+    if speed is not None:
+        return speed
     if settings.backend != "ros2":
         return 1.0
+    sections = sections_in_toml(settings.config, SERVICE_SECTIONS) if settings.config else ()
     bridge = section_from_toml(settings.config, "bridge", BridgeConfig) if "bridge" in sections else BridgeConfig()
     return bridge.ros2.velocity_scale
 
@@ -562,7 +568,35 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
     held = [s.objects_held for s in recorder.states if s.objects_held is not None]
     summary["objects_held_s"] = sum(held) * DEFAULT_PERIOD_S if held else None
     summary.update(_robot_metrics(settings.robot, recorder.states))
+    summary["metrics"] = _motion_metrics(model, settings, recorder, telemetry) if settings.backend != "ros2" else None
     return summary
+
+
+def _motion_metrics(model, settings: UpSettings, recorder: _Recorder, telemetry: dict) -> dict | None:
+    """``reproduce``'s ``metrics.json`` of this run, by the same code (:func:`motionmesh.app.reproduce.metrics`
+    over :func:`~motionmesh.app.reproduce.recording_from_states`): the model's frames as the robot
+    measured them. A reduced mesh has no full-mesh run here to be scored against: its point error
+    is None. None (with a reason) where the run did not reach every frame."""
+    from controller.core import PHASE_HOLDS
+    from motionmesh.app.reproduce import MotionTimes, ReproductionSettings, metrics, recording_from_states
+    from robot_bridge.backend import DEFAULT_PERIOD_S
+    from robot_bridge.scene import BOX_CORNER_OFFSETS
+
+    config = replace(settings.controller_config(), settle_s=settings.settle)
+    run = ReproductionSettings.of(config, settings.object_offset, physics=True)
+    times = MotionTimes(model, config.settle_s, _playback_speed(settings), DEFAULT_PERIOD_S)
+    has_box = model.object_trajectory is not None and recorder.states and len(recorder.states[0].object_poses)
+    holds = (telemetry.get("holds") or {})
+    failures = sum(n for reason, n in holds.items() if reason not in PHASE_HOLDS)
+    try:
+        rec = recording_from_states(model, run, recorder.states, recorder.commands, times,
+                                    BOX_CORNER_OFFSETS if has_box else None, config.ik, solver_failures=failures)
+    except MotionMeshError as exc:
+        return {"error": str(exc)}
+    out = metrics(model, rec)
+    if config.edges_fraction < 1.0:
+        out["point_error_mean"] = None
+    return out
 
 
 def _robot_metrics(robot_name: str, states) -> dict:

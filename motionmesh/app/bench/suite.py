@@ -57,16 +57,16 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     model = learned_model("box")
     results: dict = {"machine": _machine(), "quick": bool(quick), "ticks": ticks,
                      "model": {"points": model.n_points, "edges": model.n_edges, "frames": model.n_frames}}
-    say(f"controller tick (manipulability off, on) and pink (daqp, osqp), interleaved ({ticks} ticks each)")
-    controller, q = tick.make_controller(model)
-    runners = {"controller_tick_ms": tick.TickRunner(controller, q),
-               "manipulability_tick_ms": tick.TickRunner(*tick.make_controller(
-                   model, ControllerConfig(manipulability=True))),
+    say(f"the service's tick (default, manipulability on, 10 % of the edges by springs) and pink (daqp, osqp), "
+        f"interleaved ({ticks} ticks each)")
+    runners = {"controller_tick_ms": tick.CoreRunner(model),
+               "manipulability_tick_ms": tick.CoreRunner(model, ControllerConfig(manipulability=True)),
+               "spring10_tick_ms": tick.CoreRunner(model, ControllerConfig(edges_fraction=0.1, selection="spring")),
                "pink_daqp_ms": pink_peer.PinkRunner(model, "daqp"), "pink_osqp_ms": pink_peer.PinkRunner(model, "osqp")}
     results.update(tick.interleaved(runners, ticks))
-    say(f"controller tick within its budget ({ticks // 4} ticks)")
-    controller, q = tick.make_controller(model, budget=True)
-    results["budgeted_tick_ms"], results["budgeted_tick_outcomes"] = tick.time_ticks(controller, q, ticks // 4)
+    say(f"the service's tick within its budget ({ticks // 4} ticks)")
+    results["budgeted_tick_ms"], results["budgeted_tick_outcomes"] = tick.time_ticks(
+        tick.CoreRunner(model, budget=True), ticks // 4)
     results["ratio_p50_vs_pink_daqp"] = results["controller_tick_ms"]["p50"] / results["pink_daqp_ms"]["p50"]
     say("scaling by points and edges, interleaved")
     runners = {}
@@ -137,13 +137,15 @@ def format_table(results: dict) -> str:
 
     lines = [f"motionmesh bench ({'quick, ' if results['quick'] else ''}{results['ticks']} ticks; box: "
              f"{results['model']['points']} points, {results['model']['edges']} edges)",
-             f"  controller tick         {ms(results['controller_tick_ms'])}  (both stages, every tick)",
-             f"  with its 2 ms budget    {ms(results['budgeted_tick_ms'])}",
+             f"  the service's tick      {ms(results['controller_tick_ms'])}  (ControllerCore.tick on the box, "
+             "both stages, every tick)",
+             f"  within its budget       {ms(results['budgeted_tick_ms'])}",
              "    outcomes              " + ", ".join(f"{k} {v}" for k, v in results["budgeted_tick_outcomes"].items()),
              f"  pink + daqp             {ms(results['pink_daqp_ms'])}",
              f"  pink + osqp             {ms(results['pink_osqp_ms'])}",
              f"  ratio p50 vs pink-daqp  {results['ratio_p50_vs_pink_daqp']:.2f}",
              f"  manipulability tick     {ms(results['manipulability_tick_ms'])}",
+             f"  10 % of edges (spring)  {ms(results['spring10_tick_ms'])}",
              "  scaling (p50):"]
     for n, d in results["scaling"]["points"].items():
         lines.append(f"    {n:>4} points, {d['edges']:>5} edges   {d['p50']:.3f} ms")
