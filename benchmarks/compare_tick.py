@@ -10,7 +10,7 @@ each), so that a change of the machine's load hits both alike. Each process answ
 robot standing in half-sitting (the core integrates its own reference), the motion restarted
 when done, and times ``--ticks`` of the ticks that stepped, after 100 of warm-up, in the
 real-time loop (one BLAS thread, the GC frozen). Prints each round's p50 and p99, the median of
-the rounds' p50s and their ratio, new / old.
+the rounds' p50s and their ratio, new / old, and the median of each round's new / old.
 """
 
 from __future__ import annotations
@@ -105,8 +105,9 @@ def main(argv=None) -> int:
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)], capture_output=True)
     medians = {name: statistics.median(r["p50_ms"] for r in rows) for name, rows in results.items()}
+    paired = statistics.median(new["p50_ms"] / old["p50_ms"] for old, new in zip(results["old"], results["new"]))
     print(f"median p50: old ({args.against}) {medians['old']:.3f} ms, new {medians['new']:.3f} ms, "
-          f"new / old {medians['new'] / medians['old']:.3f}")
+          f"new / old {medians['new'] / medians['old']:.3f}; median of the rounds' new / old {paired:.3f}")
     return 0
 
 

@@ -132,6 +132,10 @@ class ControllerCore:
                          for o in meta.get("obstacles", [])]
         except (KeyError, TypeError, ValueError) as exc:
             raise MotionMeshError(f"the bridge's meta is incomplete or malformed: {exc}") from None
+        robot_id = meta.get("robot_id")
+        if robot_id is not None and robot_id != robot.description_id:
+            raise MotionMeshError(f"the bridge's {robot.name} is described otherwise than this controller's (their "
+                                  f"robot.toml or URDF differ): start both with the same --robot")
         if joints != list(robot.joint_names):
             raise MotionMeshError(f"the bridge's {len(joints)} joints are not {robot.name}'s {len(robot.joint_names)} "
                                   f"in its description's order")
@@ -180,6 +184,10 @@ class ControllerCore:
             raise MotionMeshError("configure the controller before giving it a model")
         if model.robot != self.robot.name:
             raise MotionMeshError(f"the model is for {model.robot}, this controller drives {self.robot.name}")
+        model_robot_id = model.metadata.get("robot_id") if isinstance(model.metadata, dict) else None
+        if model_robot_id is not None and model_robot_id != self.robot.description_id:
+            raise MotionMeshError(f"the model was learned for a {model.robot} described otherwise than this "
+                                  f"controller's (its robot.toml or URDF differ): learn it again for this robot")
         if model.scenario != self.config.task:
             raise MotionMeshError(f"the model's task is {model.scenario!r}, this controller runs {self.config.task!r}")
         n_objects = sum(k == "object" for k in model.point_kinds)

@@ -203,6 +203,8 @@ def learn(
             "weight_dynamic_range": settings.weight_dynamic_range, "weight_basis": settings.weight_basis,
         },
         "robot_mass_kg": robot.mass,
+        # the robot's robot.toml and URDF: a controller of a robot described otherwise refuses the model
+        "robot_id": robot.description_id,
     }
     if selection is not None:
         metadata["state_selection"] = selection

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from learning.model_store import ModelStore
 from motionmesh.errors import MotionMeshError
-from motionmesh.robots import KNOWN_ROBOTS
+from motionmesh.robots.registry import known_robots
 from motionmesh.wire import WireError, decode_json, encode_json, keys
 from motionmesh.wire.session import open_session
 
@@ -103,8 +103,9 @@ class LearningService:
         scenario, robot = request.get("scenario"), request.get("robot", "hrp4")
         if scenario not in KNOWN_SCENARIOS:
             raise MotionMeshError(f"unknown scenario {scenario!r} (known: {', '.join(KNOWN_SCENARIOS)})")
-        if robot not in KNOWN_ROBOTS:
-            raise MotionMeshError(f"unknown robot {robot!r} (known: {', '.join(KNOWN_ROBOTS)})")
+        if not isinstance(robot, str) or robot not in known_robots():
+            raise MotionMeshError(f"unknown robot {robot!r} (known: {', '.join(known_robots())}; a robot folder is "
+                                  f"given to the service by `learning-service --robot PATH`)")
         demos = request.get("demos")
         if not isinstance(demos, (str, list)) or not demos:
             raise MotionMeshError("a job needs 'demos': a folder or a list of demonstration files")

@@ -109,8 +109,8 @@ def robot_meta(backend, robot, posture: str = "standing", lockstep: bool = False
     for each command (``lockstep``) and whether it is a kinematic robot (``kinematic``: one that
     can hold its base in place, as constraints off needs)."""
     description = backend.description()
-    return {"robot": robot.name, "backend": backend.kind, "period_s": backend.period_s,
-            "posture": posture, "kinematic": backend.kind == "kinematic",
+    return {"robot": robot.name, "robot_id": robot.description_id, "backend": backend.kind,
+            "period_s": backend.period_s, "posture": posture, "kinematic": backend.kind == "kinematic",
             "lockstep": lockstep, "joint_names": list(backend.joint_names),
             "lower": list(map(float, robot.lower)), "upper": list(map(float, robot.upper)),
             "velocity_limit": list(map(float, robot.velocity_limit)),

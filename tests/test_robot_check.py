@@ -51,7 +51,7 @@ def test_a_point_given_in_millimetres_fails_its_check(tmp_path):
                      .replace('offset = [0.0, 0.0, 0.0]          # waist origin', 'offset = [0.0, 0.0, 80.0]  # waist', 1))
     name, checks = check_robot(folder, physics=False)
     failed = [c for c in checks if not c.ok]
-    assert name == "myrobot" and [c.name for c in failed] == ["points and capsules on their links"]
+    assert name == "hrp4" and [c.name for c in failed] == ["points and capsules on their links"]  # its robot.toml names it
     assert "point pelvis at 80.00 m" in failed[0].detail
 
 

@@ -128,3 +128,42 @@ def test_up_live_refuses_a_bad_address_or_no_display_before_anything_starts(tmp_
     with pytest.raises(MotionMeshError, match="--live: no display here"):
         run_up(UpSettings(out=str(out), live="spawn", model=str(tmp_path / "missing.mmm"), quiet=True))
     assert not out.exists()
+
+
+def _table_keys(text: str) -> dict[str, set[str]]:
+    """The keys each table of a TOML file's text lists: set, or shown in a comment (``# key =``,
+    a default TOML cannot write, such as None)."""
+    import re
+
+    tables, table = {}, None
+    for line in text.splitlines():
+        header = re.match(r"^\[([\w.]+)\]", line)
+        if header:
+            table = header.group(1)
+            tables[table] = set()
+            continue
+        key = re.match(r"^#?\s*(\w+)\s*=", line)
+        if table is not None and key:
+            tables[table].add(key.group(1))
+    return tables
+
+
+def _fields(config_class, table: str):
+    """(table, field) of every field of a settings dataclass, a nested dataclass as its sub-table."""
+    import dataclasses
+    import typing
+
+    hints = typing.get_type_hints(config_class)
+    for f in dataclasses.fields(config_class):
+        if dataclasses.is_dataclass(hints[f.name]):
+            yield from _fields(hints[f.name], f"{table}.{f.name}")
+        else:
+            yield table, f.name
+
+
+@pytest.mark.parametrize("section", SERVICE_SECTIONS)
+def test_the_shipped_file_lists_every_key_of_every_table_so_every_field_is_reachable_from_a_file(section):
+    listed = _table_keys(SHIPPED.read_text())
+    missing = [f"[{table}] {name}" for table, name in _fields(CLASSES[section], section)
+               if name not in listed.get(table, set())]
+    assert not missing, f"configs/services.toml does not list {missing}"

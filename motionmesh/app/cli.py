@@ -17,11 +17,9 @@ from pathlib import Path
 
 from motionmesh import __version__
 from motionmesh.errors import MotionMeshError
-from motionmesh.robots import KNOWN_ROBOTS
 
 EXIT_USAGE = 2
 SCENARIOS = ("clap", "box")
-ROBOTS = KNOWN_ROBOTS
 
 
 def _progress_factory(enabled: bool):
@@ -292,7 +290,13 @@ def _cmd_experiments(args) -> int:
             bar.set_postfix_str(label)
             bar.update(1)
 
-        findings = run_all(out, count=args.count, seed=args.seed, progress=step)
+        note = None
+        if args.note is not None:
+            try:
+                note = Path(args.note).read_text().strip()
+            except (OSError, UnicodeDecodeError) as exc:
+                raise MotionMeshError(f"--note {args.note}: cannot be read ({exc})") from None
+        findings = run_all(out, count=args.count, seed=args.seed, progress=step, note=note)
     from motionmesh.app.experiments import OUR_CHECKS, paper_findings
 
     paper = paper_findings(findings)
@@ -359,6 +363,8 @@ def _cmd_up(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from motionmesh.app.services import ROBOT_HELP, robot_argument
+
     parser = _Parser(
         prog="motionmesh",
         description="Teach a humanoid a whole-body task from a few human demonstrations "
@@ -399,7 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "margin) and the object, so that you see what the retargeting did to the motion.",
         formatter_class=_DefaultsHelpFormatter)
     dview.add_argument("paths", nargs="+", metavar="PATH", help="files or folders")
-    dview.add_argument("--robot", choices=ROBOTS, default="hrp4", help="the robot to retarget onto")
+    dview.add_argument("--robot", type=robot_argument, default="hrp4", help=ROBOT_HELP + ", to retarget onto")
     dview.add_argument("--out", required=True, metavar="FILE.rrd", help="the recording to write")
     dview.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_import_options(dview)
@@ -411,7 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
                                        "(paper sec. II-A/B), plus the joint-angle baseline. Writes one model file.")
     learn.add_argument("--demos", nargs="+", required=True, metavar="PATH", help="demonstration files or folders")
     learn.add_argument("--scenario", choices=SCENARIOS, required=True, help="the task (its point set)")
-    learn.add_argument("--robot", choices=ROBOTS, default="hrp4", help="robot to learn for (default hrp4)")
+    learn.add_argument("--robot", type=robot_argument, default="hrp4", help=ROBOT_HELP + ", to learn for")
     learn.add_argument("--out", required=True, metavar="MODEL", help="model file to write")
     learn.add_argument("--states", type=_states, default=None, metavar="K|auto",
                        help="HMM states (default: the config's n_states; as shipped, about one per 0.4 s of "
@@ -488,7 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--physics", choices=("on", "off"), default="off",
                      help="run in PyBullet's physics through the robot bridge's position-control interface, the "
                           "box a real body held by sponge-like pads while both palms touch it; off: kinematic")
-    rep.add_argument("--robot", choices=ROBOTS, default=None,
+    rep.add_argument("--robot", type=robot_argument, default=None,
                      help="the robot you expect the model to be for (an error if it is not); default: the model's")
     rep.add_argument("--out", required=True, metavar="DIR", help="output folder (made when the run has finished)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -504,6 +510,9 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--out", required=True, metavar="DIR", help="output folder")
     exp.add_argument("--count", type=int, default=5, help="demonstrations per task (default 5)")
     exp.add_argument("--seed", type=int, default=0, help="seed of the generated demonstrations")
+    exp.add_argument("--note", default=None, metavar="FILE.md",
+                     help="why the metrics moved against the report this one replaces: the file's text, under "
+                          "the report's 'What changed' table")
     exp.add_argument("--quiet", action="store_true", help="no progress bar")
     exp.set_defaults(handler=_cmd_experiments)
 
@@ -535,7 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "in DIR/logs/.",
         formatter_class=_DefaultsHelpFormatter)
     up.add_argument("--scenario", choices=SCENARIOS, default="box", help="the task")
-    up.add_argument("--robot", choices=ROBOTS, default="hrp4", help="the robot")
+    up.add_argument("--robot", type=robot_argument, default="hrp4", help=ROBOT_HELP)
     up.add_argument("--object-offset", default="0,0,0", metavar="DX,DY,DZ", help="move the box by this much, m")
     up.add_argument("--demos", default=None, metavar="PATH", help="learn from these demonstrations instead of generated ones")
     up.add_argument("--model", default=None, metavar="MODEL.mmm", help="run this model (skips learning)")

@@ -138,8 +138,10 @@ def hand_edges_kept(model: MeshModel, kept: np.ndarray) -> int:
     return int(sum(1 for e, (a, b) in enumerate(model.edges) if kept[e] and (int(a) in arm or int(b) in arm)))
 
 
-def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], None] | None = None) -> dict:
-    """Generate, learn, reproduce, plot and write the report; returns the findings."""
+def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], None] | None = None,
+            note: str | None = None) -> dict:
+    """Generate, learn, reproduce, plot and write the report; returns the findings. ``note``:
+    why the metrics moved against the report this one replaces (its "What changed" section)."""
     from learning.demos.generate import generate_demonstrations
     from learning.pipeline import learn_to_file
     from learning.settings import load_learn_settings
@@ -208,7 +210,7 @@ def run_all(out: Path, count: int = 5, seed: int = 0, progress: Callable[[str], 
     metrics = {r.name: r.metrics for r in ex.runs}
     changes = metric_changes(previous, json.loads(json.dumps(metrics))) if previous is not None else None
     write_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
-    write_atomic(out / "report.md", _report(findings, figures, ex.runs, laps, count, seed, changes))
+    write_atomic(out / "report.md", _report(findings, figures, ex.runs, laps, count, seed, changes, note))
     return findings
 
 
@@ -563,9 +565,9 @@ def _most_hand_edges(runs: list[Run], selection: str, max_fraction: float) -> in
     return max(counts) if counts else "n/a"
 
 
-def _change_lines(changes) -> list[str]:
-    """The report's section on what moved against the report it replaced."""
-    lines = ["## What changed since the previous report", ""]
+def _change_lines(changes, note: str | None = None) -> list[str]:
+    """The report's section on what moved against the report it replaced, and ``note``, why."""
+    lines = ["## What changed since the previous report", ""] + ([note, ""] if note else [])
     if not changes:
         return lines + [f"No metric moved by more than {CHANGE_TOLERANCE:.0%} (step times aside).", ""]
     lines += [f"Metrics that moved by more than {CHANGE_TOLERANCE:.0%} against the `metrics.json` this run "
@@ -601,10 +603,10 @@ def report_header(count: int, seed: int) -> list[str]:
 
 
 def _report(findings: dict, figures: dict, runs: list[Run], laps: dict, count: int, seed: int,
-            changes=None) -> str:
+            changes=None, note: str | None = None) -> str:
     lines = [*report_header(count, seed), "## Findings", "", *_findings_tables(findings)]
     if changes is not None:
-        lines += ["", *_change_lines(changes)]
+        lines += ["", *_change_lines(changes, note)]
     lines += ["", "## Fig. 4: clap, standing and sitting", "", f"![Fig. 4]({figures['fig4']})", "",
               "Gap between the hands' and the thighs' real shapes while the demonstrations had the hands on "
               "the lap: "

@@ -366,7 +366,7 @@ def cmd_ros2_peer(args) -> int:
 
 
 def add_parser(sub, formatter) -> None:
-    from motionmesh.robots import KNOWN_ROBOTS
+    from motionmesh.app.services import ROBOT_HELP, robot_argument
 
     peer = sub.add_parser("ros2-peer", help="a stand-in ros2_control robot on Zenoh, to dry-run the ros2 backend",
                           description="A stand-in ros2_control robot: publishes sensor_msgs/msg/JointState on "
@@ -374,7 +374,8 @@ def add_parser(sub, formatter) -> None:
                                       "over rmw_zenoh's or zenoh-bridge-ros2dds' wire, with ideal position servos. "
                                       "Run the bridge with --backend ros2 against it. Stops on Ctrl-C.",
                           formatter_class=formatter)
-    peer.add_argument("--robot", default="hrp4", choices=KNOWN_ROBOTS, help="whose joints, limits and half-sitting")
+    peer.add_argument("--robot", default="hrp4", type=robot_argument, help=ROBOT_HELP + ": whose joints, limits and "
+                      "half-sitting")
     peer.add_argument("--mode", default="rmw_zenoh", choices=("rmw_zenoh", "zenoh_bridge"),
                       help="rmw_zenoh's keys and attachments, or zenoh-bridge-ros2dds' plain topics")
     peer.add_argument("--domain", type=int, default=0, help="the ROS domain id (rmw_zenoh)")

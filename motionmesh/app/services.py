@@ -19,6 +19,31 @@ from motionmesh.wire import decode_json, keys
 from motionmesh.wire.queries import token_alive
 
 
+#: ``--robot``'s help, everywhere a robot is taken.
+ROBOT_HELP = ("the robot: a name (hrp4, jvrc1, or an installed package's) or the path of a robot folder (its "
+              "robot.toml and URDF; `motionmesh robot check DIR`)")
+
+
+def robot_argument(text: str) -> str:
+    """``--robot NAME|PATH``: the robot's name; a robot folder given by path is known by its name
+    from then on, in this process (:func:`motionmesh.robots.registry.use_robot`)."""
+    from motionmesh.robots.registry import use_robot
+
+    try:
+        return use_robot(text)
+    except MotionMeshError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def robot_argv(name: str) -> str:
+    """How to name robot ``name`` to another process: its folder where this one was given it by
+    path (or an installed package's), else the name."""
+    from motionmesh.robots import KNOWN_ROBOTS
+    from motionmesh.robots.registry import robot_folder
+
+    return name if name in KNOWN_ROBOTS else str(robot_folder(name))
+
+
 def serve(service, name: str) -> int:
     """Run ``service.run()`` until it returns or a signal asks it to stop; 0, or 2 with its
     one-line error."""
@@ -396,7 +421,6 @@ def ros2_options(parser) -> None:
 
 def add_parsers(sub, formatter) -> None:
     """The services' and operators' subcommands."""
-    from motionmesh.robots import KNOWN_ROBOTS
     from motionmesh.wire.session import DEFAULT_ENDPOINT
 
     def wire_options(parser):
@@ -408,7 +432,7 @@ def add_parsers(sub, formatter) -> None:
                            help="a Zenoh config file to use instead (e.g. a router on another machine)")
 
     def robot_option(parser):
-        parser.add_argument("--robot", default="hrp4", choices=KNOWN_ROBOTS, help="the robot")
+        parser.add_argument("--robot", default="hrp4", type=robot_argument, help=ROBOT_HELP)
 
     def config_option(parser, section):
         parser.add_argument("--config", default=None, metavar="FILE.toml",
@@ -416,7 +440,7 @@ def add_parsers(sub, formatter) -> None:
                                  "(configs/services.toml lists them all); flags given here win over it")
 
     def service_robot_option(parser):
-        parser.add_argument("--robot", default=None, choices=KNOWN_ROBOTS, help="the robot (default: hrp4)")
+        parser.add_argument("--robot", default=None, type=robot_argument, help=ROBOT_HELP + " (default: hrp4)")
 
     bridge = sub.add_parser("bridge", help="serve the simulated robot (PyBullet) or a ros2_control robot on the wire",
                             description="The robot bridge: PyBullet's robot and scene, or a ros2_control robot over "
@@ -484,6 +508,9 @@ def add_parsers(sub, formatter) -> None:
                            formatter_class=formatter)
     config_option(learn, "learning")
     learn.add_argument("--store", default=None, metavar="DIR", help="the model store's folder (default: models)")
+    learn.add_argument("--robot", action="append", default=[], type=robot_argument, metavar="NAME|PATH",
+                       help="also learn for this robot (repeatable): the path of a robot folder, which jobs then "
+                            "name by its robot's name (the shipped robots need none)")
     learn.add_argument("--add", action="append", default=[], metavar="MODEL.mmm",
                        help="store this model file before serving (repeatable; one the store holds already is "
                             "kept as it is): a model learned offline (`motionmesh learn`) served to the running "

@@ -336,7 +336,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
 
     ``on_watch(supervisor, recorder)``: called at every watch while the motion runs (tests)."""
     from controller.build import check_model_fits
-    from motionmesh.app.services import method_argv
+    from motionmesh.app.services import method_argv, robot_argv
     from motionmesh.model_artifact import load_model
     from motionmesh.robots.registry import load_robot
     from robot_bridge.service import simulated_scene
@@ -391,7 +391,9 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
             from learning.model_store import ModelStore
 
             ModelStore(store).add(model)
-        supervisor.start("learning", ["learning-service", "--store", str(store), *configs["learning"], *wire["learning"]])
+        robot_arg = robot_argv(settings.robot)  # a robot folder given by path: each service gets the folder
+        supervisor.start("learning", ["learning-service", "--store", str(store), "--robot", robot_arg,
+                                      *configs["learning"], *wire["learning"]])
         # answering before the others ask it for the newest model (a recorder that asked first
         # drew the mesh from 1.4 s on instead of 0.5 s)
         supervisor.wait_until_alive(hub, "learning", SERVICE_START_TIMEOUT_S)
@@ -409,20 +411,20 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         # first: it waits for the bridge's meta, and hears every state from the first on
         url = live_viewer(settings.live)
         live = ["--live", url] if url else []
-        supervisor.start("recorder", ["recorder", "--robot", settings.robot, "--task", settings.scenario,
+        supervisor.start("recorder", ["recorder", "--robot", robot_arg, "--task", settings.scenario,
                                       "--controller", CONTROLLER_NAME,
                                       "--out", str(out / "run.rrd"), *configs["recorder"], *live, *wire["recorder"]])
         # its subscribers are declared once it is alive: the robot's clock starts with it listening
         supervisor.wait_until_alive(hub, "recorder", SERVICE_START_TIMEOUT_S)
         offset = ",".join(f"{v:g}" for v in settings.object_offset)
-        supervisor.start("bridge", ["bridge", "--robot", settings.robot, "--scene-model", str(model_file),
+        supervisor.start("bridge", ["bridge", "--robot", robot_arg, "--scene-model", str(model_file),
                                     f"--object-offset={offset}", "--duration", f"{duration:g}",
                                     "--wait-for-controller", "120",
                                     "--posture", controller.posture,
                                     "--lockstep" if settings.lockstep else "--no-lockstep", *_physics_flags(settings),
                                     *_backend_flags(settings),
                                     *configs["bridge"], *wire["bridge"]])
-        supervisor.start("controller", ["controller", "--name", CONTROLLER_NAME, "--robot", settings.robot,
+        supervisor.start("controller", ["controller", "--name", CONTROLLER_NAME, "--robot", robot_arg,
                                         "--task", settings.scenario,
                                         "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle:g}",
                                         *configs["controller"], *method_argv(settings.method),

@@ -13,6 +13,7 @@ every joint vector in the project.
 from __future__ import annotations
 
 import functools
+import hashlib
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -79,6 +80,8 @@ class RobotDescription:
             smaller ``IKSettings.d_min_contact`` instead of ``d_min``.
         mass: total mass, kg.
         passive_joints: joints in the URDF that are not actuated (held at 0; JVRC-1's fingers).
+        description_id: sha256 (hex) of its ``robot.toml`` and URDF: two services agree on the
+            robot only if they agree on this (the bridge's meta and the model carry it).
     """
 
     name: str
@@ -97,6 +100,7 @@ class RobotDescription:
     mass: float
     passive_joints: tuple[str, ...] = ()
     contact_pairs: tuple[tuple[int, int], ...] = ()
+    description_id: str = ""
 
 
 def _ro(x) -> np.ndarray:
@@ -142,40 +146,124 @@ def _body_frames(model: pin.Model) -> set[str]:
     return {f.name for f in model.frames if f.type == pin.FrameType.BODY}
 
 
+#: The entry-point group through which an installed package adds robots: each entry point names
+#: a robot folder (a ``str`` or ``Path``, or a callable returning one).
+ENTRY_POINT_GROUP = "motionmesh.robots"
+#: Robot folders this process was given by path (``--robot PATH``), by their robots' names.
+_FOLDERS: dict[str, Path] = {}
+
+
+def _entry_point_folders() -> dict[str, Path]:
+    from importlib.metadata import entry_points
+
+    folders = {}
+    for entry in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            value = entry.load()
+            folders[entry.name] = Path(value() if callable(value) else value)
+        except Exception as exc:  # a broken plug-in is said, not a traceback
+            raise ConfigError(f"the robot {entry.name!r} of entry point {entry.value!r} "
+                              f"({ENTRY_POINT_GROUP}) cannot be loaded: {exc}") from None
+    return folders
+
+
+def robot_folder(name: str) -> Path | None:
+    """The folder of robot ``name``: ours (:data:`KNOWN_ROBOTS`), one given by path in this
+    process (:func:`use_robot`), or an installed package's (entry point group
+    :data:`ENTRY_POINT_GROUP`); None for an unknown name."""
+    if name in KNOWN_ROBOTS:
+        return _ROBOTS_DIR / name
+    if name in _FOLDERS:
+        return _FOLDERS[name]
+    return _entry_point_folders().get(name)
+
+
+def known_robots() -> tuple[str, ...]:
+    """Every robot name :func:`load_robot` takes now."""
+    return tuple(dict.fromkeys([*KNOWN_ROBOTS, *_FOLDERS, *_entry_point_folders()]))
+
+
+def robot_name(folder: str | Path) -> str:
+    """A robot folder's robot name: ``name`` in its ``robot.toml``, else the folder's name."""
+    folder = Path(folder)
+    toml_path = folder / "robot.toml"
+    if not toml_path.is_file():
+        raise ConfigError(f"{folder}: no robot.toml (a robot folder holds robot.toml and its URDF)")
+    try:
+        name = tomllib.loads(toml_path.read_text()).get("name", folder.resolve().name)
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{toml_path}: {exc}") from None
+    if not isinstance(name, str) or not name or not all(c.isalnum() or c in "_-" for c in name):
+        raise ConfigError(f"{toml_path}: name must be letters, digits, '_' or '-' (a key chunk on the wire), "
+                          f"got {name!r}")
+    return name
+
+
+def use_robot(spec: str) -> str:
+    """The robot's name for ``spec``, a robot's name or the path of a robot folder (one that
+    passes ``motionmesh robot check``), which this process then knows by that name.
+
+    Raises:
+        ConfigError: an unknown name, a folder that is no robot's, or one whose robot's name
+            already names another folder (one line).
+    """
+    path = Path(spec)
+    if path.is_dir() or "/" in spec or spec.startswith("."):
+        if not path.is_dir():
+            raise ConfigError(f"robot folder {spec} not found")
+        folder = path.resolve()
+        name = robot_name(folder)
+        other = robot_folder(name)
+        if other is not None and other.resolve() != folder:
+            raise ConfigError(f"{spec}: its robot is named {name!r}, as the robot in {other}: give its robot.toml "
+                              f"another name")
+        load_robot_folder(folder)  # checked before anything uses it
+        _FOLDERS[name] = folder
+        return name
+    if robot_folder(spec) is None:
+        raise ConfigError(f"unknown robot {spec!r} (known: {', '.join(known_robots())}; or the path of a robot "
+                          f"folder)")
+    return spec
+
+
 @functools.lru_cache(maxsize=None)
 def load_robot(name: str) -> RobotDescription:
-    """The description of robot ``name`` (one of :data:`KNOWN_ROBOTS`), cached.
+    """The description of robot ``name`` (:func:`robot_folder`), cached.
 
     Raises:
         ConfigError: unknown robot, or an inconsistent ``robot.toml``.
     """
-    if name not in KNOWN_ROBOTS:
-        raise ConfigError(f"unknown robot {name!r} (known: {', '.join(KNOWN_ROBOTS)})")
-    return load_robot_folder(_ROBOTS_DIR / name)
+    folder = robot_folder(name)
+    if folder is None:
+        raise ConfigError(f"unknown robot {name!r} (known: {', '.join(known_robots())})")
+    return load_robot_folder(folder)
 
 
 def load_robot_folder(folder: str | Path) -> RobotDescription:
     """The description of the robot in ``folder`` (its ``robot.toml`` and what that names),
-    named after the folder: how :func:`load_robot` reads ours, and ``motionmesh robot check``
-    a new one.
+    named :func:`robot_name`: how :func:`load_robot` reads every robot, and ``motionmesh robot
+    check`` a new one.
 
     Raises:
         ConfigError: no or an inconsistent ``robot.toml``, with what is wrong in one line.
     """
     folder = Path(folder)
-    name = folder.resolve().name
+    name = robot_name(folder)
     toml_path = folder / "robot.toml"
-    if not toml_path.is_file():
-        raise ConfigError(f"{folder}: no robot.toml (a robot folder holds robot.toml and its URDF)")
     try:
-        cfg = tomllib.loads(toml_path.read_text())
+        text = toml_path.read_text()
+        cfg = tomllib.loads(text)
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"{toml_path}: {exc}") from None
     where = f"{name} robot.toml"
     try:
-        return _describe(name, toml_path, cfg, where)
+        robot = _describe(name, toml_path, cfg, where)
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise ConfigError(f"{where}: missing or malformed entry ({type(exc).__name__}: {exc})") from None
+    digest = hashlib.sha256(text.encode())
+    digest.update(robot.urdf_path.read_bytes())
+    object.__setattr__(robot, "description_id", digest.hexdigest())
+    return robot
 
 
 def _describe(name: str, toml_path: Path, cfg: dict, where: str) -> RobotDescription:
