@@ -570,8 +570,9 @@ def _change_lines(changes, note: str | None = None) -> list[str]:
     lines = ["## What changed since the previous report", ""] + ([note, ""] if note else [])
     if not changes:
         return lines + [f"No metric moved by more than {CHANGE_TOLERANCE:.0%} (step times aside).", ""]
+    why = "the note above says why" if note else "the commit that regenerated the report says why"
     lines += [f"Metrics that moved by more than {CHANGE_TOLERANCE:.0%} against the `metrics.json` this run "
-              "replaced (step times aside; the commit that regenerated the report says why):", "",
+              f"replaced (step times aside; {why}):", "",
               "| run | metric | before | after |", "|---|---|---|---|"]
 
     def show(value):
