@@ -12,11 +12,15 @@ from dataclasses import dataclass, field
 
 from controller.settings import IKSettings
 from motionmesh.errors import ConfigError
-from motionmesh.postures import POSTURES
+from motionmesh.config import POSTURES
 
 METHODS = ("mesh", "joint")
 SELECTIONS = ("simple", "spring")
 MANIPULABILITY_SCALINGS = ("none", "median", "scale-only")
+#: Why constraints off runs only on a kinematic robot (said by every command that refuses it).
+CONSTRAINTS_OFF_NEEDS_KINEMATIC = ("constraints off holds the robot's base in place (Fig. 6, left), which only a kinematic "
+                                   "robot can do (`motionmesh reproduce --physics off`): a simulated or real robot "
+                                   "stands on its own feet")
 
 
 @dataclass(frozen=True)

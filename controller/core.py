@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.build import build_controller
-from controller.config import ControllerConfig
+from controller.config import CONSTRAINTS_OFF_NEEDS_KINEMATIC, ControllerConfig
 from controller.object_points import ObjectPoints
 from controller.solve_ik import lockstep_clock
 from controller.whole_body import MeshIKController, settle_fraction
@@ -68,7 +68,7 @@ class TickRecord:
     outcome: str
     reason: str
     model_id: str
-    d_man: float = math.nan  # the tick's median D_man over the active edges (manipulability on), m/s per rad/s
+    d_man: float = math.nan  # the tick's mean D_man over the active edges (manipulability on), m/s per rad/s
 
 
 class ControllerCore:
@@ -145,13 +145,16 @@ class ControllerCore:
         lockstep = meta.get("lockstep", False)
         if not isinstance(lockstep, bool):
             raise MotionMeshError(f"the bridge's meta has a lockstep of {lockstep!r}, not true or false")
+        period = meta.get("period_s")
+        if isinstance(period, (int, float)) and not isinstance(period, bool) and abs(period - self.ik.dt) > 1e-9:
+            raise MotionMeshError(f"the robot ticks every {period:g} s, this controller's [controller.ik] dt is "
+                                  f"{self.ik.dt:g} s: its gains and limits are per tick, so set dt = {period:g}")
         posture = meta.get("posture", "standing")
         if posture != self.config.posture:
             raise MotionMeshError(f"the bridge's robot is {posture}, this controller runs the {self.config.posture} "
                                   f"posture: start both with the same --posture")
         if not self.config.constraints and meta.get("kinematic") is not True:
-            raise MotionMeshError("constraints off holds the robot's base in place (Fig. 6, left), which only a "
-                                  "kinematic robot can do: this robot stands on its own feet (use constraints on)")
+            raise MotionMeshError(CONSTRAINTS_OFF_NEEDS_KINEMATIC)
         if lockstep:
             self.clock = lockstep_clock
         self.meta, self.robot = meta, robot
@@ -266,7 +269,7 @@ class ControllerCore:
         model_id = self.model_id
         command = CommandMessage(state.seq, self._target, model_id, hold)
         weighting = self.controller.weighting if self.controller is not None else None
-        d_man = weighting.d_man_median if weighting is not None and outcome != "hold" else math.nan
+        d_man = weighting.d_man_mean if weighting is not None and outcome != "hold" else math.nan
         record = TickRecord(state.seq, float(state.time_s), self.phase, frame, c_cf, time.perf_counter() - start,
                             iterations, outcome, reason, model_id[:16], d_man)
         return command, record

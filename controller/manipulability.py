@@ -361,10 +361,9 @@ class ManipulabilityReweighting:
 
     Called by :class:`controller.whole_body.MeshIKController` after its forward kinematics, so
     that D_man (eq. 20) is that of this tick's configuration. ``scaling`` is
-    :attr:`controller.config.ControllerConfig.manipulability_scaling`: ``none`` (eq. 21 as
-    written), ``median`` (D_man over its median on the active edges) or ``scale-only`` (every
-    weight times that median: the control). ``d_man_median`` is the last tick's median D_man over
-    the active edges, m/s per rad/s, for telemetry.
+    :attr:`controller.config.ControllerConfig.manipulability_scaling` (:func:`reweight`).
+    ``d_man_mean`` is the last tick's mean D_man over the active edges (weight > 0), m/s per
+    rad/s, for telemetry (a dot product into preallocated buffers: no allocation on the tick).
 
     Args:
         kinematics: the controller's :class:`~motionmesh.kinematics.RobotKinematics`.
@@ -374,16 +373,21 @@ class ManipulabilityReweighting:
     """
 
     def __init__(self, kinematics, edges: np.ndarray, n_robot_points: int, scaling: str = "none"):
-        if scaling not in ("none", "median", "scale-only"):
-            raise MotionMeshError(f"manipulability scaling must be none, median or scale-only, got {scaling!r}")
+        from controller.config import MANIPULABILITY_SCALINGS
+
+        if scaling not in MANIPULABILITY_SCALINGS:
+            raise MotionMeshError(f"manipulability scaling must be one of {', '.join(MANIPULABILITY_SCALINGS)}, "
+                                  f"got {scaling!r}")
         self.d_man = ManipulabilityWeighting(kinematics, edges, n_robot_points)
         self.scaling = scaling
-        self.d_man_median = float("nan")
+        self.d_man_mean = float("nan")
+        self._active = np.zeros(len(edges))
 
     def __call__(self, kinematics, weights_t: np.ndarray, object_points: np.ndarray) -> np.ndarray:
         d_man = self.d_man(kinematics, object_points if len(object_points) else None)
-        active = weights_t > 0
-        self.d_man_median = float(np.median(d_man[active])) if active.any() else float("nan")
+        np.greater(weights_t, 0.0, out=self._active, casting="unsafe")
+        count = float(self._active.sum())
+        self.d_man_mean = float(d_man @ self._active) / count if count else float("nan")
         return reweight(weights_t, d_man, self.scaling)
 
 

@@ -28,7 +28,8 @@ import uuid
 
 import numpy as np
 
-from controller.core import ControllerConfig, ControllerCore, TickRecord
+from controller.config import ControllerConfig
+from controller.core import ControllerCore, TickRecord
 from controller.kernels import warm_up
 from motionmesh.errors import MotionMeshError
 from motionmesh.model_artifact import MeshModel, artifact_id, load_model
@@ -90,7 +91,7 @@ class Statistics:
         """The counts (cheap: every telemetry message carries them up to date)."""
         # tuple() copies in one C call: the tick thread may append while this thread iterates
         d_man = ({"ticks": self.d_man_ticks, "mean": self.d_man_sum / self.d_man_ticks, "min": self.d_man_min}
-                 if self.d_man_ticks else None)  # the ticks' median D_man over the active edges, m/s per rad/s
+                 if self.d_man_ticks else None)  # the ticks' mean D_man over the active edges, m/s per rad/s
         return {"ticks": self.ticks, "missed": self.missed, "missed_at": [list(gap) for gap in tuple(self.missed_at)],
                 "holds": dict(self.holds), "outcomes": dict(self.outcomes), "d_man": d_man}
 

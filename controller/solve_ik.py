@@ -77,8 +77,8 @@ def lockstep_clock() -> float:
 
 
 #: The QP solvers' own time limit in a lockstep run, s: their iteration caps bound them instead
-#: (a wall-clock limit of the tick's 2 ms budget let a loaded machine stop OSQP's stage 2 in a
-#: test that passes on a quiet one).
+#: (a wall-clock limit of the tick's budget let a loaded machine stop OSQP's stage 2 in a test
+#: that passes on a quiet one).
 LOCKSTEP_SOLVER_LIMIT_S = 1.0
 
 

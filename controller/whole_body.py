@@ -56,7 +56,8 @@ from controller.tasks import (
 )
 from motionmesh.distance_mesh import edge_lengths
 from motionmesh.kinematics import RobotKinematics
-from motionmesh.postures import POSTURES, leg_joint_names
+from motionmesh.config import POSTURES
+from motionmesh.postures import leg_joint_names
 from motionmesh.model_artifact import MeshModel
 from controller.tasks.environment_collision_task import (
     FOREARM_KEYPOINTS,

@@ -20,6 +20,8 @@ from motionmesh.errors import ConfigError
 from motionmesh.keypoints import CANONICAL_KEYPOINTS
 
 KNOWN_SCENARIOS = ("clap", "box")
+#: How a robot runs a task: on its feet, or with its waist welded on a seat and its legs locked.
+POSTURES = ("standing", "sitting")
 
 
 def config_dir() -> Path:

@@ -12,8 +12,6 @@ import pinocchio as pin
 from motionmesh.kinematics import RobotKinematics
 
 #: Seated leg angles (rad): hips flexed ~90 deg, knees ~90 deg (clipped into the limits).
-#: How a robot runs a task: on its feet, or with its waist welded on a seat and its legs locked.
-POSTURES = ("standing", "sitting")
 SEATED_HIP_PITCH = np.radians(-90.0)
 SEATED_KNEE_PITCH = np.radians(90.0)
 #: Seated angles stay this far inside the joint limits, rad.

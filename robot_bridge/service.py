@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from motionmesh.errors import ConfigError, MotionMeshError
-from motionmesh.postures import POSTURES
+from motionmesh.config import POSTURES
 from motionmesh.realtime import LatenessHistogram, PeriodicClock, raise_priority, realtime_loop
 from motionmesh.wire import StateMessage, WireError, decode_command, encode_json, encode_state, keys
 from motionmesh.wire.session import open_session
@@ -45,6 +45,10 @@ WAIT_REPEAT_S = 0.05
 STATUS_HZ = 10.0
 #: The backends a bridge serves: the PyBullet simulation, or a ros2_control robot over Zenoh.
 BACKENDS = ("pybullet", "ros2")
+#: Why a real robot is never watched as seated: that turns its sole and COM trips off, which only
+#: the simulation's seated scene (its base welded to the seat) may do.
+SEATED_ROBOT_REFUSED = ("a seated robot's watch leaves its soles and COM unwatched: only the simulation's seated "
+                        "scene, its base welded to the seat, runs sitting (a ros2 robot stands)")
 
 
 @dataclass(frozen=True)
@@ -73,8 +77,9 @@ class BridgeConfig:
         ros2: how to reach the ros2 backend's robot (:class:`~robot_bridge.ros2_backend.Ros2Config`).
         posture: ``standing``, or ``sitting``: the seated scene (the base welded on a seat, the
             legs at their seated angles), watched by the trips that apply to a seated robot (its
-            joints; not its soles or COM, which no longer carry it). The meta says which, and a
-            controller of the other posture refuses the robot.
+            joints and the base's tilt; not its soles or COM, which no longer carry it); the
+            simulation's only. The meta says which, and a controller of the other posture
+            refuses the robot.
     """
 
     robot: str = "hrp4"
@@ -92,6 +97,8 @@ class BridgeConfig:
     def __post_init__(self):
         if self.posture not in POSTURES:
             raise ConfigError(f"the bridge's posture must be one of {', '.join(POSTURES)}, got {self.posture!r}")
+        if self.posture == "sitting" and self.backend == "ros2":
+            raise ConfigError(SEATED_ROBOT_REFUSED)
         if self.backend not in BACKENDS:
             raise ConfigError(f"the bridge's backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         if not self.lockstep_wait_s > 0:

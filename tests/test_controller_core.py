@@ -255,6 +255,15 @@ def test_constraints_off_is_only_for_a_kinematic_robot(robot, box_model):
     ControllerCore(ControllerConfig(constraints=False)).configure({**_meta(robot), "kinematic": True})
 
 
+def test_a_robot_that_ticks_at_another_period_than_the_ik_is_refused(robot):
+    from controller.settings import IKSettings
+    from motionmesh.errors import MotionMeshError
+
+    with pytest.raises(MotionMeshError, match="the robot ticks every 0.01 s, this controller's"):
+        ControllerCore().configure({**_meta(robot), "period_s": 0.01})
+    ControllerCore(ControllerConfig(ik=IKSettings(dt=0.01))).configure({**_meta(robot), "period_s": 0.01})
+
+
 def test_a_bridge_of_the_other_posture_is_refused(robot):
     from motionmesh.errors import MotionMeshError
 

@@ -316,7 +316,7 @@ def test_reproduction_plot_draws_the_recordings_curves(box_model, mesh_run, tmp_
     (["--robot", "jvrc1"], "learned for 'hrp4'"),
     (["--method", "dance"], "invalid choice"),
     (["--method", "joint", "--manipulability", "on"], "needs method mesh"),
-    (["--physics", "on", "--constraints", "off"], "only a kinematic run"),
+    (["--physics", "on", "--constraints", "off"], "only a kinematic robot can do"),
     (["--manipulability-scaling", "median"], "applies with --manipulability on"),
     (["--selection", "simple"], "--edges-fraction below 1"),
 ])

@@ -61,6 +61,14 @@ def test_a_folder_that_is_no_robot_or_takes_anothers_name_is_one_line(tmp_path, 
     assert said in str(error.value) and "\n" not in str(error.value)
 
 
+def test_a_known_name_wins_over_a_folder_of_that_name_where_the_command_runs(tmp_path, monkeypatch):
+    (tmp_path / "jvrc1").mkdir()  # an output folder, say
+    monkeypatch.chdir(tmp_path)
+    assert use_robot("jvrc1") == "jvrc1" and robot_folder("jvrc1") == ROBOTS / "jvrc1"
+    with pytest.raises(ConfigError, match="no robot.toml"):
+        use_robot("./jvrc1")  # a path is a path
+
+
 def test_an_unknown_name_says_which_are_known_and_the_cli_says_it_in_one_line(capsys):
     from motionmesh.app.cli import main
 
@@ -81,8 +89,10 @@ def test_an_installed_package_adds_robots_through_an_entry_point(tmp_path, forge
     (info / "entry_points.txt").write_text(f"[motionmesh.robots]\nplugged = {__name__}:PLUGGED\n")
     monkeypatch.syspath_prepend(str(tmp_path / "site"))
     monkeypatch.setattr(sys.modules[__name__], "PLUGGED", str(folder), raising=False)
-    assert "plugged" in known_robots() and use_robot("plugged") == "plugged"
-    assert robot_folder("plugged") == folder and load_robot("plugged").joint_names == load_robot("hrp4").joint_names
+    # known by its robot's name (its folder's here), whatever the entry point calls it
+    assert "plugin_robot" in known_robots() and use_robot("plugin_robot") == "plugin_robot"
+    assert robot_folder("plugin_robot") == folder and load_robot("plugin_robot").name == "plugin_robot"
+    assert load_robot("plugin_robot").joint_names == load_robot("hrp4").joint_names
 
 
 def test_a_controller_refuses_a_bridge_or_a_model_of_a_robot_described_otherwise(robot, box_model, tmp_path,

@@ -69,7 +69,7 @@ def test_up_runs_the_methods_options_in_the_controller_service(model_file, tmp_p
     controller = summary["controller"]
     assert controller["edges_in_cost"] == 50  # round(0.1 x 496) springs, chosen when the model was prepared
     assert controller["outcomes"].get("full", 0) > 200 and controller["missed"] == 0
-    d_man = controller["d_man"]  # the ticks' median D_man over the kept edges, m/s per rad/s
+    d_man = controller["d_man"]  # the ticks' mean D_man over the kept edges, m/s per rad/s
     assert d_man["ticks"] == controller["outcomes"]["full"] and 0.01 < d_man["min"] <= d_man["mean"] < 1.0
 
 
@@ -100,6 +100,7 @@ def test_up_seats_the_robot_for_a_sitting_task(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["settings"]["controller"]["posture"] == "sitting"
     assert summary["metrics"]["lap_gap_mean"] < 0.015  # the hands rest on the lap, as demonstrated (Fig. 4)
+    assert summary["fell"] is False and summary["com_margin_min"] is None  # no soles carry a seated robot
     assert summary["controller"]["outcomes"].get("full", 0) > 200 and summary["bridge"]["tripped"] is None
     bridge_log = (out / "logs" / "bridge.log").read_text()
     assert "sitting (seated: its soles and COM no longer carry it); the trips watched: joint_beyond_limit, base_tilt" \

@@ -213,6 +213,9 @@ def _reproduction_settings(args):
     from motionmesh.app.services import controller_config
 
     config = controller_config(args)
+    if config.start_at_s is not None:
+        raise MotionMeshError("[controller] start_at_s is the controller service's: a reproduction starts the motion "
+                              "at robot time 0.5 s, as `up` does")
     return ReproductionSettings.of(config, _parse_offset(args.object_offset), args.physics == "on"), config.ik
 
 

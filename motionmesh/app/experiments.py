@@ -21,7 +21,6 @@ import numpy as np
 from controller.settings import IKSettings
 from motionmesh.atomic_file import write_atomic
 from motionmesh.model_artifact import MeshModel
-from controller.build import controller_weights
 from motionmesh.app.reproduce import (MEASURED_LIMIT_TOL_RAD, ReproductionSettings, Recording, metrics,
                                       pybullet_backend_factory, reproduce)
 
@@ -83,8 +82,7 @@ class Experiments:
         model = self.models[scenario]
         s = ReproductionSettings(**settings)
         rec = reproduce(model, s, ik_settings=ik, backend_factory=pybullet_backend_factory if s.physics else None)
-        kept = controller_weights(model, s.controller_config()).sum(axis=0) > 0
-        run = Run(name, model, s, rec, metrics(model, rec, reference.recording if reference else None), kept)
+        run = Run(name, model, s, rec, metrics(model, rec, reference.recording if reference else None), rec.edges_kept)
         self.runs.append(run)
         return run
 

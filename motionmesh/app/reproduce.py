@@ -25,7 +25,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from controller.build import check_model_fits as check_controller_fits
-from controller.config import ControllerConfig
+from controller.config import CONSTRAINTS_OFF_NEEDS_KINEMATIC, ControllerConfig
 from controller.core import PHASE_HOLDS, ControllerCore
 from controller.cost import DistanceMeshCost
 from controller.object_points import ObjectPoints
@@ -86,7 +86,7 @@ class ReproductionSettings:
 
     Attributes:
         method, posture, edges_fraction, selection, manipulability, manipulability_scaling,
-            constraints, settle_s: :class:`~controller.config.ControllerConfig`'s.
+            constraints, settle_s, speed: :class:`~controller.config.ControllerConfig`'s.
         object_offset: (dx, dy, dz) m added to the box's demonstrated pose (Fig. 5).
         physics: run in PyBullet (box a real body) instead of kinematically.
     """
@@ -101,6 +101,7 @@ class ReproductionSettings:
     constraints: bool = _CONTROLLER.constraints
     physics: bool = False
     settle_s: float = _CONTROLLER.settle_s
+    speed: float | None = _CONTROLLER.speed
 
     def __post_init__(self):
         self.controller_config()  # the method's checks, said once
@@ -110,8 +111,7 @@ class ReproductionSettings:
             raise MotionMeshError(f"object offset must be within +-{MAX_OBJECT_OFFSET_M:g} m on each axis (the "
                                   f"robot's reach), got {tuple(self.object_offset)}")
         if self.physics and not self.constraints:
-            raise MotionMeshError("constraints off holds the robot's base in place (Fig. 6, left), which only a "
-                                  "kinematic run can do: a simulated robot stands on its own feet (use physics off)")
+            raise MotionMeshError(CONSTRAINTS_OFF_NEEDS_KINEMATIC)
 
     @classmethod
     def of(cls, config: ControllerConfig, object_offset=(0.0, 0.0, 0.0), physics: bool = False) -> "ReproductionSettings":
@@ -119,14 +119,14 @@ class ReproductionSettings:
         return cls(method=config.method, posture=config.posture, object_offset=tuple(object_offset),
                    edges_fraction=config.edges_fraction, selection=config.selection,
                    manipulability=config.manipulability, manipulability_scaling=config.manipulability_scaling,
-                   constraints=config.constraints, physics=physics, settle_s=config.settle_s)
+                   constraints=config.constraints, physics=physics, settle_s=config.settle_s, speed=config.speed)
 
     def controller_config(self, ik: IKSettings | None = None, **fields) -> ControllerConfig:
         """The controller's settings of this run (``ik``: its gains; default the paper's)."""
         return ControllerConfig(method=self.method, posture=self.posture, constraints=self.constraints,
                                 manipulability=self.manipulability, manipulability_scaling=self.manipulability_scaling,
                                 edges_fraction=self.edges_fraction, selection=self.selection, settle_s=self.settle_s,
-                                ik=ik or IKSettings(), **fields)
+                                speed=self.speed, ik=ik or IKSettings(), **fields)
 
 
 @dataclass
@@ -139,8 +139,10 @@ class Recording:
         weights, com_xy (T, 2) m, soles (T, 2, 3) m, sole_normals (T, 2, 3) (the soles' z axes),
         base_height (T,) m, support (k, 2)
         polygon m, solver_failures, step_time_s (T,) s, and the settings and IK settings it ran with;
-        commanded (T, n) rad: the joint targets the IK sent (the same as ``joint_angles``
-        kinematically; in physics the robot's measured joints differ from them).
+        commanded (T, n) rad: the joint targets the controller sent, in answer to the state
+        before each frame's (the robot's safety filter may cut them: the measured joints are
+        ``joint_angles``);
+        edges_kept (E,) bool: the edges the controller's cost weighted (sec. II-E), or None.
     """
 
     times_s: np.ndarray
@@ -159,6 +161,7 @@ class Recording:
     extra: dict = field(default_factory=dict)
     ik_settings: IKSettings = field(default_factory=IKSettings)
     commanded: np.ndarray | None = None
+    edges_kept: np.ndarray | None = None
 
 
 def check_model_fits(model: MeshModel, settings: ReproductionSettings, ik_settings: IKSettings | None = None) -> None:
@@ -234,8 +237,10 @@ def _drive(model, settings, config, robot, backend, progress) -> Recording:
 
     states = run_lockstep(backend, answer, [o["name"] for o in meta["objects"]], times.last_seq)
     object_points = meta["objects"][0]["points"] if meta["objects"] else None
-    return recording_from_states(model, settings, states, commands, times, object_points, config.ik,
-                                 solver_failures=failures, step_time_s=np.array(step_time))
+    rec = recording_from_states(model, settings, states, commands, times, object_points, config.ik,
+                                solver_failures=failures, step_time_s=np.array(step_time))
+    rec.edges_kept = core.controller.weights.any(axis=0)
+    return rec
 
 
 class MotionTimes:
@@ -490,13 +495,14 @@ def kinematic_backend_factory(robot, model: MeshModel, settings: ReproductionSet
         offset = np.asarray(settings.object_offset, dtype=float)
         poses = [np.concatenate(box_pose_from_corners(corners + offset, level=False))
                  for corners in model.object_trajectory]
-        # the state after frame k's command shows the box at frame k (the motion starts at
-        # START_AT_S and settles for settle_s; a kinematic robot plays at speed 1)
-        first = START_AT_S + settings.settle_s + DEFAULT_PERIOD_S
+        # the state after frame k's command shows the box at frame k (a kinematic robot's
+        # velocity scale is 1: the motion plays at the settings' speed, else as demonstrated)
+        seqs = MotionTimes(model, settings.settle_s, settings.speed or 1.0, DEFAULT_PERIOD_S).seqs
 
         def script(time_s: float) -> dict:
-            k = min(max(int(round((time_s - first) * model.rate_hz)), 0), len(poses) - 1)
-            return {"box": (poses[k][:3], poses[k][3:])}
+            k = int(np.searchsorted(seqs, int(round(time_s / DEFAULT_PERIOD_S)), side="right")) - 1
+            pose = poses[min(max(k, 0), len(poses) - 1)]
+            return {"box": (pose[:3], pose[3:])}
 
         objects = {"box": BOX_CORNER_OFFSETS.copy()}
     base = "fixed" if sitting or not settings.constraints else "soles"

@@ -130,14 +130,13 @@ def cmd_bridge(args) -> int:
 
 
 def cmd_controller(args) -> int:
+    from controller.config import CONSTRAINTS_OFF_NEEDS_KINEMATIC
     from controller.service import ControllerService
 
     config = controller_config(args, name=args.name, robot=args.robot, task=args.task, settle_s=args.settle,
                                start_at_s=args.start_at)
     if not config.constraints:
-        raise MotionMeshError("constraints off holds the robot's base in place (Fig. 6, left), which only a "
-                              "kinematic run can do: the bridge's robot stands on its own feet (use "
-                              "`motionmesh reproduce --constraints off`)")
+        raise MotionMeshError(CONSTRAINTS_OFF_NEEDS_KINEMATIC)
     service = ControllerService(config, model_path=args.model, connect=args.connect, zenoh_config=args.zenoh_config,
                                 meta_timeout_s=args.wait)
     options = ", ".join(f"{k} {v}" for k, v in config.options().items() if v is not None)
@@ -390,7 +389,7 @@ def controller_config(args, **fields):
     """The controller's settings: ``--config``'s ``[controller]`` table (or the defaults), the
     method's flags and ``fields`` over it. A flag that would have no effect under the others is
     an error, not silently ignored."""
-    from controller.core import ControllerConfig
+    from controller.config import ControllerConfig
 
     config = service_config(args, "controller", ControllerConfig, **method_flags(args), **fields)
     check_method_flags(args, config)
@@ -421,6 +420,7 @@ def ros2_options(parser) -> None:
 
 def add_parsers(sub, formatter) -> None:
     """The services' and operators' subcommands."""
+    from motionmesh.config import POSTURES
     from motionmesh.wire.session import DEFAULT_ENDPOINT
 
     def wire_options(parser):
@@ -452,9 +452,10 @@ def add_parsers(sub, formatter) -> None:
     bridge.add_argument("--scene-model", required=True, metavar="MODEL.mmm",
                         help="a model whose task places the scene (the box on its table where the demonstrations had it)")
     bridge.add_argument("--object-offset", default="0,0,0", metavar="DX,DY,DZ", help="move the box by this much, m")
-    bridge.add_argument("--posture", default=None, choices=("standing", "sitting"),
+    bridge.add_argument("--posture", default=None, choices=POSTURES,
                         help="sitting: the seated scene (the base welded on a seat, the legs locked), watched by a "
-                             "seated robot's trips (its joints, not its soles or COM) (default: standing)")
+                             "seated robot's trips (its joints and the base's tilt, not its soles or COM); the "
+                             f"simulation's only (default: {POSTURES[0]})")
     bridge.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=None,
                         help="wait for each command (at most the watchdog period) instead of pacing the wall clock")
     bridge.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this much robot time")

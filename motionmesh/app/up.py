@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.config import ControllerConfig as _ControllerConfig
 from motionmesh.app.reproduce import START_AT_S  # a run of the services starts as a reproduction does
 from motionmesh.errors import MotionMeshError
 from motionmesh.wire import WireError, decode_command, decode_json, decode_state, encode_json, keys
@@ -93,8 +94,9 @@ class UpSettings:
         return ROBOT_SETTLE_S if self.backend == "ros2" else SETTLE_S
 
 
-#: The settle onto the motion's first frame in the simulation, s (``reproduce``'s).
-SETTLE_S = 1.0
+#: The settle onto the motion's first frame in the simulation, s (the controller's default, as
+#: ``reproduce``'s).
+SETTLE_S = _ControllerConfig.settle_s
 #: On a robot, s of motion time: a slow first move from wherever it stands, played at the ros2
 #: backend's quarter speed (8 s: its minimum-jerk ramp moves a joint 1 rad at 0.23 rad/s at most).
 ROBOT_SETTLE_S = 2.0
@@ -138,7 +140,7 @@ SERVICE_SECTIONS = ("learning", "recorder", "bridge", "controller")
 def check_services_config(path) -> dict[str, list[str]]:
     """``--config FILE`` for each service whose section ``path`` holds, every section parsed
     first so that a bad value is one line before anything starts."""
-    from controller.core import ControllerConfig
+    from controller.config import ControllerConfig
     from learning.service import LearningConfig
     from motionmesh.config import section_from_toml, sections_in_toml
     from motionmesh.errors import ConfigError
@@ -266,8 +268,11 @@ class _Recorder:
     supervisor reads at the end)."""
 
     def __init__(self, session, robot: str, controller: str = CONTROLLER_NAME):
+        from motionmesh.robots.registry import load_robot
+
         self.states: list = []
         self.commands: dict = {}  # seq of the state answered -> the joint targets (the newest answer)
+        self._joints = len(load_robot(robot).joint_names)
         self.bridge_status: dict | None = None
         self.telemetry: dict | None = None
         self.progress: list[dict] = []
@@ -287,10 +292,11 @@ class _Recorder:
 
     def _on_command(self, sample) -> None:
         try:
-            command = decode_command(sample.payload.to_bytes())
+            command = decode_command(sample.payload.to_bytes(), self._joints)
         except WireError:
             return  # the bridge counts what it cannot read; so does the summary's bridge section
-        self.commands[int(command.seq)] = command.joint_positions
+        if np.isfinite(command.joint_positions).all():
+            self.commands[int(command.seq)] = command.joint_positions
 
     def wait_for_last_tick(self, timeout_s: float, give_up=lambda: False) -> bool:
         """Wait until the controller's telemetry reports the tick of the last state recorded
@@ -353,11 +359,16 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         raise MotionMeshError("--dry-run, --ros2-mode and --ros2-connect need --backend ros2")
     check_physics(DEFAULT_PERIOD_S, settings.physics_step_s, settings.solver_iterations)
     configs = check_services_config(settings.config) if settings.config else {name: [] for name in SERVICE_SECTIONS}
+    from controller.config import CONSTRAINTS_OFF_NEEDS_KINEMATIC
+    from motionmesh.app.reproduce import ReproductionSettings
+    from robot_bridge.service import SEATED_ROBOT_REFUSED
+
     controller = settings.controller_config()
     if not controller.constraints:
-        raise MotionMeshError("constraints off holds the robot's base in place (Fig. 6, left), which only a kinematic "
-                              "run can do: the bridge's robot stands on its own feet (use `motionmesh reproduce "
-                              "--constraints off`)")
+        raise MotionMeshError(CONSTRAINTS_OFF_NEEDS_KINEMATIC)
+    if controller.posture == "sitting" and settings.backend == "ros2":
+        raise MotionMeshError(SEATED_ROBOT_REFUSED)
+    ReproductionSettings.of(controller, settings.object_offset, physics=True)  # the box's offset: before anything runs
     if settings.live == "spawn":
         check_display()
     elif settings.live is not None:
@@ -569,7 +580,7 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
     # how long the objects were held: the grasp's (simulation) or the palms' estimate (a robot)
     held = [s.objects_held for s in recorder.states if s.objects_held is not None]
     summary["objects_held_s"] = sum(held) * DEFAULT_PERIOD_S if held else None
-    summary.update(_robot_metrics(settings.robot, recorder.states))
+    summary.update(_robot_metrics(settings.robot, recorder.states, settings.controller_config().posture))
     summary["metrics"] = _motion_metrics(model, settings, recorder, telemetry) if settings.backend != "ros2" else None
     return summary
 
@@ -601,10 +612,11 @@ def _motion_metrics(model, settings: UpSettings, recorder: _Recorder, telemetry:
     return out
 
 
-def _robot_metrics(robot_name: str, states) -> dict:
+def _robot_metrics(robot_name: str, states, posture: str = "standing") -> dict:
     """What the robot did, from its measured states (``metrics.json``'s balance, limits and
     self-collision fields): did it fall, leave its support polygon, slide its feet, pass a
-    limit or hit itself."""
+    limit or hit itself. A seated robot has no support polygon and no soles to slide (its base
+    is welded), as in ``metrics.json``."""
     from controller.metrics import (base_tilt_deg, capsule_segments, com_margin_min, feet_drift_max,
                                     limit_violations, peak_joint_speed, self_collisions, sole_tilt_max_deg,
                                     support_polygon)
@@ -630,7 +642,9 @@ def _robot_metrics(robot_name: str, states) -> dict:
     support = support_polygon([kin.frame_placement(f) for f in kin.sole_frame_ids], robot.sole_size)
     heights = np.array([q[2] for q in q_all])
     radii = np.array([c.radius for c in robot.cylinders])
-    out = {"com_margin_min": com_margin_min(np.array(com), support), "feet_drift_max": feet_drift_max(np.array(soles)),
+    seated = posture == "sitting"
+    out = {"com_margin_min": None if seated else com_margin_min(np.array(com), support),
+           "feet_drift_max": 0.0 if seated else feet_drift_max(np.array(soles)),
            "base_tilt_max_deg": float(base_tilt_deg(np.array(q_all)).max()),
            "sole_tilt_max_deg": sole_tilt_max_deg(np.array(sole_normals))}
     out["fell"] = fallen(heights, out["sole_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])

@@ -147,7 +147,8 @@ def _body_frames(model: pin.Model) -> set[str]:
 
 
 #: The entry-point group through which an installed package adds robots: each entry point names
-#: a robot folder (a ``str`` or ``Path``, or a callable returning one).
+#: a robot folder (a ``str`` or ``Path``, or a callable returning one), known by its robot's name
+#: (:func:`robot_name`), whatever the entry point's own name.
 ENTRY_POINT_GROUP = "motionmesh.robots"
 #: Robot folders this process was given by path (``--robot PATH``), by their robots' names.
 _FOLDERS: dict[str, Path] = {}
@@ -160,10 +161,11 @@ def _entry_point_folders() -> dict[str, Path]:
     for entry in entry_points(group=ENTRY_POINT_GROUP):
         try:
             value = entry.load()
-            folders[entry.name] = Path(value() if callable(value) else value)
+            folder = Path(value() if callable(value) else value)
         except Exception as exc:  # a broken plug-in is said, not a traceback
             raise ConfigError(f"the robot {entry.name!r} of entry point {entry.value!r} "
                               f"({ENTRY_POINT_GROUP}) cannot be loaded: {exc}") from None
+        folders[robot_name(folder)] = folder
     return folders
 
 
@@ -208,7 +210,10 @@ def use_robot(spec: str) -> str:
             already names another folder (one line).
     """
     path = Path(spec)
-    if path.is_dir() or "/" in spec or spec.startswith("."):
+    path_like = "/" in spec or spec.startswith(".")
+    if not path_like and robot_folder(spec) is not None:
+        return spec  # a known name wins over a folder of that name where the command runs
+    if path.is_dir() or path_like:
         if not path.is_dir():
             raise ConfigError(f"robot folder {spec} not found")
         folder = path.resolve()
@@ -236,7 +241,10 @@ def load_robot(name: str) -> RobotDescription:
     folder = robot_folder(name)
     if folder is None:
         raise ConfigError(f"unknown robot {name!r} (known: {', '.join(known_robots())})")
-    return load_robot_folder(folder)
+    robot = load_robot_folder(folder)
+    if robot.name != name:
+        raise ConfigError(f"the folder {folder} of robot {name!r} describes {robot.name!r}")
+    return robot
 
 
 def load_robot_folder(folder: str | Path) -> RobotDescription:

@@ -75,8 +75,7 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         runners["points", str(n), sized.n_edges] = tick.TickRunner(*tick.make_controller(sized))
     for fraction in EDGE_FRACTIONS:
         controller, q = tick.make_controller(model, ControllerConfig(edges_fraction=fraction, selection="simple"))
-        runners["edges_fraction", str(fraction), int((controller.weights.sum(axis=0) > 0).sum())] = tick.TickRunner(
-            controller, q)
+        runners["edges_fraction", str(fraction), controller.edges_in_cost] = tick.TickRunner(controller, q)
     timings = tick.interleaved(runners, ticks // 5)
     scaling_results: dict = {"points": {}, "edges_fraction": {}}
     for (kind, key, edges), timing in timings.items():

@@ -14,21 +14,17 @@ from motionmesh.app.bench.box_scene import ping_pong
 from motionmesh.realtime import percentiles_ms, realtime_loop
 
 
-def make_controller(model, config=None, budget: bool = False):
+def make_controller(model, config=None):
     """The controller of ``config`` (:class:`~controller.config.ControllerConfig`; default: the
-    mesh with all constraints) built as the service builds it, reset at half-sitting, and that q.
-
-    ``budget``: the tick's budget runs on the wall clock (as in the service: a late tick skips
-    stage 2); otherwise every tick solves both stages (the method's own cost, what the
-    figures compare)."""
+    mesh with all constraints) built as the service builds it, reset at half-sitting, and that
+    q; every tick solves both stages (the method's own cost, what the figures compare)."""
     from controller.build import build_controller
     from controller.config import ControllerConfig
     from controller.solve_ik import lockstep_clock
     from motionmesh.robots.registry import half_sitting_configuration, load_robot
 
     robot = load_robot(model.robot)
-    controller = build_controller(robot, model, config or ControllerConfig(),
-                                  clock=time.perf_counter if budget else lockstep_clock)
+    controller = build_controller(robot, model, config or ControllerConfig(), clock=lockstep_clock)
     q = half_sitting_configuration(robot, controller.kin.model)
     controller.reset(q)
     return controller, q

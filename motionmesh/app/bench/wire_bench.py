@@ -112,7 +112,8 @@ def through_controller(count: int, model=None, workdir=None, timeout_s: float = 
     import tempfile
     from pathlib import Path
 
-    from controller.core import ControllerConfig, ControllerCore, TickRecord
+    from controller.config import ControllerConfig
+    from controller.core import ControllerCore, TickRecord
     from controller.service import ControllerService
     from motionmesh.kinematics import RobotKinematics
     from motionmesh.model_artifact import save_model
