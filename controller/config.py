@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 from controller.settings import IKSettings
 from motionmesh.errors import ConfigError
-from motionmesh.config import POSTURES
+from motionmesh.config import POSTURES, check_task_name
 
 METHODS = ("mesh", "joint")
 SELECTIONS = ("simple", "spring")
@@ -75,10 +75,7 @@ class ControllerConfig:
     ik: IKSettings = field(default_factory=IKSettings)
 
     def __post_init__(self):
-        from motionmesh.config import KNOWN_SCENARIOS
-
-        if self.task not in KNOWN_SCENARIOS:
-            raise ConfigError(f"the controller's task must be one of {', '.join(KNOWN_SCENARIOS)}, got {self.task!r}")
+        check_task_name(self.task, "the controller's task")
         if not self.settle_s >= 0:
             raise ConfigError(f"the controller's settle_s must be >= 0, got {self.settle_s}")
         if self.speed is not None and not 0 < self.speed <= 1:

@@ -52,7 +52,7 @@ services:
 
   recorder:
     <<: *motionmesh
-    command: ["recorder", "--robot", "hrp4", "--task", "box", "--out", "/data/run.rrd",
+    command: ["recorder", "--robot", "hrp4", "--scenario", "box", "--out", "/data/run.rrd",
               "--config", "/opt/motionmesh/configs/services.toml",
               "--zenoh-config", "/opt/motionmesh/configs/zenoh/compose-client.json5"]
     # on stop it writes what it has queued (most of a run on a loaded machine) before rerun's footer
@@ -69,7 +69,7 @@ services:
 
   controller:
     <<: *motionmesh
-    command: ["controller", "--robot", "hrp4", "--task", "box", "--model", "/data/box.mmm", "--start-at", "0.5",
+    command: ["controller", "--robot", "hrp4", "--scenario", "box", "--model", "/data/box.mmm", "--start-at", "0.5",
               "--config", "/opt/motionmesh/configs/services.toml",
               "--zenoh-config", "/opt/motionmesh/configs/zenoh/compose-client.json5"]
     depends_on:

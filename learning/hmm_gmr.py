@@ -40,20 +40,24 @@ from motionmesh.errors import MotionMeshError
 
 __all__ = [
     "DEFAULT_N_STATES",
+    "DEFAULT_TIME_BASE",
     "SECONDS_PER_STATE",
     "SpatioTemporalHMM",
     "TIME_BASES",
     "suggest_n_states",
 ]
 
-#: Default number of HMM states. The paper (sec. IV) notes that HMM/GMR results are highly
-#: sensitive to it: too few states smear distinct phases of the motion into one linear piece
-#: (the prototype cuts corners, the variance absorbs the curvature), too many states leave
-#: each with a handful of frames per demonstration (noisy variances, over-fitted alignment).
-#: About one state per ``SECONDS_PER_STATE`` of motion works for the clap and box tasks
-#: (4-6 s each): 12 states ~ 5 s. Use :func:`suggest_n_states` or ``n_states="by_duration"``
-#: for other durations.
-DEFAULT_N_STATES = 12
+#: Default number of HMM states: ``"by_duration"``, about one state per ``SECONDS_PER_STATE``
+#: of motion (:func:`suggest_n_states`; the learning settings' ``n_states = 0``). The paper
+#: (sec. IV) notes that HMM/GMR results are highly sensitive to the count: too few states smear
+#: distinct phases of the motion into one linear piece (the prototype cuts corners, the variance
+#: absorbs the curvature), too many leave each with a handful of frames per demonstration (noisy
+#: variances, over-fitted alignment); a fixed count over-smooths long tasks and over-fits short
+#: ones (12 states suit the 4-6 s clap and box).
+DEFAULT_N_STATES = "by_duration"
+#: Default time base: each frame at its phase from dynamic time warping (why:
+#: :class:`learning.settings.LearnSettings`, whose default this is).
+DEFAULT_TIME_BASE = "aligned"
 
 #: Motion time covered by one state in :func:`suggest_n_states`.
 SECONDS_PER_STATE = 0.4
@@ -140,8 +144,8 @@ class SpatioTemporalHMM:
     time (eq. 2), in the hmmlearn / scikit-learn estimator style.
 
     Parameters:
-        n_states: number of HMM states K (default 12, see :data:`DEFAULT_N_STATES` for why),
-            or ``"by_duration"`` for :func:`suggest_n_states` of the training data (the
+        n_states: number of HMM states K, or ``"by_duration"`` (default, see
+            :data:`DEFAULT_N_STATES` for why) for :func:`suggest_n_states` of the training data (the
             learning settings' ``n_states = "auto"`` is another thing: a held-out choice,
             :mod:`learning.state_count`).
         n_iter: maximum Baum-Welch iterations.
@@ -151,11 +155,11 @@ class SpatioTemporalHMM:
             would otherwise have zero variance and infinite weight (eq. 3). The floor holds
             for the HMM's emission variances, for Sigma_s,g and for the within-state
             conditional variance Sigma_s,g - Sigma_ts,g^2 / Sigma_t,g of eq. 1.
-        time_base: ``"normalized"`` (default) maps each demonstration's frames linearly onto
+        time_base: ``"normalized"`` maps each demonstration's frames linearly onto
             [0, mean duration]: repetitions differ in tempo, the HMM does the alignment, and
             the normalized clock keeps the temporal variances Sigma_t,g about alignment
             rather than speed. ``"absolute"`` uses seconds from each demonstration's start.
-            ``"aligned"``: each frame at its phase from dynamic time warping onto the
+            ``"aligned"`` (default): each frame at its phase from dynamic time warping onto the
             demonstrations' mean (:mod:`learning.alignment`), mapped onto [0, mean duration],
             so that GMR regresses on the task's phase and the repetitions' timing differences
             do not become spatial variance (the paper's ref. [4] aligns by DTW).
@@ -186,7 +190,7 @@ class SpatioTemporalHMM:
         n_states: int | str = DEFAULT_N_STATES,
         n_iter: int = 30,
         min_covar: float = 1e-6,
-        time_base: str = "normalized",
+        time_base: str = DEFAULT_TIME_BASE,
         random_state: int = 0,
         tol: float = 1e-3,
     ):

@@ -130,15 +130,17 @@ def mesh_sequences(paths: Sequence[str | Path], scenario, robot, settings: Learn
 
 def learn(
     paths: Sequence[str | Path],
-    scenario_name: str,
+    scenario_name: str | Scenario,
     robot_name: str,
     settings: LearnSettings,
     progress: Progress = _no_progress,
     import_options: dict | None = None,
 ) -> MeshModel:
-    """Learn a distance-mesh model (and the joint-angle baseline) from demonstration files."""
+    """Learn a distance-mesh model (and the joint-angle baseline) from demonstration files.
+    ``scenario_name``: a task's name, a scenario file's path, or a :class:`Scenario` (a job's,
+    from the text it carried)."""
     started = time.time()
-    scenario = load_scenario(scenario_name)
+    scenario = scenario_name if isinstance(scenario_name, Scenario) else load_scenario(scenario_name)
     robot = load_robot(robot_name)
     files, demos, results, sequences = mesh_sequences(paths, scenario, robot, settings, progress, import_options)
 
@@ -205,6 +207,8 @@ def learn(
         "robot_mass_kg": robot.mass,
         # the robot's robot.toml and URDF: a controller of a robot described otherwise refuses the model
         "robot_id": robot.description_id,
+        # the task's scenario file: a model learned from a file given by path carries it by content
+        "scenario_toml": scenario.source,
     }
     if selection is not None:
         metadata["state_selection"] = selection

@@ -29,6 +29,8 @@ from motionmesh.wire.session import open_session
 
 log = logging.getLogger(__name__)
 
+#: The largest scenario file a job may carry, bytes (a point set and a scene are a few kB).
+MAX_SCENARIO_BYTES = 65536
 #: The settings a job may override (``motionmesh learn``'s options).
 JOB_SETTINGS = ("n_states", "n_iter", "min_covar")
 
@@ -98,11 +100,20 @@ class LearningService:
     @staticmethod
     def _check_job(request: dict) -> dict:
         from learning.demos.loader import find_demonstration_files
-        from motionmesh.config import KNOWN_SCENARIOS
+        from motionmesh.config import check_task_name, known_scenarios, scenario_from_text
 
-        scenario, robot = request.get("scenario"), request.get("robot", "hrp4")
-        if scenario not in KNOWN_SCENARIOS:
-            raise MotionMeshError(f"unknown scenario {scenario!r} (known: {', '.join(KNOWN_SCENARIOS)})")
+        scenario, robot, text = request.get("scenario"), request.get("robot", "hrp4"), request.get("scenario_toml")
+        if text is not None:  # a task of the user's, by content (a path is the user's machine's, not ours)
+            if not isinstance(text, str) or len(text) > MAX_SCENARIO_BYTES:
+                raise MotionMeshError(f"a job's scenario_toml must be a scenario file's text of at most "
+                                      f"{MAX_SCENARIO_BYTES} bytes")
+            check_task_name(scenario, "a job's scenario")
+            task = scenario_from_text(text, f"job scenario {scenario}", scenario)
+            if task.name != scenario:
+                raise MotionMeshError(f"the job's scenario file names its task {task.name!r}, not {scenario!r}")
+        elif not isinstance(scenario, str) or scenario not in known_scenarios():
+            raise MotionMeshError(f"unknown scenario {scenario!r} (known: {', '.join(known_scenarios())}; another "
+                                  f"task's job carries its file's text as scenario_toml)")
         if not isinstance(robot, str) or robot not in known_robots():
             raise MotionMeshError(f"unknown robot {robot!r} (known: {', '.join(known_robots())}; a robot folder is "
                                   f"given to the service by `learning-service --robot PATH`)")
@@ -116,8 +127,8 @@ class LearningService:
         unknown = sorted(set(settings) - set(JOB_SETTINGS))
         if unknown:
             raise MotionMeshError(f"unknown job settings {unknown} (known: {', '.join(JOB_SETTINGS)})")
-        return {"job": uuid.uuid4().hex[:12], "paths": paths, "scenario": scenario, "robot": robot,
-                "settings": settings}
+        return {"job": uuid.uuid4().hex[:12], "paths": paths, "scenario": scenario, "scenario_toml": text,
+                "robot": robot, "settings": settings}
 
     # -- the worker ---------------------------------------------------------------------------
     def _work(self) -> None:
@@ -154,7 +165,12 @@ class LearningService:
                     self._publish_progress(job["job"], state="running", stage=stage, done=done[0], total=total)
             return tick
 
-        return learn([Path(p) for p in job["paths"]], job["scenario"], job["robot"], settings, progress)
+        from motionmesh.config import load_scenario, scenario_from_text
+
+        text = job.get("scenario_toml")
+        scenario = (scenario_from_text(text, f"job scenario {job['scenario']}", job["scenario"]) if text is not None
+                    else load_scenario(job["scenario"]))
+        return learn([Path(p) for p in job["paths"]], scenario, job["robot"], settings, progress)
 
     def _header(self, model, version: int | None = None) -> dict:
         if version is None:

@@ -5,8 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
+from learning.hmm_gmr import DEFAULT_TIME_BASE
 from learning.retarget import RetargetSettings
-from motionmesh.config import config_dir, read_toml
+from motionmesh.config import config_dir, file_from_toml
 from motionmesh.errors import ConfigError
 
 
@@ -52,11 +53,29 @@ class LearnSettings:
     n_states: int | str = 0
     n_iter: int = 30
     min_covar: float = 1e-6
-    time_base: str = "aligned"
+    time_base: str = DEFAULT_TIME_BASE
     weight_exponent: float = 0.5
     weight_dynamic_range: float = 1e3
     weight_basis: str = "precision"
     retarget: RetargetSettings = field(default_factory=RetargetSettings)
+
+    def __post_init__(self):
+        from learning.hmm_gmr import TIME_BASES
+
+        try:
+            object.__setattr__(self, "n_states", _n_states(self.n_states))
+        except ValueError as exc:
+            raise ConfigError(f"learning settings: {exc}") from None
+        if self.n_states != "auto" and self.n_states < 0 or self.n_iter < 1 or self.min_covar <= 0:
+            raise ConfigError("learning settings: n_states >= 0, n_iter >= 1 and min_covar > 0 are required")
+        if self.time_base not in TIME_BASES:
+            raise ConfigError("learning settings: time_base must be 'normalized', 'absolute' or 'aligned', "
+                              f"not {self.time_base!r}")
+        if self.weight_basis not in ("precision", "movement"):
+            raise ConfigError(f"learning settings: weights.basis must be 'precision' or 'movement', "
+                              f"not {self.weight_basis!r}")
+        if not (self.weight_exponent > 0 and self.weight_dynamic_range >= 1):
+            raise ConfigError("learning settings: weights.exponent > 0 and weights.dynamic_range >= 1 are required")
 
     def resolved_states(self, durations_s: list[float], min_frames: int) -> int:
         """The state count to use: ``n_states``, or :func:`learning.hmm_gmr.suggest_n_states`
@@ -68,54 +87,52 @@ class LearnSettings:
         return suggest_n_states(durations_s, min_frames)
 
 
-def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
-    """Settings from ``learning.toml`` (or ``path``), then ``overrides`` that are not None."""
-    source = path or config_dir() / "learning.toml"
-    raw = read_toml(source)
-    hmm, weights, ret = raw.get("hmm", {}), raw.get("weights", {}), raw.get("retarget", {})
-    # every table and key is checked: a misspelt key (n_state = 8) must not learn with the default
-    tables = {"hmm": ("n_states", "n_iter", "min_covar", "time_base"), "weights": ("exponent", "dynamic_range", "basis"),
-              "retarget": tuple(f.name for f in fields(RetargetSettings))}
-    for table in raw:
-        if table not in tables:
-            raise ConfigError(f"{source}: unknown table [{table}] (known: {', '.join(tables)})")
-        if not isinstance(raw[table], dict):
-            raise ConfigError(f"{source}: [{table}] must be a table")
-        unknown = sorted(set(raw[table]) - set(tables[table]))
-        if unknown:
-            raise ConfigError(f"{source}: unknown key {unknown[0]!r} in [{table}] (known: {', '.join(tables[table])})")
-    try:
-        retarget = RetargetSettings(**{k: type(getattr(RetargetSettings(), k))(v) for k, v in ret.items()})
-        settings = LearnSettings(
-            n_states=_n_states(hmm.get("n_states", 0)),
-            n_iter=int(hmm.get("n_iter", 30)),
-            min_covar=float(hmm.get("min_covar", 1e-6)),
-            time_base=str(hmm.get("time_base", "aligned")),
-            weight_exponent=float(weights.get("exponent", 0.5)),
-            weight_dynamic_range=float(weights.get("dynamic_range", 1e3)),
-            weight_basis=str(weights.get("basis", "precision")),
-            retarget=retarget,
-        )
-    except (TypeError, ValueError, AttributeError) as exc:
-        raise ConfigError(f"learning settings: {exc}") from None
-    known = {f.name for f in fields(LearnSettings)}
-    settings = replace(settings, **{k: v for k, v in overrides.items() if v is not None and k in known})
-    try:
-        settings = replace(settings, n_states=_n_states(settings.n_states))
-    except ValueError as exc:
-        raise ConfigError(f"learning settings: {exc}") from None
-    if settings.n_states != "auto" and settings.n_states < 0 or settings.n_iter < 1 or settings.min_covar <= 0:
-        raise ConfigError("learning settings: n_states >= 0, n_iter >= 1 and min_covar > 0 are required")
-    from learning.hmm_gmr import TIME_BASES
+@dataclass(frozen=True)
+class HmmTable:
+    """``[hmm]`` of ``learning.toml``: :class:`LearnSettings`' fields of the same names."""
 
-    if settings.time_base not in TIME_BASES:
-        raise ConfigError("learning settings: time_base must be 'normalized', 'absolute' or 'aligned', "
-                          f"not {settings.time_base!r}")
-    if settings.weight_basis not in ("precision", "movement"):
-        raise ConfigError(f"learning settings: weights.basis must be 'precision' or 'movement', not {settings.weight_basis!r}")
-    if not (settings.weight_exponent > 0 and settings.weight_dynamic_range >= 1):
-        raise ConfigError("learning settings: weights.exponent > 0 and weights.dynamic_range >= 1 are required")
-    return settings
+    n_states: int | str = LearnSettings.n_states
+    n_iter: int = LearnSettings.n_iter
+    min_covar: float = LearnSettings.min_covar
+    time_base: str = LearnSettings.time_base
+
+
+@dataclass(frozen=True)
+class WeightsTable:
+    """``[weights]`` of ``learning.toml``: :class:`LearnSettings`' ``weight_<key>`` fields."""
+
+    exponent: float = LearnSettings.weight_exponent
+    dynamic_range: float = LearnSettings.weight_dynamic_range
+    basis: str = LearnSettings.weight_basis
+
+
+@dataclass(frozen=True)
+class LearningFile:
+    """The tables of ``learning.toml`` (every key optional: :class:`LearnSettings`' default stands)."""
+
+    hmm: HmmTable = field(default_factory=HmmTable)
+    weights: WeightsTable = field(default_factory=WeightsTable)
+    retarget: RetargetSettings = field(default_factory=RetargetSettings)
+
+
+def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
+    """Settings from ``learning.toml`` (or ``path``), then ``overrides`` that are not None.
+
+    The file goes through the services' loader (:func:`motionmesh.config.file_from_toml`): an
+    unknown table or key, or a value of the wrong type, is one :class:`ConfigError` naming the
+    file and the key (a misspelt ``n_state = 8`` must not learn with the default)."""
+    source = path or config_dir() / "learning.toml"
+    table = file_from_toml(source, LearningFile)
+    hmm, weights = table.hmm, table.weights
+    known = {f.name for f in fields(LearnSettings)}
+    values = dict(n_states=hmm.n_states, n_iter=hmm.n_iter, min_covar=hmm.min_covar, time_base=hmm.time_base,
+                  weight_exponent=weights.exponent, weight_dynamic_range=weights.dynamic_range,
+                  weight_basis=weights.basis, retarget=table.retarget)
+    values.update({k: v for k, v in overrides.items() if v is not None and k in known})
+    try:
+        return LearnSettings(**values)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
 
 
 def _n_states(value) -> int | str:

@@ -19,7 +19,6 @@ from pathlib import Path
 from motionmesh.errors import ConfigError
 from motionmesh.keypoints import CANONICAL_KEYPOINTS
 
-KNOWN_SCENARIOS = ("clap", "box")
 #: How a robot runs a task: on its feet, or with its waist welded on a seat and its legs locked.
 POSTURES = ("standing", "sitting")
 
@@ -69,7 +68,13 @@ def section_from_toml(path, section: str, config_class):
     raw = read_toml(Path(path))
     if section not in raw or not isinstance(raw[section], dict):
         raise ConfigError(f"{path}: no [{section}] section (found: {', '.join(sorted(raw)) or 'none'})")
-    return _build(config_class, raw[section], f"{path}: [{section}]")
+    return _build(config_class, raw[section], str(path), section)
+
+
+def file_from_toml(path, file_class):
+    """A whole TOML file as a dataclass whose fields are its tables (``learning.toml``) or keys
+    (a scenario file), by the same rules and errors as :func:`section_from_toml`."""
+    return _build(file_class, read_toml(Path(path)), str(path))
 
 
 def sections_in_toml(path, known: tuple[str, ...]) -> tuple[str, ...]:
@@ -82,19 +87,31 @@ def sections_in_toml(path, known: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(name for name in known if name in raw)
 
 
-def _build(config_class, table: dict, where: str):
+def _build(config_class, table: dict, path: str, name: str = ""):
+    """``config_class`` from the TOML ``table`` named ``name`` (dotted; "" for a file's top level)
+    of the file at ``path``. The one error style of every settings file: ``<file>: [<table>]``,
+    then the key and what is wrong with it."""
+    where = f"{path}: [{name}]" if name else f"{path}:"
     hints = typing.get_type_hints(config_class)
     fields = {f.name: f for f in dataclasses.fields(config_class)}
     unknown = sorted(set(table) - set(fields))
     if unknown:
-        raise ConfigError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(fields)})")
+        tables = not name and all(dataclasses.is_dataclass(hints[f]) for f in fields)
+        what = f"table [{unknown[0]}]" if tables else f"key {unknown[0]!r}"
+        raise ConfigError(f"{where.rstrip(':')}: unknown {what} (known: {', '.join(fields)})")
     values = {}
-    for name, value in table.items():
-        values[name] = _value(hints[name], value, f"{where} {name}")
+    for key, value in table.items():
+        if dataclasses.is_dataclass(hints[key]):
+            dotted = f"{name}.{key}" if name else key
+            if not isinstance(value, dict):
+                raise ConfigError(f"{path}: [{dotted}] must be a table, got {value!r}")
+            values[key] = _build(hints[key], value, path, dotted)
+        else:
+            values[key] = _value(hints[key], value, f"{where} {key}")
     try:
         return config_class(**values)
     except (ConfigError, ValueError) as exc:  # its own range checks, said with the file
-        raise ConfigError(f"{where}: {exc}") from None
+        raise ConfigError(f"{where.rstrip(':')}: {exc}") from None
 
 
 def _value(hint, value, where: str):
@@ -135,20 +152,55 @@ def _type_name(option) -> str:
     return option.__name__
 
 
+#: The demonstration generator's families (:mod:`learning.demos.generate`): what a scenario's
+#: demonstrations look like when they are generated rather than recorded.
+SCENARIO_FAMILIES = ("clap", "box")
+#: Scenario files this process was given by path (``--scenario PATH``), by name: their text.
+_SCENARIO_TEXTS: dict[str, str] = {}
+
+
 @dataclass(frozen=True)
-class Scenario:
-    """A task's distance-mesh point set (paper sec. II-A).
+class ScenarioFile:
+    """The keys of a scenario file (``configs/scenarios/<name>.toml``, or any file given by path).
 
     Attributes:
-        name: ``clap`` or ``box``.
+        name: the task's name on the wire and in models (letters, digits, ``_``, ``-``); default:
+            the file's stem.
+        description: one line for people.
+        family: the demonstration generator's family its demonstrations are generated as
+            (``clap`` or ``box``); empty: a task whose demonstrations are recorded, not generated.
+        robot_points: canonical keypoints that are mesh points on the robot (links).
+        object_points: object point names, as the demonstrations' marker files name them (for
+            example the box's corners ``box_c0`` .. ``box_c7``).
+    """
+
+    name: str = ""
+    description: str = ""
+    family: str = ""
+    robot_points: tuple[str, ...] = ()
+    object_points: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A task's distance-mesh point set (paper sec. II-A), from its scenario file.
+
+    Attributes:
+        name: the task's name (``clap``, ``box``, or a file's own).
+        description: one line for people.
         robot_points: canonical keypoints that are mesh points on the robot (links).
         object_points: object point names (for example the box's corners).
+        family: the demonstration generator's family (:data:`SCENARIO_FAMILIES`), or "".
+        source: the scenario file's text: a task given by path travels by content (in the
+            learning job, in the model), never by path.
     """
 
     name: str
     description: str
     robot_points: tuple[str, ...]
     object_points: tuple[str, ...]
+    family: str = ""
+    source: str = ""
 
     @property
     def point_names(self) -> tuple[str, ...]:
@@ -164,26 +216,84 @@ class Scenario:
         return self.n_points * (self.n_points - 1) // 2
 
 
-def load_scenario(name: str) -> Scenario:
-    """The scenario ``name`` from ``configs/scenarios/<name>.toml``."""
-    if name not in KNOWN_SCENARIOS:
-        raise ConfigError(f"unknown scenario {name!r} (known: {', '.join(KNOWN_SCENARIOS)})")
-    path = config_dir() / "scenarios" / f"{name}.toml"
-    raw = read_toml(path)
+def check_task_name(name, what: str = "a task's name") -> str:
+    """``name`` if it can be a key chunk on the wire (letters, digits, ``_``, ``-``); else a
+    :class:`ConfigError` (models travel on ``motionmesh/models/<robot>/<task>``)."""
+    if not isinstance(name, str) or not name or not all(c.isalnum() or c in "_-" for c in name):
+        raise ConfigError(f"{what} must be letters, digits, '_' or '-', got {name!r}")
+    return name
+
+
+def scenario_from_text(text: str, where: str, default_name: str = "") -> Scenario:
+    """The scenario a scenario file's ``text`` describes (``where`` names it in errors)."""
     try:
-        robot_points = tuple(str(p) for p in raw["robot_points"])
-        object_points = tuple(str(p) for p in raw.get("object_points", []))
-    except (KeyError, TypeError) as exc:
-        raise ConfigError(f"{path}: needs a list 'robot_points' ({exc})") from None
-    unknown = [p for p in robot_points if p not in CANONICAL_KEYPOINTS]
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    entry = _build(ScenarioFile, raw, where)
+    name = check_task_name(entry.name or default_name, f"{where}: name")
+    if not entry.robot_points:
+        raise ConfigError(f"{where}: needs a list 'robot_points' (the keypoints that are mesh points)")
+    unknown = [p for p in entry.robot_points if p not in CANONICAL_KEYPOINTS]
     if unknown:
-        raise ConfigError(f"{path}: unknown keypoints {unknown} (known: {', '.join(CANONICAL_KEYPOINTS)})")
-    names = robot_points + object_points
+        raise ConfigError(f"{where}: unknown keypoints {unknown} (known: {', '.join(CANONICAL_KEYPOINTS)})")
+    names = entry.robot_points + entry.object_points
     if len(set(names)) != len(names):
-        raise ConfigError(f"{path}: a point is listed twice")
-    return Scenario(
-        name=str(raw.get("name", name)),
-        description=str(raw.get("description", "")),
-        robot_points=robot_points,
-        object_points=object_points,
-    )
+        raise ConfigError(f"{where}: a point is listed twice")
+    if entry.family and entry.family not in SCENARIO_FAMILIES:
+        raise ConfigError(f"{where}: family must be one of {', '.join(SCENARIO_FAMILIES)} (or none), "
+                          f"got {entry.family!r}")
+    return Scenario(name=name, description=entry.description, robot_points=entry.robot_points,
+                    object_points=entry.object_points, family=entry.family, source=text)
+
+
+def shipped_scenarios() -> dict[str, Path]:
+    """The scenario files in ``configs/scenarios/``, by task name (their stems)."""
+    return {path.stem: path for path in sorted((config_dir() / "scenarios").glob("*.toml"))}
+
+
+def known_scenarios() -> tuple[str, ...]:
+    """Every task name :func:`load_scenario` takes now: the files in ``configs/scenarios/`` and
+    those given by path in this process."""
+    return tuple(dict.fromkeys([*shipped_scenarios(), *_SCENARIO_TEXTS]))
+
+
+def load_scenario(spec: str) -> Scenario:
+    """The scenario ``spec`` names: a task's name (``configs/scenarios/<name>.toml``, or one given
+    by path before in this process), or the path of a scenario file."""
+    if spec in _SCENARIO_TEXTS:
+        return scenario_from_text(_SCENARIO_TEXTS[spec], f"scenario {spec}", spec)
+    path = Path(spec)
+    if spec.endswith(".toml") or "/" in spec:
+        text = _read_text(path)
+        return scenario_from_text(text, str(path), path.stem)
+    shipped = shipped_scenarios()
+    if spec not in shipped:
+        raise ConfigError(f"unknown scenario {spec!r} (known: {', '.join(known_scenarios())}; or the path of a "
+                          f"scenario file)")
+    return scenario_from_text(_read_text(shipped[spec]), str(shipped[spec]), spec)
+
+
+def use_scenario(spec: str) -> str:
+    """The task's name for ``spec`` (:func:`load_scenario`); a file given by path is known by its
+    name from then on, in this process. One that takes a shipped task's name with other text is
+    refused: two tasks of one name would mix their models."""
+    scenario = load_scenario(spec)
+    if scenario.source != _SCENARIO_TEXTS.get(scenario.name, scenario.source):
+        raise ConfigError(f"{spec}: its task is named {scenario.name!r}, as another one given before: rename it")
+    shipped = shipped_scenarios().get(scenario.name)
+    if shipped is not None and _read_text(shipped) != scenario.source:
+        raise ConfigError(f"{spec}: its task is named {scenario.name!r}, as the shipped {shipped}: give it "
+                          f"another name")
+    if shipped is None:
+        _SCENARIO_TEXTS[scenario.name] = scenario.source
+    return scenario.name
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"scenario file {path} not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc})") from None

@@ -59,10 +59,9 @@ class RecorderConfig:
     live_url: str | None = None
 
     def __post_init__(self):
-        from motionmesh.config import KNOWN_SCENARIOS
+        from motionmesh.config import check_task_name
 
-        if self.task not in KNOWN_SCENARIOS:
-            raise ConfigError(f"the recorder's task must be one of {', '.join(KNOWN_SCENARIOS)}, got {self.task!r}")
+        check_task_name(self.task, "the recorder's task")
         if not self.meta_timeout_s > 0:
             raise ConfigError(f"the recorder's meta_timeout_s must be > 0, got {self.meta_timeout_s}")
         if not 0 < self.mesh_rate_hz <= 200:

@@ -180,7 +180,7 @@ def test_absolute_time_base(demos):
     assert (m.time_means_ >= 0).all() and (m.time_means_ <= max(DURATIONS)).all()
     assert (np.diff(m.time_means_) > 0).all()
     # Tempo differences widen the temporal spread compared with the normalized clock.
-    n = SpatioTemporalHMM(n_states=8).fit(demos, RATE)
+    n = SpatioTemporalHMM(n_states=8, time_base="normalized").fit(demos, RATE)
     assert m.time_vars_[-1] > n.time_vars_[-1]
 
 
@@ -210,12 +210,11 @@ def test_deterministic(demos):
 
 
 def test_n_states_by_duration(demos):
-    # the default is the rule's count for the tasks' ~5 s (its docstring's claim)
-    assert suggest_n_states(DEFAULT_N_STATES * SECONDS_PER_STATE, 1000) == DEFAULT_N_STATES
-    assert suggest_n_states(5.0, 1000) == 12  # ~0.4 s per state
+    assert DEFAULT_N_STATES == "by_duration" and SpatioTemporalHMM().n_states == "by_duration"
+    assert suggest_n_states(5.0, 1000) == 12  # ~0.4 s per state: 12 for the tasks' ~5 s
     assert suggest_n_states([5.0, 6.0], [20, 1200]) == 5  # capped by the shortest demo
     assert suggest_n_states(0.1, 3) == 1
-    m = SpatioTemporalHMM(n_states="by_duration").fit(demos, RATE)
+    m = SpatioTemporalHMM().fit(demos, RATE)
     assert m.n_states_ == round(np.mean([(len(s) - 1) / RATE for s in demos]) / SECONDS_PER_STATE)
     with pytest.raises(MotionMeshError, match="positive int or 'by_duration'"):
         SpatioTemporalHMM(n_states="auto").fit(demos, RATE)

@@ -154,8 +154,11 @@ def generate_demonstrations(
 ) -> list[Path]:
     """Write ``count`` demonstrations of ``scenario`` into ``out_dir``.
 
-    Files: ``<scenario>_<k:03d>.bvh`` for k = 1..count and, for ``box``, the box corners as
-    ``<scenario>_<k:03d>.trc`` beside each. ``out_dir`` is created if missing; existing files
+    ``scenario``: a task's name or a scenario file's path (:func:`motionmesh.config.load_scenario`);
+    its ``family`` says which of :data:`SCENARIOS` it is generated as.
+
+    Files: ``<task>_<k:03d>.bvh`` for k = 1..count and, for the box family, the box corners as
+    ``<task>_<k:03d>.trc`` beside each. ``out_dir`` is created if missing; existing files
     of the same names are replaced atomically.
 
     Returns:
@@ -164,7 +167,8 @@ def generate_demonstrations(
     Raises:
         MotionMeshError: unknown scenario, ``count`` < 1, a bad seed or height.
     """
-    _check_args(scenario, seed, height_m)
+    name, family = _task_family(scenario)
+    _check_args(family, seed, height_m)
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
         raise MotionMeshError(f"demonstration count must be a whole number >= 1, got {count!r}")
     out = Path(out_dir)
@@ -178,18 +182,30 @@ def generate_demonstrations(
         try:
             from tqdm import tqdm
 
-            bar = tqdm(total=int(count), desc=f"generating {scenario}", unit="demo", file=sys.stderr)
+            bar = tqdm(total=int(count), desc=f"generating {name}", unit="demo", file=sys.stderr)
         except ImportError:  # progress is a nicety, never a reason to fail
             bar = None
     paths = []
     for k in indices:
-        motion = generate_motion(scenario, seed=seed, index=k, height_m=height_m)
-        paths.append(write_motion(motion, out / f"{scenario}_{k:03d}.bvh"))
+        motion = generate_motion(family, seed=seed, index=k, height_m=height_m)
+        paths.append(write_motion(motion, out / f"{name}_{k:03d}.bvh"))
         if bar is not None:
             bar.update(1)
     if bar is not None:
         bar.close()
     return paths
+
+
+def _task_family(scenario: str) -> tuple[str, str]:
+    """(the task's name, the family it is generated as) of a task's name or scenario file."""
+    from motionmesh.config import load_scenario
+
+    task = load_scenario(scenario)
+    if not task.family:
+        raise MotionMeshError(f"the {task.name} scenario names no generator family (family = "
+                              f"{' or '.join(repr(f) for f in SCENARIOS)}): its demonstrations are recorded, not "
+                              f"generated")
+    return task.name, task.family
 
 
 def write_motion(motion: GeneratedMotion, bvh_path: Path | str) -> Path:
@@ -825,7 +841,7 @@ def box_corners(centre: np.ndarray, rotation: np.ndarray, size=BOX_SIZE_M) -> np
 def main(argv: list[str] | None = None) -> int:
     """``python -m learning.demos.generate SCENARIO OUT_DIR [--count N] [--seed S] [--height H]``."""
     parser = argparse.ArgumentParser(prog="python -m learning.demos.generate", description=__doc__.splitlines()[0])
-    parser.add_argument("scenario", help=f"one of {', '.join(SCENARIOS)}")
+    parser.add_argument("scenario", help="a task's name or a scenario file's path")
     parser.add_argument("out_dir", type=Path)
     parser.add_argument("--count", type=int, default=DEFAULT_COUNT)
     parser.add_argument("--seed", type=int, default=0)

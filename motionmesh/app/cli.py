@@ -19,7 +19,6 @@ from motionmesh import __version__
 from motionmesh.errors import MotionMeshError
 
 EXIT_USAGE = 2
-SCENARIOS = ("clap", "box")
 
 
 def _progress_factory(enabled: bool):
@@ -366,7 +365,7 @@ def _cmd_up(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from motionmesh.app.services import ROBOT_HELP, robot_argument
+    from motionmesh.app.services import ROBOT_HELP, SCENARIO_HELP, robot_argument, scenario_argument
 
     parser = _Parser(
         prog="motionmesh",
@@ -386,7 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
                                description="Generate N demonstrations by a human of adult proportions, with "
                                            "human-like variation, written as BVH (+ a TRC object-marker file "
                                            "for box) at 200 Hz.")
-    gen.add_argument("--scenario", choices=SCENARIOS, required=True, help="the task")
+    gen.add_argument("--scenario", type=scenario_argument, required=True, metavar="NAME|PATH", help=SCENARIO_HELP)
     gen.add_argument("--count", type=int, default=5, help="number of demonstrations (default 5, as in the paper)")
     gen.add_argument("--seed", type=int, default=0, help="random seed; the same seed writes the same files")
     gen.add_argument("--height", type=float, default=1.75, help="demonstrator height in m (default 1.75)")
@@ -419,7 +418,7 @@ def build_parser() -> argparse.ArgumentParser:
                                        "its prototype, variance and weights with a left-right HMM + GMR "
                                        "(paper sec. II-A/B), plus the joint-angle baseline. Writes one model file.")
     learn.add_argument("--demos", nargs="+", required=True, metavar="PATH", help="demonstration files or folders")
-    learn.add_argument("--scenario", choices=SCENARIOS, required=True, help="the task (its point set)")
+    learn.add_argument("--scenario", type=scenario_argument, required=True, metavar="NAME|PATH", help=SCENARIO_HELP)
     learn.add_argument("--robot", type=robot_argument, default="hrp4", help=ROBOT_HELP + ", to learn for")
     learn.add_argument("--out", required=True, metavar="MODEL", help="model file to write")
     learn.add_argument("--states", type=_states, default=None, metavar="K|auto",
@@ -546,7 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "counters, whether the task succeeded), the rerun recording DIR/run.rrd and each service's log "
                     "in DIR/logs/.",
         formatter_class=_DefaultsHelpFormatter)
-    up.add_argument("--scenario", choices=SCENARIOS, default="box", help="the task")
+    up.add_argument("--scenario", type=scenario_argument, default="box", metavar="NAME|PATH", help=SCENARIO_HELP)
     up.add_argument("--robot", type=robot_argument, default="hrp4", help=ROBOT_HELP)
     up.add_argument("--object-offset", default="0,0,0", metavar="DX,DY,DZ", help="move the box by this much, m")
     up.add_argument("--demos", default=None, metavar="PATH", help="learn from these demonstrations instead of generated ones")

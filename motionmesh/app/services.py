@@ -35,6 +35,33 @@ def robot_argument(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+#: ``--scenario``'s help, everywhere a task is taken.
+SCENARIO_HELP = ("the task: a name (box, clap: configs/scenarios/) or the path of a scenario file (its point set; "
+                 "its demonstrations' generator family)")
+
+
+def scenario_argument(text: str) -> str:
+    """``--scenario NAME|PATH``: the task's name; a scenario file given by path is known by its
+    name from then on, in this process (:func:`motionmesh.config.use_scenario`)."""
+    from motionmesh.config import use_scenario
+
+    try:
+        return use_scenario(text)
+    except MotionMeshError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def task_argument(text: str) -> str:
+    """A service's ``--scenario NAME``: the task whose models it takes (any name a model may
+    carry; the scenario file itself travels in the model)."""
+    from motionmesh.config import check_task_name
+
+    try:
+        return check_task_name(text, "the task")
+    except MotionMeshError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def robot_argv(name: str) -> str:
     """How to name robot ``name`` to another process: its folder where this one was given it by
     path (or an installed package's), else the name."""
@@ -476,7 +503,7 @@ def add_parsers(sub, formatter) -> None:
     config_option(recorder, "recorder")
     service_robot_option(recorder)
     recorder.add_argument("--controller", default=None, help="the controller whose telemetry to record (default: main)")
-    recorder.add_argument("--task", default=None, choices=("box", "clap"),
+    recorder.add_argument("--scenario", "--task", dest="task", default=None, type=task_argument, metavar="NAME",
                           help="the task whose models it draws as the distance mesh (default: box)")
     recorder.add_argument("--live", default=None, metavar="URL",
                           help="also stream to the rerun viewer at this address while recording "
@@ -490,7 +517,8 @@ def add_parsers(sub, formatter) -> None:
                          formatter_class=formatter)
     config_option(ctl, "controller")
     service_robot_option(ctl)
-    ctl.add_argument("--task", default=None, choices=("box", "clap"), help="the model's task (default: box)")
+    ctl.add_argument("--scenario", "--task", dest="task", default=None, type=task_argument, metavar="NAME",
+                     help="the task whose models it runs (default: box)")
     ctl.add_argument("--name", default=None, help="this controller's name on the wire (default: main)")
     ctl.add_argument("--model", default=None, metavar="MODEL.mmm",
                      help="run this model instead of the learning service's newest")

@@ -422,7 +422,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         # first: it waits for the bridge's meta, and hears every state from the first on
         url = live_viewer(settings.live)
         live = ["--live", url] if url else []
-        supervisor.start("recorder", ["recorder", "--robot", robot_arg, "--task", settings.scenario,
+        supervisor.start("recorder", ["recorder", "--robot", robot_arg, "--scenario", settings.scenario,
                                       "--controller", CONTROLLER_NAME,
                                       "--out", str(out / "run.rrd"), *configs["recorder"], *live, *wire["recorder"]])
         # its subscribers are declared once it is alive: the robot's clock starts with it listening
@@ -436,7 +436,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
                                     *_backend_flags(settings),
                                     *configs["bridge"], *wire["bridge"]])
         supervisor.start("controller", ["controller", "--name", CONTROLLER_NAME, "--robot", robot_arg,
-                                        "--task", settings.scenario,
+                                        "--scenario", settings.scenario,
                                         "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle:g}",
                                         *configs["controller"], *method_argv(settings.method),
                                         *wire["controller"]])
@@ -524,6 +524,11 @@ def _learn_on_the_wire(hub, supervisor: Supervisor, recorder: _Recorder, setting
         supervisor.say(f"generating {settings.demo_count} {settings.scenario} demonstrations in {demos}")
         generate_demonstrations(settings.scenario, Path(demos), count=settings.demo_count, seed=0, progress=False)
     job = {"demos": demos, "scenario": settings.scenario, "robot": settings.robot}
+    from motionmesh.config import load_scenario, shipped_scenarios
+
+    task = load_scenario(settings.scenario)
+    if task.name not in shipped_scenarios():  # a task of the user's travels by content, not by path
+        job["scenario_toml"] = task.source
     reply = None
     deadline = time.monotonic() + 60.0
     while reply is None and time.monotonic() < deadline:  # the service may still be starting

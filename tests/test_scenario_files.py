@@ -1,0 +1,99 @@
+"""Tasks are files: ``--scenario NAME|PATH`` everywhere, any file in configs/scenarios/ a task,
+and a task given by path travels by content (in the learning job, in the model), never by path."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+import motionmesh.config as config
+from motionmesh.config import ConfigError, known_scenarios, load_scenario, use_scenario
+
+BOX = Path(config.__file__).resolve().parent.parent / "configs" / "scenarios" / "box.toml"
+
+
+@pytest.fixture()
+def forget_scenarios():
+    before = dict(config._SCENARIO_TEXTS)
+    yield
+    config._SCENARIO_TEXTS.clear()
+    config._SCENARIO_TEXTS.update(before)
+
+
+def write_task(tmp_path, name="lift_box", **edits) -> Path:
+    """The box scenario under another name (``edits``: text replacements)."""
+    text = BOX.read_text().replace('name = "box"', f'name = "{name}"')
+    for old, new in edits.items():
+        text = text.replace(old, new)
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_scenario_file_given_by_path_is_known_by_its_name_with_its_text(tmp_path, forget_scenarios):
+    path = write_task(tmp_path)
+    assert use_scenario(str(path)) == "lift_box" and "lift_box" in known_scenarios()
+    task = load_scenario("lift_box")
+    assert task.family == "box" and task.point_names == load_scenario("box").point_names
+    assert task.source == path.read_text()
+    assert set(known_scenarios()) >= {"box", "clap", "lift_box"}
+
+
+@pytest.mark.parametrize("edits, said", [
+    ({"robot_points": "robot_pionts"}, "unknown key 'robot_pionts'"),
+    ({'"pelvis", "chest"': '"pelvis", "belly"'}, "unknown keypoints ['belly']"),
+    ({'family = "box"': 'family = "juggle"'}, "family must be one of clap, box"),
+    ({'"box_c7"]': '"box_c7", "box_c0"]'}, "a point is listed twice"),
+    ({'name = "lift_box"': 'name = "lift box"'}, "name must be letters, digits"),
+    ({'name = "lift_box"': 'name = "box"', "lift a box": "carry a box"}, "as the shipped"),
+    ({"robot_points = [": "robot_points = [[["}, "not valid TOML"),
+])
+def test_a_bad_scenario_file_is_one_line_naming_the_file(tmp_path, forget_scenarios, edits, said):
+    path = write_task(tmp_path, **edits)
+    with pytest.raises(ConfigError) as error:
+        use_scenario(str(path))
+    message = str(error.value)
+    assert said in message and "\n" not in message, message
+
+
+def test_an_unknown_task_says_which_are_known():
+    with pytest.raises(ConfigError, match=r"unknown scenario 'juggle' \(known: box, clap"):
+        load_scenario("juggle")
+    with pytest.raises(ConfigError, match="scenario file .*missing.toml not found"):
+        load_scenario("missing.toml")
+
+
+def test_a_job_carries_its_task_by_content_and_a_bad_one_is_refused(tmp_path, forget_scenarios):
+    from learning.service import LearningService
+    from motionmesh.errors import MotionMeshError
+
+    demos = tmp_path / "demos"
+    demos.mkdir()
+    (demos / "a.bvh").write_text("")  # found as a demonstration file: enough for the job's check
+    text = write_task(tmp_path).read_text()
+    job = LearningService._check_job({"demos": str(demos), "scenario": "lift_box", "scenario_toml": text})
+    assert job["scenario"] == "lift_box" and job["scenario_toml"] == text  # not known to the service: its text is
+    for bad, said in (({"scenario": "lift_box"}, "unknown scenario 'lift_box'"),
+                      ({"scenario": "other", "scenario_toml": text}, "names its task 'lift_box', not 'other'"),
+                      ({"scenario": "lift_box", "scenario_toml": 3}, "must be a scenario file's text"),
+                      ({"scenario": "lift_box", "scenario_toml": "x" * 70000}, "at most 65536 bytes"),
+                      ({"scenario": "a/b", "scenario_toml": text}, "must be letters, digits")):
+        with pytest.raises(MotionMeshError, match=said):
+            LearningService._check_job({"demos": str(demos), **bad})
+
+
+def test_a_task_of_ones_own_is_generated_learned_and_run_by_up_from_its_file_alone(tmp_path, forget_scenarios):
+    from motionmesh.app.cli import main
+    from motionmesh.model_artifact import load_model
+    from tests.test_services import _free_endpoint
+
+    path = write_task(tmp_path)
+    out = tmp_path / "run"
+    assert main(["up", "--scenario", str(path), "--lockstep", "--duration", "2.0", "--out", str(out),
+                 "--endpoint", _free_endpoint(), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["settings"]["scenario"] == "lift_box" and summary["controller"]["outcomes"].get("full", 0) > 200
+    assert sorted(p.name for p in (out / "demos").glob("*.bvh"))[0] == "lift_box_001.bvh"
+    model = load_model(next((out / "models").rglob("*.mmm")))
+    # learned by a service that never saw the file: the job carried its text, and so does the model
+    assert model.scenario == "lift_box" and model.metadata["scenario_toml"] == path.read_text()
