@@ -7,7 +7,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= demo_out
 
-.PHONY: setup demo up test bench mutation clean
+.PHONY: setup demo up test bench mutation clean viewer-driver
 
 setup: $(STAMP)
 
@@ -27,7 +27,14 @@ demo: $(STAMP)
 up: $(STAMP)
 	$(VENV)/bin/motionmesh up --scenario box
 
-test: $(STAMP)
+# rerun's viewer renders headless on mesa's lavapipe Vulkan driver (the viewer tests screenshot
+# it; they skip without it): installed from Debian's packages where we are root, else skipped.
+viewer-driver:
+	@ls /usr/share/vulkan/icd.d/lvp_icd.*.json >/dev/null 2>&1 || { command -v apt-get >/dev/null && \
+		[ "$$(id -u)" = 0 ] && { apt-get update -qq && apt-get install -y -qq mesa-vulkan-drivers >/dev/null; } || \
+		echo "note: no lavapipe Vulkan driver (apt-get install mesa-vulkan-drivers): the viewer tests will skip"; }
+
+test: $(STAMP) viewer-driver
 	$(PY) -m pytest -q
 
 # Mutation testing of the safety filter, metrics, model file, backend lifecycle and importers

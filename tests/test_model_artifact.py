@@ -410,7 +410,7 @@ def test_hmm_params_from_estimator():
     # Every one of the eight arrays comes from its own estimator attribute (the real class's names).
     for name in ma._HMM_ARRAYS:
         np.testing.assert_array_equal(getattr(p, name), getattr(est, name + "_"), err_msg=name)
-    assert p.duration_s == est.duration_s_ and p.time_base == "normalized"
+    assert p.duration_s == est.duration_s_ and p.time_base == est.time_base == "aligned"  # the estimator's default
 
 
 def test_hmm_params_from_estimator_maps_each_attribute():
