@@ -100,17 +100,22 @@ class LearningService:
     @staticmethod
     def _check_job(request: dict) -> dict:
         from learning.demos.loader import find_demonstration_files
-        from motionmesh.config import check_task_name, known_scenarios, scenario_from_text
+        from learning.settings import load_learn_settings
+        from motionmesh.config import check_task_name, known_scenarios, scenario_from_text, shipped_scenarios
 
         scenario, robot, text = request.get("scenario"), request.get("robot", "hrp4"), request.get("scenario_toml")
         if text is not None:  # a task of the user's, by content (a path is the user's machine's, not ours)
-            if not isinstance(text, str) or len(text) > MAX_SCENARIO_BYTES:
+            if not isinstance(text, str) or len(text.encode()) > MAX_SCENARIO_BYTES:
                 raise MotionMeshError(f"a job's scenario_toml must be a scenario file's text of at most "
                                       f"{MAX_SCENARIO_BYTES} bytes")
             check_task_name(scenario, "a job's scenario")
             task = scenario_from_text(text, f"job scenario {scenario}", scenario)
             if task.name != scenario:
                 raise MotionMeshError(f"the job's scenario file names its task {task.name!r}, not {scenario!r}")
+            shipped = shipped_scenarios().get(scenario)
+            if shipped is not None and shipped.read_text() != text:  # its models would replace the shipped task's
+                raise MotionMeshError(f"the job's scenario file names its task {scenario!r}, as the shipped "
+                                      f"{shipped.name} with other text: give it another name")
         elif not isinstance(scenario, str) or scenario not in known_scenarios():
             raise MotionMeshError(f"unknown scenario {scenario!r} (known: {', '.join(known_scenarios())}; another "
                                   f"task's job carries its file's text as scenario_toml)")
@@ -124,9 +129,12 @@ class LearningService:
         if not find_demonstration_files(paths):
             raise MotionMeshError(f"no demonstration files in {', '.join(paths)}")
         settings = request.get("settings", {}) or {}
+        if not isinstance(settings, dict):
+            raise MotionMeshError(f"a job's settings must be a table of {', '.join(JOB_SETTINGS)}, got {settings!r}")
         unknown = sorted(set(settings) - set(JOB_SETTINGS))
         if unknown:
             raise MotionMeshError(f"unknown job settings {unknown} (known: {', '.join(JOB_SETTINGS)})")
+        load_learn_settings(**settings)  # their types and ranges: refused now, not in the worker
         return {"job": uuid.uuid4().hex[:12], "paths": paths, "scenario": scenario, "scenario_toml": text,
                 "robot": robot, "settings": settings}
 

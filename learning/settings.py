@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
@@ -66,6 +67,12 @@ class LearnSettings:
             object.__setattr__(self, "n_states", _n_states(self.n_states))
         except ValueError as exc:
             raise ConfigError(f"learning settings: {exc}") from None
+        if isinstance(self.n_iter, bool) or not isinstance(self.n_iter, int):
+            raise ConfigError(f"learning settings: n_iter must be a whole number, got {self.n_iter!r}")
+        for name in ("min_covar", "weight_exponent", "weight_dynamic_range"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"learning settings: {name} must be a finite number, got {value!r}")
         if self.n_states != "auto" and self.n_states < 0 or self.n_iter < 1 or self.min_covar <= 0:
             raise ConfigError("learning settings: n_states >= 0, n_iter >= 1 and min_covar > 0 are required")
         if self.time_base not in TIME_BASES:
@@ -125,14 +132,18 @@ def load_learn_settings(path: Path | None = None, **overrides) -> LearnSettings:
     table = file_from_toml(source, LearningFile)
     hmm, weights = table.hmm, table.weights
     known = {f.name for f in fields(LearnSettings)}
-    values = dict(n_states=hmm.n_states, n_iter=hmm.n_iter, min_covar=hmm.min_covar, time_base=hmm.time_base,
-                  weight_exponent=weights.exponent, weight_dynamic_range=weights.dynamic_range,
-                  weight_basis=weights.basis, retarget=table.retarget)
-    values.update({k: v for k, v in overrides.items() if v is not None and k in known})
     try:
-        return LearnSettings(**values)
-    except ConfigError as exc:
+        settings = LearnSettings(n_states=hmm.n_states, n_iter=hmm.n_iter, min_covar=hmm.min_covar,
+                                 time_base=hmm.time_base, weight_exponent=weights.exponent,
+                                 weight_dynamic_range=weights.dynamic_range, weight_basis=weights.basis,
+                                 retarget=table.retarget)
+    except ConfigError as exc:  # the file's values
         raise ConfigError(f"{source}: {exc}") from None
+    given = {k: v for k, v in overrides.items() if v is not None and k in known}
+    try:
+        return replace(settings, **given)
+    except ConfigError as exc:  # the caller's overrides (a command's flags, a job's settings)
+        raise ConfigError(f"{exc} (given: {', '.join(f'{k} = {v!r}' for k, v in given.items())})") from None
 
 
 def _n_states(value) -> int | str:

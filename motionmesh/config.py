@@ -53,6 +53,8 @@ def read_toml(path: Path) -> dict:
         raise ConfigError(f"config file {path} not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not valid TOML (nested too deep)") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot be read ({exc.strerror})") from None
 
@@ -96,16 +98,16 @@ def _build(config_class, table: dict, path: str, name: str = ""):
     fields = {f.name: f for f in dataclasses.fields(config_class)}
     unknown = sorted(set(table) - set(fields))
     if unknown:
-        tables = not name and all(dataclasses.is_dataclass(hints[f]) for f in fields)
+        tables = not name and all(_table_class(hints[f]) is not None for f in fields)
         what = f"table [{unknown[0]}]" if tables else f"key {unknown[0]!r}"
         raise ConfigError(f"{where.rstrip(':')}: unknown {what} (known: {', '.join(fields)})")
     values = {}
     for key, value in table.items():
-        if dataclasses.is_dataclass(hints[key]):
+        if _table_class(hints[key]) is not None:
             dotted = f"{name}.{key}" if name else key
             if not isinstance(value, dict):
                 raise ConfigError(f"{path}: [{dotted}] must be a table, got {value!r}")
-            values[key] = _build(hints[key], value, path, dotted)
+            values[key] = _build(_table_class(hints[key]), value, path, dotted)
         else:
             values[key] = _value(hints[key], value, f"{where} {key}")
     try:
@@ -114,16 +116,22 @@ def _build(config_class, table: dict, path: str, name: str = ""):
         raise ConfigError(f"{where.rstrip(':')}: {exc}") from None
 
 
+def _table_class(hint):
+    """The dataclass a field's annotation names (alone, or with None), else None: a sub-table."""
+    options = typing.get_args(hint) if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union \
+        else (hint,)
+    classes = [o for o in options if dataclasses.is_dataclass(o)]
+    return classes[0] if classes else None
+
+
 def _value(hint, value, where: str):
-    """``value`` checked against the annotation ``hint`` (bool, int, float, str, a dataclass,
+    """``value`` checked against the annotation ``hint`` (bool, int, float, str,
     ``tuple[str, ...]`` from an array of strings, ``dict[str, str]`` from a table of strings, or
     one of them or None; TOML has no null, so None is only ever the default)."""
     options = typing.get_args(hint) if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union \
         else (hint,)
     options = tuple(o for o in options if o is not type(None))
     for option in options:
-        if dataclasses.is_dataclass(option) and isinstance(value, dict):
-            return _build(option, value, where)
         if option == tuple[str, ...] and isinstance(value, list) and all(isinstance(v, str) for v in value):
             return tuple(value)
         if option == dict[str, str] and isinstance(value, dict) and all(isinstance(v, str) for v in value.values()):
@@ -155,6 +163,9 @@ def _type_name(option) -> str:
 #: The demonstration generator's families (:mod:`learning.demos.generate`): what a scenario's
 #: demonstrations look like when they are generated rather than recorded.
 SCENARIO_FAMILIES = ("clap", "box")
+#: The object points each family's generated demonstrations carry, in their markers' order (the
+#: box's corners: corner k at the signs of bits 0, 1, 2 of k along the box's x, y, z).
+FAMILY_OBJECT_POINTS = {"clap": (), "box": tuple(f"box_c{k}" for k in range(8))}
 #: Scenario files this process was given by path (``--scenario PATH``), by name: their text.
 _SCENARIO_TEXTS: dict[str, str] = {}
 
@@ -216,11 +227,16 @@ class Scenario:
         return self.n_points * (self.n_points - 1) // 2
 
 
+#: The longest task name: a key chunk on the wire and a folder in the model store.
+MAX_TASK_NAME = 64
+
+
 def check_task_name(name, what: str = "a task's name") -> str:
     """``name`` if it can be a key chunk on the wire (letters, digits, ``_``, ``-``); else a
     :class:`ConfigError` (models travel on ``motionmesh/models/<robot>/<task>``)."""
-    if not isinstance(name, str) or not name or not all(c.isalnum() or c in "_-" for c in name):
-        raise ConfigError(f"{what} must be letters, digits, '_' or '-', got {name!r}")
+    if (not isinstance(name, str) or not name or len(name) > MAX_TASK_NAME
+            or not all(c.isalnum() or c in "_-" for c in name)):
+        raise ConfigError(f"{what} must be 1 to {MAX_TASK_NAME} letters, digits, '_' or '-', got {name!r:.80}")
     return name
 
 
@@ -230,6 +246,8 @@ def scenario_from_text(text: str, where: str, default_name: str = "") -> Scenari
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    except RecursionError:  # arrays nested hundreds deep (a hostile job's text)
+        raise ConfigError(f"{where}: not valid TOML (nested too deep)") from None
     entry = _build(ScenarioFile, raw, where)
     name = check_task_name(entry.name or default_name, f"{where}: name")
     if not entry.robot_points:
@@ -243,6 +261,10 @@ def scenario_from_text(text: str, where: str, default_name: str = "") -> Scenari
     if entry.family and entry.family not in SCENARIO_FAMILIES:
         raise ConfigError(f"{where}: family must be one of {', '.join(SCENARIO_FAMILIES)} (or none), "
                           f"got {entry.family!r}")
+    wanted = FAMILY_OBJECT_POINTS.get(entry.family)
+    if wanted is not None and entry.object_points != wanted:
+        raise ConfigError(f"{where}: the {entry.family} family's demonstrations carry the object points "
+                          f"{list(wanted) or 'none'}, in that order; got {list(entry.object_points)}")
     return Scenario(name=name, description=entry.description, robot_points=entry.robot_points,
                     object_points=entry.object_points, family=entry.family, source=text)
 
@@ -271,7 +293,11 @@ def load_scenario(spec: str) -> Scenario:
     if spec not in shipped:
         raise ConfigError(f"unknown scenario {spec!r} (known: {', '.join(known_scenarios())}; or the path of a "
                           f"scenario file)")
-    return scenario_from_text(_read_text(shipped[spec]), str(shipped[spec]), spec)
+    scenario = scenario_from_text(_read_text(shipped[spec]), str(shipped[spec]), spec)
+    if scenario.name != spec:
+        raise ConfigError(f"{shipped[spec]}: name {scenario.name!r} must be the file's stem, {spec!r}: the folder's "
+                          f"tasks are found by it")
+    return scenario
 
 
 def use_scenario(spec: str) -> str:

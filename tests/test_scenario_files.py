@@ -44,7 +44,7 @@ def test_a_scenario_file_given_by_path_is_known_by_its_name_with_its_text(tmp_pa
     ({'"pelvis", "chest"': '"pelvis", "belly"'}, "unknown keypoints ['belly']"),
     ({'family = "box"': 'family = "juggle"'}, "family must be one of clap, box"),
     ({'"box_c7"]': '"box_c7", "box_c0"]'}, "a point is listed twice"),
-    ({'name = "lift_box"': 'name = "lift box"'}, "name must be letters, digits"),
+    ({'name = "lift_box"': 'name = "lift box"'}, "name must be 1 to 64 letters, digits"),
     ({'name = "lift_box"': 'name = "box"', "lift a box": "carry a box"}, "as the shipped"),
     ({"robot_points = [": "robot_points = [[["}, "not valid TOML"),
 ])
@@ -77,7 +77,7 @@ def test_a_job_carries_its_task_by_content_and_a_bad_one_is_refused(tmp_path, fo
                       ({"scenario": "other", "scenario_toml": text}, "names its task 'lift_box', not 'other'"),
                       ({"scenario": "lift_box", "scenario_toml": 3}, "must be a scenario file's text"),
                       ({"scenario": "lift_box", "scenario_toml": "x" * 70000}, "at most 65536 bytes"),
-                      ({"scenario": "a/b", "scenario_toml": text}, "must be letters, digits")):
+                      ({"scenario": "a/b", "scenario_toml": text}, "must be 1 to 64 letters, digits")):
         with pytest.raises(MotionMeshError, match=said):
             LearningService._check_job({"demos": str(demos), **bad})
 
@@ -97,3 +97,36 @@ def test_a_task_of_ones_own_is_generated_learned_and_run_by_up_from_its_file_alo
     model = load_model(next((out / "models").rglob("*.mmm")))
     # learned by a service that never saw the file: the job carried its text, and so does the model
     assert model.scenario == "lift_box" and model.metadata["scenario_toml"] == path.read_text()
+
+
+@pytest.mark.parametrize("job, said", [
+    ({"scenario": "box", "scenario_toml": BOX.read_text().replace("lift a box", "juggle")},
+     "as the shipped box.toml with other text"),
+    ({"scenario": "deep", "scenario_toml": "robot_points = " + "[" * 600 + "]" * 600}, "nested too deep"),
+    ({"scenario": "box", "settings": 3}, "settings must be a table"),
+    ({"scenario": "box", "settings": {"n_iter": "5"}}, "n_iter must be a whole number"),
+    ({"scenario": "x" * 65, "scenario_toml": "robot_points = ['pelvis']"}, "must be 1 to 64 letters"),
+])
+def test_a_hostile_job_is_one_line_and_never_replaces_a_shipped_task(tmp_path, job, said):
+    from learning.service import LearningService
+    from motionmesh.errors import MotionMeshError
+
+    demos = tmp_path / "demos"
+    demos.mkdir()
+    (demos / "a.bvh").write_text("")
+    with pytest.raises(MotionMeshError) as error:
+        LearningService._check_job({"demos": str(demos), **job})
+    assert said in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_family_fixes_its_object_points_and_a_shipped_file_is_named_after_itself(tmp_path, monkeypatch,
+                                                                                    forget_scenarios):
+    with pytest.raises(ConfigError, match=r"the box family's demonstrations carry the object points \['box_c0'"):
+        use_scenario(str(write_task(tmp_path, **{', "box_c7"]': "]"})))
+    folder = tmp_path / "configs"
+    (folder / "scenarios").mkdir(parents=True)
+    (folder / "learning.toml").write_text("")
+    (folder / "scenarios" / "lift.toml").write_text(BOX.read_text().replace('name = "box"', 'name = "other"'))
+    monkeypatch.setenv("MOTIONMESH_CONFIG_DIR", str(folder))
+    with pytest.raises(ConfigError, match="name 'other' must be the file's stem, 'lift'"):
+        load_scenario("lift")

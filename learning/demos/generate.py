@@ -51,9 +51,10 @@ from learning.demos import human_model as hm
 from learning.demos.bvh_writer import write_bvh
 from learning.demos.trc_writer import write_trc
 from learning.demonstration import CANONICAL_KEYPOINTS, Demonstration
+from motionmesh.config import SCENARIO_FAMILIES
 from motionmesh.errors import MotionMeshError
 
-SCENARIOS: tuple[str, ...] = ("clap", "box")
+SCENARIOS: tuple[str, ...] = SCENARIO_FAMILIES
 RATE_HZ = 200.0
 DEFAULT_COUNT = 5
 #: Box extent along its own x (depth), y (the axis between the palms) and z, metres.
@@ -197,7 +198,8 @@ def generate_demonstrations(
 
 
 def _task_family(scenario: str) -> tuple[str, str]:
-    """(the task's name, the family it is generated as) of a task's name or scenario file."""
+    """(the task's name, the family it is generated as) of a task's name or scenario file. A
+    task's demonstrations are its family's (the same seed, the same motions), in files of its name."""
     from motionmesh.config import load_scenario
 
     task = load_scenario(scenario)
@@ -848,7 +850,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--height", type=float, default=REFERENCE_HEIGHT_M, help="demonstrator height, metres")
     args = parser.parse_args(argv)
     try:
-        paths = generate_demonstrations(args.scenario, args.out_dir, args.count, args.seed, args.height, progress=True)
+        from motionmesh.config import use_scenario
+
+        paths = generate_demonstrations(use_scenario(args.scenario), args.out_dir, args.count, args.seed, args.height,
+                                        progress=True)
     except MotionMeshError as exc:
         print(f"motionmesh: error: {exc}", file=sys.stderr)
         return 2

@@ -36,8 +36,8 @@ def robot_argument(text: str) -> str:
 
 
 #: ``--scenario``'s help, everywhere a task is taken.
-SCENARIO_HELP = ("the task: a name (box, clap: configs/scenarios/) or the path of a scenario file (its point set; "
-                 "its demonstrations' generator family)")
+SCENARIO_HELP = ("the task: a name (a file's in configs/scenarios/: box, clap, ...) or the path of a scenario file "
+                 "(its point set, its demonstrations' generator family)")
 
 
 def scenario_argument(text: str) -> str:

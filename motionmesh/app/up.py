@@ -361,7 +361,10 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
     configs = check_services_config(settings.config) if settings.config else {name: [] for name in SERVICE_SECTIONS}
     from controller.config import CONSTRAINTS_OFF_NEEDS_KINEMATIC
     from motionmesh.app.reproduce import ReproductionSettings
+    from motionmesh.config import use_scenario
     from robot_bridge.service import SEATED_ROBOT_REFUSED
+
+    settings.scenario = use_scenario(settings.scenario)  # a file's path: its task's name from here on
 
     controller = settings.controller_config()
     if not controller.constraints:
