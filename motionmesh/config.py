@@ -13,7 +13,7 @@ import sys
 import tomllib
 import types
 import typing
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from motionmesh.errors import ConfigError
@@ -108,12 +108,27 @@ def _build(config_class, table: dict, path: str, name: str = ""):
             if not isinstance(value, dict):
                 raise ConfigError(f"{path}: [{dotted}] must be a table, got {value!r}")
             values[key] = _build(_table_class(hints[key]), value, path, dotted)
+        elif _array_of_tables_class(hints[key]) is not None:
+            dotted = f"{name}.{key}" if name else key
+            if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+                raise ConfigError(f"{path}: [[{dotted}]] must be an array of tables, got {value!r:.80}")
+            values[key] = tuple(_build(_array_of_tables_class(hints[key]), v, path, f"{dotted}[{k}]")
+                                for k, v in enumerate(value))
         else:
             values[key] = _value(hints[key], value, f"{where} {key}")
     try:
         return config_class(**values)
     except (ConfigError, ValueError) as exc:  # its own range checks, said with the file
         raise ConfigError(f"{where.rstrip(':')}: {exc}") from None
+
+
+def _array_of_tables_class(hint):
+    """The dataclass of an array of tables (``tuple[Dataclass, ...]``, TOML's ``[[name]]``), else None."""
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis and dataclasses.is_dataclass(args[0]):
+            return args[0]
+    return None
 
 
 def _table_class(hint):
@@ -134,6 +149,9 @@ def _value(hint, value, where: str):
     for option in options:
         if option == tuple[str, ...] and isinstance(value, list) and all(isinstance(v, str) for v in value):
             return tuple(value)
+        if option == Vector3 and isinstance(value, list) and len(value) == 3 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value):
+            return tuple(float(v) for v in value)
         if option == dict[str, str] and isinstance(value, dict) and all(isinstance(v, str) for v in value.values()):
             return dict(value)
         if option is bool and isinstance(value, bool):
@@ -155,10 +173,15 @@ def _type_name(option) -> str:
         return "a table"
     if option == tuple[str, ...]:
         return "an array of strings"
+    if option == Vector3:
+        return "[x, y, z] (three finite numbers)"
     if option == dict[str, str]:
         return "a table of strings"
     return option.__name__
 
+
+#: A point or an extent in the world, m: ``[x, y, z]`` in a file.
+Vector3 = tuple[float, float, float]
 
 #: The demonstration generator's families (:mod:`learning.demos.generate`): what a scenario's
 #: demonstrations look like when they are generated rather than recorded.
@@ -168,6 +191,31 @@ SCENARIO_FAMILIES = ("clap", "box")
 FAMILY_OBJECT_POINTS = {"clap": (), "box": tuple(f"box_c{k}" for k in range(8))}
 #: Scenario files this process was given by path (``--scenario PATH``), by name: their text.
 _SCENARIO_TEXTS: dict[str, str] = {}
+
+
+@dataclass(frozen=True)
+class ObjectPlaces:
+    """``[object]`` of a scenario file of the box family: where the box starts and where it is put
+    down, each the centre of its bottom (x forward, y to the demonstrator's left, z up), m, for a
+    1.75 m demonstrator (scaled with the demonstrator's height, as every place of the family).
+    Unset: the family's (a table's right and left side, 0.75 m high)."""
+
+    start: Vector3 | None = None
+    end: Vector3 | None = None
+
+
+@dataclass(frozen=True)
+class Furniture:
+    """``[[furniture]]`` of a scenario file: a static box of the scene (a table, a shelf), m, in
+    the world of the demonstrations (the robot stands where the demonstrator stood)."""
+
+    name: str = ""
+    centre: Vector3 = (0.0, 0.0, 0.0)
+    size: Vector3 = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        if not min(self.size) > 0:
+            raise ConfigError(f"furniture {self.name!r}: size must be three extents > 0 (m), got {list(self.size)}")
 
 
 @dataclass(frozen=True)
@@ -183,6 +231,9 @@ class ScenarioFile:
         robot_points: canonical keypoints that are mesh points on the robot (links).
         object_points: object point names, as the demonstrations' marker files name them (for
             example the box's corners ``box_c0`` .. ``box_c7``).
+        object: the box family's places (:class:`ObjectPlaces`).
+        furniture: the scene's static boxes (:class:`Furniture`); none: the family's scene (the
+            box's table, derived from where the demonstrations put the box).
     """
 
     name: str = ""
@@ -190,6 +241,8 @@ class ScenarioFile:
     family: str = ""
     robot_points: tuple[str, ...] = ()
     object_points: tuple[str, ...] = ()
+    object: ObjectPlaces = field(default_factory=ObjectPlaces)
+    furniture: tuple[Furniture, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -202,6 +255,8 @@ class Scenario:
         robot_points: canonical keypoints that are mesh points on the robot (links).
         object_points: object point names (for example the box's corners).
         family: the demonstration generator's family (:data:`SCENARIO_FAMILIES`), or "".
+        places: the box family's start and end places (:class:`ObjectPlaces`).
+        furniture: the scene's static boxes (:class:`Furniture`), or () for the family's.
         source: the scenario file's text: a task given by path travels by content (in the
             learning job, in the model), never by path.
     """
@@ -212,6 +267,8 @@ class Scenario:
     object_points: tuple[str, ...]
     family: str = ""
     source: str = ""
+    places: ObjectPlaces = field(default_factory=ObjectPlaces)
+    furniture: tuple[Furniture, ...] = ()
 
     @property
     def point_names(self) -> tuple[str, ...]:
@@ -265,8 +322,11 @@ def scenario_from_text(text: str, where: str, default_name: str = "") -> Scenari
     if wanted is not None and entry.object_points != wanted:
         raise ConfigError(f"{where}: the {entry.family} family's demonstrations carry the object points "
                           f"{list(wanted) or 'none'}, in that order; got {list(entry.object_points)}")
+    if (entry.object.start or entry.object.end) and entry.family != "box":
+        raise ConfigError(f"{where}: [object] places the box family's box: it needs family = \"box\"")
     return Scenario(name=name, description=entry.description, robot_points=entry.robot_points,
-                    object_points=entry.object_points, family=entry.family, source=text)
+                    object_points=entry.object_points, family=entry.family, source=text, places=entry.object,
+                    furniture=entry.furniture)
 
 
 def shipped_scenarios() -> dict[str, Path]:

@@ -121,6 +121,9 @@ class Scene:
         grasp_max_torque_nm: the sponge's largest torque per palm, N m.
         grasp_friction: the sponge pads' friction coefficient (their grip is at most this
             times their squeeze; about 1 for a sponge on rubber).
+        furniture: the task's own static boxes, ((centre (3,), half extents (3,)), ...) in the
+            world, m (a scenario file's ``[[furniture]]``: tables, shelves) instead of the table
+            derived from the box; the box must stand on one of them.
     """
 
     kind: str = "free"
@@ -145,6 +148,7 @@ class Scene:
     grasp_rot_damping_nms_rad: float = 0.1
     grasp_max_torque_nm: float = 1.0
     grasp_friction: float = 1.0
+    furniture: tuple = ()
 
     def __post_init__(self):
         if self.kind not in ("free", "box", "sitting"):
@@ -157,7 +161,7 @@ class Scene:
             raise ValueError(f"unknown grasp mode {self.grasp_mode!r} {GRASP_MODES}")
         if self.box_size_m is not None and (len(self.box_size_m) != 3 or min(self.box_size_m) <= 0):
             raise ValueError("box_size_m must be three positive extents (m)")
-        if self.kind == "box":
+        if self.kind == "box" and not self.furniture:
             centre, half = self.table_geometry()
             if self.box_position[0] - (centre[0] - half[0]) < 0.02:
                 raise ValueError("the box's centre must be at least 2 cm behind the table's near edge")
@@ -250,8 +254,11 @@ class Scene:
         return np.array([near + half[0], 0.0, top - half[2]]), half
 
     def table_slabs(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """[(centre (3,), half extents (3,)), ...] of the table's slabs, m: the whole
-        :meth:`table_geometry`, or its right and left parts beside the ``table_gap_m`` gap."""
+        """[(centre (3,), half extents (3,)), ...] of the table's slabs, m: the task's
+        ``furniture``, else the whole :meth:`table_geometry`, or its right and left parts beside
+        the ``table_gap_m`` gap."""
+        if self.furniture:
+            return [(np.asarray(c, dtype=float), np.asarray(h, dtype=float)) for c, h in self.furniture]
         centre, half = self.table_geometry()
         if self.table_gap_m <= 0:
             return [(centre, half)]
@@ -297,6 +304,11 @@ class Scene:
         if corners[:, 2].min() < 0.0:
             raise SceneError(f"the box's bottom is {-corners[:, 2].min() * 100:.0f} cm below the floor: "
                              f"move it up (--object-offset)")
+        if self.furniture and not any(abs(corners[:, 2].min() - (c[2] + h[2])) < 0.02
+                                      and np.all(np.abs(np.asarray(self.box_position)[:2] - c[:2]) <= h[:2])
+                                      for c, h in self.table_slabs()):
+            raise SceneError("the box stands on none of the task's furniture (its bottom within 2 cm of a top, its "
+                             "centre over it): move the furniture or the box's start place")
         boxes = [("the box", np.asarray(self.box_position), np.array(self.physical_box_size) / 2, rot)]
         boxes += [("the table", centre, half, np.eye(3)) for centre, half in self.table_slabs()]
         for name, centre, half, rotation in boxes:

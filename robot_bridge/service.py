@@ -365,6 +365,18 @@ class BridgeService:
                 return
 
 
+def _furniture(model) -> tuple:
+    """The static boxes of the model's task, ((centre, half extents), ...) m, from the scenario
+    file the model carries (``metadata.scenario_toml``); () for the family's scene."""
+    from motionmesh.config import scenario_from_text
+
+    text = model.metadata.get("scenario_toml") if isinstance(model.metadata, dict) else None
+    if not isinstance(text, str) or not text:
+        return ()
+    task = scenario_from_text(text, f"the {model.scenario} model's scenario", model.scenario)
+    return tuple((tuple(f.centre), tuple(np.asarray(f.size) / 2)) for f in task.furniture)
+
+
 def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0), posture: str = "standing"):
     """The scene of ``model``'s task: the seated robot (``posture`` sitting), the box on its
     table where the demonstrations had it, moved by ``object_offset``, or the robot alone. A
@@ -378,7 +390,8 @@ def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0), posture: str = 
                                   f"to stand (sitting runs a task without an object, such as clap)")
         scene = Scene.sitting()
     elif model.object_trajectory is not None:
-        scene = Scene.reproduction_box(model.object_trajectory[0], object_offset, end_corners=model.object_trajectory[-1])
+        scene = Scene.reproduction_box(model.object_trajectory[0], object_offset, end_corners=model.object_trajectory[-1],
+                                       furniture=_furniture(model))
     else:
         scene = Scene.free()
     scene.check(robot)

@@ -57,5 +57,6 @@ def test_a_scenario_file_lists_every_key_a_scenario_may_set():
     from tests.test_service_config import _fields, _table_keys
 
     listed = _table_keys("[scenario]\n" + (config_dir() / "scenarios" / "box.toml").read_text())
-    missing = [name for _, name in _fields(ScenarioFile, "scenario") if name not in listed["scenario"]]
+    missing = [f"{table} {name}" for table, name in _fields(ScenarioFile, "scenario")
+               if name not in listed.get(table.removeprefix("scenario."), listed["scenario"])]
     assert not missing, f"configs/scenarios/box.toml does not list {missing}"

@@ -130,3 +130,84 @@ def test_a_family_fixes_its_object_points_and_a_shipped_file_is_named_after_itse
     monkeypatch.setenv("MOTIONMESH_CONFIG_DIR", str(folder))
     with pytest.raises(ConfigError, match="name 'other' must be the file's stem, 'lift'"):
         load_scenario("lift")
+
+
+SHELF_TASK = '''
+[object]
+start = [0.34, -0.21, 0.75]
+end = [0.34, 0.26, 0.85]
+
+[[furniture]]
+name = "table"
+centre = [0.51, -0.36, 0.73]
+size = [0.50, 0.60, 0.04]
+
+[[furniture]]
+name = "shelf"
+centre = [0.46, 0.36, 0.83]
+size = [0.40, 0.40, 0.04]
+'''
+
+
+def shelf_task(tmp_path) -> Path:
+    """A pick-and-place task of one's own: the box from a table on the right onto a shelf on the
+    left, 10 cm higher and 5 cm farther out than the family's place."""
+    path = write_task(tmp_path, name="to_shelf")
+    path.write_text(path.read_text() + SHELF_TASK)
+    return path
+
+
+def test_the_generator_puts_the_box_where_the_task_says_and_the_familys_places_are_unchanged(tmp_path,
+                                                                                           forget_scenarios):
+    import numpy as np
+
+    from learning.demos.generate import DEFAULT_BOX_END, DEFAULT_BOX_START, generate_motion
+    from motionmesh.config import ObjectPlaces
+
+    task = load_scenario(str(shelf_task(tmp_path)))
+    assert task.places.end == (0.34, 0.26, 0.85) and [f.name for f in task.furniture] == ["table", "shelf"]
+    moved = generate_motion("box", seed=0, index=1, places=task.places)
+    centres, _ = moved.box_pose
+    assert centres[-1][2] - 0.10 == pytest.approx(0.85, abs=1e-6)  # its bottom on the shelf
+    assert np.abs(centres[-1][:2] - [0.34, 0.26]).max() < 0.02  # the place, within the +-1.5 cm scatter
+    family = generate_motion("box", seed=0, index=1)
+    explicit = generate_motion("box", seed=0, index=1, places=ObjectPlaces(DEFAULT_BOX_START, DEFAULT_BOX_END))
+    np.testing.assert_array_equal(family.channels, explicit.channels)  # the shipped box's motions, exactly
+    assert family.box_pose[0][-1][2] == pytest.approx(0.85, abs=1e-6)  # on the 0.75 m table
+
+
+def test_the_scene_is_the_tasks_furniture_and_a_box_on_none_of_it_is_refused(tmp_path, robot, forget_scenarios):
+    from robot_bridge.scene import Scene, SceneError
+
+    task = load_scenario(str(shelf_task(tmp_path)))
+    furniture = tuple((f.centre, tuple(x / 2 for x in f.size)) for f in task.furniture)
+    corners = [[0.34 + sx * 0.1, -0.21 + sy * 0.15, 0.75 + sz * 0.2] for sz in (0, 1) for sy in (-1, 1) for sx in (-1, 1)]
+    scene = Scene.reproduction_box(corners, furniture=furniture)
+    assert [tuple(c) for c, _ in scene.table_slabs()] == [(0.51, -0.36, 0.73), (0.46, 0.36, 0.83)]
+    assert len(scene.static_obstacles()) == 2
+    scene.check(robot)
+    with pytest.raises(SceneError, match="stands on none of the task's furniture"):
+        Scene.reproduction_box(corners, object_offset=(0.0, 0.0, 0.1), furniture=furniture).check(robot)
+
+
+def test_a_pick_and_place_task_of_ones_own_is_generated_learned_and_carried_onto_its_shelf(tmp_path,
+                                                                                         forget_scenarios):
+    """Issue 23's task of one's own: a scenario file that is not in the repository, with new
+    places and a shelf, through generate, learn and ``up --lockstep`` with no code change."""
+    from motionmesh.app.cli import main
+    from tests.test_services import _free_endpoint
+
+    path = shelf_task(tmp_path)
+    assert main(["demos", "generate", "--scenario", str(path), "--count", "5", "--out", str(tmp_path / "demos"),
+                 "--quiet"]) == 0
+    model = tmp_path / "to_shelf.mmm"
+    assert main(["learn", "--demos", str(tmp_path / "demos"), "--scenario", str(path), "--out", str(model),
+                 "--quiet"]) == 0
+    out = tmp_path / "run"
+    assert main(["up", "--scenario", str(path), "--model", str(model), "--lockstep", "--out", str(out),
+                 "--endpoint", _free_endpoint(), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    task = summary["task"]
+    assert task["object_lifted_m"] > 0.15 and not task["object_dropped"]  # lifted above the shelf, not dropped
+    assert task["object_final_error_m"] < 0.05  # and it rests on the shelf, within 5 cm of its planned place
+    assert summary["fell"] is False

@@ -137,7 +137,7 @@ def _table_keys(text: str) -> dict[str, set[str]]:
 
     tables, table = {}, None
     for line in text.splitlines():
-        header = re.match(r"^\[([\w.]+)\]", line)
+        header = re.match(r"^#?\s*\[\[?([\w.]+)\]\]?\s*$", line)  # a table, an array of tables, or one shown
         if header:
             table = header.group(1)
             tables[table] = set()
@@ -155,8 +155,13 @@ def _fields(config_class, table: str):
 
     hints = typing.get_type_hints(config_class)
     for f in dataclasses.fields(config_class):
-        if dataclasses.is_dataclass(hints[f.name]):
-            yield from _fields(hints[f.name], f"{table}.{f.name}")
+        hint = hints[f.name]
+        element = typing.get_args(hint)[0] if typing.get_origin(hint) is tuple and typing.get_args(hint)[-1:] == (
+            Ellipsis,) else None
+        if dataclasses.is_dataclass(hint):
+            yield from _fields(hint, f"{table}.{f.name}")
+        elif dataclasses.is_dataclass(element):  # an array of tables, [[name]]
+            yield from _fields(element, f"{table}.{f.name}")
         else:
             yield table, f.name
 

@@ -62,6 +62,13 @@ BOX_SIZE_M = (0.20, 0.30, 0.20)
 BOX_CORNER_NAMES: tuple[str, ...] = tuple(f"box_c{k}" for k in range(8))
 #: Table top height for a 1.75 m human; scaled with the human's height.
 TABLE_HEIGHT_M = 0.75
+#: The box family's places, the centre of the box's bottom at its start and where it is put
+#: down, for a 1.75 m human: a table's right and left side (a scenario's ``[object]`` moves them).
+DEFAULT_BOX_START = (0.34, -0.21, TABLE_HEIGHT_M)
+DEFAULT_BOX_END = (0.34, 0.21, TABLE_HEIGHT_M)
+#: A place this high (for a 1.75 m human) needs no bend of the trunk; lower ones bend it more, m
+#: (the family's table at 0.75 m takes its full lean).
+BEND_FREE_HEIGHT_M = 1.30
 REFERENCE_HEIGHT_M = 1.75
 MIN_HEIGHT_M, MAX_HEIGHT_M = 1.40, 2.10
 
@@ -168,7 +175,7 @@ def generate_demonstrations(
     Raises:
         MotionMeshError: unknown scenario, ``count`` < 1, a bad seed or height.
     """
-    name, family = _task_family(scenario)
+    name, family, places = _task_family(scenario)
     _check_args(family, seed, height_m)
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
         raise MotionMeshError(f"demonstration count must be a whole number >= 1, got {count!r}")
@@ -188,7 +195,7 @@ def generate_demonstrations(
             bar = None
     paths = []
     for k in indices:
-        motion = generate_motion(family, seed=seed, index=k, height_m=height_m)
+        motion = generate_motion(family, seed=seed, index=k, height_m=height_m, places=places)
         paths.append(write_motion(motion, out / f"{name}_{k:03d}.bvh"))
         if bar is not None:
             bar.update(1)
@@ -197,9 +204,10 @@ def generate_demonstrations(
     return paths
 
 
-def _task_family(scenario: str) -> tuple[str, str]:
-    """(the task's name, the family it is generated as) of a task's name or scenario file. A
-    task's demonstrations are its family's (the same seed, the same motions), in files of its name."""
+def _task_family(scenario: str):
+    """(the task's name, the family it is generated as, its places) of a task's name or scenario
+    file. A task's demonstrations are its family's (the same seed, the same draws) at its own
+    places, in files of its name."""
     from motionmesh.config import load_scenario
 
     task = load_scenario(scenario)
@@ -207,7 +215,7 @@ def _task_family(scenario: str) -> tuple[str, str]:
         raise MotionMeshError(f"the {task.name} scenario names no generator family (family = "
                               f"{' or '.join(repr(f) for f in SCENARIOS)}): its demonstrations are recorded, not "
                               f"generated")
-    return task.name, task.family
+    return task.name, task.family, task.places
 
 
 def write_motion(motion: GeneratedMotion, bvh_path: Path | str) -> Path:
@@ -221,16 +229,17 @@ def write_motion(motion: GeneratedMotion, bvh_path: Path | str) -> Path:
 
 
 def generate_motion(
-    scenario: str, seed: int = 0, index: int = 1, height_m: float = REFERENCE_HEIGHT_M
+    scenario: str, seed: int = 0, index: int = 1, height_m: float = REFERENCE_HEIGHT_M, places=None
 ) -> GeneratedMotion:
-    """One demonstration in memory: repetition ``index`` (1-based) of session ``seed``."""
+    """One demonstration in memory of family ``scenario``: repetition ``index`` (1-based) of
+    session ``seed``; ``places``: the box family's (:class:`motionmesh.config.ObjectPlaces`)."""
     _check_args(scenario, seed, height_m)
     if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 1:
         raise MotionMeshError(f"repetition index must be a whole number >= 1, got {index!r}")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), _SCENARIO_IDS[scenario], int(index)]))
     skeleton = hm.build_human_skeleton(height_m)
     body = _Body(skeleton, rng)
-    plan = _plan_clap(body, rng) if scenario == "clap" else _plan_box(body, rng)
+    plan = _plan_clap(body, rng) if scenario == "clap" else _plan_box(body, rng, places)
     return _realise(scenario, int(seed), int(index), body, plan, rng)
 
 
@@ -576,17 +585,29 @@ def _plan_clap(body: _Body, rng: np.random.Generator) -> _Plan:
     )
 
 
-def _plan_box(body: _Body, rng: np.random.Generator) -> _Plan:
+def _plan_box(body: _Body, rng: np.random.Generator, places=None) -> _Plan:
+    """The box family's plan; ``places`` (:class:`motionmesh.config.ObjectPlaces`, for a 1.75 m
+    demonstrator) moves where the box starts and is put down, each the centre of its bottom; None
+    or unset: the family's, a table's right and left side (exactly the shipped box's motions)."""
     s, H = body.s, body.H
     dx, dy, dz = BOX_SIZE_M
-    table_z = TABLE_HEIGHT_M * s
+    start = DEFAULT_BOX_START if places is None or places.start is None else places.start
+    end = DEFAULT_BOX_END if places is None or places.end is None else places.end
+    table_z = start[2] * s
     amp_trunk, amp_turn, amp_lift, amp_head = rng.uniform(0.92, 1.08, size=4)
 
-    def box_at(x, y, yaw_deg):
-        return np.array([x, y, table_z + dz / 2]), Rotation.from_euler("z", yaw_deg, degrees=True).as_quat()
+    def box_at(x, y, yaw_deg, bottom_z=table_z):
+        return np.array([x, y, bottom_z + dz / 2]), Rotation.from_euler("z", yaw_deg, degrees=True).as_quat()
 
-    start_pos, start_q = box_at(0.34 * s + rng.uniform(-0.015, 0.015), -0.21 * s + rng.uniform(-0.015, 0.015), rng.uniform(-3, 3))
-    end_pos, end_q = box_at(0.34 * s + rng.uniform(-0.015, 0.015), 0.21 * s + rng.uniform(-0.015, 0.015), rng.uniform(-3, 3))
+    start_pos, start_q = box_at(start[0] * s + rng.uniform(-0.015, 0.015), start[1] * s + rng.uniform(-0.015, 0.015),
+                                rng.uniform(-3, 3))
+    end_pos, end_q = box_at(end[0] * s + rng.uniform(-0.015, 0.015), end[1] * s + rng.uniform(-0.015, 0.015),
+                            rng.uniform(-3, 3), end[2] * s)
+    # The trunk turns towards each place and bends less over a higher one (1 at the family's).
+    turn_r = np.arctan2(start[1], start[0]) / np.arctan2(DEFAULT_BOX_START[1], DEFAULT_BOX_START[0])
+    turn_l = np.arctan2(end[1], end[0]) / np.arctan2(DEFAULT_BOX_END[1], DEFAULT_BOX_END[0])
+    bend_r, bend_l = (float(np.clip((BEND_FREE_HEIGHT_M - z) / (BEND_FREE_HEIGHT_M - TABLE_HEIGHT_M), 0.3, 1.5))
+                      for z in (start[2], end[2]))
     lift = 0.13 * s * amp_lift
 
     # Grip, box frame: palms on the +-y faces a little above their centres, fingers forward
@@ -642,17 +663,19 @@ def _plan_box(body: _Body, rng: np.random.Generator) -> _Plan:
     keys = _Keys(rest)
     lifted_right = start_pos + np.array([-0.03 * s, 0.03 * s, lift])
     lifted_left = end_pos + np.array([-0.03 * s, -0.03 * s, lift])
-    middle = np.array([0.30 * s, 0.0, table_z + dz / 2 + lift + 0.03 * s])
-    yaw_r, yaw_l = -26.0, 26.0
-    keys.add("reach", j(0.8, 1.0), **bent(30.0, yaw_r, 3.0), **hands_on(start_pos, start_q, out=0.07, up=0.04), **elbows)
-    keys.add("grasp", j(0.3, 0.4), **bent(33.0, yaw_r, 4.0), **hands_on(start_pos, start_q))
+    middle = np.array([0.30 * s * (min(start[0], end[0]) / DEFAULT_BOX_START[0]), (start[1] + end[1]) / 2 * s,
+                       max(table_z, end[2] * s) + dz / 2 + lift + 0.03 * s])
+    yaw_r, yaw_l = -26.0 * turn_r, 26.0 * turn_l
+    keys.add("reach", j(0.8, 1.0), **bent(30.0 * bend_r, yaw_r, 3.0), **hands_on(start_pos, start_q, out=0.07, up=0.04),
+             **elbows)
+    keys.add("grasp", j(0.3, 0.4), **bent(33.0 * bend_r, yaw_r, 4.0), **hands_on(start_pos, start_q))
     keys.add("grip", j(0.1, 0.15), clav=[3.0, 3.0])
     carry = {}
     for name, pos, lean, yaw, dt, stop in (
-        ("lifted", lifted_right, 24.0, 0.85 * yaw_r, j(0.4, 0.5), False),
+        ("lifted", lifted_right, 24.0 * bend_r, 0.85 * yaw_r, j(0.4, 0.5), False),
         ("middle", middle, 18.0, 0.0, j(0.5, 0.6), False),
-        ("over_left", lifted_left, 24.0, 0.85 * yaw_l, j(0.5, 0.6), False),
-        ("placed", end_pos, 33.0, yaw_l, j(0.4, 0.5), True),
+        ("over_left", lifted_left, 24.0 * bend_l, 0.85 * yaw_l, j(0.5, 0.6), False),
+        ("placed", end_pos, 33.0 * bend_l, yaw_l, j(0.4, 0.5), True),
     ):
         q = {"lifted": start_q, "placed": end_q}.get(name)
         if q is None:  # the box turns gradually from its start to its end yaw
@@ -663,7 +686,7 @@ def _plan_box(body: _Body, rng: np.random.Generator) -> _Plan:
     # The palms open before they rise, as a person lets go: palms rising while they still
     # squeeze lift the box and drag it (in PyBullet, off the table's near edge).
     let_go_s = j(0.3, 0.4)  # one draw for both, so the rest of the random stream is unchanged
-    keys.add("let_go", let_go_s, **bent(30.0, yaw_l, -3.0), **hands_on(end_pos, end_q, out=0.07))
+    keys.add("let_go", let_go_s, **bent(30.0 * bend_l, yaw_l, -3.0), **hands_on(end_pos, end_q, out=0.07))
     keys.add("hands_up", 0.5 * let_go_s, **hands_on(end_pos, end_q, out=0.07, up=0.04))
     back = dict(rest)
     back["l_palm"] = rest["l_palm"] + rng.normal(0.0, 0.005, size=3)
@@ -678,6 +701,7 @@ def _plan_box(body: _Body, rng: np.random.Generator) -> _Plan:
         end_still_s=j(0.3, 0.6),
         extra={
             "table_height_m": table_z,
+            "end_height_m": end[2] * s,
             "box_size_m": BOX_SIZE_M,
             "box_start_m": start_pos.tolist(),
             "box_end_m": end_pos.tolist(),
