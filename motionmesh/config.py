@@ -193,15 +193,31 @@ FAMILY_OBJECT_POINTS = {"clap": (), "box": tuple(f"box_c{k}" for k in range(8))}
 _SCENARIO_TEXTS: dict[str, str] = {}
 
 
+#: The box family's box: extent along its own x (depth), y (between the palms) and z, m.
+DEFAULT_BOX_SIZE_M = (0.20, 0.30, 0.20)
+
+
 @dataclass(frozen=True)
 class ObjectPlaces:
     """``[object]`` of a scenario file of the box family: where the box starts and where it is put
     down, each the centre of its bottom (x forward, y to the demonstrator's left, z up), m, for a
-    1.75 m demonstrator (scaled with the demonstrator's height, as every place of the family).
-    Unset: the family's (a table's right and left side, 0.75 m high)."""
+    1.75 m demonstrator (scaled with the demonstrator's height, as every place of the family),
+    and the box's size (x depth, y between the palms, z), m. Unset: the family's (a table's right
+    and left side, 0.75 m high; :data:`DEFAULT_BOX_SIZE_M`)."""
 
     start: Vector3 | None = None
     end: Vector3 | None = None
+    size: Vector3 | None = None
+
+    def __post_init__(self):
+        if self.size is not None and not (0.05 <= min(self.size) and max(self.size) <= 1.0):
+            raise ConfigError(f"[object] size must be three extents within 0.05 and 1 m (a box the hands can hold), "
+                              f"got {list(self.size)}")
+
+    @property
+    def box_size(self) -> Vector3:
+        """The box's size, m (:data:`DEFAULT_BOX_SIZE_M` unless set)."""
+        return DEFAULT_BOX_SIZE_M if self.size is None else self.size
 
 
 @dataclass(frozen=True)
@@ -322,7 +338,7 @@ def scenario_from_text(text: str, where: str, default_name: str = "") -> Scenari
     if wanted is not None and entry.object_points != wanted:
         raise ConfigError(f"{where}: the {entry.family} family's demonstrations carry the object points "
                           f"{list(wanted) or 'none'}, in that order; got {list(entry.object_points)}")
-    if (entry.object.start or entry.object.end) and entry.family != "box":
+    if (entry.object.start or entry.object.end or entry.object.size) and entry.family != "box":
         raise ConfigError(f"{where}: [object] places the box family's box: it needs family = \"box\"")
     return Scenario(name=name, description=entry.description, robot_points=entry.robot_points,
                     object_points=entry.object_points, family=entry.family, source=text, places=entry.object,
@@ -374,6 +390,22 @@ def use_scenario(spec: str) -> str:
     if shipped is None:
         _SCENARIO_TEXTS[scenario.name] = scenario.source
     return scenario.name
+
+
+def model_task(model) -> Scenario | None:
+    """The scenario a model carries (``metadata.scenario_toml``: learned since tasks are files),
+    or None (an older model: its task is a shipped one's)."""
+    text = model.metadata.get("scenario_toml") if isinstance(model.metadata, dict) else None
+    if not isinstance(text, str) or not text:
+        return None
+    return scenario_from_text(text, f"the {model.scenario} model's scenario", model.scenario)
+
+
+def model_box_size(model) -> Vector3:
+    """The size of the box a model's task moves, m: its scenario's ``[object] size``, else the
+    family's (:data:`DEFAULT_BOX_SIZE_M`)."""
+    task = model_task(model)
+    return DEFAULT_BOX_SIZE_M if task is None else task.places.box_size
 
 
 def _read_text(path: Path) -> str:

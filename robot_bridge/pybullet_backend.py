@@ -36,7 +36,7 @@ from motionmesh.errors import MotionMeshError
 from motionmesh.robots.registry import RobotDescription, load_in_pybullet, pybullet_joint_indices
 from robot_bridge.backend import DEFAULT_PERIOD_S, BackendDescription, RobotBackend, RobotState
 from robot_bridge.safety import SafetyFilter
-from robot_bridge.scene import BOX_CORNER_OFFSETS, Scene, SceneInstance
+from robot_bridge.scene import Scene, SceneInstance
 
 GRAVITY_M_S2 = 9.81
 #: The simulation's time step, s: the 5 ms control period (one physics step per period).
@@ -278,7 +278,7 @@ class PyBulletBackend(RobotBackend):
     def description(self) -> BackendDescription:
         """The box (its demonstrated corners in its frame) when the scene has one, the table's
         slabs as obstacles, and the base pose measured."""
-        objects = {"box": BOX_CORNER_OFFSETS.copy()} if self.scene_instance.box_body is not None else {}
+        objects = {"box": self.scene.corner_offsets.copy()} if self.scene_instance.box_body is not None else {}
         return BackendDescription(objects, self.static_obstacles(), base_pose=True)
 
     def link_position(self, link_name: str) -> np.ndarray:

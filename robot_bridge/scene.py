@@ -33,21 +33,30 @@ import pybullet as p
 
 from motionmesh import postures
 from motionmesh.errors import MotionMeshError
+from motionmesh.config import DEFAULT_BOX_SIZE_M
 from motionmesh.geometry import matrix_quaternion
 from motionmesh.kinematics import RobotKinematics
 from motionmesh.robots.registry import RobotDescription
 
-#: Box extent along its x (depth), y (between the palms), z, m.
-BOX_SIZE_M = (0.20, 0.30, 0.20)
-#: Box corner offsets in the box frame (8, 3), ``box_c{k}`` order.
-BOX_CORNER_OFFSETS = np.array(
-    [[(1 if k & 1 else -1) * BOX_SIZE_M[0] / 2,
-      (1 if k & 2 else -1) * BOX_SIZE_M[1] / 2,
-      (1 if k & 4 else -1) * BOX_SIZE_M[2] / 2] for k in range(8)]
-)
-BOX_CORNER_OFFSETS.flags.writeable = False
+#: Box extent along its x (depth), y (between the palms), z, m: the box family's demonstrated box.
+BOX_SIZE_M = DEFAULT_BOX_SIZE_M
+
+
+def box_corner_offsets(size=BOX_SIZE_M) -> np.ndarray:
+    """Corner offsets (8, 3) in the box frame of a box of ``size`` (x, y, z) m, ``box_c{k}``
+    order: corner k at the signs of bits 0, 1, 2 of k along x, y, z."""
+    offsets = np.array([[(1 if k & 1 else -1) * size[0] / 2, (1 if k & 2 else -1) * size[1] / 2,
+                         (1 if k & 4 else -1) * size[2] / 2] for k in range(8)])
+    offsets.flags.writeable = False
+    return offsets
+
+
+#: Box corner offsets in the box frame (8, 3), ``box_c{k}`` order (the family's box).
+BOX_CORNER_OFFSETS = box_corner_offsets()
 #: The simulated box of :meth:`Scene.reproduction_box` (x depth, y between the palms, z), m.
 REPRODUCTION_BOX_SIZE_M = (0.16, 0.30, 0.20)
+#: How much shallower than demonstrated the simulated box is, m (:meth:`Scene.reproduction_box`).
+REPRODUCTION_DEPTH_SHRINK_M = 0.04
 #: The gap between the right and the left table of :meth:`Scene.reproduction_box`, m.
 REPRODUCTION_TABLE_GAP_M = 0.18
 GRASP_MODES = ("weld", "sponge")
@@ -58,9 +67,7 @@ def box_corners(position, quaternion_xyzw, size=None) -> np.ndarray:
     """(8, 3) world corners, ``box_c{k}`` order, of a box with its centre at ``position`` (m);
     ``size`` (3,) m, default :data:`BOX_SIZE_M` (the demonstrated box)."""
     rot = np.array(p.getMatrixFromQuaternion(list(map(float, quaternion_xyzw)))).reshape(3, 3)
-    offsets = BOX_CORNER_OFFSETS
-    if size is not None:
-        offsets = BOX_CORNER_OFFSETS / np.array(BOX_SIZE_M) * np.asarray(size, dtype=float)
+    offsets = BOX_CORNER_OFFSETS if size is None else box_corner_offsets(size)
     return np.asarray(position, dtype=float) + offsets @ rot.T
 
 
@@ -124,6 +131,8 @@ class Scene:
         furniture: the task's own static boxes, ((centre (3,), half extents (3,)), ...) in the
             world, m (a scenario file's ``[[furniture]]``: tables, shelves) instead of the table
             derived from the box; the box must stand on one of them.
+        demo_box_size_m: the demonstrated box (x, y, z), m, whose corners are the model's object
+            points (the task's ``[object] size``; :data:`BOX_SIZE_M` by default).
     """
 
     kind: str = "free"
@@ -149,6 +158,7 @@ class Scene:
     grasp_max_torque_nm: float = 1.0
     grasp_friction: float = 1.0
     furniture: tuple = ()
+    demo_box_size_m: tuple[float, float, float] = BOX_SIZE_M
 
     def __post_init__(self):
         if self.kind not in ("free", "box", "sitting"):
@@ -231,7 +241,10 @@ class Scene:
             opposite = len(ys) == 1 or ys[0] * ys[1] < 0
             gap = min(REPRODUCTION_TABLE_GAP_M, 2 * (min(map(abs, ys)) - 0.08))
             kw["table_gap_m"] = max(0.0, gap) if opposite else 0.0
-        defaults = dict(box_size_m=REPRODUCTION_BOX_SIZE_M, grasp_mode="sponge", grasp_max_force_n=30.0,
+        demo = tuple(kw.get("demo_box_size_m", BOX_SIZE_M))
+        shallower = REPRODUCTION_BOX_SIZE_M if demo == tuple(BOX_SIZE_M) else (
+            demo[0] - REPRODUCTION_DEPTH_SHRINK_M, demo[1], demo[2])
+        defaults = dict(box_size_m=shallower, grasp_mode="sponge", grasp_max_force_n=30.0,
                         grasp_max_torque_nm=2.0, table_clearance_m=0.0)
         return cls.box_from_corners(corners, object_offset, **{**defaults, **kw})
 
@@ -276,9 +289,14 @@ class Scene:
                 for centre, half in self.table_slabs()]
 
     @property
+    def corner_offsets(self) -> np.ndarray:
+        """(8, 3) the demonstrated box's corners in its frame, ``box_c{k}`` order, m."""
+        return box_corner_offsets(self.demo_box_size_m)
+
+    @property
     def physical_box_size(self) -> tuple[float, float, float]:
         """Extent (x, y, z) of the simulated box, m."""
-        return tuple(BOX_SIZE_M if self.box_size_m is None else self.box_size_m)
+        return tuple(self.demo_box_size_m if self.box_size_m is None else self.box_size_m)
 
     def initial_configuration(self, robot: RobotDescription):
         """(joint angles (n,) rad, base position (3,) m, base quaternion xyzw (4,)) the robot
@@ -739,12 +757,12 @@ class SceneInstance:
     def object_corner_positions(self) -> np.ndarray:
         """(8, 3) world positions of the box corners, ``box_c{k}`` order, m; (0, 3) if no box.
 
-        The demonstrated box's corners (:data:`BOX_CORNER_OFFSETS`) at the simulated box's
+        The demonstrated box's corners (:attr:`Scene.corner_offsets`) at the simulated box's
         pose, whatever the simulated box's size."""
         poses = self.object_poses()
         if "box" not in poses:
             return np.zeros((0, 3))
-        return box_corners(*poses["box"])
+        return box_corners(*poses["box"], size=self.scene.demo_box_size_m)
 
     def static_obstacles(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The scene's static boxes (:meth:`Scene.static_obstacles`)."""

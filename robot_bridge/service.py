@@ -368,13 +368,10 @@ class BridgeService:
 def _furniture(model) -> tuple:
     """The static boxes of the model's task, ((centre, half extents), ...) m, from the scenario
     file the model carries (``metadata.scenario_toml``); () for the family's scene."""
-    from motionmesh.config import scenario_from_text
+    from motionmesh.config import model_task
 
-    text = model.metadata.get("scenario_toml") if isinstance(model.metadata, dict) else None
-    if not isinstance(text, str) or not text:
-        return ()
-    task = scenario_from_text(text, f"the {model.scenario} model's scenario", model.scenario)
-    return tuple((tuple(f.centre), tuple(np.asarray(f.size) / 2)) for f in task.furniture)
+    task = model_task(model)
+    return () if task is None else tuple((tuple(f.centre), tuple(np.asarray(f.size) / 2)) for f in task.furniture)
 
 
 def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0), posture: str = "standing"):
@@ -382,6 +379,7 @@ def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0), posture: str = 
     table where the demonstrations had it, moved by ``object_offset``, or the robot alone. A
     scene that cannot start safely (the box inside the robot, below the floor) is a
     :class:`~robot_bridge.scene.SceneError` here, before anything moves."""
+    from motionmesh.config import model_box_size
     from robot_bridge.scene import Scene
 
     if posture == "sitting":
@@ -391,7 +389,7 @@ def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0), posture: str = 
         scene = Scene.sitting()
     elif model.object_trajectory is not None:
         scene = Scene.reproduction_box(model.object_trajectory[0], object_offset, end_corners=model.object_trajectory[-1],
-                                       furniture=_furniture(model))
+                                       furniture=_furniture(model), demo_box_size_m=tuple(model_box_size(model)))
     else:
         scene = Scene.free()
     scene.check(robot)
@@ -406,7 +404,6 @@ def robot_bridge(model, config: BridgeConfig, object_offset=(0.0, 0.0, 0.0), con
     joints are one-line errors here, before any command."""
     from motionmesh.robots.registry import load_robot
     from robot_bridge.ros2_backend import Ros2Backend
-    from robot_bridge.scene import BOX_CORNER_OFFSETS, BOX_SIZE_M
 
     robot = load_robot(config.robot)
     if model.robot != robot.name:
@@ -414,8 +411,8 @@ def robot_bridge(model, config: BridgeConfig, object_offset=(0.0, 0.0, 0.0), con
     scene = simulated_scene(model, robot, object_offset, config.posture)
     objects, poses, halves = {}, {}, {}
     if scene.kind == "box":
-        objects["box"] = BOX_CORNER_OFFSETS.copy()
-        halves["box"] = np.array(BOX_SIZE_M) / 2  # the demonstrated box: the robot's own is the user's
+        objects["box"] = scene.corner_offsets.copy()
+        halves["box"] = np.array(scene.demo_box_size_m) / 2  # the demonstrated box: the robot's own is the user's
         poses["box"] = (np.array(scene.box_position), np.array(scene.box_quaternion_xyzw))
     backend = Ros2Backend(robot, config.ros2, objects, poses, scene.static_obstacles(), object_half_extents=halves)
     backend.configure()

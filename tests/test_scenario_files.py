@@ -136,6 +136,7 @@ SHELF_TASK = '''
 [object]
 start = [0.34, -0.21, 0.75]
 end = [0.34, 0.26, 0.85]
+size = [0.18, 0.28, 0.18]
 
 [[furniture]]
 name = "table"
@@ -150,8 +151,9 @@ size = [0.40, 0.40, 0.04]
 
 
 def shelf_task(tmp_path) -> Path:
-    """A pick-and-place task of one's own: the box from a table on the right onto a shelf on the
-    left, 10 cm higher and 5 cm farther out than the family's place."""
+    """A pick-and-place task of one's own: a smaller box (0.18 x 0.28 x 0.18 m, not 0.20 x 0.30 x
+    0.20) from a table on the right onto a shelf on the left, 10 cm higher and 5 cm farther out
+    than the family's place."""
     path = write_task(tmp_path, name="to_shelf")
     path.write_text(path.read_text() + SHELF_TASK)
     return path
@@ -168,7 +170,10 @@ def test_the_generator_puts_the_box_where_the_task_says_and_the_familys_places_a
     assert task.places.end == (0.34, 0.26, 0.85) and [f.name for f in task.furniture] == ["table", "shelf"]
     moved = generate_motion("box", seed=0, index=1, places=task.places)
     centres, _ = moved.box_pose
-    assert centres[-1][2] - 0.10 == pytest.approx(0.85, abs=1e-6)  # its bottom on the shelf
+    assert centres[-1][2] - 0.09 == pytest.approx(0.85, abs=1e-6)  # its bottom on the shelf
+    corners = moved.object_points[0]
+    assert np.linalg.norm(corners[1] - corners[0]) == pytest.approx(0.18, abs=0.002)  # its own size, x
+    assert np.linalg.norm(corners[2] - corners[0]) == pytest.approx(0.28, abs=0.002)  # y, between the palms
     assert np.abs(centres[-1][:2] - [0.34, 0.26]).max() < 0.02  # the place, within the +-1.5 cm scatter
     family = generate_motion("box", seed=0, index=1)
     explicit = generate_motion("box", seed=0, index=1, places=ObjectPlaces(DEFAULT_BOX_START, DEFAULT_BOX_END))
@@ -177,17 +182,25 @@ def test_the_generator_puts_the_box_where_the_task_says_and_the_familys_places_a
 
 
 def test_the_scene_is_the_tasks_furniture_and_a_box_on_none_of_it_is_refused(tmp_path, robot, forget_scenarios):
+    import numpy as np
+
     from robot_bridge.scene import Scene, SceneError
 
     task = load_scenario(str(shelf_task(tmp_path)))
     furniture = tuple((f.centre, tuple(x / 2 for x in f.size)) for f in task.furniture)
-    corners = [[0.34 + sx * 0.1, -0.21 + sy * 0.15, 0.75 + sz * 0.2] for sz in (0, 1) for sy in (-1, 1) for sx in (-1, 1)]
-    scene = Scene.reproduction_box(corners, furniture=furniture)
+    corners = [[0.34 + sx * 0.09, -0.21 + sy * 0.14, 0.75 + sz * 0.18] for sz in (0, 1) for sy in (-1, 1)
+               for sx in (-1, 1)]
+    scene = Scene.reproduction_box(corners, furniture=furniture, demo_box_size_m=task.places.box_size)
+    assert scene.physical_box_size == pytest.approx((0.14, 0.28, 0.18))  # 4 cm shallower, as the family's
+    assert np.abs(scene.corner_offsets).max(axis=0) == pytest.approx([0.09, 0.14, 0.09])
     assert [tuple(c) for c, _ in scene.table_slabs()] == [(0.51, -0.36, 0.73), (0.46, 0.36, 0.83)]
     assert len(scene.static_obstacles()) == 2
     scene.check(robot)
     with pytest.raises(SceneError, match="stands on none of the task's furniture"):
         Scene.reproduction_box(corners, object_offset=(0.0, 0.0, 0.1), furniture=furniture).check(robot)
+    from robot_bridge.scene import REPRODUCTION_BOX_SIZE_M
+
+    assert Scene.reproduction_box(corners).physical_box_size == REPRODUCTION_BOX_SIZE_M  # the family's box
 
 
 def test_a_pick_and_place_task_of_ones_own_is_generated_learned_and_carried_onto_its_shelf(tmp_path,
@@ -207,6 +220,9 @@ def test_a_pick_and_place_task_of_ones_own_is_generated_learned_and_carried_onto
     assert main(["up", "--scenario", str(path), "--model", str(model), "--lockstep", "--out", str(out),
                  "--endpoint", _free_endpoint(), "--quiet"]) == 0
     summary = json.loads((out / "summary.json").read_text())
+    from motionmesh.model_artifact import load_model
+
+    assert load_model(model).metadata["scenario_toml"] == path.read_text()  # the bridge's scene came from it
     task = summary["task"]
     assert task["object_lifted_m"] > 0.15 and not task["object_dropped"]  # lifted above the shelf, not dropped
     assert task["object_final_error_m"] < 0.05  # and it rests on the shelf, within 5 cm of its planned place

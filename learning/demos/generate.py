@@ -51,14 +51,15 @@ from learning.demos import human_model as hm
 from learning.demos.bvh_writer import write_bvh
 from learning.demos.trc_writer import write_trc
 from learning.demonstration import CANONICAL_KEYPOINTS, Demonstration
-from motionmesh.config import SCENARIO_FAMILIES
+from motionmesh.config import DEFAULT_BOX_SIZE_M, SCENARIO_FAMILIES
 from motionmesh.errors import MotionMeshError
 
 SCENARIOS: tuple[str, ...] = SCENARIO_FAMILIES
 RATE_HZ = 200.0
 DEFAULT_COUNT = 5
-#: Box extent along its own x (depth), y (the axis between the palms) and z, metres.
-BOX_SIZE_M = (0.20, 0.30, 0.20)
+#: Box extent along its own x (depth), y (the axis between the palms) and z, metres (the
+#: family's; a scenario's ``[object] size`` changes it).
+BOX_SIZE_M = DEFAULT_BOX_SIZE_M
 BOX_CORNER_NAMES: tuple[str, ...] = tuple(f"box_c{k}" for k in range(8))
 #: Table top height for a 1.75 m human; scaled with the human's height.
 TABLE_HEIGHT_M = 0.75
@@ -590,7 +591,7 @@ def _plan_box(body: _Body, rng: np.random.Generator, places=None) -> _Plan:
     demonstrator) moves where the box starts and is put down, each the centre of its bottom; None
     or unset: the family's, a table's right and left side (exactly the shipped box's motions)."""
     s, H = body.s, body.H
-    dx, dy, dz = BOX_SIZE_M
+    dx, dy, dz = BOX_SIZE_M if places is None else places.box_size
     start = DEFAULT_BOX_START if places is None or places.start is None else places.start
     end = DEFAULT_BOX_END if places is None or places.end is None else places.end
     table_z = start[2] * s
@@ -702,7 +703,7 @@ def _plan_box(body: _Body, rng: np.random.Generator, places=None) -> _Plan:
         extra={
             "table_height_m": table_z,
             "end_height_m": end[2] * s,
-            "box_size_m": BOX_SIZE_M,
+            "box_size_m": (dx, dy, dz),
             "box_start_m": start_pos.tolist(),
             "box_end_m": end_pos.tolist(),
         },
@@ -797,7 +798,8 @@ def _realise(scenario: str, seed: int, index: int, body: _Body, plan: _Plan, rng
         box_r = np.where(held[:, None, None], r_from_palms, box_rot)
         box_pose = (box_c, box_r)
         object_names = BOX_CORNER_NAMES
-        object_points = box_corners(box_c, box_r) + _smooth_noise(rng, n, 24, 0.0003, 0.02).reshape(n, 8, 3)
+        object_points = (box_corners(box_c, box_r, plan.extra.get("box_size_m", BOX_SIZE_M))
+                         + _smooth_noise(rng, n, 24, 0.0003, 0.02).reshape(n, 8, 3))
 
     events = {name: round(v, 4) for name, v in key_t.items()}
     metadata = {

@@ -484,8 +484,9 @@ def kinematic_backend_factory(robot, model: MeshModel, settings: ReproductionSet
     in half-sitting or seated, its base on its sole, or held (sitting; constraints off), and the
     box, if the model has one, moving along its demonstrated path shifted by the run's offset: at
     the robot's time, where the motion's frame is that of the controller's last command."""
+    from motionmesh.config import model_box_size
     from robot_bridge.kinematic_backend import KinematicBackend
-    from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
+    from robot_bridge.scene import box_corner_offsets, box_pose_from_corners
 
     kin = RobotKinematics(robot, ())
     sitting = settings.posture == "sitting"
@@ -504,7 +505,7 @@ def kinematic_backend_factory(robot, model: MeshModel, settings: ReproductionSet
             pose = poses[min(max(k, 0), len(poses) - 1)]
             return {"box": (pose[:3], pose[3:])}
 
-        objects = {"box": BOX_CORNER_OFFSETS.copy()}
+        objects = {"box": box_corner_offsets(model_box_size(model)).copy()}
     base = "fixed" if sitting or not settings.constraints else "soles"
     backend = KinematicBackend(robot, q, base=base, objects=objects, object_script=script)
     backend.configure()
@@ -520,13 +521,15 @@ def record_reproduction(model: MeshModel, rec: Recording, path) -> Path:
     from motionmesh.recording import RunRecording
     from motionmesh.robots.registry import load_robot
     from motionmesh.wire import CommandMessage, StateMessage
-    from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
+    from motionmesh.config import model_box_size
+    from robot_bridge.scene import box_corner_offsets, box_pose_from_corners
 
     robot = load_robot(model.robot)
     kin = RobotKinematics(robot, ())
     n_objects = sum(k == "object" for k in model.point_kinds)
     recording = RunRecording(path, robot)
-    recording.set_meta({"objects": [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}] if n_objects == 8 else []})
+    recording.set_meta({"objects": [{"name": "box", "points": box_corner_offsets(model_box_size(model)).tolist()}]
+                        if n_objects == 8 else []})
     recording.set_model(model)
     model_id = model.model_id  # a hash of the whole model: once
     joints = kin.joint_angles(rec.q)

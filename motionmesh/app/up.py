@@ -601,7 +601,8 @@ def _motion_metrics(model, settings: UpSettings, recorder: _Recorder, telemetry:
     from controller.core import PHASE_HOLDS
     from motionmesh.app.reproduce import MotionTimes, ReproductionSettings, metrics, recording_from_states
     from robot_bridge.backend import DEFAULT_PERIOD_S
-    from robot_bridge.scene import BOX_CORNER_OFFSETS
+    from motionmesh.config import model_box_size
+    from robot_bridge.scene import box_corner_offsets
 
     config = replace(settings.controller_config(), settle_s=settings.settle)
     run = ReproductionSettings.of(config, settings.object_offset, physics=True)
@@ -611,7 +612,8 @@ def _motion_metrics(model, settings: UpSettings, recorder: _Recorder, telemetry:
     failures = sum(n for reason, n in holds.items() if reason not in PHASE_HOLDS)
     try:
         rec = recording_from_states(model, run, recorder.states, recorder.commands, times,
-                                    BOX_CORNER_OFFSETS if has_box else None, config.ik, solver_failures=failures)
+                                    box_corner_offsets(model_box_size(model)) if has_box else None, config.ik,
+                                    solver_failures=failures)
     except MotionMeshError as exc:
         return {"error": str(exc)}
     out = metrics(model, rec)
