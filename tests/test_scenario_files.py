@@ -82,23 +82,6 @@ def test_a_job_carries_its_task_by_content_and_a_bad_one_is_refused(tmp_path, fo
             LearningService._check_job({"demos": str(demos), **bad})
 
 
-def test_a_task_of_ones_own_is_generated_learned_and_run_by_up_from_its_file_alone(tmp_path, forget_scenarios):
-    from motionmesh.app.cli import main
-    from motionmesh.model_artifact import load_model
-    from tests.test_services import _free_endpoint
-
-    path = write_task(tmp_path)
-    out = tmp_path / "run"
-    assert main(["up", "--scenario", str(path), "--lockstep", "--duration", "2.0", "--out", str(out),
-                 "--endpoint", _free_endpoint(), "--quiet"]) == 0
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["settings"]["scenario"] == "lift_box" and summary["controller"]["outcomes"].get("full", 0) > 200
-    assert sorted(p.name for p in (out / "demos").glob("*.bvh"))[0] == "lift_box_001.bvh"
-    model = load_model(next((out / "models").rglob("*.mmm")))
-    # learned by a service that never saw the file: the job carried its text, and so does the model
-    assert model.scenario == "lift_box" and model.metadata["scenario_toml"] == path.read_text()
-
-
 @pytest.mark.parametrize("job, said", [
     ({"scenario": "box", "scenario_toml": BOX.read_text().replace("lift a box", "juggle")},
      "as the shipped box.toml with other text"),
@@ -206,23 +189,26 @@ def test_the_scene_is_the_tasks_furniture_and_a_box_on_none_of_it_is_refused(tmp
 def test_a_pick_and_place_task_of_ones_own_is_generated_learned_and_carried_onto_its_shelf(tmp_path,
                                                                                          forget_scenarios):
     """Issue 23's task of one's own: a scenario file that is not in the repository, with new
-    places and a shelf, through generate, learn and ``up --lockstep`` with no code change."""
+    places, a new box size and a shelf, through ``demos generate`` and ``up --lockstep`` (whose
+    learning service learns it from the job, which carries the file by content) with no code
+    change."""
     from motionmesh.app.cli import main
+    from motionmesh.model_artifact import load_model
     from tests.test_services import _free_endpoint
 
     path = shelf_task(tmp_path)
     assert main(["demos", "generate", "--scenario", str(path), "--count", "5", "--out", str(tmp_path / "demos"),
                  "--quiet"]) == 0
-    model = tmp_path / "to_shelf.mmm"
-    assert main(["learn", "--demos", str(tmp_path / "demos"), "--scenario", str(path), "--out", str(model),
-                 "--quiet"]) == 0
+    assert sorted(p.name for p in (tmp_path / "demos").glob("*.bvh"))[0] == "to_shelf_001.bvh"
     out = tmp_path / "run"
-    assert main(["up", "--scenario", str(path), "--model", str(model), "--lockstep", "--out", str(out),
+    assert main(["up", "--scenario", str(path), "--demos", str(tmp_path / "demos"), "--lockstep", "--out", str(out),
                  "--endpoint", _free_endpoint(), "--quiet"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    from motionmesh.model_artifact import load_model
-
-    assert load_model(model).metadata["scenario_toml"] == path.read_text()  # the bridge's scene came from it
+    assert summary["settings"]["scenario"] == "to_shelf"
+    # learned by a service that never saw the file: the job carried its text, and so does the
+    # model, from which the bridge built the scene
+    model = load_model(next((out / "models").rglob("*.mmm")))
+    assert model.scenario == "to_shelf" and model.metadata["scenario_toml"] == path.read_text()
     task = summary["task"]
     assert task["object_lifted_m"] > 0.15 and not task["object_dropped"]  # lifted above the shelf, not dropped
     assert task["object_final_error_m"] < 0.05  # and it rests on the shelf, within 5 cm of its planned place

@@ -56,12 +56,14 @@ def test_up_runs_the_services_and_summarises_the_run(model_file, tmp_path, capsy
 
 
 def test_up_runs_the_methods_options_in_the_controller_service(model_file, tmp_path):
-    out = tmp_path / "run"
-    code = main(["up", "--model", str(model_file), "--lockstep", "--duration", "2.0", "--out", str(out),
-                 "--endpoint", _free_endpoint(), "--quiet", "--manipulability", "on", "--edges-fraction", "0.1",
-                 "--selection", "spring"])
-    assert code == 0
-    summary = json.loads((out / "summary.json").read_text())
+    from motionmesh.app import reproduce as rp
+    from motionmesh.model_artifact import load_model
+
+    heard = []
+    up = UpSettings(model=str(model_file), lockstep=True, duration_s=2.0, out=str(tmp_path / "run"),
+                    endpoint=_free_endpoint(), quiet=True,
+                    method={"manipulability": True, "edges_fraction": 0.1, "selection": "spring"})
+    summary = json.loads(run_up(up, on_watch=lambda supervisor, recorder: heard.append(recorder)).read_text())
     # what the controller said it ran, in its telemetry
     assert summary["settings"]["controller"] == {
         "method": "mesh", "posture": "standing", "constraints": True, "manipulability": True,
@@ -71,6 +73,17 @@ def test_up_runs_the_methods_options_in_the_controller_service(model_file, tmp_p
     assert controller["outcomes"].get("full", 0) > 200 and controller["missed"] == 0
     d_man = controller["d_man"]  # the ticks' mean D_man over the kept edges, m/s per rad/s
     assert d_man["ticks"] == controller["outcomes"]["full"] and 0.01 < d_man["min"] <= d_man["mean"] < 1.0
+    # the frames the 2 s run reached: the joints the same options command in reproduce, and
+    # not those of the same 50 springs without manipulability (the weighting moved them)
+    model = load_model(model_file)
+    seqs = rp.MotionTimes(model, 1.0, 1.0, 0.005).seqs
+    reached = [k for k, seq in enumerate(seqs) if int(seq) - 1 in heard[-1].commands]
+    assert len(reached) > 80
+    commanded = np.array([heard[-1].commands[int(seqs[k]) - 1] for k in reached])
+    same = rp.reproduce(model, rp.ReproductionSettings(physics=True, manipulability=True, edges_fraction=0.1))
+    springs = rp.reproduce(model, rp.ReproductionSettings(physics=True, edges_fraction=0.1))
+    assert np.abs(commanded - same.commanded[reached]).max() <= 1e-9
+    assert np.abs(commanded - springs.commanded[reached]).max() > 1e-3
 
 
 @pytest.mark.parametrize("flags, said", [
