@@ -60,9 +60,8 @@ def test_up_runs_the_methods_options_in_the_controller_service(model_file, tmp_p
     from motionmesh.model_artifact import load_model
 
     heard = []
-    up = UpSettings(model=str(model_file), lockstep=True, duration_s=2.0, out=str(tmp_path / "run"),
-                    endpoint=_free_endpoint(), quiet=True,
-                    method={"manipulability": True, "edges_fraction": 0.1, "selection": "spring"})
+    up = UpSettings(model=str(model_file), lockstep=True, out=str(tmp_path / "run"), endpoint=_free_endpoint(),
+                    quiet=True, method={"manipulability": True, "edges_fraction": 0.1, "selection": "spring"})
     summary = json.loads(run_up(up, on_watch=lambda supervisor, recorder: heard.append(recorder)).read_text())
     # what the controller said it ran, in its telemetry
     assert summary["settings"]["controller"] == {
@@ -73,17 +72,20 @@ def test_up_runs_the_methods_options_in_the_controller_service(model_file, tmp_p
     assert controller["outcomes"].get("full", 0) > 200 and controller["missed"] == 0
     d_man = controller["d_man"]  # the ticks' mean D_man over the kept edges, m/s per rad/s
     assert d_man["ticks"] == controller["outcomes"]["full"] and 0.01 < d_man["min"] <= d_man["mean"] < 1.0
-    # the frames the 2 s run reached: the joints the same options command in reproduce, and
-    # not those of the same 50 springs without manipulability (the weighting moved them)
+    # the joints the same options command in reproduce, and not those of the same 50 springs
+    # without manipulability (the weighting moved them)
     model = load_model(model_file)
     seqs = rp.MotionTimes(model, 1.0, 1.0, 0.005).seqs
-    reached = [k for k, seq in enumerate(seqs) if int(seq) - 1 in heard[-1].commands]
-    assert len(reached) > 80
-    commanded = np.array([heard[-1].commands[int(seqs[k]) - 1] for k in reached])
+    commanded = np.array([heard[-1].commands[int(seq) - 1] for seq in seqs])
     same = rp.reproduce(model, rp.ReproductionSettings(physics=True, manipulability=True, edges_fraction=0.1))
     springs = rp.reproduce(model, rp.ReproductionSettings(physics=True, edges_fraction=0.1))
-    assert np.abs(commanded - same.commanded[reached]).max() <= 1e-9
-    assert np.abs(commanded - springs.commanded[reached]).max() > 1e-3
+    assert np.abs(commanded - same.commanded).max() <= 1e-9
+    assert np.abs(commanded - springs.commanded).max() > 1e-3
+    # the reduced mesh's point error (Fig. 7), against the full mesh's run with the same weighting
+    full = rp.reproduce(model, rp.ReproductionSettings(physics=True, manipulability=True))
+    point_error = summary["metrics"]["point_error_mean"]
+    assert point_error == pytest.approx(rp.metrics(model, same, full)["point_error_mean"], abs=1e-9)
+    assert 0.001 < point_error < 0.2
 
 
 @pytest.mark.parametrize("flags, said", [

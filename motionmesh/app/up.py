@@ -596,10 +596,13 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
 def _motion_metrics(model, settings: UpSettings, recorder: _Recorder, telemetry: dict) -> dict | None:
     """``reproduce``'s ``metrics.json`` of this run, by the same code (:func:`motionmesh.app.reproduce.metrics`
     over :func:`~motionmesh.app.reproduce.recording_from_states`): the model's frames as the robot
-    measured them. A reduced mesh has no full-mesh run here to be scored against: its point error
-    is None. None (with a reason) where the run did not reach every frame."""
+    measured them. A reduced mesh is scored against the full mesh's run (Fig. 7's point error),
+    which ``reproduce`` drives in process on the simulated robot: the same controller core through
+    the same backend, so in lockstep the very run this one would have been with every edge. A run
+    that did not reach every frame has an ``error`` instead."""
     from controller.core import PHASE_HOLDS
-    from motionmesh.app.reproduce import MotionTimes, ReproductionSettings, metrics, recording_from_states
+    from motionmesh.app.reproduce import (MotionTimes, ReproductionSettings, metrics, recording_from_states,
+                                          reproduce)
     from robot_bridge.backend import DEFAULT_PERIOD_S
     from motionmesh.config import model_box_size
     from robot_bridge.scene import box_corner_offsets
@@ -616,10 +619,10 @@ def _motion_metrics(model, settings: UpSettings, recorder: _Recorder, telemetry:
                                     solver_failures=failures)
     except MotionMeshError as exc:
         return {"error": str(exc)}
-    out = metrics(model, rec)
+    reference = None
     if config.edges_fraction < 1.0:
-        out["point_error_mean"] = None
-    return out
+        reference = reproduce(model, replace(run, edges_fraction=1.0), config.ik)
+    return metrics(model, rec, reference)
 
 
 def _robot_metrics(robot_name: str, states, posture: str = "standing") -> dict:
