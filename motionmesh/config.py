@@ -202,17 +202,25 @@ class ObjectPlaces:
     """``[object]`` of a scenario file of the box family: where the box starts and where it is put
     down, each the centre of its bottom (x forward, y to the demonstrator's left, z up), m, for a
     1.75 m demonstrator (scaled with the demonstrator's height, as every place of the family),
-    and the box's size (x depth, y between the palms, z), m. Unset: the family's (a table's right
-    and left side, 0.75 m high; :data:`DEFAULT_BOX_SIZE_M`)."""
+    the box's size (x depth, y between the palms, z), m, and the simulated box's mass (kg) and
+    lateral friction. Unset: the family's (a table's right and left side, 0.75 m high;
+    :data:`DEFAULT_BOX_SIZE_M`; the scene's 0.5 kg and friction 1)."""
 
     start: Vector3 | None = None
     end: Vector3 | None = None
     size: Vector3 | None = None
+    mass_kg: float | None = None
+    friction: float | None = None
 
     def __post_init__(self):
         if self.size is not None and not (0.05 <= min(self.size) and max(self.size) <= 1.0):
             raise ConfigError(f"[object] size must be three extents within 0.05 and 1 m (a box the hands can hold), "
                               f"got {list(self.size)}")
+        if self.mass_kg is not None and not 0 < self.mass_kg <= 5.0:
+            raise ConfigError(f"[object] mass_kg must be within (0, 5] kg (what the simulated grasp holds), "
+                              f"got {self.mass_kg}")
+        if self.friction is not None and not 0 < self.friction <= 2.0:
+            raise ConfigError(f"[object] friction must be within (0, 2], got {self.friction}")
 
     @property
     def box_size(self) -> Vector3:
@@ -338,7 +346,7 @@ def scenario_from_text(text: str, where: str, default_name: str = "") -> Scenari
     if wanted is not None and entry.object_points != wanted:
         raise ConfigError(f"{where}: the {entry.family} family's demonstrations carry the object points "
                           f"{list(wanted) or 'none'}, in that order; got {list(entry.object_points)}")
-    if (entry.object.start or entry.object.end or entry.object.size) and entry.family != "box":
+    if entry.object != ObjectPlaces() and entry.family != "box":
         raise ConfigError(f"{where}: [object] places the box family's box: it needs family = \"box\"")
     return Scenario(name=name, description=entry.description, robot_points=entry.robot_points,
                     object_points=entry.object_points, family=entry.family, source=text, places=entry.object,

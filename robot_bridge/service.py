@@ -374,6 +374,17 @@ def _furniture(model) -> tuple:
     return () if task is None else tuple((tuple(f.centre), tuple(np.asarray(f.size) / 2)) for f in task.furniture)
 
 
+def _box_physics(model) -> dict:
+    """The simulated box's mass and friction where the model's scenario sets them (``[object]``)."""
+    from motionmesh.config import model_task
+
+    task = model_task(model)
+    if task is None:
+        return {}
+    given = {"box_mass_kg": task.places.mass_kg, "box_friction": task.places.friction}
+    return {k: v for k, v in given.items() if v is not None}
+
+
 def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0), posture: str = "standing"):
     """The scene of ``model``'s task: the seated robot (``posture`` sitting), the box on its
     table where the demonstrations had it, moved by ``object_offset``, or the robot alone. A
@@ -389,7 +400,8 @@ def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0), posture: str = 
         scene = Scene.sitting()
     elif model.object_trajectory is not None:
         scene = Scene.reproduction_box(model.object_trajectory[0], object_offset, end_corners=model.object_trajectory[-1],
-                                       furniture=_furniture(model), demo_box_size_m=tuple(model_box_size(model)))
+                                       furniture=_furniture(model), demo_box_size_m=tuple(model_box_size(model)),
+                                       **_box_physics(model))
     else:
         scene = Scene.free()
     scene.check(robot)

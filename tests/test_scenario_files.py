@@ -186,6 +186,23 @@ def test_the_scene_is_the_tasks_furniture_and_a_box_on_none_of_it_is_refused(tmp
     assert Scene.reproduction_box(corners).physical_box_size == REPRODUCTION_BOX_SIZE_M  # the family's box
 
 
+def test_the_simulated_box_takes_the_tasks_mass_and_friction(tmp_path, robot, box_model, forget_scenarios):
+    from dataclasses import replace
+
+    from robot_bridge.service import simulated_scene
+
+    path = write_task(tmp_path, name="heavy_box")
+    path.write_text(path.read_text() + "\n[object]\nmass_kg = 1.5\nfriction = 0.6\n")
+    model = replace(box_model, scenario="heavy_box", metadata={**box_model.metadata, "scenario_toml": path.read_text()})
+    scene = simulated_scene(model, robot)
+    assert (scene.box_mass_kg, scene.box_friction) == (1.5, 0.6)
+    assert (simulated_scene(box_model, robot).box_mass_kg, simulated_scene(box_model, robot).box_friction) == (0.5, 1.0)
+    anvil = write_task(tmp_path, name="anvil")
+    anvil.write_text(anvil.read_text() + "\n[object]\nmass_kg = 50\n")
+    with pytest.raises(ConfigError, match="mass_kg must be within"):
+        use_scenario(str(anvil))
+
+
 def test_a_pick_and_place_task_of_ones_own_is_generated_learned_and_carried_onto_its_shelf(tmp_path,
                                                                                          forget_scenarios):
     """Issue 23's task of one's own: a scenario file that is not in the repository, with new
