@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import collections
 import logging
 import queue
 import threading
@@ -55,6 +56,10 @@ class LearningService:
         self.connect, self.zenoh_config = connect, zenoh_config
         self.stop_event = threading.Event()
         self._jobs: queue.Queue = queue.Queue()
+        #: jobs refused when sent, by reason kind: ``malformed`` (our one-line error) or
+        #: ``internal`` (anything else a hostile job raised: answered and counted, never raised
+        #: into Zenoh's callback thread)
+        self.jobs_refused: collections.Counter = collections.Counter()
 
     def run(self) -> None:
         session = open_session(self.connect, config_file=self.zenoh_config)
@@ -91,7 +96,13 @@ class LearningService:
         try:
             job = self._check_job(decode_json(query.payload.to_bytes() if query.payload is not None else b"", "job"))
         except (WireError, MotionMeshError) as exc:
+            self.jobs_refused["malformed"] += 1
             query.reply(query.key_expr, encode_json({"ok": False, "error": str(exc)}))
+            return
+        except Exception as exc:  # a job no check foresaw: refused, said and counted; the service goes on
+            self.jobs_refused["internal"] += 1
+            log.warning("job refused: %s: %s", type(exc).__name__, exc)
+            query.reply(query.key_expr, encode_json({"ok": False, "error": f"job refused ({type(exc).__name__})"}))
             return
         self._jobs.put(job)
         self._publish_progress(job["job"], state="queued")
