@@ -32,3 +32,18 @@ def box_model(tmp_path_factory):
 
     files = generate_demonstrations("box", tmp_path_factory.mktemp("box_demos"), count=3, seed=0)
     return learn(files, "box", "hrp4", load_learn_settings())
+
+
+@pytest.fixture()
+def forget_given_files():
+    """The robot folders and scenario files a test gives by path are forgotten after it (each
+    registry is per process)."""
+    import motionmesh.config as config
+    from motionmesh.robots import registry
+
+    before = dict(registry._FOLDERS), dict(config._SCENARIO_TEXTS)
+    yield
+    for known, saved in zip((registry._FOLDERS, config._SCENARIO_TEXTS), before):
+        known.clear()
+        known.update(saved)
+    registry.load_robot.cache_clear()

@@ -16,16 +16,6 @@ from motionmesh.robots.registry import known_robots, load_robot, robot_folder, u
 ROBOTS = Path(registry.__file__).resolve().parent
 
 
-@pytest.fixture()
-def forget_folders():
-    """The folders a test registers are forgotten after it (the registry is per process)."""
-    before = dict(registry._FOLDERS)
-    yield
-    registry._FOLDERS.clear()
-    registry._FOLDERS.update(before)
-    load_robot.cache_clear()
-
-
 def copy_robot(source: str, folder: Path, name: str | None) -> Path:
     """A copy of one of our robot folders (its robot.toml and URDF), its name set to ``name``
     (None: the line dropped, so the folder names it)."""
@@ -39,7 +29,7 @@ def copy_robot(source: str, folder: Path, name: str | None) -> Path:
     return folder
 
 
-def test_a_copied_folder_is_known_by_its_name_and_described_by_its_own_files(tmp_path, forget_folders):
+def test_a_copied_folder_is_known_by_its_name_and_described_by_its_own_files(tmp_path, forget_given_files):
     folder = copy_robot("hrp4", tmp_path / "lab_hrp4", None)
     assert use_robot(str(folder)) == "lab_hrp4" and "lab_hrp4" in known_robots()
     copy, ours = load_robot("lab_hrp4"), load_robot("hrp4")
@@ -55,7 +45,7 @@ def test_a_copied_folder_is_known_by_its_name_and_described_by_its_own_files(tmp
     (lambda tmp: tmp / "missing/", "robot folder"),
     (lambda tmp: copy_robot("hrp4", tmp / "bad", "a b"), "name must be letters, digits"),
 ])
-def test_a_folder_that_is_no_robot_or_takes_anothers_name_is_one_line(tmp_path, forget_folders, make, said):
+def test_a_folder_that_is_no_robot_or_takes_anothers_name_is_one_line(tmp_path, forget_given_files, make, said):
     with pytest.raises(ConfigError) as error:
         use_robot(str(make(tmp_path)))
     assert said in str(error.value) and "\n" not in str(error.value)
@@ -81,7 +71,7 @@ def test_an_unknown_name_says_which_are_known_and_the_cli_says_it_in_one_line(ca
     assert "argument --robot: unknown robot 'asimo'" in err and err.count("\n") == 1
 
 
-def test_an_installed_package_adds_robots_through_an_entry_point(tmp_path, forget_folders, monkeypatch):
+def test_an_installed_package_adds_robots_through_an_entry_point(tmp_path, forget_given_files, monkeypatch):
     folder = copy_robot("hrp4", tmp_path / "plugin_robot", None)
     info = tmp_path / "site" / "robotpack-1.0.dist-info"
     info.mkdir(parents=True)
@@ -96,7 +86,7 @@ def test_an_installed_package_adds_robots_through_an_entry_point(tmp_path, forge
 
 
 def test_a_controller_refuses_a_bridge_or_a_model_of_a_robot_described_otherwise(robot, box_model, tmp_path,
-                                                                                   forget_folders):
+                                                                                   forget_given_files):
     from dataclasses import replace
 
     from controller.core import ControllerConfig, ControllerCore
@@ -111,7 +101,7 @@ def test_a_controller_refuses_a_bridge_or_a_model_of_a_robot_described_otherwise
         core.prepare(replace(box_model, metadata={**box_model.metadata, "robot_id": "1" * 64}))
 
 
-def test_copies_of_hrp4_and_jvrc1_run_with_robot_path(tmp_path, forget_folders):
+def test_copies_of_hrp4_and_jvrc1_run_with_robot_path(tmp_path, forget_given_files):
     """Copies of our two robots' folders, under other names, learn and run: HRP-4's (a plain
     URDF) through every service of ``up``, JVRC-1's (its URDF from a package) through ``reproduce``."""
     from learning.demos.generate import generate_demonstrations

@@ -12,14 +12,6 @@ from motionmesh.config import ConfigError, known_scenarios, load_scenario, use_s
 BOX = Path(config.__file__).resolve().parent.parent / "configs" / "scenarios" / "box.toml"
 
 
-@pytest.fixture()
-def forget_scenarios():
-    before = dict(config._SCENARIO_TEXTS)
-    yield
-    config._SCENARIO_TEXTS.clear()
-    config._SCENARIO_TEXTS.update(before)
-
-
 def write_task(tmp_path, name="lift_box", **edits) -> Path:
     """The box scenario under another name (``edits``: text replacements)."""
     text = BOX.read_text().replace('name = "box"', f'name = "{name}"')
@@ -30,7 +22,7 @@ def write_task(tmp_path, name="lift_box", **edits) -> Path:
     return path
 
 
-def test_a_scenario_file_given_by_path_is_known_by_its_name_with_its_text(tmp_path, forget_scenarios):
+def test_a_scenario_file_given_by_path_is_known_by_its_name_with_its_text(tmp_path, forget_given_files):
     path = write_task(tmp_path)
     assert use_scenario(str(path)) == "lift_box" and "lift_box" in known_scenarios()
     task = load_scenario("lift_box")
@@ -48,7 +40,7 @@ def test_a_scenario_file_given_by_path_is_known_by_its_name_with_its_text(tmp_pa
     ({'name = "lift_box"': 'name = "box"', "lift a box": "carry a box"}, "as the shipped"),
     ({"robot_points = [": "robot_points = [[["}, "not valid TOML"),
 ])
-def test_a_bad_scenario_file_is_one_line_naming_the_file(tmp_path, forget_scenarios, edits, said):
+def test_a_bad_scenario_file_is_one_line_naming_the_file(tmp_path, forget_given_files, edits, said):
     path = write_task(tmp_path, **edits)
     with pytest.raises(ConfigError) as error:
         use_scenario(str(path))
@@ -63,7 +55,7 @@ def test_an_unknown_task_says_which_are_known():
         load_scenario("missing.toml")
 
 
-def test_a_job_carries_its_task_by_content_and_a_bad_one_is_refused(tmp_path, forget_scenarios):
+def test_a_job_carries_its_task_by_content_and_a_bad_one_is_refused(tmp_path, forget_given_files):
     from learning.service import LearningService
     from motionmesh.errors import MotionMeshError
 
@@ -103,7 +95,7 @@ def test_a_hostile_job_is_one_line_and_never_replaces_a_shipped_task(tmp_path, j
 
 
 def test_a_family_fixes_its_object_points_and_a_shipped_file_is_named_after_itself(tmp_path, monkeypatch,
-                                                                                    forget_scenarios):
+                                                                                    forget_given_files):
     with pytest.raises(ConfigError, match=r"the box family's demonstrations carry the object points \['box_c0'"):
         use_scenario(str(write_task(tmp_path, **{', "box_c7"]': "]"})))
     folder = tmp_path / "configs"
@@ -143,7 +135,7 @@ def shelf_task(tmp_path) -> Path:
 
 
 def test_the_generator_puts_the_box_where_the_task_says_and_the_familys_places_are_unchanged(tmp_path,
-                                                                                           forget_scenarios):
+                                                                                           forget_given_files):
     import numpy as np
 
     from learning.demos.generate import DEFAULT_BOX_END, DEFAULT_BOX_START, generate_motion
@@ -164,7 +156,7 @@ def test_the_generator_puts_the_box_where_the_task_says_and_the_familys_places_a
     assert family.box_pose[0][-1][2] == pytest.approx(0.85, abs=1e-6)  # on the 0.75 m table
 
 
-def test_the_scene_is_the_tasks_furniture_and_a_box_on_none_of_it_is_refused(tmp_path, robot, forget_scenarios):
+def test_the_scene_is_the_tasks_furniture_and_a_box_on_none_of_it_is_refused(tmp_path, robot, forget_given_files):
     import numpy as np
 
     from robot_bridge.scene import Scene, SceneError
@@ -186,7 +178,7 @@ def test_the_scene_is_the_tasks_furniture_and_a_box_on_none_of_it_is_refused(tmp
     assert Scene.reproduction_box(corners).physical_box_size == REPRODUCTION_BOX_SIZE_M  # the family's box
 
 
-def test_the_simulated_box_takes_the_tasks_mass_and_friction(tmp_path, robot, box_model, forget_scenarios):
+def test_the_simulated_box_takes_the_tasks_mass_and_friction(tmp_path, robot, box_model, forget_given_files):
     from dataclasses import replace
 
     from robot_bridge.service import simulated_scene
@@ -204,7 +196,7 @@ def test_the_simulated_box_takes_the_tasks_mass_and_friction(tmp_path, robot, bo
 
 
 def test_a_pick_and_place_task_of_ones_own_is_generated_learned_and_carried_onto_its_shelf(tmp_path,
-                                                                                         forget_scenarios):
+                                                                                         forget_given_files):
     """Issue 23's task of one's own: a scenario file that is not in the repository, with new
     places, a new box size and a shelf, through ``demos generate`` and ``up --lockstep`` (whose
     learning service learns it from the job, which carries the file by content) with no code
