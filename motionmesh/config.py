@@ -79,6 +79,18 @@ def file_from_toml(path, file_class):
     return _build(file_class, read_toml(Path(path)), str(path))
 
 
+def file_from_text(text: str, where: str, file_class):
+    """:func:`file_from_toml` of a file's ``text`` already read (hashed, or carried by a message);
+    ``where`` names it in errors."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    except RecursionError:  # arrays nested hundreds deep (a hostile job's text)
+        raise ConfigError(f"{where}: not valid TOML (nested too deep)") from None
+    return _build(file_class, raw, where)
+
+
 def sections_in_toml(path, known: tuple[str, ...]) -> tuple[str, ...]:
     """The service sections a TOML file holds, of ``known``; a :class:`ConfigError` for any
     other top-level key (a misspelt ``[controler]`` would pass silently as the defaults)."""
@@ -108,6 +120,13 @@ def _build(config_class, table: dict, path: str, name: str = ""):
             if not isinstance(value, dict):
                 raise ConfigError(f"{path}: [{dotted}] must be a table, got {value!r}")
             values[key] = _build(_table_class(hints[key]), value, path, dotted)
+        elif _dict_of_tables_class(hints[key]) is not None:
+            dotted = f"{name}.{key}" if name else key
+            if not isinstance(value, dict) or not all(isinstance(v, dict) for v in value.values()):
+                raise ConfigError(f"{path}: [{dotted}] must be a table of tables ([{dotted}.<name>]), "
+                                  f"got {value!r:.80}")
+            values[key] = {entry: _build(_dict_of_tables_class(hints[key]), v, path, f"{dotted}.{entry}")
+                           for entry, v in value.items()}
         elif _array_of_tables_class(hints[key]) is not None:
             dotted = f"{name}.{key}" if name else key
             if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
@@ -131,6 +150,15 @@ def _array_of_tables_class(hint):
     return None
 
 
+def _dict_of_tables_class(hint):
+    """The dataclass of a table of tables (``dict[str, Dataclass]``, TOML's ``[name.<key>]``), else None."""
+    if typing.get_origin(hint) is dict:
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[0] is str and dataclasses.is_dataclass(args[1]):
+            return args[1]
+    return None
+
+
 def _table_class(hint):
     """The dataclass a field's annotation names (alone, or with None), else None: a sub-table."""
     options = typing.get_args(hint) if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union \
@@ -141,19 +169,26 @@ def _table_class(hint):
 
 def _value(hint, value, where: str):
     """``value`` checked against the annotation ``hint`` (bool, int, float, str,
-    ``tuple[str, ...]`` from an array of strings, ``dict[str, str]`` from a table of strings, or
-    one of them or None; TOML has no null, so None is only ever the default)."""
+    ``tuple[str, ...]`` from an array of strings, :data:`Vector3`, :data:`Vector2`, an array of
+    :data:`NamePair`, ``dict[str, str]`` / ``dict[str, float]`` from a table of strings / numbers,
+    or one of them or None; TOML has no null, so None is only ever the default)."""
     options = typing.get_args(hint) if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union \
         else (hint,)
     options = tuple(o for o in options if o is not type(None))
     for option in options:
         if option == tuple[str, ...] and isinstance(value, list) and all(isinstance(v, str) for v in value):
             return tuple(value)
-        if option == Vector3 and isinstance(value, list) and len(value) == 3 and all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value):
+        if option == Vector3 and isinstance(value, list) and len(value) == 3 and all(map(_finite_number, value)):
             return tuple(float(v) for v in value)
+        if option == Vector2 and isinstance(value, list) and len(value) == 2 and all(map(_finite_number, value)):
+            return tuple(float(v) for v in value)
+        if option == tuple[NamePair, ...] and isinstance(value, list) and all(
+                isinstance(v, list) and len(v) == 2 and all(isinstance(s, str) for s in v) for v in value):
+            return tuple((a, b) for a, b in value)
         if option == dict[str, str] and isinstance(value, dict) and all(isinstance(v, str) for v in value.values()):
             return dict(value)
+        if option == dict[str, float] and isinstance(value, dict) and all(map(_finite_number, value.values())):
+            return {k: float(v) for k, v in value.items()}
         if option is bool and isinstance(value, bool):
             return value
         if option is int and isinstance(value, int) and not isinstance(value, bool):
@@ -168,6 +203,10 @@ def _value(hint, value, where: str):
     raise ConfigError(f"{where} must be {names}, got {value!r}")
 
 
+def _finite_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _type_name(option) -> str:
     if dataclasses.is_dataclass(option):
         return "a table"
@@ -175,13 +214,23 @@ def _type_name(option) -> str:
         return "an array of strings"
     if option == Vector3:
         return "[x, y, z] (three finite numbers)"
+    if option == Vector2:
+        return "[a, b] (two finite numbers)"
+    if option == tuple[NamePair, ...]:
+        return "an array of [name, name] pairs"
     if option == dict[str, str]:
         return "a table of strings"
+    if option == dict[str, float]:
+        return "a table of finite numbers"
     return option.__name__
 
 
 #: A point or an extent in the world, m: ``[x, y, z]`` in a file.
 Vector3 = tuple[float, float, float]
+#: Two numbers: ``[a, b]`` in a file (a sole's length and width, m).
+Vector2 = tuple[float, float]
+#: Two names: ``[a, b]`` in a file (a pair of collision bodies).
+NamePair = tuple[str, str]
 
 #: The demonstration generator's families (:mod:`learning.demos.generate`): what a scenario's
 #: demonstrations look like when they are generated rather than recorded.
@@ -323,13 +372,7 @@ def check_task_name(name, what: str = "a task's name") -> str:
 
 def scenario_from_text(text: str, where: str, default_name: str = "") -> Scenario:
     """The scenario a scenario file's ``text`` describes (``where`` names it in errors)."""
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
-    except RecursionError:  # arrays nested hundreds deep (a hostile job's text)
-        raise ConfigError(f"{where}: not valid TOML (nested too deep)") from None
-    entry = _build(ScenarioFile, raw, where)
+    entry = file_from_text(text, where, ScenarioFile)
     name = check_task_name(entry.name or default_name, f"{where}: name")
     if not entry.robot_points:
         raise ConfigError(f"{where}: needs a list 'robot_points' (the keypoints that are mesh points)")

@@ -105,25 +105,49 @@ def test_a_joint_measured_outside_its_range_is_driven_back(limits_and_q):
     assert np.all(q[limits.q_index] >= limits.lower - 1e-9)
 
 
-@pytest.mark.parametrize("spec, message", [
-    (None, "missing [limits.acceleration]"),
-    ({"time_to_top_speed_s": 0}, "time_to_top_speed_s must be a number > 0"),
-    ({"time_to_top_speed_s": "fast"}, "time_to_top_speed_s must be a number > 0"),
-    ({"time_to_top_speed_s": 0.05, "joints": {"NOSE": 10.0}}, "'NOSE' is not an actuated joint"),
-    ({"time_to_top_speed_s": 0.05, "joints": {"A": -1.0}}, "joints.A must be a number > 0"),
+def _hrp4_with_acceleration(tmp_path, table: str):
+    """A copy of HRP-4's folder whose [limits.acceleration] table is ``table`` ("" for none)."""
+    import re
+    import shutil
+    from pathlib import Path
+
+    ours = Path(load_robot("hrp4").urdf_path).parent
+    folder = tmp_path / "hrp4"
+    folder.mkdir()
+    shutil.copy(ours / "hrp4.urdf", folder)
+    text = (ours / "robot.toml").read_text()
+    text, found = re.subn(r"\[limits\.acceleration\]\n(?:[^\[\n].*\n)*", table, text)
+    assert found == 1
+    (folder / "robot.toml").write_text(text)
+    return folder
+
+
+@pytest.mark.parametrize("table, message", [
+    ("", "needs a [limits.acceleration] table"),
+    ("[limits.acceleration]\ntime_to_top_speed_s = 0\n", "[limits.acceleration]: time_to_top_speed_s must be a number > 0"),
+    ('[limits.acceleration]\ntime_to_top_speed_s = "fast"\n', "[limits.acceleration] time_to_top_speed_s must be float"),
+    ("[limits.acceleration]\ntime_to_top_speed_s = 0.05\njoints = { NOSE = 10.0 }\n",
+     "[limits.acceleration] joints: 'NOSE' is not an actuated joint"),
+    ("[limits.acceleration]\ntime_to_top_speed_s = 0.05\njoints = { L_KNEE_P = -1.0 }\n",
+     "joints.L_KNEE_P must be a number > 0"),
+    ("[limits.acceleration]\ntime_to_top_speed_s = 0.05\nramp = 1\n", "[limits.acceleration]: unknown key 'ramp'"),
 ])
-def test_bad_acceleration_limits_in_a_robot_file_say_what_is_wrong(spec, message):
+def test_bad_acceleration_limits_in_a_robot_file_say_what_is_wrong(tmp_path, table, message):
     from motionmesh.errors import ConfigError
-    from motionmesh.robots.registry import _acceleration_limits
+    from motionmesh.robots.registry import load_robot_folder
 
+    folder = _hrp4_with_acceleration(tmp_path, table)
     with pytest.raises(ConfigError) as error:
-        _acceleration_limits(spec, ("A", "B"), np.array([1.0, 2.0]), "robot.toml")
-    assert str(error.value).startswith("robot.toml: ") and message in str(error.value)
+        load_robot_folder(folder)
+    assert str(error.value).startswith(f"{folder / 'robot.toml'}: ") and message in str(error.value), error.value
 
 
-def test_a_joint_of_its_own_in_the_robot_file_overrides_the_estimate():
-    from motionmesh.robots.registry import _acceleration_limits
+def test_a_joint_of_its_own_in_the_robot_file_overrides_the_estimate(tmp_path):
+    from motionmesh.robots.registry import load_robot_folder
 
-    limits = _acceleration_limits({"time_to_top_speed_s": 0.1, "joints": {"B": 7.0}}, ("A", "B"),
-                                  np.array([1.0, 2.0]), "robot.toml")
-    np.testing.assert_allclose(limits, [10.0, 7.0])
+    folder = _hrp4_with_acceleration(tmp_path, "[limits.acceleration]\ntime_to_top_speed_s = 0.1\n"
+                                               "joints = { L_KNEE_P = 7.0 }\n")
+    robot = load_robot_folder(folder)
+    expected = robot.velocity_limit / 0.1
+    expected[robot.joint_names.index("L_KNEE_P")] = 7.0
+    np.testing.assert_allclose(robot.acceleration_limit, expected)

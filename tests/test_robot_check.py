@@ -29,9 +29,14 @@ def _broken(tmp_path, edit) -> Path:
 
 
 @pytest.mark.parametrize("edit, message", [
-    (lambda t: t.replace('link = "WAIST_LINK"', 'link = "WAIST"', 1), "points.pelvis: unknown link 'WAIST'"),
+    (lambda t: t.replace('link = "WAIST_LINK"', 'link = "WAIST"', 1), "robot.toml: [points.pelvis] link: unknown link 'WAIST'"),
     (lambda t: t.replace("[soles]", "[soles", 1), "robot.toml:"),
-    (lambda t: t.replace('size = [0.22, 0.13]', '', 1), "missing or malformed entry"),
+    (lambda t: t.replace('size = [0.22, 0.13]', '', 1), "robot.toml: [soles]: size is missing"),
+    (lambda t: t.replace('radius = 0.161', 'radius = "wide"', 1), "robot.toml: [collision.cylinders[0]] radius must be float"),
+    (lambda t: t.replace('name = "hrp4"', 'name = "hrp4"\nsole_count = 2', 1), "robot.toml: unknown key 'sole_count'"),
+    (lambda t: t.replace('["L_HAND", "R_HAND"],', '["L_HAND"],', 1), "robot.toml: [collision] contact_pairs must be an array of [name, name] pairs"),
+    (lambda t: t.replace('["L_HAND", "R_HAND"],', '["L_HAND", "NOSE"],', 1), "robot.toml: [collision] contact_pairs: ('L_HAND', 'NOSE') does not name two collision bodies"),
+    (lambda t: t.replace('unit = "deg"', 'unit = "grad"', 1), "robot.toml: [configurations.half_sitting]: unit must be 'rad' or 'deg'"),
     (lambda t: t.replace('urdf = "hrp4.urdf"', 'urdf = "missing.urdf"', 1), "missing.urdf not found"),
 ])
 def test_a_folder_that_does_not_load_is_one_line(tmp_path, capsys, edit, message):

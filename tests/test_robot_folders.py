@@ -129,3 +129,65 @@ def test_copies_of_hrp4_and_jvrc1_run_with_robot_path(tmp_path, forget_given_fil
     metrics = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert metrics["settings"]["robot"] == "lab_jvrc1" and not metrics["fell"]
     assert np.isfinite(metrics["hand_object_error_mean"])
+
+
+def test_every_key_of_robot_toml_is_set_by_a_shipped_robot_so_every_field_is_reachable_from_a_file():
+    """Each field of :class:`RobotFile` (tables of tables by any of their entries) is a key one of
+    our robot.toml files sets: the loader reads it, or the file would be refused."""
+    import dataclasses
+    import tomllib
+    import typing
+
+    from motionmesh.robots.robot_file import RobotFile
+
+    def keys(table, prefix=""):  # the dotted key paths a parsed file sets, entries of a table of tables as "*"
+        for key, value in table.items():
+            path = f"{prefix}{key}"
+            yield path
+            if isinstance(value, dict):
+                entries = value.values() if value and all(isinstance(v, dict) for v in value.values()) else ()
+                yield from keys(value, f"{path}.")
+                for entry in entries:
+                    yield from keys(entry, f"{path}.*.")
+            elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+                for entry in value:
+                    yield from keys(entry, f"{path}.*.")
+
+    def fields(cls, prefix=""):
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            path, hint = f"{prefix}{f.name}", hints[f.name]
+            yield path
+            inner = [a for a in typing.get_args(hint) if dataclasses.is_dataclass(a)]
+            if dataclasses.is_dataclass(hint) or (inner and typing.get_origin(hint) not in (tuple, dict)):
+                yield from fields(hint if dataclasses.is_dataclass(hint) else inner[0], f"{path}.")
+            elif inner:  # an array of tables or a table of tables
+                yield from fields(inner[0], f"{path}.*.")
+
+    set_somewhere = set()
+    for name in ("hrp4", "jvrc1"):
+        set_somewhere |= set(keys(tomllib.loads((ROBOTS / name / "robot.toml").read_text())))
+    missing = [path for path in fields(RobotFile) if path not in set_somewhere]
+    assert not missing, f"no shipped robot.toml sets {missing}"
+    assert "collision.cylinders.*.body" in set_somewhere and "soles.add.*.offset" in set_somewhere  # the walk looks deep
+
+
+def test_a_robot_file_is_refused_in_the_loaders_one_error_style(tmp_path):
+    """Errors in robot.toml read as in any other settings file: ``<file>: [<table>] key ...``."""
+    folder = copy_robot("hrp4", tmp_path / "mine", "mine")
+    toml = folder / "robot.toml"
+    text = toml.read_text()
+    cases = {
+        text.replace('offset = [-0.04, 0.0, 0.285]', 'offset = [-0.04, 0.285]', 1):
+            f"{toml}: [points.chest] offset must be [x, y, z] (three finite numbers), got [-0.04, 0.285]",
+        text.replace('[points.neck]\nlink = "NECK_Y_LINK"', '[points.neck]\nlnk = "NECK_Y_LINK"', 1):
+            f"{toml}: [points.neck]: unknown key 'lnk' (known: link, offset)",
+        text.replace('passive_joints = []', 'passive_joints = ["NOSE"]', 1):
+            f"{toml}: passive_joints: ['NOSE'] not in the URDF",
+    }
+    for edited, message in cases.items():
+        assert edited != text
+        toml.write_text(edited)
+        with pytest.raises(ConfigError) as error:
+            registry.load_robot_folder(folder)
+        assert str(error.value) == message
