@@ -263,13 +263,13 @@ class ObjectPlaces:
 
     def __post_init__(self):
         if self.size is not None and not (0.05 <= min(self.size) and max(self.size) <= 1.0):
-            raise ConfigError(f"[object] size must be three extents within 0.05 and 1 m (a box the hands can hold), "
+            raise ConfigError(f"size must be three extents within 0.05 and 1 m (a box the hands can hold), "
                               f"got {list(self.size)}")
         if self.mass_kg is not None and not 0 < self.mass_kg <= 5.0:
-            raise ConfigError(f"[object] mass_kg must be within (0, 5] kg (what the simulated grasp holds), "
+            raise ConfigError(f"mass_kg must be within (0, 5] kg (what the simulated grasp holds), "
                               f"got {self.mass_kg}")
         if self.friction is not None and not 0 < self.friction <= 2.0:
-            raise ConfigError(f"[object] friction must be within (0, 2], got {self.friction}")
+            raise ConfigError(f"friction must be within (0, 2], got {self.friction}")
 
     @property
     def box_size(self) -> Vector3:
@@ -292,6 +292,31 @@ class Furniture:
 
 
 @dataclass(frozen=True)
+class SeatPlace:
+    """``[seat]`` of a scenario file: the static box the robot sits on with ``--posture sitting``
+    (its waist welded in the seated posture, the soles' midpoint at the world origin): its
+    centre and size, m. Unset: fitted under the robot's thighs, whatever the robot (a seat of
+    fixed place fits one robot's legs only)."""
+
+    centre: Vector3 | None = None
+    size: Vector3 | None = None
+
+    def __post_init__(self):
+        if (self.centre is None) != (self.size is None):
+            raise ConfigError("needs both centre and size (or neither: the seat fitted under the thighs)")
+        if self.size is not None and not min(self.size) > 0:
+            raise ConfigError(f"size must be three extents > 0 (m), got {list(self.size)}")
+        if self.centre is not None and self.centre[2] - self.size[2] / 2 < -1e-9:
+            raise ConfigError(f"the seat reaches {-(self.centre[2] - self.size[2] / 2) * 100:.0f} cm below the floor: "
+                              f"its centre's z must be at least half its height")
+
+    @property
+    def given(self) -> bool:
+        """The file places the seat (else it is fitted under the thighs)."""
+        return self.centre is not None
+
+
+@dataclass(frozen=True)
 class ScenarioFile:
     """The keys of a scenario file (``configs/scenarios/<name>.toml``, or any file given by path).
 
@@ -307,6 +332,7 @@ class ScenarioFile:
         object: the box family's places (:class:`ObjectPlaces`).
         furniture: the scene's static boxes (:class:`Furniture`); none: the family's scene (the
             box's table, derived from where the demonstrations put the box).
+        seat: the seat of a seated run (:class:`SeatPlace`); unset: fitted under the thighs.
     """
 
     name: str = ""
@@ -316,6 +342,7 @@ class ScenarioFile:
     object_points: tuple[str, ...] = ()
     object: ObjectPlaces = field(default_factory=ObjectPlaces)
     furniture: tuple[Furniture, ...] = ()
+    seat: SeatPlace = field(default_factory=SeatPlace)
 
 
 @dataclass(frozen=True)
@@ -330,6 +357,7 @@ class Scenario:
         family: the demonstration generator's family (:data:`SCENARIO_FAMILIES`), or "".
         places: the box family's start and end places (:class:`ObjectPlaces`).
         furniture: the scene's static boxes (:class:`Furniture`), or () for the family's.
+        seat: the seat of a seated run (:class:`SeatPlace`).
         source: the scenario file's text: a task given by path travels by content (in the
             learning job, in the model), never by path.
     """
@@ -342,6 +370,7 @@ class Scenario:
     source: str = ""
     places: ObjectPlaces = field(default_factory=ObjectPlaces)
     furniture: tuple[Furniture, ...] = ()
+    seat: SeatPlace = field(default_factory=SeatPlace)
 
     @property
     def point_names(self) -> tuple[str, ...]:
@@ -391,9 +420,12 @@ def scenario_from_text(text: str, where: str, default_name: str = "") -> Scenari
                           f"{list(wanted) or 'none'}, in that order; got {list(entry.object_points)}")
     if entry.object != ObjectPlaces() and entry.family != "box":
         raise ConfigError(f"{where}: [object] places the box family's box: it needs family = \"box\"")
+    if entry.seat.given and entry.object_points:
+        raise ConfigError(f"{where}: [seat] is for a task without objects: a seated robot has no table to find "
+                          f"them on (sitting runs tasks such as clap)")
     return Scenario(name=name, description=entry.description, robot_points=entry.robot_points,
                     object_points=entry.object_points, family=entry.family, source=text, places=entry.object,
-                    furniture=entry.furniture)
+                    furniture=entry.furniture, seat=entry.seat)
 
 
 def shipped_scenarios() -> dict[str, Path]:

@@ -133,6 +133,8 @@ class Scene:
             derived from the box; the box must stand on one of them.
         demo_box_size_m: the demonstrated box (x, y, z), m, whose corners are the model's object
             points (the task's ``[object] size``; :data:`BOX_SIZE_M` by default).
+        seat: the seat (sitting scene), (centre (3,), half extents (3,)) in the world, m (a
+            scenario file's ``[seat]``); None: fitted under the thighs of the seated robot.
     """
 
     kind: str = "free"
@@ -159,6 +161,7 @@ class Scene:
     grasp_friction: float = 1.0
     furniture: tuple = ()
     demo_box_size_m: tuple[float, float, float] = BOX_SIZE_M
+    seat: tuple | None = None
 
     def __post_init__(self):
         if self.kind not in ("free", "box", "sitting"):
@@ -187,9 +190,12 @@ class Scene:
         return cls(kind="free")
 
     @classmethod
-    def sitting(cls) -> "Scene":
-        """The seated robot (clap, sitting): see :func:`sitting_configuration`."""
-        return cls(kind="sitting")
+    def sitting(cls, seat=None) -> "Scene":
+        """The seated robot (clap, sitting): see :func:`sitting_configuration`; ``seat`` (centre
+        (3,), half extents (3,)), m, or None to fit it under the thighs."""
+        if seat is not None:
+            seat = tuple(tuple(float(v) for v in part) for part in seat)
+        return cls(kind="sitting", seat=seat)
 
     @classmethod
     def box(cls, position, quaternion_xyzw=(0.0, 0.0, 0.0, 1.0), object_offset=(0.0, 0.0, 0.0), **kw) -> "Scene":
@@ -298,6 +304,14 @@ class Scene:
         """Extent (x, y, z) of the simulated box, m."""
         return tuple(self.demo_box_size_m if self.box_size_m is None else self.box_size_m)
 
+    def describe_seat(self) -> str:
+        """The seat in words, for a service's start lines (sitting scene)."""
+        if self.seat is None:
+            return "fitted under the thighs"
+        centre, half = (np.asarray(v) for v in self.seat)
+        return (f"the task's, centre [{', '.join(f'{v:.3f}' for v in centre)}] m, "
+                f"size [{', '.join(f'{v:.3f}' for v in 2 * half)}] m")
+
     def initial_configuration(self, robot: RobotDescription):
         """(joint angles (n,) rad, base position (3,) m, base quaternion xyzw (4,)) the robot
         starts in, or None for half-sitting standing at the origin."""
@@ -309,7 +323,14 @@ class Scene:
         """Refuse, with one line, a scene that cannot start safely, before anything moves: the
         box or its table inside the robot standing in its start posture, or the box below the
         floor. The robot's capsules (``robot.cylinders``) at the start posture are tested against
-        the box and the table slabs grown by ``clearance_m``."""
+        the box and the table slabs grown by ``clearance_m``. A task's seat is built once in a
+        PyBullet client of its own, with the robot seated on it, and refused if it reaches into
+        the robot (:meth:`SceneInstance._check_seat`: the robot's own collision shapes)."""
+        if self.kind == "sitting" and self.seat is not None:
+            from robot_bridge.pybullet_backend import PyBulletBackend
+
+            with PyBulletBackend(robot, self):
+                pass
         if self.kind != "box":
             return
         from motionmesh.robots.registry import half_sitting_configuration
@@ -361,6 +382,11 @@ def _segment_box_penetration(a, b, radius, centre, half, rotation, samples: int 
 
 
 # -- sitting ------------------------------------------------------------------------------------
+#: How deep a task's seat may reach into the seated robot's collision shapes, m (the fitted seat
+#: stands 2 mm clear of them; 1 cm is a soft cushion, more would shove the welded robot).
+SEAT_MAX_DEPTH_M = 0.01
+
+
 def sitting_configuration(robot: RobotDescription):
     """The seated posture shared with the controller (:func:`motionmesh.postures.sitting_configuration`).
 
@@ -705,6 +731,36 @@ class SceneInstance:
 
     def _make_seat(self) -> None:
         cid = dict(physicsClientId=self.client_id)
+        if self.scene.seat is not None:
+            self.seat_body = self._static_box(*self.scene.seat, [0.3, 0.3, 0.35, 1])
+            self._check_seat()
+        else:
+            self.seat_body = self._fitted_seat()
+        com_pos, com_orn = p.getBasePositionAndOrientation(self.robot_body, **cid)
+        self.base_constraint = p.createConstraint(
+            self.robot_body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], com_pos,
+            childFrameOrientation=com_orn, **cid)
+        p.changeConstraint(self.base_constraint, maxForce=1e5, **cid)
+
+    def _check_seat(self) -> None:
+        """Refuse, in one line, a task's seat that reaches more than :data:`SEAT_MAX_DEPTH_M` into
+        any link of the robot seated on it (its collision shapes, as PyBullet would push them
+        apart: a seat in the shanks or above the thighs would shove the welded robot)."""
+        cid = dict(physicsClientId=self.client_id)
+        contacts = p.getClosestPoints(self.robot_body, self.seat_body, 0.0, **cid)
+        if not contacts:
+            return
+        deepest = min(contacts, key=lambda c: c[8])
+        if -deepest[8] > SEAT_MAX_DEPTH_M:
+            link = p.getJointInfo(self.robot_body, deepest[3], **cid)[12].decode() if deepest[3] >= 0 else \
+                p.getBodyInfo(self.robot_body, **cid)[0].decode()
+            raise SceneError(f"the task's seat reaches {-deepest[8] * 100:.1f} cm into the seated robot's {link}: "
+                             f"move or shrink [seat] (its top under the waist and thighs, clear of the shanks and feet)")
+
+    def _fitted_seat(self) -> int:
+        """A seat under the seated robot's waist and thighs, its top 2 mm below them, its front
+        8 cm short of the knees and 1 cm clear of the shanks and feet."""
+        cid = dict(physicsClientId=self.client_id)
         links = _link_indices(self.client_id, self.robot_body)
         parents = {j: p.getJointInfo(self.robot_body, j, **cid)[16] for j in links.values()}
         thighs = [parents[links[self.robot.points[k][0]]] for k in ("l_knee", "r_knee")]
@@ -719,12 +775,7 @@ class SceneInstance:
         top = lo[2] - 0.002
         x0, x1 = lo[0], min(min(k[0] for k in knees) - 0.08, lower_legs_x - 0.01)
         half = np.array([(x1 - x0) / 2, (hi[1] - lo[1]) / 2 + 0.02, top / 2])
-        self.seat_body = self._static_box([(x0 + x1) / 2, (lo[1] + hi[1]) / 2, top / 2], half, [0.3, 0.3, 0.35, 1])
-        com_pos, com_orn = p.getBasePositionAndOrientation(self.robot_body, **cid)
-        self.base_constraint = p.createConstraint(
-            self.robot_body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], com_pos,
-            childFrameOrientation=com_orn, **cid)
-        p.changeConstraint(self.base_constraint, maxForce=1e5, **cid)
+        return self._static_box([(x0 + x1) / 2, (lo[1] + hi[1]) / 2, top / 2], half, [0.3, 0.3, 0.35, 1])
 
     @staticmethod
     def _descends(parents: dict, link: int, ancestors) -> bool:

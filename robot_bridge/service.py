@@ -374,6 +374,14 @@ def _furniture(model) -> tuple:
     return () if task is None else tuple((tuple(f.centre), tuple(np.asarray(f.size) / 2)) for f in task.furniture)
 
 
+def _seat(model):
+    """The seat the model's scenario places (``[seat]``), or None: fitted under the thighs."""
+    from motionmesh.config import model_task
+
+    task = model_task(model)
+    return task.seat if task is not None and task.seat.given else None
+
+
 def _box_physics(model) -> dict:
     """The simulated box's mass and friction where the model's scenario sets them (``[object]``)."""
     from motionmesh.config import model_task
@@ -397,7 +405,8 @@ def simulated_scene(model, robot, object_offset=(0.0, 0.0, 0.0), posture: str = 
         if model.object_trajectory is not None:
             raise MotionMeshError(f"the seated scene has no table: the {model.scenario} model's object has nowhere "
                                   f"to stand (sitting runs a task without an object, such as clap)")
-        scene = Scene.sitting()
+        seat = _seat(model)
+        scene = Scene.sitting(None if seat is None else (seat.centre, np.asarray(seat.size) / 2))
     elif model.object_trajectory is not None:
         scene = Scene.reproduction_box(model.object_trajectory[0], object_offset, end_corners=model.object_trajectory[-1],
                                        furniture=_furniture(model), demo_box_size_m=tuple(model_box_size(model)),

@@ -56,7 +56,10 @@ def test_a_scenario_file_lists_every_key_a_scenario_may_set():
     from motionmesh.config import ScenarioFile, config_dir
     from tests.test_service_config import _fields, _table_keys
 
-    listed = _table_keys("[scenario]\n" + (config_dir() / "scenarios" / "box.toml").read_text())
+    listed = {}
+    for task in ("box", "clap"):  # the box's places and furniture; the clap's seat
+        for table, keys in _table_keys("[scenario]\n" + (config_dir() / "scenarios" / f"{task}.toml").read_text()).items():
+            listed.setdefault(table, set()).update(keys)
     missing = [f"{table} {name}" for table, name in _fields(ScenarioFile, "scenario")
                if name not in listed.get(table.removeprefix("scenario."), listed["scenario"])]
-    assert not missing, f"configs/scenarios/box.toml does not list {missing}"
+    assert not missing, f"configs/scenarios/box.toml and clap.toml do not list {missing}"

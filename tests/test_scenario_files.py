@@ -222,3 +222,60 @@ def test_a_pick_and_place_task_of_ones_own_is_generated_learned_and_carried_onto
     assert task["object_lifted_m"] > 0.15 and not task["object_dropped"]  # lifted above the shelf, not dropped
     assert task["object_final_error_m"] < 0.05  # and it rests on the shelf, within 5 cm of its planned place
     assert summary["fell"] is False
+
+
+CLAP = BOX.parent / "clap.toml"
+#: A seat of one's own for HRP-4 seated: 2 cm lower and 4 cm shallower than the fitted one.
+STOOL = "\n[seat]\ncentre = [-0.26, 0.0, 0.17]\nsize = [0.22, 0.30, 0.34]\n"
+
+
+def clap_on_a_stool(tmp_path, seat=STOOL) -> Path:
+    path = tmp_path / "clap_on_a_stool.toml"
+    path.write_text(CLAP.read_text().replace('name = "clap"', 'name = "clap_on_a_stool"') + seat)
+    return path
+
+
+@pytest.mark.parametrize("seat, said", [
+    ("\n[seat]\ncentre = [-0.26, 0.0, 0.17]\n", "[seat]: needs both centre and size"),
+    ("\n[seat]\ncentre = [-0.26, 0.0, 0.10]\nsize = [0.22, 0.30, 0.34]\n", "the seat reaches 7 cm below the floor"),
+    ("\n[seat]\ncentre = [-0.26, 0.0, 0.17]\nsize = [0.22, 0.0, 0.34]\n", "size must be three extents > 0"),
+    ("\n[seat]\ncentre = [-0.26, 0.0]\nsize = [0.22, 0.30, 0.34]\n", "[seat] centre must be [x, y, z]"),
+    ("\n[seat]\ncentre = [-0.26, 0.0, 0.17]\nsize = [0.22, 0.30, 0.34]\nheight = 1\n", "[seat]: unknown key 'height'"),
+])
+def test_a_seat_the_file_cannot_place_is_one_line(tmp_path, seat, said):
+    path = clap_on_a_stool(tmp_path, seat)
+    with pytest.raises(ConfigError) as error:
+        load_scenario(str(path))
+    assert str(error.value).startswith(f"{path}: ") and said in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_seat_is_for_a_task_without_objects(tmp_path):
+    path = write_task(tmp_path, name="seated_box")
+    path.write_text(path.read_text() + STOOL)
+    with pytest.raises(ConfigError, match=r"\[seat\] is for a task without objects"):
+        load_scenario(str(path))
+
+
+def test_the_seated_scene_stands_on_the_tasks_seat_and_one_in_the_robot_is_refused(tmp_path, robot):
+    """The bridge builds the file's seat where it says, and refuses, before anything moves, one
+    that reaches into the seated robot (here 15 cm forward: through its shanks)."""
+    import numpy as np
+    import pybullet as p
+
+    from robot_bridge.pybullet_backend import PyBulletBackend
+    from robot_bridge.scene import Scene, SceneError
+
+    seat = load_scenario(str(clap_on_a_stool(tmp_path))).seat
+    assert seat.given and seat.centre == (-0.26, 0.0, 0.17)
+    scene = Scene.sitting((seat.centre, np.asarray(seat.size) / 2))
+    scene.check(robot)
+    with PyBulletBackend(robot, scene) as backend:
+        lo, hi = p.getAABB(backend.scene_instance.seat_body, physicsClientId=backend.client_id)
+        np.testing.assert_allclose((np.add(lo, hi) / 2, np.subtract(hi, lo)), (seat.centre, seat.size), atol=0.005)
+    with PyBulletBackend(robot, Scene.sitting()) as backend:  # the fitted one: another box
+        lo, hi = p.getAABB(backend.scene_instance.seat_body, physicsClientId=backend.client_id)
+        assert abs((lo[2] + hi[2]) / 2 - 0.17) > 0.01
+    forward = Scene.sitting(((seat.centre[0] + 0.15, 0.0, seat.centre[2]), np.asarray(seat.size) / 2))
+    with pytest.raises(SceneError) as error:
+        forward.check(robot)
+    assert "the task's seat reaches" in str(error.value) and "into the seated robot's" in str(error.value)

@@ -101,15 +101,19 @@ def test_up_refuses_options_it_cannot_run_before_anything_starts(model_file, tmp
     assert not (tmp_path / "r").exists()
 
 
-def test_up_seats_the_robot_for_a_sitting_task(tmp_path):
+def test_up_seats_the_robot_for_a_sitting_task_on_the_seat_its_file_places(tmp_path, forget_given_files):
+    """The clap of a scenario file of one's own, whose [seat] the bridge builds."""
     from learning.demos.generate import generate_demonstrations
     from learning.pipeline import learn
     from learning.settings import load_learn_settings
+    from motionmesh.config import use_scenario
+    from tests.test_scenario_files import clap_on_a_stool
 
-    files = generate_demonstrations("clap", tmp_path / "demos", count=3, seed=0)
-    clap = save_model(learn(files, "clap", "hrp4", load_learn_settings()), tmp_path / "clap.mmm")
+    task = clap_on_a_stool(tmp_path)
+    files = generate_demonstrations(str(task), tmp_path / "demos", count=3, seed=0)
+    clap = save_model(learn(files, use_scenario(str(task)), "hrp4", load_learn_settings()), tmp_path / "clap.mmm")
     out = tmp_path / "run"
-    code = main(["up", "--scenario", "clap", "--model", str(clap), "--lockstep",
+    code = main(["up", "--scenario", str(task), "--model", str(clap), "--lockstep",
                  "--out", str(out), "--endpoint", _free_endpoint(), "--quiet", "--posture", "sitting"])
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
@@ -120,6 +124,7 @@ def test_up_seats_the_robot_for_a_sitting_task(tmp_path):
     bridge_log = (out / "logs" / "bridge.log").read_text()
     assert "sitting (seated: its soles and COM no longer carry it); the trips watched: joint_beyond_limit, base_tilt" \
         in bridge_log
+    assert "the seat: the task's, centre [-0.260, 0.000, 0.170] m, size [0.220, 0.300, 0.340] m" in bridge_log
     from tests.test_recording import read_recording
 
     base = np.array(read_recording(out / "run.rrd")["/transforms/base"]["Transform3D:translation"]).reshape(-1, 3)

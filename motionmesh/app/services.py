@@ -151,6 +151,9 @@ def cmd_bridge(args) -> int:
                   f"{where}", flush=True)
         seated = " (seated: its soles and COM no longer carry it)" if config.posture == "sitting" else ""
         print(f"bridge: {config.posture}{seated}; the trips watched: {', '.join(bridge.watch.watched())}", flush=True)
+        scene = getattr(bridge.backend, "scene", None)
+        if scene is not None and scene.kind == "sitting":
+            print(f"bridge: the seat: {scene.describe_seat()}", flush=True)
         return serve(bridge, "bridge")
     finally:
         bridge.backend.shutdown()
