@@ -14,6 +14,13 @@ A motion, per tick (the robot's clock is the state's ``time_s``; the core keeps 
 * ``paused``: hold the reference; the motion's time stands still until ``resume``;
 * ``done``: past the last frame: hold the last reference.
 
+A stopped robot (the state's ``stopped``: an estop or a trip holds it until the operator's
+reset) pauses the motion and makes the controller hold what is measured, so that after the reset
+the robot holds where it stopped; no motion starts, resumes or restarts while it is stopped. A
+``resume`` after such a stop rejoins the motion from the measured posture, ramped over
+``settle_s`` as a restarted controller joins, instead of driving on from the reference the stop
+left behind (the robot lurched towards it).
+
 Feedback: the tick integrates its own reference q (the measured state starts it, and
 restarts it), as ``motionmesh reproduce`` does and position-controlled humanoids run
 (mc_rtc's default): feeding the measured floating base back into the differential IK lets the
@@ -48,8 +55,9 @@ from motionmesh.wire import CommandMessage, StateMessage
 IDLE, RUNNING, PAUSED, DONE = "idle", "running", "paused", "done"
 ACTIONS = ("start", "pause", "resume", "restart")
 #: The reasons of the holds a motion's phase makes (no model or motion yet, the start's tick,
-#: paused, done); any other hold is a failure: the solver's, or a state that is not finite.
-PHASE_HOLDS = ("no model", "not started", "starting", PAUSED, DONE)
+#: paused, done, the robot stopped by an estop or a trip); any other hold is a failure: the
+#: solver's, or a state that is not finite.
+PHASE_HOLDS = ("no model", "not started", "starting", PAUSED, DONE, "robot stopped")
 
 __all__ = ["ACTIONS", "ControllerConfig", "ControllerCore", "TickRecord"]
 
@@ -109,6 +117,8 @@ class ControllerCore:
         self._starting = False
         self._last_time: float | None = None
         self.hold_reason = "no model"
+        self.robot_stopped = False  # the newest state said the robot is stopped (estop or trip)
+        self._rejoin = False  # the motion was paused by a stop: resume rejoins from the measured posture
         self.speed = 1.0  # the motion's playback rate (configure: the config's or the bridge's)
 
     @property
@@ -220,6 +230,9 @@ class ControllerCore:
         next tick; the reply says whether it can be."""
         if action not in ACTIONS:
             return {"ok": False, "error": f"unknown action {action!r} (one of {', '.join(ACTIONS)})"}
+        if action in ("start", "restart", "resume") and self.robot_stopped:
+            return {"ok": False, "error": "the robot is stopped (an estop or a trip): reset it first "
+                                          "(motionmesh reset), then resume"}
         if action in ("start", "restart") and self.model is None and self._pending_model is None:
             return {"ok": False, "error": "no model yet: the controller holds until one is published"}
         if action == "pause" and self.phase != RUNNING:
@@ -240,14 +253,20 @@ class ControllerCore:
             self._target = np.array(joints, dtype=float)  # hold what is measured until told more
         dt = 0.0 if self._last_time is None else max(float(state.time_s) - self._last_time, 0.0)
         self._last_time = float(state.time_s)
+        finite = bool(np.isfinite(joints).all() and np.isfinite(state.base_position).all()
+                      and np.isfinite(state.base_quaternion_xyzw).all() and np.isfinite(state.object_poses).all())
+        self.robot_stopped = bool(state.stopped)
+        if self.robot_stopped and self.phase == RUNNING:
+            self.phase, self._rejoin = PAUSED, True  # before the motion's time moves on
         if self.phase == RUNNING:
             self._motion_time += dt * self.speed  # first: a model swapped in below continues at this tick's phase
         self._take_pending(state)
         frame, c_cf, iterations, outcome, reason = 0.0, math.nan, (0, 0), "hold", self.hold_reason
-        finite = bool(np.isfinite(joints).all() and np.isfinite(state.base_position).all()
-                      and np.isfinite(state.base_quaternion_xyzw).all() and np.isfinite(state.object_poses).all())
         if not finite:
             reason = "non-finite state"
+        elif self.robot_stopped:
+            self._target[:] = joints  # after the reset the robot holds where it stopped
+            reason = "robot stopped"
         elif self.phase == RUNNING:
             model = self.model
             frame = max(self._motion_time - self.config.settle_s, 0.0) * model.rate_hz
@@ -297,8 +316,10 @@ class ControllerCore:
                 self.hold_reason = "not started"
         start_at = self.config.start_at_s
         joined = 0.0
+        if self.robot_stopped and action in ("start", "restart", "resume"):
+            action = None  # asked just before the stop came: refused now as it would be then
         if (action is None and start_at is not None and self.phase == IDLE and self.model is not None
-                and not self._started and state.time_s >= start_at):
+                and not self._started and not self.robot_stopped and state.time_s >= start_at):
             action, joined = "start", (float(state.time_s) - start_at) * self.speed  # motion time
         if action in ("start", "restart"):
             if self._next is not None:
@@ -307,6 +328,8 @@ class ControllerCore:
             self._start(state, joined)
         elif action == "pause" and self.phase == RUNNING:
             self.phase = PAUSED
+        elif action == "resume" and self.phase == PAUSED and self._rejoin:
+            self._start(state, self._motion_time)  # from the measured posture, ramped: no lurch
         elif action == "resume" and self.phase == PAUSED:
             self.phase = RUNNING
 
@@ -324,6 +347,7 @@ class ControllerCore:
         # a late join (a restart mid-motion) ramps from the measured posture onto the running
         # frames over settle_s, as a start does onto the first frame
         self._settle_from = motion_time
+        self._rejoin = False
         self._started = True
         self._starting = True
         self._objects = [ObjectPoints(points) for _, points in self._object_local]

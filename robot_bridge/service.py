@@ -37,12 +37,17 @@ from motionmesh.realtime import LatenessHistogram, PeriodicClock, raise_priority
 from motionmesh.wire import StateMessage, WireError, decode_command, encode_json, encode_state, keys
 from motionmesh.wire.session import open_session
 from robot_bridge.ros2_backend import Ros2Config
-from robot_bridge.safety import TripLimits
+from robot_bridge.safety import RUNNING, STOPPED, TripLimits
 
 #: While waiting for a controller with a model, the first state is published this often, s.
 WAIT_REPEAT_S = 0.05
 #: How often status is published, Hz.
 STATUS_HZ = 10.0
+#: How long a reset query waits for the loop to take it, s (a lockstep loop waiting for a silent
+#: controller's command takes up to its watchdog's periods; a paced one a period).
+RESET_REPLY_S = 2.0
+#: Reset queries waiting for the loop at most: more are refused at once (a flood holds no thread).
+RESETS_QUEUED = 4
 #: The backends a bridge serves: the PyBullet simulation, or a ros2_control robot over Zenoh.
 BACKENDS = ("pybullet", "ros2")
 #: Why a real robot is never watched as seated: that turns its sole and COM trips off, which only
@@ -128,11 +133,26 @@ def robot_meta(backend, robot, posture: str = "standing", lockstep: bool = False
                            "rotation": np.asarray(r).tolist()} for c, h, r in description.obstacles]}
 
 
-def state_message(state, object_names) -> StateMessage:
-    """A backend's :class:`~robot_bridge.backend.RobotState` on the wire (objects in the meta's order)."""
+def state_message(state, object_names, stopped: bool = False) -> StateMessage:
+    """A backend's :class:`~robot_bridge.backend.RobotState` on the wire (objects in the meta's
+    order); ``stopped``: an estop or a trip holds the robot (the safety filter's mode)."""
     poses = np.array([np.concatenate(state.object_poses[name]) for name in object_names]).reshape(-1, 7)
     return StateMessage(state.seq, state.time_s, state.joint_positions, state.joint_velocities,
-                        state.base_position, state.base_quaternion_xyzw, poses, state.objects_held)
+                        state.base_position, state.base_quaternion_xyzw, poses, state.objects_held, stopped)
+
+
+class ResetRequest:
+    """The operator's reset, answered by the bridge's loop at a period boundary (where the estop
+    is taken too, so that an estop and a reset of one period are judged together)."""
+
+    def __init__(self):
+        self.done = threading.Event()
+        self.reply: dict | None = None
+        self.withdrawn = False  # its asker gave up waiting: the loop must not apply it
+
+    def answer(self, reply: dict) -> None:
+        self.reply = reply
+        self.done.set()
 
 
 class BridgeService:
@@ -168,9 +188,16 @@ class BridgeService:
         self.loop_worst: dict | None = None  # the latest wake-up: the state it published, and how late
         self.missed_seqs: collections.deque = collections.deque(maxlen=32)  # the newest missed states'
         self.priority: str | None = None  # the scheduling the loop got (raise_priority)
-        self._estop = self._reset = False
+        # the estop callback counts what it heard (under a lock: Zenoh calls back on several
+        # threads), the loop what it took: no estop is lost between the two
+        self._estop_lock = threading.Lock()
+        self._estops_heard = self._estops_taken = 0
+        self._resets: collections.deque = collections.deque()
         self.counts = {"states_sent": 0, "commands_received": 0, "commands_malformed": 0, "commands_applied": 0,
-                       "commands_rejected": 0, "late_commands": 0, "missed": 0, "overruns": 0}
+                       "commands_rejected": 0, "late_commands": 0, "missed": 0, "overruns": 0,
+                       "estops": 0, "resets": 0, "resets_refused": 0, "foreign_keys": 0}
+        self._keys = {name: getattr(keys, f"robot_{name}")(robot.name)
+                      for name in ("state", "command", "meta", "estop", "reset")}
 
     @property
     def lockstep_clock(self) -> bool:
@@ -203,7 +230,17 @@ class BridgeService:
             self._lock.notify_all()
 
     # -- Zenoh callbacks --------------------------------------------------------------------------
+    def _foreign(self, key_expr, serves: str) -> bool:
+        """A sample or query whose key is not exactly the one this entity serves (a wildcard, a
+        prefix: it reached us by matching, not by naming us): counted, and to be dropped."""
+        if str(key_expr) == self._keys[serves]:
+            return False
+        self.counts["foreign_keys"] += 1
+        return True
+
     def _on_command(self, sample) -> None:
+        if self._foreign(sample.key_expr, "command"):
+            return
         try:
             command = decode_command(sample.payload.to_bytes(), len(self.backend.joint_names))
         except WireError:
@@ -218,13 +255,85 @@ class BridgeService:
             self._lock.notify_all()
 
     def _on_meta(self, query) -> None:
-        query.reply(query.key_expr, encode_json(self.meta()))
+        if self._foreign(query.key_expr, "meta"):
+            return
+        query.reply(self._keys["meta"], encode_json(self.meta()))
 
     def _on_estop(self, sample) -> None:
-        self._estop = True
+        if self._foreign(sample.key_expr, "estop"):
+            return
+        with self._estop_lock:
+            self._estops_heard += 1
 
-    def _on_reset(self, sample) -> None:
-        self._reset = True
+    def _serve_resets(self, queryable) -> None:
+        """The reset queryable's thread: each query waits here (not on a Zenoh thread, which
+        would hold the commands back) until the loop answers it, at most :data:`RESET_REPLY_S`."""
+        while not self.stop_event.is_set():
+            try:
+                query = queryable.try_recv()  # polled: a recv() blocked in it cannot be undeclared
+            except Exception:  # undeclared: stopping
+                return
+            if query is None:
+                self.stop_event.wait(0.01)
+                continue
+            try:
+                if self._foreign(query.key_expr, "reset"):
+                    continue
+                request = ResetRequest()
+                with self._lock:
+                    queued = len(self._resets) < RESETS_QUEUED
+                    if queued:
+                        self._resets.append(request)
+                if not queued:
+                    reply = {"ok": False, "error": "too many resets waiting: try again"}
+                elif request.done.wait(RESET_REPLY_S):
+                    reply = request.reply
+                else:
+                    with self._lock:
+                        request.withdrawn = True
+                    reply = request.reply if request.done.is_set() else {
+                        "ok": False, "error": f"the bridge's loop did not take the reset within {RESET_REPLY_S:g} s"}
+                query.reply(self._keys["reset"], encode_json({"robot": self.robot.name, **reply}))
+            except Exception:  # a closing session: the asker times out
+                pass
+            finally:
+                query.drop()
+
+    def _operator_requests(self) -> None:
+        """At a period boundary: the estop first, then the reset. An estop heard in the same
+        period wins over the reset, which is refused (the operator resets again)."""
+        heard = self._estops_heard
+        estopped = heard != self._estops_taken
+        if estopped:
+            self._estops_taken = heard
+            self.counts["estops"] += 1
+            self.backend.estop()
+        with self._lock:
+            request = self._resets.popleft() if self._resets else None
+            if request is not None and request.withdrawn:
+                request = None
+        if request is not None:
+            reply = self._reset(estopped)
+            self.counts["resets" if reply["ok"] else "resets_refused"] += 1
+            request.answer(reply)
+
+    def _reset(self, estopped_now: bool) -> dict:
+        """Leave a stop (estop or trip) or a hold: the robot then holds its measured posture until
+        the controller's next command, which a paused controller holds too (its motion goes on
+        only on ``motion resume``)."""
+        safety = self.backend.safety
+        if estopped_now:
+            return {"ok": False, "mode": safety.mode,
+                    "error": "an estop came in the same period and wins: the robot stays stopped"}
+        if safety.mode == RUNNING:
+            return {"ok": False, "mode": safety.mode, "error": "nothing to reset: the robot is running"}
+        cleared = self.watch.tripped or ("estop" if safety.mode == STOPPED else safety.mode)
+        try:
+            self.backend.reset_estop()
+        except ValueError as exc:  # a measured posture that is not finite cannot be held
+            return {"ok": False, "mode": safety.mode, "error": f"the measured posture cannot be held ({exc})"}
+        self.watch.reset()
+        return {"ok": True, "mode": safety.mode, "cleared": cleared}
 
     # -- run ----------------------------------------------------------------------------------
     def run(self) -> dict:
@@ -235,14 +344,17 @@ class BridgeService:
         session = open_session(self.connect, config_file=self.zenoh_config)
         try:
             self._token = session.liveliness().declare_token(keys.alive("bridge", f"{robot}-{uuid.uuid4().hex[:8]}"))
+            import zenoh
+
+            resets = session.declare_queryable(keys.robot_reset(robot), zenoh.handlers.RingChannel(RESETS_QUEUED))
             declared = [session.declare_queryable(keys.robot_meta(robot), self._on_meta),
                         session.declare_subscriber(keys.robot_command(robot), self._on_command),
-                        session.declare_subscriber(keys.robot_estop(robot), self._on_estop),
-                        session.declare_subscriber(keys.robot_reset(robot), self._on_reset)]
+                        session.declare_subscriber(keys.robot_estop(robot), self._on_estop), resets]
             self._state_pub = session.declare_publisher(keys.robot_state(robot), express=True)
             self._status_pub = session.declare_publisher(keys.robot_status(robot))
             status_thread = threading.Thread(target=self._status_loop, daemon=True)
             status_thread.start()
+            threading.Thread(target=self._serve_resets, args=(resets,), daemon=True, name="resets").start()
             with realtime_loop():  # no collection in a period (the controller's tick runs the same way)
                 self._loop()
             for entity in declared:
@@ -262,7 +374,9 @@ class BridgeService:
         deadline = time.monotonic() + self.config.wait_for_controller_s
         while not self.stop_event.is_set():
             sent = time.monotonic()
-            self._state_pub.put(encode_state(state_message(self.backend.read(), names)))  # a robot's, as it stands now
+            self._operator_requests()
+            stopped = self.backend.safety.mode == STOPPED
+            self._state_pub.put(encode_state(state_message(self.backend.read(), names, stopped)))  # as it stands now
             with self._lock:
                 self._lock.wait(WAIT_REPEAT_S)
                 command, self._newest = self._newest, None
@@ -292,13 +406,7 @@ class BridgeService:
             if not self.config.lockstep and not robot_paced:
                 clock.wait()
                 self.counts["overruns"] = clock.overruns
-            if self._estop:
-                self._estop = False
-                backend.estop()
-            if self._reset:
-                self._reset = False
-                backend.reset_estop()
-                self.watch.reset()
+            self._operator_requests()
             published = time.perf_counter()
             state = self._publish(names)
             self.publish.add(time.perf_counter() - published)
@@ -334,7 +442,7 @@ class BridgeService:
         computes meanwhile; a trip still holds the command applied after it."""
         state = self.backend.read()
         self._seq = state.seq
-        data = encode_state(state_message(state, names))
+        data = encode_state(state_message(state, names, self.backend.safety.mode == STOPPED))
         self._published[state.seq] = time.monotonic()
         self._published.pop(state.seq - 64, None)
         self._state_pub.put(data)

@@ -271,3 +271,52 @@ def test_a_bridge_of_the_other_posture_is_refused(robot):
         ControllerCore(ControllerConfig(posture="sitting", task="clap")).configure(_meta(robot, with_box=False))
     ControllerCore(ControllerConfig(posture="sitting", task="clap")).configure(
         {**_meta(robot, with_box=False), "posture": "sitting"})
+
+
+def test_a_stopped_robot_pauses_the_motion_and_resume_rejoins_from_the_measured_posture(core, robot, box_model):
+    """A state saying the robot is stopped (an estop or a trip) pauses the motion (its time
+    stands still) and the command is the measured posture; start, resume and restart are refused
+    while stopped; after the reset the controller holds until resume, which rejoins from the
+    measured posture (a start's tick, then a ramp) instead of driving on from its old reference."""
+    from dataclasses import replace as with_
+
+    states = Robot(robot, box_model)
+    core.offer(box_model)
+    core.tick(states.state())
+    assert core.request("start")["ok"]
+    for _ in range(60):
+        command, _ = core.tick(states.state())
+    assert core.phase == "running"
+    moved_to = core.motion_time_s
+    measured = command.joint_positions + 0.01  # where the held robot really is
+    command, record = core.tick(with_(states.state(measured), stopped=True))
+    assert core.phase == "paused" and record.reason == "robot stopped" and command.hold
+    np.testing.assert_array_equal(command.joint_positions, measured)
+    assert core.request("resume")["ok"] is False and "reset it first" in core.request("restart")["error"]
+    for _ in range(40):
+        core.tick(with_(states.state(measured), stopped=True))
+    assert core.motion_time_s == moved_to  # stood still while stopped
+    command, record = core.tick(states.state(measured))  # reset: the robot holds, so does the controller
+    assert core.phase == "paused" and record.reason == "paused"
+    np.testing.assert_array_equal(command.joint_positions, measured)
+    assert core.request("resume")["ok"]
+    _, record = core.tick(states.state(measured))
+    assert core.phase == "running" and record.reason == "starting"  # rejoined from what is measured
+    command, record = core.tick(states.state(measured))
+    assert record.outcome != "hold" and np.abs(command.joint_positions - measured).max() < 0.02  # a ramp, no jump
+    assert core.motion_time_s > moved_to
+
+
+def test_no_motion_starts_on_its_own_while_the_robot_is_stopped(robot, box_model):
+    from dataclasses import replace as with_
+
+    core = ControllerCore(ControllerConfig(settle_s=0.1, start_at_s=0.0), clock=lockstep_clock)
+    core.configure(_meta(robot))
+    core.activate()
+    core.offer(box_model)
+    states = Robot(robot, box_model)
+    for _ in range(5):
+        _, record = core.tick(with_(states.state(), stopped=True))
+    assert core.phase == "idle" and record.reason == "robot stopped"
+    core.tick(states.state())
+    assert core.phase == "running"  # the start it waited for, once the robot was reset

@@ -49,11 +49,13 @@ def test_a_state_laid_out_by_hand_decodes_field_by_field():
     assert state.object_poses.shape == (2, 7) and state.objects_held is True
     assert decode_state(_state_bytes(flags=0b01)).objects_held is False
     assert decode_state(_state_bytes(flags=0)).objects_held is None
+    assert decode_state(_state_bytes(flags=0b100)).stopped is True and decode_state(_state_bytes()).stopped is False
 
 
 def test_our_state_encoder_writes_the_documented_bytes():
     state = decode_state(_state_bytes(flags=0b01))
     assert encode_state(state) == _state_bytes(flags=0b01)
+    assert encode_state(decode_state(_state_bytes(flags=0b111))) == _state_bytes(flags=0b111)  # stopped, bit 2
     assert len(encode_state(state)) == 32 + 8 * (2 * N + 7 + 7 * M)
 
 
@@ -79,7 +81,7 @@ def test_a_full_sha256_hex_id_is_cut_to_its_first_16_bytes():
     (_state_bytes()[:31], "at least 32 bytes"),
     (_state_bytes(magic=b"MMCM"), "not a motionmesh state"),
     (_state_bytes(version=2), "version 2"),
-    (_state_bytes(flags=0b100), "reserved bits"),
+    (_state_bytes(flags=0b1000), "reserved bits"),
     (_state_bytes(flags=0b10), "reserved bits"),  # held without "known"
     (_state_bytes(reserved=1), "reserved bits"),
     (_state_bytes(extra=b"\0" * 8), "declares 5 joints and 2 objects"),

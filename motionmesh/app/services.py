@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import signal
+import sys
 import threading
 import time
 
@@ -292,24 +293,60 @@ def cmd_status(args) -> int:
     return 0
 
 
-def _send(args, key: str, word: str) -> int:
-    """Put one sample on ``key`` (the bridge's estop and reset take any payload)."""
+def cmd_estop(args) -> int:
+    """Put the estop and wait for the bridge's status to say the robot is stopped: exit 1 if no
+    bridge says so within ``--wait`` s (the robot may still be moving)."""
+    from motionmesh.wire import WireError
+
     session = _session(args)
+    stopped = threading.Event()
+
+    def on_status(sample) -> None:
+        try:
+            if decode_json(sample.payload.to_bytes(), "status").get("mode") == "stopped":
+                stopped.set()
+        except WireError:
+            pass
+
     try:
-        session.put(key, word.encode())
-        time.sleep(0.2)  # let the sample leave before the session closes
+        session.declare_subscriber(keys.robot_status(args.robot), on_status)
+        session.put(keys.robot_estop(args.robot), b"estop")
+        deadline = time.monotonic() + args.wait
+        while not stopped.wait(0.25) and time.monotonic() < deadline:
+            session.put(keys.robot_estop(args.robot), b"estop")  # again: a put may be lost before routes settle
     finally:
         session.close()
-    print(f"{word} sent to {args.robot}")
+    if not stopped.is_set():
+        print(f"motionmesh: error: no bridge of {args.robot} said it stopped within {args.wait:g} s: "
+              f"the robot may still be moving", file=sys.stderr)
+        return 1
+    print(f"estop: {args.robot} is stopped, held until `motionmesh reset`")
     return 0
 
 
-def cmd_estop(args) -> int:
-    return _send(args, keys.robot_estop(args.robot), "estop")
-
-
 def cmd_reset(args) -> int:
-    return _send(args, keys.robot_reset(args.robot), "reset")
+    """Ask the bridge to leave its stop; exit 1 unless it answers that it did (it refuses while
+    the robot runs, and when an estop came in the same period)."""
+    from motionmesh.wire import WireError
+    from motionmesh.wire.queries import query_json
+
+    session = _session(args)
+    try:
+        reply = query_json(session, keys.robot_reset(args.robot), {"action": "reset"}, timeout_s=args.wait)
+    except WireError as exc:
+        reply = {"ok": False, "error": str(exc)}
+    finally:
+        session.close()
+    if reply is None:
+        print(f"motionmesh: error: no bridge of {args.robot} answered the reset within {args.wait:g} s",
+              file=sys.stderr)
+        return 1
+    if not reply.get("ok"):
+        print(f"motionmesh: error: {args.robot} refused the reset: {reply.get('error')}", file=sys.stderr)
+        return 1
+    print(f"reset: {args.robot} left its stop ({reply.get('cleared')}) and holds its measured posture; "
+          f"`motionmesh motion resume` goes on with the motion")
+    return 0
 
 
 def _wait_for_token(session, key: str, timeout_s: float) -> bool:
@@ -574,10 +611,19 @@ def add_parsers(sub, formatter) -> None:
                         help="listen at most this long for the alive bridge's and controller's word")
     wire_options(status)
     status.set_defaults(handler=cmd_status)
-    for name, handler, text in (("estop", cmd_estop, "stop the robot and hold until reset"),
-                                ("reset", cmd_reset, "leave the estop: hold the measured posture")):
-        parser = sub.add_parser(name, help=text, formatter_class=formatter)
+    for name, handler, text, description in (
+            ("estop", cmd_estop, "stop the robot and hold until reset",
+             "Stop the robot: the bridge holds it and takes no command until `motionmesh reset`; the controller "
+             "pauses its motion. Waits for the bridge's status to say it stopped, and exits 1 if it does not."),
+            ("reset", cmd_reset, "leave the estop or a trip: hold the measured posture",
+             "Leave a stop (an estop or a trip): the robot holds its measured posture, and the motion goes on "
+             "only on `motionmesh motion resume` (or restart), ramped from where the robot is. Refused while the "
+             "robot runs and when an estop came in the same period (the estop wins); exits 1 unless the bridge "
+             "answers that it reset.")):
+        parser = sub.add_parser(name, help=text, description=description, formatter_class=formatter)
         robot_option(parser)
+        parser.add_argument("--wait", type=float, default=2.0, metavar="S",
+                            help="how long to wait for the bridge's word")
         wire_options(parser)
         parser.set_defaults(handler=handler)
     motion = sub.add_parser("motion", help="start, pause, resume or restart the controller's motion",

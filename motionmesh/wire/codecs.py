@@ -25,8 +25,10 @@ COMMAND_MAGIC = b"MMCM"
 _STATE_HEADER = struct.Struct("<4sHHHHIQd")
 #: magic, version, n_joints, flags, reserved16, reserved32, seq, model id
 _COMMAND_HEADER = struct.Struct("<4sHHHHIQ16s")
-#: State flags: the backend knows whether the objects are held (bit 0), and they are (bit 1).
-HELD_KNOWN, HELD = 1, 2
+#: State flags: the backend knows whether the objects are held (bit 0), and they are (bit 1);
+#: the robot is stopped (bit 2: an estop or a trip holds it until the operator's reset, and it
+#: takes no command meanwhile).
+HELD_KNOWN, HELD, STOPPED = 1, 2, 4
 #: Command flags: the controller holds (its targets are the posture it holds).
 HOLD = 1
 _MODEL_ID_BYTES = 16
@@ -46,6 +48,8 @@ class StateMessage:
             object order.
         objects_held: True / False where the backend knows whether the objects are held (a
             grasp sensor), None where it does not.
+        stopped: an estop or a trip holds the robot until the operator's reset (the bridge
+            takes no command meanwhile; the controller pauses its motion).
     """
 
     seq: int
@@ -56,6 +60,7 @@ class StateMessage:
     base_quaternion_xyzw: np.ndarray
     object_poses: np.ndarray
     objects_held: bool | None = None
+    stopped: bool = False
 
 
 @dataclass
@@ -92,6 +97,7 @@ def encode_state(state: StateMessage) -> bytes:
     if not 0 <= int(state.seq) < 2**64:
         raise WireError(f"seq {state.seq} does not fit 64 bits")
     flags = 0 if state.objects_held is None else HELD_KNOWN | (HELD if state.objects_held else 0)
+    flags |= STOPPED if state.stopped else 0
     header = _STATE_HEADER.pack(STATE_MAGIC, WIRE_VERSION, n, m, flags, 0, int(state.seq), float(state.time_s))
     body = np.concatenate([_floats(joints, n, "joint_positions"),
                            _floats(state.joint_velocities, n, "joint_velocities"),
@@ -117,7 +123,7 @@ def _header(data, layout: struct.Struct, magic: bytes, what: str) -> tuple:
 def decode_state(data, expected_joints: int | None = None) -> StateMessage:
     """The state in ``data``; :class:`WireError` with the reason if it is not one."""
     _, _, n, m, flags, reserved, seq, time_s = _header(data, _STATE_HEADER, STATE_MAGIC, "state")
-    if reserved or flags & ~(HELD_KNOWN | HELD) or (flags & HELD and not flags & HELD_KNOWN):
+    if reserved or flags & ~(HELD_KNOWN | HELD | STOPPED) or (flags & HELD and not flags & HELD_KNOWN):
         raise WireError(f"state has reserved bits set (flags {flags:#06x}, reserved {reserved:#x})")
     size = _STATE_HEADER.size + 8 * (2 * n + 7 + _POSE * m)
     if len(data) != size:
@@ -127,7 +133,8 @@ def decode_state(data, expected_joints: int | None = None) -> StateMessage:
     values = np.frombuffer(data, dtype="<f8", offset=_STATE_HEADER.size).astype(float)
     held = bool(flags & HELD) if flags & HELD_KNOWN else None
     return StateMessage(int(seq), float(time_s), values[:n], values[n:2 * n], values[2 * n:2 * n + 3],
-                        values[2 * n + 3:2 * n + 7], values[2 * n + 7:].reshape(m, _POSE), held)
+                        values[2 * n + 3:2 * n + 7], values[2 * n + 7:].reshape(m, _POSE), held,
+                        bool(flags & STOPPED))
 
 
 def _model_id_bytes(model_id: str) -> bytes:
