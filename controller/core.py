@@ -53,6 +53,10 @@ from motionmesh.robots.registry import half_sitting_configuration, load_robot
 from motionmesh.wire import CommandMessage, StateMessage
 
 IDLE, RUNNING, PAUSED, DONE = "idle", "running", "paused", "done"
+#: The most a state's time may move on from the last one's, s: further is a jump (a bridge's
+#: clock that broke, or a hostile state), held for a tick and not played: the motion moves on by
+#: at most this per state (20 periods of 200 Hz: a paced robot's states a late tick skipped).
+MAX_TIME_STEP_S = 0.1
 ACTIONS = ("start", "pause", "resume", "restart")
 #: The reasons of the holds a motion's phase makes (no model or motion yet, the start's tick,
 #: paused, done, the robot stopped by an estop or a trip); any other hold is a failure: the
@@ -249,12 +253,24 @@ class ControllerCore:
         start = time.perf_counter()
         require(self, self.state, LifecycleState.ACTIVE, "tick")
         joints = state.joint_positions
-        if self._target is None:
-            self._target = np.array(joints, dtype=float)  # hold what is measured until told more
-        dt = 0.0 if self._last_time is None else max(float(state.time_s) - self._last_time, 0.0)
-        self._last_time = float(state.time_s)
+        time_s = float(state.time_s)
         finite = bool(np.isfinite(joints).all() and np.isfinite(state.base_position).all()
-                      and np.isfinite(state.base_quaternion_xyzw).all() and np.isfinite(state.object_poses).all())
+                      and np.isfinite(state.base_quaternion_xyzw).all() and np.isfinite(state.object_poses).all()
+                      and math.isfinite(time_s))
+        if self._target is None and finite:
+            self._target = np.array(joints, dtype=float)  # hold what is measured until told more
+        clock = ""  # what is wrong with the state's time, if anything
+        if not finite:
+            dt = 0.0
+        elif self._last_time is None:
+            dt, self._last_time = 0.0, time_s
+        else:
+            dt = time_s - self._last_time
+            # a jump or a step back is held for this tick and not played; the clock goes on from it
+            # (a restarted bridge counts from 0 again)
+            clock = "time jumped" if dt > MAX_TIME_STEP_S else "time ran backwards" if dt < 0 else ""
+            dt = dt if not clock else 0.0
+            self._last_time = time_s
         self.robot_stopped = bool(state.stopped)
         if self.robot_stopped and self.phase == RUNNING:
             self.phase, self._rejoin = PAUSED, True  # before the motion's time moves on
@@ -264,6 +280,8 @@ class ControllerCore:
         frame, c_cf, iterations, outcome, reason = 0.0, math.nan, (0, 0), "hold", self.hold_reason
         if not finite:
             reason = "non-finite state"
+        elif clock:
+            reason = clock
         elif self.robot_stopped:
             self._target[:] = joints  # after the reset the robot holds where it stopped
             reason = "robot stopped"
@@ -286,11 +304,26 @@ class ControllerCore:
             reason = self.phase
         hold = outcome == "hold"
         model_id = self.model_id
-        command = CommandMessage(state.seq, self._target, model_id, hold)
+        # no finite state yet: the measured NaN itself, which the bridge rejects and holds on
+        target = self._target if self._target is not None else np.asarray(joints, dtype=float)
+        command = CommandMessage(state.seq, target, model_id, hold)
         weighting = self.controller.weighting if self.controller is not None else None
         d_man = weighting.d_man_mean if weighting is not None and outcome != "hold" else math.nan
-        record = TickRecord(state.seq, float(state.time_s), self.phase, frame, c_cf, time.perf_counter() - start,
+        record = TickRecord(state.seq, time_s, self.phase, frame, c_cf, time.perf_counter() - start,
                             iterations, outcome, reason, model_id[:16], d_man)
+        return command, record
+
+    def fail_safe(self, state: StateMessage, reason: str) -> tuple[CommandMessage, TickRecord]:
+        """The answer to ``state`` when its tick raised: hold the last target (or, before any, what
+        is measured, where it is finite), the motion paused, with ``reason``."""
+        if self.phase == RUNNING:
+            self.phase = PAUSED
+        # before any target: what is measured, even if not finite (the bridge rejects a NaN command
+        # and holds; any made-up posture would move the robot)
+        target = self._target if self._target is not None else np.asarray(state.joint_positions, dtype=float)
+        command = CommandMessage(state.seq, target, self.model_id, True)
+        record = TickRecord(state.seq, math.nan, self.phase, 0.0, math.nan, 0.0, (0, 0), "hold", reason,
+                            self.model_id[:16])
         return command, record
 
     def _take_pending(self, state: StateMessage) -> None:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import collections
 import logging
 import math
-import queue
 import threading
 import time
 import uuid
@@ -32,7 +31,7 @@ from controller.config import ControllerConfig
 from controller.core import ControllerCore, TickRecord
 from controller.kernels import warm_up
 from motionmesh.errors import MotionMeshError
-from motionmesh.model_artifact import MeshModel, artifact_id, load_model
+from motionmesh.model_artifact import MAX_MODEL_BYTES, MeshModel, artifact_id, load_model
 from motionmesh.realtime import raise_priority, realtime_loop, yielding_to_the_loop
 from motionmesh.wire import WireError, decode_json, decode_state, encode_command, encode_json, keys
 from motionmesh.wire.queries import MODEL_ASK_PERIOD_S, ask_for_newest_model, wait_for_meta
@@ -52,6 +51,9 @@ RESTART_GAP = 200
 STATS_WINDOW = 12000
 #: Where the newest misses began, kept for telemetry (where to look in a run's logs).
 MISSES_KEPT = 20
+#: Models waiting for the model thread at most: a newer one pushes the oldest out (the newest is
+#: the one to run), so a flood of models holds at most this many in memory.
+MODELS_QUEUED = 2
 
 
 class Statistics:
@@ -127,7 +129,12 @@ class ControllerService:
         self.stop_event = threading.Event()
         self.records: collections.deque = collections.deque(maxlen=4096)
         self.stats = Statistics()
-        self._models: queue.Queue = queue.Queue()
+        self._models: collections.deque = collections.deque(maxlen=MODELS_QUEUED)
+        self._model_ready = threading.Event()
+        #: what went wrong, by kind: messages refused (foreign keys, oversize models, models that
+        #: do not decode) and errors caught on the tick, per exception class; each service loop
+        #: goes on
+        self.faults: collections.Counter = collections.Counter()
         self._model_sub = None  # models from the learning service (None: a model file)
         self.priority: str | None = None  # the scheduling the tick's thread got (raise_priority)
         self._threads: list[threading.Thread] = []
@@ -160,7 +167,8 @@ class ControllerService:
             self._command = session.declare_publisher(keys.robot_command(config.robot), express=True)
             import zenoh
 
-            self._states = session.declare_subscriber(keys.robot_state(config.robot), zenoh.handlers.RingChannel(1))
+            self._state_key = keys.robot_state(config.robot)
+            self._states = session.declare_subscriber(self._state_key, zenoh.handlers.RingChannel(1))
             for target in (self._telemetry_loop, self._model_loop):
                 thread = threading.Thread(target=target, daemon=True, name=target.__name__)
                 thread.start()
@@ -192,6 +200,9 @@ class ControllerService:
                     sample = self._states.recv()
                 except Exception:  # undeclared on stop, or the session closed
                     break
+                if str(sample.key_expr) != self._state_key:  # a wildcard's put: not our bridge's state
+                    self.faults["foreign_keys"] += 1
+                    continue
                 try:
                     state = decode_state(sample.payload.to_bytes(), expected)
                 except WireError:
@@ -199,7 +210,11 @@ class ControllerService:
                     continue
                 if last_seq is not None and last_seq - RESTART_GAP < state.seq < last_seq:
                     continue  # an old state, overtaken (far older: a restarted bridge counting anew)
-                command, record = core.tick(state)  # a repeated state is answered again (a bridge waiting)
+                try:
+                    command, record = core.tick(state)  # a repeated state is answered again (a bridge waiting)
+                except Exception as exc:  # noqa: BLE001 - no state may end the loop: hold, say why
+                    self.faults[f"tick: {type(exc).__name__}"] += 1
+                    command, record = core.fail_safe(state, f"error: {type(exc).__name__}")
                 publish(encode_command(command))
                 self.stats.note_states(last_seq, state.seq)
                 last_seq = state.seq
@@ -220,6 +235,7 @@ class ControllerService:
                        "edges_in_cost": None if running is None else running.edges_in_cost,
                        **summary, **self.stats.counts(),
                        "bad_states": bad_states,
+                       "faults": dict(self.faults),
                        "priority": self.priority,
                        "error": self.error}
             if newest is not None:
@@ -244,35 +260,65 @@ class ControllerService:
             newest = record
         return bad_states, newest
 
+    def _take_model(self, key_expr, payload, key: str) -> None:
+        """A model's sample or reply (a Zenoh thread): queued for the model thread if it is on our
+        own key and no larger than a model may be, checked before its bytes are copied."""
+        if str(key_expr) != key:
+            self.faults["foreign_keys"] += 1
+            return
+        if len(payload) > MAX_MODEL_BYTES:
+            self.faults["models_oversize"] += 1
+            return
+        self._models.append(payload.to_bytes())
+        self._model_ready.set()
+
     def _subscribe_models(self, session) -> None:
         key = keys.model(self.config.robot, self.config.task)
-        self._model_sub = session.declare_subscriber(key, lambda sample: self._models.put(sample.payload.to_bytes()))
-        ask_for_newest_model(session, self.config.robot, self.config.task, self._models.put)
+        self._model_key = key
+        self._model_sub = session.declare_subscriber(key, lambda s: self._take_model(s.key_expr, s.payload, key))
+        self._ask_for_model()
+
+    def _ask_for_model(self) -> None:
+        latest = keys.model_latest(self.config.robot, self.config.task)
+        ask_for_newest_model(self._session, self.config.robot, self.config.task,
+                             lambda reply: self._take_model(reply.key_expr, reply.payload, latest), raw=True)
 
     def _model_loop(self) -> None:
         offered, asked = False, time.monotonic()
         while not self.stop_event.is_set():
-            try:
-                data = self._models.get(timeout=0.2)
-            except queue.Empty:
+            if not self._model_ready.wait(0.2):
                 if (self._model_sub is not None and not offered
                         and time.monotonic() - asked >= MODEL_ASK_PERIOD_S):
-                    ask_for_newest_model(self._session, self.config.robot, self.config.task, self._models.put)
+                    self._ask_for_model()
                     asked = time.monotonic()
                 continue
-            try:
-                model_id = artifact_id(data)
-                if model_id == self.core.model_id:
-                    continue
-                with yielding_to_the_loop():  # tens of ms of Python: the ticks get the GIL back within 0.2 ms
-                    self.core.offer(MeshModel.from_bytes(data, "a published model"), model_id=model_id)
-                offered = True
-                self.error = None
-            except MotionMeshError as exc:
-                self.error = f"model refused: {exc}"
-                log.warning(self.error)
+            self._model_ready.clear()
+            while self._models:
+                try:
+                    data = self._models.popleft()
+                except IndexError:
+                    break
+                try:
+                    model_id = artifact_id(data)
+                    if model_id == self.core.model_id:
+                        continue
+                    with yielding_to_the_loop():  # tens of ms of Python: the ticks get the GIL back within 0.2 ms
+                        self.core.offer(MeshModel.from_bytes(data, "a published model"), model_id=model_id)
+                    offered = True
+                    self.error = None
+                except MotionMeshError as exc:
+                    self.faults["models_refused"] += 1
+                    self.error = f"model refused: {exc}"
+                    log.warning(self.error)
+                except Exception as exc:  # noqa: BLE001 - no model may end this thread: later ones must be taken
+                    self.faults[f"model: {type(exc).__name__}"] += 1
+                    self.error = f"model refused: {type(exc).__name__}: {str(exc)[:200]}"
+                    log.warning(self.error)
 
     def _on_control(self, query) -> None:
+        if str(query.key_expr) != keys.controller_control(self.config.name):
+            self.faults["foreign_keys"] += 1
+            return
         try:
             request = decode_json(query.payload.to_bytes() if query.payload is not None else b"", "control request")
             reply = self.core.request(str(request.get("action")))

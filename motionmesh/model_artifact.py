@@ -519,8 +519,52 @@ def _payload_size(header: Any) -> int | None:
         return None
 
 
+#: The largest model a decoder takes, bytes (the box model is 15 MB; a 10-minute task at 200 Hz
+#: with 500 edges about 1.5 GB would be no task this tool learns from a few demonstrations).
+MAX_MODEL_BYTES = 512 * 2**20
+#: The largest JSON header, bytes (names, metadata, a scenario file of at most 64 kB).
+MAX_HEADER_BYTES = 4 * 2**20
+#: The deepest nesting of the header's JSON (ours is 4 deep; Python's parser recurses per level).
+MAX_HEADER_DEPTH = 32
+
+
+def _depth(text: str) -> int:
+    """How deep ``text``'s JSON nests, counted on its brackets outside strings (before parsing:
+    a deeply nested header must not reach the recursive parser)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for char in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif char == "\\":
+                escaped = True
+            elif char == '"':
+                in_string = False
+        elif char == '"':
+            in_string = True
+        elif char in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif char in "]}":
+            depth -= 1
+    return deepest
+
+
 def _decode(data: bytes, source: str) -> MeshModel:
+    """The model in ``data``; every failure, whatever the bytes, a :class:`ModelFileError`."""
+    try:
+        return _decode_checked(data, source)
+    except ModelFileError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - hostile bytes must not raise anything else
+        raise ModelFileError(f"{source}: inconsistent model file ({type(exc).__name__}: {str(exc)[:200]})") from None
+
+
+def _decode_checked(data: bytes, source: str) -> MeshModel:
     n = len(data)
+    if n > MAX_MODEL_BYTES:
+        raise ModelFileError(f"{source}: {n} bytes, more than a model may have ({MAX_MODEL_BYTES} bytes)")
     if n == 0:
         raise ModelFileError(f"{source}: empty file, not a motionmesh model")
     if n < len(MAGIC):
@@ -536,6 +580,9 @@ def _decode(data: bytes, source: str) -> MeshModel:
         raise ModelFileError(
             f"{source}: unsupported model schema version {version} (supported: {_supported()})"
         )
+    if header_len > MAX_HEADER_BYTES:
+        raise ModelFileError(f"{source}: inconsistent model file: a {header_len}-byte header (at most "
+                             f"{MAX_HEADER_BYTES})")
     header_end = _PREFIX.size + header_len
     if header_end + _DIGEST_SIZE > n:
         raise ModelFileError(
@@ -544,8 +591,9 @@ def _decode(data: bytes, source: str) -> MeshModel:
     # The header is parsed before the checksum is checked only to tell truncation (size
     # short of what the header describes) from tampering; nothing is used unless it passes.
     try:
-        header = json.loads(data[_PREFIX.size : header_end].decode("utf-8"))
-    except (UnicodeDecodeError, ValueError):
+        text = data[_PREFIX.size : header_end].decode("utf-8")
+        header = json.loads(text) if _depth(text) <= MAX_HEADER_DEPTH else None
+    except (UnicodeDecodeError, ValueError, RecursionError):
         header = None
     payload = _payload_size(header) if isinstance(header, dict) else None
     expected = None if payload is None else header_end + payload + _DIGEST_SIZE
@@ -573,7 +621,7 @@ def _decode(data: bytes, source: str) -> MeshModel:
         return _build(header, arrays, version)
     except ModelFileError as exc:
         raise ModelFileError(f"{source}: {exc}") from None
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
         raise ModelFileError(f"{source}: inconsistent model file: missing or malformed field {exc}") from None
 
 

@@ -320,3 +320,36 @@ def test_no_motion_starts_on_its_own_while_the_robot_is_stopped(robot, box_model
     assert core.phase == "idle" and record.reason == "robot stopped"
     core.tick(states.state())
     assert core.phase == "running"  # the start it waited for, once the robot was reset
+
+
+def test_a_state_whose_time_is_not_finite_or_jumps_is_held_and_the_motion_does_not_move_on(core, robot, box_model):
+    """A NaN time raised on main (and nothing caught it); a time of 1e6 jumped the motion to done.
+    Now each is held for its tick with its reason, the motion's time stands still, and the
+    clock goes on from the next state."""
+    from dataclasses import replace as with_
+
+    states = Robot(robot, box_model)
+    core.offer(box_model)
+    core.tick(states.state())
+    core.request("start")
+    for _ in range(30):
+        core.tick(states.state())
+    at = core.motion_time_s
+    for time_s, said in ((float("nan"), "non-finite state"), (1e6, "time jumped"), (0.0, "time ran backwards")):
+        command, record = core.tick(with_(states.state(), time_s=time_s))
+        assert command.hold and record.reason == said and np.isfinite(command.joint_positions).all()
+        assert core.phase == "running" and core.motion_time_s == at
+    states.seq = 2  # the clock goes on from where the last state put it: 0.0, then this one's 0.01 s
+    _, record = core.tick(states.state())
+    assert record.outcome != "hold" and core.motion_time_s == pytest.approx(at + 0.01 * core.speed)
+
+
+def test_a_first_state_that_is_not_finite_is_answered_with_no_made_up_posture(core, robot, box_model):
+    states = Robot(robot, box_model)
+    joints = states.joints.copy()
+    joints[4] = np.nan
+    command, record = core.tick(states.state(joints))
+    assert record.reason == "non-finite state" and command.hold
+    assert np.isnan(command.joint_positions[4])  # the bridge rejects it and holds: nothing moves
+    command, _ = core.tick(states.state())
+    np.testing.assert_array_equal(command.joint_positions, states.joints)

@@ -977,3 +977,39 @@ def test_save_to_a_bare_file_name_writes_in_the_current_directory(tmp_path, monk
     monkeypatch.chdir(tmp_path)
     assert save_model(golden_model_v1(), "m.mmm") == Path("m.mmm")
     assert (tmp_path / "m.mmm").read_bytes() == golden_bytes(1)
+
+
+def _resealed(header_text: str, payload: bytes = b"") -> bytes:
+    """A model file of ``header_text`` and ``payload`` with a valid checksum: what anyone can
+    make (the sha256 detects corruption, not intent)."""
+    import struct
+
+    header = header_text.encode()
+    body = struct.pack("<8sHQ", b"MMESHMDL", 1, len(header)) + header + payload
+    return body + hashlib.sha256(body).digest()
+
+
+@pytest.mark.parametrize("header, payload", [
+    ("[" * 100_000 + "]" * 100_000, b""),  # nested past Python's recursion limit
+    ('{"arrays": [["edges", "<i8", [' + "9" * 30 + ", 2]]]}", b""),  # a shape that overflows
+    ('{"arrays": [["edges", "<i8", [4611686018427387904, 0]]]}', b""),  # too big to reshape
+    ('{"arrays": [["edges", "<i8", [1, 2]]], "robot": 1}', bytes(16)),  # fields of the wrong type
+    ('{"arrays": [["edges", "<i8", [1, 2]]]}', bytes(16)),  # fields missing
+    ('{"arrays": "x"}', b""),
+    ("[]", b""),
+    ('{"arrays": [["edges", "<i8", [1, 2]]], "metadata": ' + "[" * 40 + "]" * 40 + "}", bytes(16)),  # too deep
+])
+def test_a_resealed_hostile_model_is_a_model_file_error(header, payload):
+    with pytest.raises(ModelFileError) as error:
+        MeshModel.from_bytes(_resealed(header, payload), "a published model")
+    assert str(error.value).startswith("a published model: ") and "\n" not in str(error.value)
+
+
+def test_a_model_larger_than_any_model_or_with_a_huge_header_is_refused_before_it_is_parsed():
+    import struct
+
+    from motionmesh.model_artifact import MAX_HEADER_BYTES
+
+    data = struct.pack("<8sHQ", b"MMESHMDL", 1, MAX_HEADER_BYTES + 1) + bytes(MAX_HEADER_BYTES + 64)
+    with pytest.raises(ModelFileError, match="header"):
+        MeshModel.from_bytes(data)

@@ -139,7 +139,7 @@ def test_a_controller_up_before_the_learning_service_runs_its_model_once_it_come
         while controller.core.meta is None and time.monotonic() < deadline:
             time.sleep(0.05)
         time.sleep(2.5)  # it has asked (for 2 s), and found no learning service
-        assert controller.core.model is None and controller._models.empty()
+        assert controller.core.model is None and not controller._models
         learning_thread, learning_errors = _run(learning.run, "learning")
         bridge_thread.join(60)
     finally:
@@ -181,3 +181,44 @@ def test_a_bridge_waiting_for_a_model_repeats_its_first_state_at_20_hz_not_as_fa
     finally:
         bridge.backend.shutdown()
     assert 2 <= len(heard) <= 1.0 / WAIT_REPEAT_S + 2 and set(heard) == {0}
+
+
+def test_hostile_models_and_a_wildcard_put_leave_the_model_thread_taking_the_next_valid_model(box_model, hub):
+    """A model whose header nests past the recursion limit and one with a shape too big to exist,
+    each re-sealed (a valid sha256), raised on main before anything checked them and ended the
+    controller's model thread for good; a model put on a wildcard key reached the subscriber.
+    Now each is refused and counted, and the valid model that follows is taken."""
+    from tests.test_model_artifact import _resealed
+
+    endpoint, session = hub
+    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=0.1, wait_for_controller_s=60),
+                              connect=endpoint)
+    controller = ControllerService(ControllerConfig(start_at_s=0.0), connect=endpoint)
+    status = {}
+    bridge_thread, bridge_errors = _run(lambda: status.update(bridge.run()), "bridge")
+    ctl_thread, ctl_errors = _run(controller.run, "controller")
+    key = keys.model("hrp4", "box")
+    try:
+        deadline = time.monotonic() + 30
+        while controller._model_sub is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.0)  # routed
+        hostile = [_resealed("[" * 100_000 + "]" * 100_000),
+                   _resealed('{"arrays": [["edges", "<i8", [4611686018427387904, 0]]]}')]
+        for data in hostile:
+            session.put(key, data)
+            time.sleep(0.5)
+        session.put("motionmesh/models/hrp4/*", box_model.to_bytes())  # matches our key, names no task
+        time.sleep(1.0)
+        assert controller.core.model is None
+        session.put(key, box_model.to_bytes())
+        bridge_thread.join(60)
+    finally:
+        controller.stop()
+        bridge.stop()
+        ctl_thread.join(10)
+        bridge_thread.join(10)
+        bridge.backend.shutdown()
+    assert not bridge_errors and not ctl_errors, (bridge_errors, ctl_errors)
+    assert controller.core.model_id == box_model.model_id and status["commands_applied"] == 20
+    assert controller.faults["models_refused"] == 2 and controller.faults["foreign_keys"] == 1

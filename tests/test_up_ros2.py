@@ -23,10 +23,14 @@ def model_file(box_model, tmp_path_factory):
 @pytest.mark.parametrize("mode, velocity_scale", [("rmw_zenoh", None), ("zenoh_bridge", 1.0)])
 def test_up_runs_a_full_box_motion_on_a_ros2_control_robot(mode, velocity_scale, model_file, box_model, tmp_path,
                                                            capsys):
-    config = None
+    # the stand-in robot is a Python process beside five others on two cores: descheduled for
+    # more than the default 0.1 s it looked silent and tripped the run (the silence trip has its
+    # own test, tests/test_ros2_backend.py)
+    config = tmp_path / "services.toml"
+    text = "[bridge.ros2]\nstate_timeout_s = 0.5\n"
     if velocity_scale is not None:  # the default quarter speed in one mode, full speed in the other
-        config = tmp_path / "services.toml"
-        config.write_text(f"[bridge.ros2]\nvelocity_scale = {velocity_scale}\n")
+        text += f"velocity_scale = {velocity_scale}\n"
+    config.write_text(text)
     peer = Peer(tmp_path, mode, "--lockstep")
     endpoint = free_endpoint()
     said = {}
@@ -37,7 +41,7 @@ def test_up_runs_a_full_box_motion_on_a_ros2_control_robot(mode, velocity_scale,
 
     settings = UpSettings(model=str(model_file), lockstep=True, backend="ros2", ros2_mode=mode,
                           ros2_connect=peer.endpoint, endpoint=endpoint, out=str(tmp_path / "run"), quiet=True,
-                          config=None if config is None else str(config))
+                          config=str(config))
     summary = json.loads(run_up(settings, on_watch=operator).read_text())
     seen = peer.stop()
     assert said == {"status": 0}

@@ -45,12 +45,14 @@ def token_alive(session, key: str, timeout_s: float = 0.5) -> bool:
     return any(reply.ok is not None for reply in session.liveliness().get(key, timeout=timeout_s))
 
 
-def ask_for_newest_model(session, robot: str, task: str, take, timeout_s: float = 2.0) -> None:
+def ask_for_newest_model(session, robot: str, task: str, take, timeout_s: float = 2.0, raw: bool = False) -> None:
     """Ask the learning service for the newest model of (``robot``, ``task``) without waiting:
-    ``take(bytes)`` gets each reply on a Zenoh thread. Asking on a closing session does nothing."""
+    ``take(bytes)`` gets each reply on a Zenoh thread (``raw``: ``take(sample)``, the reply's
+    sample, to check its key and size before its bytes are copied). Asking on a closing session
+    does nothing."""
     def on_reply(reply):
         if reply.ok is not None:
-            take(reply.ok.payload.to_bytes())
+            take(reply.ok if raw else reply.ok.payload.to_bytes())
 
     try:
         session.get(keys.model_latest(robot, task), on_reply, timeout=timeout_s)
