@@ -35,6 +35,7 @@ view beside the controller's series, the joints grouped by limb, the events.
 from __future__ import annotations
 
 import bisect
+import math
 from pathlib import Path
 
 import numpy as np
@@ -132,6 +133,7 @@ class RunRecording:
 
         self._objects: list[str] = []
         self._states: list = []
+        self._newest_flushed: int | None = None  # the last flushed state's seq
         self._commands: dict[int, np.ndarray] = {}
         self._times: dict[int, float] = {}  # seq -> time_s, for the commands answering them
         self._last_mode: str | None = None
@@ -186,11 +188,19 @@ class RunRecording:
         self._ticks.append((float(time_s), float(frame), str(phase), str(model_id or "")))
 
     # -- the run ----------------------------------------------------------------------------
+    @property
+    def newest_seq(self) -> int | None:
+        """The newest recorded state's seq, or None before any."""
+        return self._states[-1].seq if self._states else self._newest_flushed
+
     def add_state(self, state) -> None:
         """A measured :class:`~motionmesh.wire.StateMessage` (repeated seqs are dropped); a
-        ``ValueError`` for one that does not fit the robot or the meta's objects."""
+        ``ValueError`` for one that does not fit the robot or the meta's objects, or whose seq or
+        time rerun cannot hold."""
         if self._states and state.seq <= self._states[-1].seq:
             return
+        if not 0 <= state.seq < 2**62 or not math.isfinite(state.time_s) or abs(state.time_s) > 1e9:
+            raise ValueError(f"a state's seq {state.seq} or time {state.time_s} is no robot's")
         if len(state.joint_positions) != len(self.robot.joint_names) or len(state.object_poses) != len(self._objects):
             raise ValueError(f"a state of {len(state.joint_positions)} joints and {len(state.object_poses)} objects, "
                              f"for {len(self.robot.joint_names)} and {len(self._objects)}")
@@ -275,6 +285,7 @@ class RunRecording:
         states, self._states = self._states[:split], self._states[split:]
         if not states:
             return
+        self._newest_flushed = states[-1].seq
         times = np.array([s.time_s for s in states], dtype=float)
         index = [rr.TimeColumn(TIMELINE, duration=times)]
         joints = np.array([s.joint_positions for s in states], dtype=float)

@@ -15,6 +15,8 @@ closes the file, which rerun's reader then reads whole.
 
 from __future__ import annotations
 
+import collections
+import functools
 import queue
 import threading
 import time
@@ -24,12 +26,22 @@ import zenoh
 from dataclasses import dataclass
 from pathlib import Path
 
-from motionmesh.errors import ConfigError, MotionMeshError
-from motionmesh.wire import WireError, decode_command, decode_json, decode_state, keys
+from motionmesh.errors import ConfigError
+from motionmesh.wire import decode_command, decode_json, decode_state, keys
 from motionmesh.wire.queries import MODEL_ASK_PERIOD_S, ask_for_newest_model, wait_for_meta
 from motionmesh.wire.session import open_session
 
 
+#: Messages waiting for the recording thread at most (20 s of a 200 Hz run's four streams): more
+#: are dropped and counted (``dropped``), so a flood cannot grow the recorder without bound.
+INBOX_SIZE = 16000
+#: The largest message taken, bytes, by kind (a state or command of a few hundred joints; a model
+#: as :data:`~motionmesh.model_artifact.MAX_MODEL_BYTES`); larger ones are dropped before their
+#: bytes are copied.
+MAX_MESSAGE_BYTES = 2**20
+#: The most a state's seq may move on from the last recorded one (10 min at 200 Hz): a seq that
+#: jumps further (2^64 - 1 from a hostile peer) is no state of this run's robot.
+MAX_SEQ_JUMP = 120_000
 #: How long the recorder waits for the learning service's answer before it says it is alive, s
 #: (``up`` starts the robot's clock then: a model that came after the run's first states, on a
 #: loaded machine, drew the mesh from later on; the ask's own timeout is 2 s).
@@ -94,8 +106,11 @@ class RecorderService:
         self.robot = load_robot(config.robot)
         self.connect, self.zenoh_config = connect, zenoh_config
         self.stop_event = threading.Event()
-        self._inbox: queue.Queue = queue.Queue()
+        self._inbox: queue.Queue = queue.Queue(maxsize=INBOX_SIZE)
         self.bad_messages = 0
+        #: messages refused, by why: ``foreign_keys``, ``oversize``, ``dropped`` (a full inbox), and
+        #: per kind and exception class those that did not record (``bad_messages`` counts these)
+        self.faults: collections.Counter = collections.Counter()
         self.recording = None
         self.has_model = False  # a model drawn as the distance mesh (asked for until one is)
         self._model_answered = threading.Event()
@@ -109,18 +124,14 @@ class RecorderService:
 
         session = open_session(self.connect, config_file=self.zenoh_config)
         try:
-            robot, put = self.config.robot, self._inbox.put
-            subscribers = [
-                session.declare_subscriber(keys.robot_state(robot), lambda s: put(("state", s.payload.to_bytes()))),
-                session.declare_subscriber(keys.robot_command(robot), lambda s: put(("command", s.payload.to_bytes()))),
-                session.declare_subscriber(keys.robot_status(robot), lambda s: put(("status", s.payload.to_bytes()))),
-                session.declare_subscriber(keys.controller_telemetry(self.config.controller),
-                                           lambda s: put(("telemetry", s.payload.to_bytes()))),
-                session.declare_subscriber(keys.model(robot, self.config.task),
-                                           lambda s: put(("model", s.payload.to_bytes()))),
-                session.liveliness().declare_subscriber(keys.ALIVE_ALL, lambda s: put(
-                    ("alive", (str(s.key_expr), s.kind == zenoh.SampleKind.PUT)))),
-            ]
+            robot = self.config.robot
+            streams = {"state": keys.robot_state(robot), "command": keys.robot_command(robot),
+                       "status": keys.robot_status(robot), "telemetry": keys.controller_telemetry(self.config.controller),
+                       "model": keys.model(robot, self.config.task)}
+            subscribers = [session.declare_subscriber(key, functools.partial(self._hear, kind, key))
+                           for kind, key in streams.items()]
+            subscribers.append(session.liveliness().declare_subscriber(keys.ALIVE_ALL, lambda s: self._put(
+                ("alive", (str(s.key_expr), s.kind == zenoh.SampleKind.PUT)))))
             # asked first: the recording's setup may take seconds on a loaded machine, and a reply
             # that came after the run's last message would be lost
             self._ask_for_the_newest_model(session)
@@ -149,21 +160,47 @@ class RecorderService:
                 self.recording.close()
         finally:
             session.close()
-        return {"out": str(self.out), "states": self.recording.states_recorded, "bad_messages": self.bad_messages}
+        return {"out": str(self.out), "states": self.recording.states_recorded, "bad_messages": self.bad_messages,
+                "faults": dict(self.faults)}
+
+    def _hear(self, kind: str, key: str, sample) -> None:
+        """A sample on a Zenoh thread: onto the inbox if it is on its stream's own key and of a
+        size its kind may have (checked before its bytes are copied)."""
+        from motionmesh.model_artifact import MAX_MODEL_BYTES
+
+        if str(sample.key_expr) != key:  # a wildcard or a prefix put: not the stream's own
+            self.faults["foreign_keys"] += 1
+            return
+        if len(sample.payload) > (MAX_MODEL_BYTES if kind == "model" else MAX_MESSAGE_BYTES):
+            self.faults["oversize"] += 1
+            return
+        self._put((kind, sample.payload.to_bytes()))
+
+    def _put(self, item) -> None:
+        try:
+            self._inbox.put_nowait(item)
+        except queue.Full:
+            self.faults["dropped"] += 1
 
     def _ask_for_the_newest_model(self, session) -> None:
         """The learning service's newest model, its reply to the inbox (no wait)."""
-        def take(data: bytes) -> None:
-            self._inbox.put(("model", data))
+        latest = keys.model_latest(self.config.robot, self.config.task)
+
+        def take(sample) -> None:
+            self._hear("model", latest, sample)
             self._model_answered.set()
 
-        ask_for_newest_model(session, self.config.robot, self.config.task, take)
+        ask_for_newest_model(session, self.config.robot, self.config.task, take, raw=True)
 
     def _take(self, kind: str, data: bytes) -> None:
         recording = self.recording
         try:
             if kind == "state":
-                recording.add_state(decode_state(data))
+                state = decode_state(data)
+                newest = recording.newest_seq
+                if newest is not None and state.seq > newest + MAX_SEQ_JUMP:
+                    raise ValueError(f"a state's seq {state.seq} jumps from {newest}")
+                recording.add_state(state)
             elif kind == "command":
                 recording.add_command(decode_command(data))
             elif kind == "status":
@@ -180,7 +217,8 @@ class RecorderService:
                 self.has_model = True
             else:
                 recording.add_telemetry(decode_json(data, "telemetry"))
-        except (WireError, MotionMeshError, TypeError, ValueError, KeyError):
+        except Exception as exc:  # noqa: BLE001
             # a malformed message or model, or one whose fields are not what they should be (any
-            # Zenoh peer may publish on the endpoint): counted, never recorded, never fatal
+            # Zenoh peer may publish on the endpoint): counted by kind, never recorded, never fatal
             self.bad_messages += 1
+            self.faults[f"{kind}: {type(exc).__name__}"] += 1

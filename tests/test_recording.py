@@ -375,3 +375,34 @@ def test_the_recorder_counts_messages_it_cannot_record_and_goes_on(robot, tmp_pa
     assert service.bad_messages == 5
     service.recording.close()
     assert len(read_recording(service.out)["/transforms/base"]["Transform3D:translation"]) == 1
+
+
+def test_one_hostile_message_of_each_kind_is_counted_and_the_recorder_goes_on(robot, tmp_path):
+    """Each of these ended the recorder on main: telemetry whose tick is a list (AttributeError),
+    JSON nested past the parser's recursion (RecursionError), a state of seq 2^64 - 1 (rerun
+    cannot hold it: the file was lost at close), then a state that jumps far ahead (every later
+    state would be dropped as old). Now each is counted by kind, and the run's states record."""
+    from motionmesh.wire import encode_json, encode_state
+    from recorder.service import RecorderService
+
+    service = RecorderService(tmp_path / "run.rrd")
+    service.recording = RunRecording(service.out, robot)
+    service.recording.set_meta({"objects": []})
+    n = len(robot.joint_names)
+
+    def state(seq):
+        return StateMessage(seq, seq * 0.005, np.zeros(n), np.zeros(n), [0, 0, 0.75], [0, 0, 0, 1.0], np.zeros((0, 7)))
+
+    service._take("state", encode_state(state(0)))
+    for kind, data in (("telemetry", encode_json({"tick": ["time_s"]})),
+                       ("status", b'{"schema": 1, "mode": ' + b"[" * 100_000 + b"]" * 100_000 + b"}"),
+                       ("telemetry", b"[" * 100_000),
+                       ("state", encode_state(state(2**64 - 1))),
+                       ("state", encode_state(state(10**9)))):
+        service._take(kind, data)
+    assert service.bad_messages == 5, service.faults
+    assert service.faults["telemetry: AttributeError"] == 1 and service.faults["state: ValueError"] == 2
+    for seq in range(1, 4):
+        service._take("state", encode_state(state(seq)))
+    service.recording.close()
+    assert len(read_recording(service.out)["/transforms/base"]["Transform3D:translation"]) == 4

@@ -185,6 +185,8 @@ def decode_json(data, what: str = "message") -> dict:
         message = json.loads(bytes(data).decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as exc:
         raise WireError(f"{what} is not JSON: {exc}") from None
+    except RecursionError:  # nested past the parser's recursion: a hostile peer's
+        raise WireError(f"{what} is not JSON this build reads (nested too deep)") from None
     if not isinstance(message, dict):
         raise WireError(f"{what} must be a JSON object, got {type(message).__name__}")
     if message.get("schema") != WIRE_VERSION:
