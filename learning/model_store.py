@@ -19,7 +19,7 @@ import re
 from pathlib import Path
 
 from motionmesh.atomic_file import write_atomic
-from motionmesh.errors import ModelFileError
+from motionmesh.errors import ConfigError, ModelFileError
 from motionmesh.model_artifact import MeshModel, load_model
 
 _VERSION_FILE = re.compile(r"^(\d+)-([0-9a-f]{12})\.mmm$")
@@ -33,7 +33,16 @@ class ModelStore:
         self.root.mkdir(parents=True, exist_ok=True)
 
     def _folder(self, robot: str, task: str) -> Path:
-        return self.root / robot / task
+        """The folder of (robot, task), inside the store whatever the names (``..``, a ``/``, a
+        wildcard are no robot's or task's: a :class:`~motionmesh.errors.ConfigError`)."""
+        from motionmesh.config import check_task_name
+
+        check_task_name(robot, "a robot's name")
+        check_task_name(task, "a task's name")
+        folder = (self.root / robot / task).resolve()
+        if not folder.is_relative_to(self.root.resolve()):  # a link out of the store
+            raise ConfigError(f"{robot}/{task} lies outside the model store {self.root}")
+        return folder
 
     def index(self, robot: str, task: str) -> list[dict]:
         """The versions of (robot, task), oldest first; model files the index missed (a kill
@@ -44,8 +53,14 @@ class ModelStore:
         if path.is_file():
             try:
                 entries = json.loads(path.read_text())
-            except ValueError:
+            except (ValueError, RecursionError):
                 entries = []  # rebuilt from the files below
+        if not isinstance(entries, list):
+            entries = []
+        # only entries naming a version file of this folder: an index edited to name another file
+        # serves nothing
+        entries = [e for e in entries if isinstance(e, dict) and isinstance(e.get("file"), str)
+                   and _VERSION_FILE.match(e["file"]) and isinstance(e.get("version"), int)]
         listed = {e["file"] for e in entries}
         for file in sorted(folder.glob("*.mmm")) if folder.is_dir() else []:
             match = _VERSION_FILE.match(file.name)

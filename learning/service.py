@@ -18,6 +18,7 @@ import collections
 import logging
 import queue
 import threading
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,15 @@ log = logging.getLogger(__name__)
 MAX_SCENARIO_BYTES = 65536
 #: The settings a job may override (``motionmesh learn``'s options).
 JOB_SETTINGS = ("n_states", "n_iter", "min_covar")
+#: The largest job message, bytes (a scenario file of at most MAX_SCENARIO_BYTES and a list of files).
+MAX_JOB_BYTES = 4 * MAX_SCENARIO_BYTES
+#: The most demonstration files a job names.
+MAX_JOB_FILES = 1000
+
+
+#: Jobs waiting for the worker at most: more are refused at once ("busy"), so a flood of jobs
+#: holds no memory and no thread.
+JOBS_QUEUED = 8
 
 
 @dataclass(frozen=True)
@@ -42,9 +52,25 @@ class LearningConfig:
 
     Attributes:
         store: the model store's folder.
+        demos_root: a job's demonstrations must lie under this folder (resolved, links
+            followed): a job names no other path on this machine, and its reply says nothing of
+            what lies outside it. Default: the service's working directory; ``up`` gives its run's
+            demonstrations' folder.
+        jobs_per_minute: jobs taken per minute at most, whoever sends them (a query carries no
+            sender: per-user limits are the router's ACL); more are refused until the minute
+            has passed.
     """
 
     store: str = "models"
+    demos_root: str = "."
+    jobs_per_minute: int = 30
+
+    def __post_init__(self):
+        from motionmesh.errors import ConfigError
+
+        if isinstance(self.jobs_per_minute, bool) or not 1 <= self.jobs_per_minute <= 10_000:
+            raise ConfigError(f"the learning service's jobs_per_minute must be within 1 and 10000, "
+                              f"got {self.jobs_per_minute!r}")
 
 
 class LearningService:
@@ -55,7 +81,13 @@ class LearningService:
         self.store = ModelStore(config.store)
         self.connect, self.zenoh_config = connect, zenoh_config
         self.stop_event = threading.Event()
-        self._jobs: queue.Queue = queue.Queue()
+        self.demos_root = Path(config.demos_root).resolve()
+        self._jobs: queue.Queue = queue.Queue(maxsize=JOBS_QUEUED)
+        self._taken: collections.deque = collections.deque()  # when the last minute's jobs were taken
+        #: the newest model's bytes per (robot, task), by its store file: a query for it reads and
+        #: encodes nothing again
+        self._latest: dict = {}
+        self.faults: collections.Counter = collections.Counter()
         #: jobs refused when sent, by reason kind: ``malformed`` (our one-line error) or
         #: ``internal`` (anything else a hostile job raised: answered and counted, never raised
         #: into Zenoh's callback thread)
@@ -85,16 +117,62 @@ class LearningService:
 
     # -- queryables ---------------------------------------------------------------------------
     def _on_latest(self, query) -> None:
-        parts = str(query.key_expr).split("/")  # motionmesh/models/<robot>/<task>/latest
-        if len(parts) != 5 or "*" in parts[2] or "*" in parts[3]:
-            return  # a wildcard query: nothing to answer
-        model = self.store.latest(parts[2], parts[3])
-        if model is not None:
-            query.reply(query.key_expr, model.to_bytes(), attachment=encode_json(self._header(model)))
+        from motionmesh.config import check_task_name
+        from motionmesh.errors import ConfigError
+
+        key = str(query.key_expr)
+        parts = key.split("/")  # motionmesh/models/<robot>/<task>/latest
+        try:
+            if len(parts) != 5 or parts[:2] != ["motionmesh", "models"] or parts[4] != "latest":
+                raise ConfigError("not a latest key")
+            robot, task = check_task_name(parts[2]), check_task_name(parts[3])  # no wildcard, no "..", no "."
+        except ConfigError:
+            self.faults["foreign_keys"] += 1  # a wildcard, or a key that is no robot's and task's
+            return
+        try:
+            newest = self._newest(robot, task)
+        except Exception as exc:  # noqa: BLE001 - a damaged store answers nothing, and is said
+            self.faults[f"latest: {type(exc).__name__}"] += 1
+            log.warning("newest model of %s/%s not served: %s", robot, task, exc)
+            return
+        if newest is not None:
+            data, header = newest
+            query.reply(keys.model_latest(robot, task), data, attachment=encode_json(header))
+
+    def _newest(self, robot: str, task: str):
+        """(bytes, header) of the store's newest model of (robot, task), cached by its file."""
+        entries = self.store.index(robot, task)
+        if not entries:
+            return None
+        cached = self._latest.get((robot, task))
+        if cached is not None and cached[0] == entries[-1]["file"]:
+            return cached[1]
+        model = self.store.latest(robot, task)
+        if model is None:
+            return None
+        newest = (model.to_bytes(), self._header(model))
+        self._latest[(robot, task)] = (entries[-1]["file"], newest)
+        return newest
 
     def _on_job(self, query) -> None:
+        if str(query.key_expr) != keys.learning_jobs():
+            self.faults["foreign_keys"] += 1
+            return
+        now = time.monotonic()
+        while self._taken and now - self._taken[0] > 60.0:
+            self._taken.popleft()
+        if len(self._taken) >= self.config.jobs_per_minute:
+            self.jobs_refused["rate"] += 1
+            query.reply(query.key_expr, encode_json({"ok": False, "error": f"busy: more than "
+                                                     f"{self.config.jobs_per_minute} jobs this minute"}))
+            return
+        if query.payload is not None and len(query.payload) > MAX_JOB_BYTES:
+            self.jobs_refused["malformed"] += 1
+            query.reply(query.key_expr, encode_json({"ok": False, "error": f"a job is at most {MAX_JOB_BYTES} bytes"}))
+            return
         try:
-            job = self._check_job(decode_json(query.payload.to_bytes() if query.payload is not None else b"", "job"))
+            job = self._check_job(decode_json(query.payload.to_bytes() if query.payload is not None else b"", "job"),
+                                  self.demos_root)
         except (WireError, MotionMeshError) as exc:
             self.jobs_refused["malformed"] += 1
             query.reply(query.key_expr, encode_json({"ok": False, "error": str(exc)}))
@@ -104,12 +182,18 @@ class LearningService:
             log.warning("job refused: %s: %s", type(exc).__name__, exc)
             query.reply(query.key_expr, encode_json({"ok": False, "error": f"job refused ({type(exc).__name__})"}))
             return
-        self._jobs.put(job)
+        try:
+            self._jobs.put_nowait(job)
+        except queue.Full:
+            self.jobs_refused["busy"] += 1
+            query.reply(query.key_expr, encode_json({"ok": False, "error": f"busy: {JOBS_QUEUED} jobs wait already"}))
+            return
+        self._taken.append(now)
         self._publish_progress(job["job"], state="queued")
         query.reply(query.key_expr, encode_json({"ok": True, "job": job["job"]}))
 
     @staticmethod
-    def _check_job(request: dict) -> dict:
+    def _check_job(request: dict, demos_root: Path) -> dict:
         from learning.demos.loader import find_demonstration_files
         from learning.settings import load_learn_settings
         from motionmesh.config import check_task_name, known_scenarios, scenario_from_text, shipped_scenarios
@@ -137,6 +221,13 @@ class LearningService:
         if not isinstance(demos, (str, list)) or not demos:
             raise MotionMeshError("a job needs 'demos': a folder or a list of demonstration files")
         paths = [demos] if isinstance(demos, str) else [str(p) for p in demos]
+        if len(paths) > MAX_JOB_FILES or not all(isinstance(p, str) and 0 < len(p) < 4096 for p in paths):
+            raise MotionMeshError(f"a job's demos are a folder or at most {MAX_JOB_FILES} files")
+        for path in paths:  # before anything looks at them: the reply says nothing of other paths
+            resolved = Path(path).resolve()
+            if not resolved.is_relative_to(demos_root):
+                raise MotionMeshError(f"a job's demonstrations must lie under the service's demos root "
+                                      f"({demos_root}); {path!r} does not")
         if not find_demonstration_files(paths):
             raise MotionMeshError(f"no demonstration files in {', '.join(paths)}")
         settings = request.get("settings", {}) or {}
@@ -157,10 +248,15 @@ class LearningService:
             except queue.Empty:
                 continue
             try:
+                import zenoh
+
                 model = self._train(job)
                 entry = self.store.add(model)
+                # blocking: a 15 MB model on a busy link waits for room instead of being dropped
+                # without a word (a controller that misses it anyway asks for the newest)
                 self._session.put(keys.model(model.robot, model.scenario), model.to_bytes(),
-                                  attachment=encode_json(self._header(model, entry["version"])))
+                                  attachment=encode_json(self._header(model, entry["version"])),
+                                  congestion_control=zenoh.CongestionControl.BLOCK)
                 self._publish_progress(job["job"], state="done", version=entry["version"], model_id=model.model_id)
             except MotionMeshError as exc:
                 self._publish_progress(job["job"], state="failed", error=str(exc))

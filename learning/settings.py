@@ -12,6 +12,13 @@ from motionmesh.config import config_dir, file_from_toml
 from motionmesh.errors import ConfigError
 
 
+#: The most HMM states a model may have: the paper's tasks take 10 to 20, our rule one per 0.4 s
+#: (a minute-long task: 150); more is a job that would hold the learning service for hours.
+MAX_STATES = 200
+#: The most Baum-Welch iterations (the left-right initialisation converges within ~20).
+MAX_ITERATIONS = 1000
+
+
 @dataclass(frozen=True)
 class LearnSettings:
     """How demonstrations become a model (paper sec. II-B).
@@ -75,6 +82,9 @@ class LearnSettings:
                 raise ConfigError(f"learning settings: {name} must be a finite number, got {value!r}")
         if self.n_states != "auto" and self.n_states < 0 or self.n_iter < 1 or self.min_covar <= 0:
             raise ConfigError("learning settings: n_states >= 0, n_iter >= 1 and min_covar > 0 are required")
+        if self.n_states != "auto" and self.n_states > MAX_STATES or self.n_iter > MAX_ITERATIONS:
+            raise ConfigError(f"learning settings: at most {MAX_STATES} states and {MAX_ITERATIONS} iterations "
+                              f"(a job of 10^6 states would hold the service for days)")
         if self.time_base not in TIME_BASES:
             raise ConfigError("learning settings: time_base must be 'normalized', 'absolute' or 'aligned', "
                               f"not {self.time_base!r}")

@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import zenoh
 
 from motionmesh.errors import MotionMeshError
 
@@ -74,14 +75,19 @@ def test_a_hostile_job_is_answered_with_our_error_counted_and_never_raised(tmp_p
     demos = tmp_path / "demos"
     demos.mkdir()
     (demos / "a.bvh").write_text("")
+    from learning.service import LearningConfig
+
     service = LearningService.__new__(LearningService)  # the job path alone: no session, no store
-    service.jobs_refused = collections.Counter()
-    service._jobs, service._publish_progress = SimpleNamespace(put=lambda job: None), lambda *a, **k: None
+    service.config, service.demos_root = LearningConfig(jobs_per_minute=10_000), tmp_path.resolve()
+    service.jobs_refused, service.faults, service._taken = collections.Counter(), collections.Counter(), \
+        collections.deque()
+    service._jobs = SimpleNamespace(put_nowait=lambda job: None)
+    service._publish_progress = lambda *a, **k: None
     rng, answers = random.Random(1), []
     for _ in range(300):
         payload = json.dumps(_job(rng, str(demos))).encode() if rng.random() < 0.9 else bytes(
             rng.randrange(256) for _ in range(rng.randrange(64)))
-        query = SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda p=payload: p), key_expr="k",
+        query = SimpleNamespace(payload=zenoh.ZBytes(payload), key_expr="motionmesh/learning/jobs",
                                 reply=lambda key, data: answers.append(json.loads(data)))
         service._on_job(query)  # raises nothing, whatever came
     assert len(answers) == 300

@@ -42,7 +42,7 @@ def test_a_model_written_without_its_index_entry_is_found_and_a_damaged_one_skip
 def service(tmp_path):
     endpoint = _free_endpoint()
     hub = open_session(connect="", listen=endpoint)
-    service = LearningService(LearningConfig(store=str(tmp_path / "store")), connect=endpoint)
+    service = LearningService(LearningConfig(store=str(tmp_path / "store"), demos_root=str(tmp_path)), connect=endpoint)
     thread, errors = _run(service.run, "learning")
     client = open_session(connect=endpoint)
     deadline = time.monotonic() + 20
@@ -74,12 +74,18 @@ def test_latest_answers_the_stores_newest_model_to_a_late_joiner(service, box_mo
 @pytest.mark.parametrize("job, reason", [
     (b"not json", "not JSON"),
     ({"scenario": "box"}, "needs 'demos'"),
-    ({"demos": "/nonexistent", "scenario": "box"}, "no such file or folder"),
-    ({"demos": ".", "scenario": "dance"}, "unknown scenario"),
+    ({"demos": "{tmp}/missing", "scenario": "box"}, "no such file or folder"),
+    ({"demos": "/nonexistent", "scenario": "box"}, "must lie under the service's demos root"),
+    ({"demos": "/etc/passwd", "scenario": "box"}, "must lie under the service's demos root"),  # exists: not said
+    ({"demos": "../../etc", "scenario": "box"}, "must lie under the service's demos root"),
+    ({"demos": "{tmp}", "scenario": "dance"}, "unknown scenario"),
+    ({"demos": "{tmp}", "scenario": "box", "settings": {"n_states": 1_000_000}}, "at most 200 states"),
 ])
-def test_a_bad_job_is_refused_with_its_reason(service, job, reason):
+def test_a_bad_job_is_refused_with_its_reason(service, job, reason, tmp_path):
     _, client = service
-    payload = job if isinstance(job, bytes) else encode_json(job)
+    (tmp_path / "a.bvh").write_text("")  # a demonstration file under the service's demos root
+    payload = job if isinstance(job, bytes) else encode_json({k: v.replace("{tmp}", str(tmp_path)) if isinstance(v, str)
+                                                              else v for k, v in job.items()})
     (sample,) = _ask(client, keys.learning_jobs(), payload)
     reply = decode_json(sample.payload.to_bytes())
     assert reply["ok"] is False and reason in reply["error"]
@@ -147,3 +153,51 @@ def test_learning_service_add_serves_a_model_learned_offline(box_model, tmp_path
         out, _ = service.communicate(timeout=20)
         hub.close()
     assert f"{path} is hrp4/box version 1" in out
+
+
+@pytest.mark.parametrize("key", ["motionmesh/models/../../latest", "motionmesh/models/hrp4/../latest",
+                                 "motionmesh/models/*/*/latest", "motionmesh/models/hrp4/**/latest"])
+def test_a_latest_query_on_a_key_that_is_no_robots_and_tasks_is_counted_and_answers_nothing(service, box_model, key):
+    learning, client = service
+    learning.store.add(box_model)
+    assert _ask(client, key, timeout_s=1.0) == []
+    assert learning.faults["foreign_keys"] >= 1
+    (sample,) = _ask(client, keys.model_latest("hrp4", "box"))  # the store's own still answers
+    assert MeshModel.from_bytes(sample.payload.to_bytes()).model_id == box_model.model_id
+
+
+def test_the_store_refuses_names_that_leave_it(tmp_path):
+    from motionmesh.errors import ConfigError
+
+    store = ModelStore(tmp_path / "store")
+    for robot, task in (("..", ".."), ("hrp4", "../x"), ("hrp4", "*")):
+        with pytest.raises(ConfigError):
+            store.latest(robot, task)
+
+
+def test_jobs_beyond_the_queue_or_the_rate_are_refused_at_once(tmp_path):
+    import collections
+    from types import SimpleNamespace
+
+    import zenoh
+
+    from learning.service import JOBS_QUEUED
+
+    (tmp_path / "a.bvh").write_text("")
+    service = LearningService(LearningConfig(store=str(tmp_path / "store"), demos_root=str(tmp_path),
+                                             jobs_per_minute=JOBS_QUEUED + 2))
+    service._publish_progress = lambda *a, **k: None
+    answers = []
+    job = encode_json({"demos": str(tmp_path), "scenario": "box"})
+    def send(count):
+        for _ in range(count):
+            service._on_job(SimpleNamespace(payload=zenoh.ZBytes(job), key_expr=keys.learning_jobs(),
+                                            reply=lambda key, data: answers.append(decode_json(data))))
+
+    send(JOBS_QUEUED + 1)  # the last finds the queue full
+    while not service._jobs.empty():
+        service._jobs.get_nowait()  # the worker took them
+    send(3)  # two more this minute, then the rate
+    assert [a["ok"] for a in answers] == [True] * JOBS_QUEUED + [False, True, True, False], answers
+    assert service.jobs_refused == collections.Counter({"busy": 1, "rate": 1})
+    assert "busy" in answers[JOBS_QUEUED]["error"] and "this minute" in answers[-1]["error"]

@@ -63,7 +63,7 @@ def test_a_job_carries_its_task_by_content_and_a_bad_one_is_refused(tmp_path, fo
     demos.mkdir()
     (demos / "a.bvh").write_text("")  # found as a demonstration file: enough for the job's check
     text = write_task(tmp_path).read_text()
-    job = LearningService._check_job({"demos": str(demos), "scenario": "lift_box", "scenario_toml": text})
+    job = LearningService._check_job({"demos": str(demos), "scenario": "lift_box", "scenario_toml": text}, tmp_path)
     assert job["scenario"] == "lift_box" and job["scenario_toml"] == text  # not known to the service: its text is
     for bad, said in (({"scenario": "lift_box"}, "unknown scenario 'lift_box'"),
                       ({"scenario": "other", "scenario_toml": text}, "names its task 'lift_box', not 'other'"),
@@ -71,7 +71,7 @@ def test_a_job_carries_its_task_by_content_and_a_bad_one_is_refused(tmp_path, fo
                       ({"scenario": "lift_box", "scenario_toml": "x" * 70000}, "at most 65536 bytes"),
                       ({"scenario": "a/b", "scenario_toml": text}, "must be 1 to 64 letters, digits")):
         with pytest.raises(MotionMeshError, match=said):
-            LearningService._check_job({"demos": str(demos), **bad})
+            LearningService._check_job({"demos": str(demos), **bad}, tmp_path)
 
 
 @pytest.mark.parametrize("job, said", [
@@ -90,7 +90,7 @@ def test_a_hostile_job_is_one_line_and_never_replaces_a_shipped_task(tmp_path, j
     demos.mkdir()
     (demos / "a.bvh").write_text("")
     with pytest.raises(MotionMeshError) as error:
-        LearningService._check_job({"demos": str(demos), **job})
+        LearningService._check_job({"demos": str(demos), **job}, tmp_path)
     assert said in str(error.value) and "\n" not in str(error.value)
 
 

@@ -191,10 +191,10 @@ def cmd_learning_service(args) -> int:
 
     from motionmesh.model_artifact import load_model
 
-    config = service_config(args, "learning", LearningConfig, store=args.store)
+    config = service_config(args, "learning", LearningConfig, store=args.store, demos_root=args.demos_root)
     models = [(path, load_model(path)) for path in args.add]  # every file checked before the store changes
     service = LearningService(config, connect=args.connect, zenoh_config=args.zenoh_config)
-    print(f"learning service: store {config.store}", flush=True)
+    print(f"learning service: store {config.store}; jobs' demonstrations under {service.demos_root}", flush=True)
     for path, model in models:
         entry = service.store.add(model)
         print(f"learning service: {path} is {model.robot}/{model.scenario} version {entry['version']}", flush=True)
@@ -577,6 +577,9 @@ def add_parsers(sub, formatter) -> None:
                            formatter_class=formatter)
     config_option(learn, "learning")
     learn.add_argument("--store", default=None, metavar="DIR", help="the model store's folder (default: models)")
+    learn.add_argument("--demos-root", default=None, metavar="DIR",
+                       help="jobs' demonstrations must lie under this folder, and nothing else on this machine "
+                            "is read or said to exist (default: the working directory)")
     learn.add_argument("--robot", action="append", default=[], type=robot_argument, metavar="NAME|PATH",
                        help="also learn for this robot (repeatable): the path of a robot folder, which jobs then "
                             "name by its robot's name (the shipped robots need none)")

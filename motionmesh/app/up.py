@@ -406,8 +406,10 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
 
             ModelStore(store).add(model)
         robot_arg = robot_argv(settings.robot)  # a robot folder given by path: each service gets the folder
+        demos = Path(settings.demos if settings.demos is not None else out / "demos").resolve()
+        root = demos if settings.demos is None or demos.is_dir() else demos.parent  # the job's demonstrations only
         supervisor.start("learning", ["learning-service", "--store", str(store), "--robot", robot_arg,
-                                      *configs["learning"], *wire["learning"]])
+                                      "--demos-root", str(root), *configs["learning"], *wire["learning"]])
         # answering before the others ask it for the newest model (a recorder that asked first
         # drew the mesh from 1.4 s on instead of 0.5 s)
         supervisor.wait_until_alive(hub, "learning", SERVICE_START_TIMEOUT_S)
