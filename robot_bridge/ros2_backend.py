@@ -102,6 +102,10 @@ class Ros2Config:
             (:mod:`robot_bridge.carried_object`); ``none``: it stays where the scene puts it and
             whether it is held is unknown (the controller then reaches for it all along).
         period_s: the robot's control period (``joint_state_broadcaster``'s publish period).
+        velocity_clock: what the velocity clamp's time is: ``wall`` (default: a robot's states come
+            in real time, and a flood of them must not let it move faster) or ``stamps`` (the
+            JointStates' own stamps: a simulated robot whose clock waits for each command, as the
+            stand-in's ``--lockstep``, runs faster than the wall clock).
     """
 
     mode: str = "rmw_zenoh"
@@ -121,8 +125,11 @@ class Ros2Config:
     object_pose_topic: str = ""
     object_tracking: str = "hands"
     period_s: float = DEFAULT_PERIOD_S
+    velocity_clock: str = "wall"
 
     def __post_init__(self):
+        if self.velocity_clock not in ("wall", "stamps"):
+            raise ConfigError(f"the ros2 velocity_clock must be wall or stamps, got {self.velocity_clock!r}")
         if self.mode not in ros2_wire.MODES:
             raise ConfigError(f"the ros2 mode must be one of {', '.join(ros2_wire.MODES)}, got {self.mode!r}")
         optional = (self.imu_topic, self.odometry_topic, self.object_pose_topic)  # "" for none
@@ -195,7 +202,9 @@ class Ros2Backend(RobotBackend):
         self.odometry = SoleOdometry(robot)
         self.fault: str | None = None  # why the backend tripped a hold (robot_silent)
         self.counts = {"joint_states": 0, "joint_states_malformed": 0, "commands_sent": 0, "commands_withheld": 0,
-                       "robot_silent": 0, "base_sensor_malformed": 0, "joint_states_without_attachment": 0}
+                       "robot_silent": 0, "base_sensor_malformed": 0, "joint_states_without_attachment": 0,
+                       "joint_states_not_finite": 0}
+        self._period_wall: float | None = None  # when the last period's JointState was taken (monotonic s)
         self._newest = _Newest()
         #: the base's sensors: topic -> (message type, decoder, the newest decoded value or None)
         self._base_sensors = {topic: [msgtype, decode, None] for topic, msgtype, decode in (
@@ -240,6 +249,9 @@ class Ros2Backend(RobotBackend):
             self._command = self._command_layout(first)
             self._publisher = self._session.declare_publisher(self.command_key, express=True)
             self._measured = self._to_state(first, 0)  # the soles stand where this posture puts them
+            if not _finite(self._measured):
+                raise Ros2RobotError("the robot's first JointState is not finite (NaN or inf): nothing is sent to a "
+                                     "robot whose posture is not known")
         except Exception:
             self._close()
             raise
@@ -247,8 +259,12 @@ class Ros2Backend(RobotBackend):
     def _on_activate(self) -> None:
         self._seq = 0
         self.fault = None
+        self._period_wall = None
         msg = self._take(block_s=None) or self._newest.msg
-        self._measured = self._to_state(msg, 0)
+        measured = self._to_state(msg, 0)
+        if not _finite(measured):
+            raise Ros2RobotError("the robot's JointState is not finite (NaN or inf) at activation: nothing is sent")
+        self._measured = measured
         self.safety.reset(posture=self._measured.joint_positions, restart_seq=True)
         self.safety.observe_state(self._seq)
 
@@ -281,14 +297,31 @@ class Ros2Backend(RobotBackend):
                 self.fault = (f"robot_silent: no {ros2_wire.JOINT_STATE} for {self.config.state_timeout_s:g} s")
                 self.safety.trip("robot_silent", self.fault)
             return  # no new period: the bridge waits again
+        stamp_before = self._measured_stamp_ns
         try:
-            self._measured = self._to_state(msg, self._seq + 1)
+            measured = self._to_state(msg, self._seq + 1)
         except JointsMissing as exc:  # the robot stopped reporting a joint: hold, as if silent
             if self.fault is None:
                 self.fault = (f"joints_missing: the robot stopped reporting {_listed(exc.missing)} "
                               f"after state {self._seq}")
                 self.safety.trip("joints_missing", self.fault)
             return
+        if not _finite(measured):  # a sensor's NaN would blind the watch's trips: hold, as if silent
+            self.counts["joint_states_not_finite"] += 1
+            if self.fault is None:
+                self.fault = f"state_not_finite: the robot's state after {self._seq} is not finite"
+                self.safety.trip("state_not_finite", self.fault)
+            return
+        self._measured = measured
+        # the velocity clamp is per wall-clock time: a flood of JointStates (each a period) must not
+        # multiply the speed the clamp allows
+        now = time.monotonic()
+        if self.config.velocity_clock == "stamps":
+            elapsed = (msg.stamp_ns - stamp_before) * 1e-9
+        else:
+            elapsed = now - self._period_wall if self._period_wall is not None else self.period_s
+        self._period_wall = now
+        self.safety.set_elapsed(elapsed)
         self._seq += 1
         self.safety.observe_state(self._seq)
 
@@ -312,8 +345,17 @@ class Ros2Backend(RobotBackend):
     # -- internals ------------------------------------------------------------------------------
     def _on_joint_state(self, sample) -> None:
         newest = self._newest
-        if self.config.mode == "rmw_zenoh" and sample.attachment is None:
-            newest.missing_attachment += 1  # as rmw_zenoh's own subscribers, take it anyway: it is the robot's
+        if self.config.mode == "rmw_zenoh":
+            # as rmw_zenoh's own subscribers: a sample without a valid attachment is no ROS 2
+            # publisher's (a peer beside the robot's), dropped and counted
+            try:
+                if sample.attachment is None:
+                    raise ros2_wire.Ros2WireError("no attachment")
+                ros2_wire.parse_rmw_attachment(sample.attachment.to_bytes())
+            except ros2_wire.Ros2WireError:
+                with newest.cond:
+                    newest.missing_attachment += 1
+                return
         try:
             msg = ros2_wire.decode_joint_state(sample.payload.to_bytes())
         except ros2_wire.Ros2WireError:
@@ -435,7 +477,28 @@ class Ros2Backend(RobotBackend):
         slots = np.array([self.command_joints.index(r) for r in self.robot_names])
         others = np.array([i for i, j in enumerate(self.command_joints) if j not in model_slot], dtype=int)
         held = np.array([msg.positions[reported[self.command_joints[i]]] for i in others], dtype=float)
+        bad = [self.command_joints[i] for i, v in zip(others, held) if not np.isfinite(v)]
+        if bad:
+            raise Ros2RobotError(f"the robot reports {_listed(bad)} (held where measured: the model does not drive "
+                                 f"them) as not finite: nothing is sent")
+        limits = self._urdf_limits()
+        outside = [self.command_joints[i] for i, v in zip(others, held) if self.command_joints[i] in limits
+                   and not limits[self.command_joints[i]][0] <= v <= limits[self.command_joints[i]][1]]
+        if outside:
+            raise Ros2RobotError(f"the robot reports {_listed(outside)} (held where measured: the model does not "
+                                 f"drive them) beyond their URDF limits: nothing is sent")
         return slots, others, held
+
+    def _urdf_limits(self) -> dict[str, tuple[float, float]]:
+        """Position limits of the URDF's 1-dof joints by the robot's names for them (the passive
+        ones too), rad."""
+        from motionmesh.robots.registry import _full_model
+
+        model = _full_model(self.robot.urdf_path)
+        to_robot = {**{n: n for n in model.names}, **dict(self.config.joint_names)}
+        return {to_robot.get(name, name): (float(model.lowerPositionLimit[model.idx_qs[j]]),
+                                           float(model.upperPositionLimit[model.idx_qs[j]]))
+                for j, name in enumerate(model.names) if j > 1 and model.nqs[j] == 1}
 
     def _send(self, targets) -> None:
         if self.config.dry_run:
@@ -452,6 +515,11 @@ class Ros2Backend(RobotBackend):
         else:
             self._publisher.put(payload)
         self.counts["commands_sent"] += 1
+
+
+def _finite(state: RobotState) -> bool:
+    return bool(np.isfinite(state.joint_positions).all() and np.isfinite(state.joint_velocities).all()
+                and np.isfinite(state.base_position).all() and np.isfinite(state.base_quaternion_xyzw).all())
 
 
 def _listed(names: list[str], most: int = 5) -> str:

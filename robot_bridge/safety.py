@@ -14,7 +14,11 @@ Zenoh or in-process) and the motors. Per command it
   (``velocity_limit``): joint by joint, or (``uniform_velocity_clamp``) the whole step scaled
   down by its worst joint, which keeps the step's direction: the legs, which close a chain
   through the floor, then keep their soles together (joint by joint, a quarter of the limits
-  pulled a kinematic robot's soles 3.7 cm apart during the box motion).
+  pulled a kinematic robot's soles 3.7 cm apart during the box motion); and then so that the
+  step changes by at most ``acceleration_limit * period_s^2`` from the last applied step
+  (``acceleration_limit``: the robot's ``[limits.acceleration]``, the bounds the controller's own
+  steps keep, so that only a command the controller would never send is clamped), the position
+  limits still first.
   With ``position_margin_rad`` > 0 the targets are kept that far inside the limits (soft
   limits: a position servo overshoots a target on its hard limit by its tracking error); a
   target between a soft and a hard limit is moved in without being counted, only one beyond
@@ -53,7 +57,10 @@ RUNNING, HOLDING, STOPPED = "running", "holding", "stopped"
 #: Reasons a command is rejected (the command is dropped, the hold target stays).
 REJECT_REASONS = ("wrong_length", "malformed", "non_finite", "repeated_seq", "stale_seq", "future_seq", "estop")
 #: Reasons a command is modified but applied.
-CLAMP_REASONS = ("position_limit", "velocity_limit")
+CLAMP_REASONS = ("position_limit", "velocity_limit", "acceleration_limit")
+#: How far a step may pass the acceleration bound before it is clamped, rad: the controller's steps
+#: keep the same bound, up to rounding.
+ACCELERATION_SLACK_RAD = 1e-9
 #: Events that put the filter into hold without a command.
 EVENT_REASONS = ("watchdog", "estop_triggered")
 
@@ -89,6 +96,8 @@ class SafetyFilter:
         position_margin_rad: keep targets this far inside the joint limits, rad (0 = on them).
         uniform_velocity_clamp: scale a too fast step as a whole instead of joint by joint
             (module docstring).
+        acceleration_limit: bound the change of the step per period (module docstring): True
+            (default) with the robot's ``acceleration_limit``, rad/s^2, False for none.
     """
 
     def __init__(
@@ -101,6 +110,7 @@ class SafetyFilter:
         velocity_scale: float = 1.0,
         position_margin_rad: float = 0.0,
         uniform_velocity_clamp: bool = False,
+        acceleration_limit: bool = True,
     ):
         if not period_s > 0:
             raise ValueError(f"period_s must be > 0, got {period_s}")
@@ -122,6 +132,11 @@ class SafetyFilter:
         self.velocity_scale = float(velocity_scale)
         self.uniform_velocity_clamp = bool(uniform_velocity_clamp)
         self.max_step = np.array(robot.velocity_limit, dtype=float) * self.period_s * velocity_scale
+        accelerations = getattr(robot, "acceleration_limit", None)
+        self.max_step_change = (np.array(accelerations, dtype=float) * self.period_s ** 2
+                                if acceleration_limit and accelerations is not None else None)
+        self._last_step = np.zeros(self.n)  # the last applied change of the target, rad per period
+        self._step_fraction = 1.0  # of max_step allowed now (set_elapsed)
         self.counts: Counter[str] = Counter()
         self.last_reason: str | None = None
         self.last_accepted_seq: int | None = None
@@ -133,6 +148,13 @@ class SafetyFilter:
         self.mode = HOLDING  # until the first valid command
 
     # -- inputs -----------------------------------------------------------------------------
+    def set_elapsed(self, elapsed_s: float) -> None:
+        """The wall time since the last period, s, for a robot whose states are its clock: the next
+        command's step is bounded by the speed over that time (at most a period's), so that
+        states that come faster than the period do not let the robot move faster."""
+        fraction = min(max(float(elapsed_s) / self.period_s, 0.0), 1.0) if np.isfinite(elapsed_s) else 1.0
+        self._step_fraction = fraction
+
     def observe_state(self, seq: int) -> None:
         """The backend published the state ``seq``: commands are judged against it."""
         self.state_seq = int(seq)
@@ -174,15 +196,30 @@ class SafetyFilter:
         if np.any(beyond):
             reasons.append("position_limit")
             self._count("position_limit", f"joints {np.flatnonzero(beyond).tolist()}")
+        max_step = self.max_step * self._step_fraction if self._step_fraction < 1.0 else self.max_step
         if self.uniform_velocity_clamp:
             step = clipped - self._applied
-            worst = float(np.max(np.abs(step) / self.max_step))
+            worst = float(np.max(np.abs(step) / np.maximum(max_step, 1e-12)))
             limited = self._applied + step / worst if worst > 1.0 else clipped
         else:
-            limited = np.clip(clipped, self._applied - self.max_step, self._applied + self.max_step)
+            limited = np.clip(clipped, self._applied - max_step, self._applied + max_step)
         if np.any(limited != clipped):
             reasons.append("velocity_limit")
             self._count("velocity_limit", f"joints {np.flatnonzero(limited != clipped).tolist()}")
+        if self.max_step_change is not None:
+            step = limited - self._applied
+            bound = self.max_step_change + ACCELERATION_SLACK_RAD
+            change = step - self._last_step
+            if self.uniform_velocity_clamp:  # the change scaled as a whole: the step's direction kept
+                worst = float(np.max(np.abs(change) / bound))
+                ramped = self._applied + self._last_step + (change / worst if worst > 1.0 else change)
+            else:
+                ramped = self._applied + self._last_step + np.clip(change, -bound, bound)
+            ramped = np.clip(ramped, self.soft_lower, self.soft_upper)  # a limit before a smooth stop
+            if np.any(ramped != limited):
+                reasons.append("acceleration_limit")
+                self._count("acceleration_limit", f"joints {np.flatnonzero(ramped != limited).tolist()}")
+                limited = ramped
 
         self.counts["accepted"] += 1
         self._pending = limited
@@ -220,6 +257,7 @@ class SafetyFilter:
             self.state_seq = None
         if posture is not None:
             self._applied = self._hold_posture(posture, f"posture must be ({self.n},) finite")
+        self._last_step = np.zeros(self.n)
         self._pending = None
         self._idle_periods = 0
         self.mode = HOLDING
@@ -231,9 +269,11 @@ class SafetyFilter:
         ``watchdog_periods`` periods without a valid command switches to ``holding``.
         """
         if self._pending is not None:
+            self._last_step = self._pending - self._applied
             self._applied = self._pending
             self._pending = None
         else:
+            self._last_step[:] = 0.0  # the target stands: the next step starts from standstill
             self._idle_periods += 1
             # once it fires the mode is holding: it fires again only after a new valid command
             if self._idle_periods >= self.watchdog_periods and self.mode == RUNNING:

@@ -31,7 +31,7 @@ def test_its_joints_reach_the_targets_its_safety_filter_lets_through(robot, star
     np.testing.assert_allclose(state.joint_positions, kin.joint_angles(q))
     target = state.joint_positions.copy()
     k = robot.joint_names.index("R_ELBOW_P")
-    target[k] -= 0.004  # within a 5 ms step of its speed limit
+    target[k] -= 0.9 * robot.acceleration_limit[k] * 0.005 ** 2  # within a 5 ms step from standstill
     assert backend.write(target, state.seq)
     backend.step()
     moved = backend.read()

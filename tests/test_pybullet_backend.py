@@ -190,8 +190,10 @@ def test_write_goes_through_the_safety_filter(backend, hrp4):
     assert backend.safety.counts["repeated_seq"] == 1
     backend.step()
     applied = backend.safety.hold_target
-    assert applied[k] == pytest.approx(hrp4.half_sitting[k] - hrp4.velocity_limit[k] * 0.005)
+    # from standstill: the acceleration bound's step (under the velocity bound's)
+    assert applied[k] == pytest.approx(hrp4.half_sitting[k] - hrp4.acceleration_limit[k] * 0.005 ** 2, abs=1e-8)
     assert backend.safety.counts["position_limit"] == 1 and backend.safety.counts["velocity_limit"] == 1
+    assert backend.safety.counts["acceleration_limit"] == 1
     s = backend.read()
     assert backend.write(far, seq=s.seq)
     assert not backend.write(far, seq=s.seq + 1)  # a state not yet published

@@ -57,7 +57,8 @@ def peers(tmp_path):
 def _backend(robot, peer, mode, **config):
     """The backend against ``peer``; silence trips after 2 s (a loaded machine's stall is no
     silent robot) unless a test sets ``state_timeout_s``."""
-    config = {"connect_timeout_s": 10.0, "state_timeout_s": 2.0, **config}
+    # (a --lockstep peer's clock runs faster than the wall's: the velocity clamp takes its stamps)
+    config = {"connect_timeout_s": 10.0, "state_timeout_s": 2.0, "velocity_clock": "stamps", **config}
     return Ros2Backend(robot, Ros2Config(mode=mode, connect=peer.endpoint, **config))
 
 
@@ -182,13 +183,21 @@ def test_the_velocity_scale_slows_a_step_as_a_whole(robot):
     """A quarter of the limits, the step scaled as one: its direction (the legs' coordination) kept."""
     from robot_bridge.safety import SafetyFilter
 
-    safety = SafetyFilter(robot, 0.005, velocity_scale=0.25, uniform_velocity_clamp=True)
+    safety = SafetyFilter(robot, 0.005, velocity_scale=0.25, uniform_velocity_clamp=True, acceleration_limit=False)
     safety.reset(posture=robot.half_sitting)
     step = np.linspace(-1.0, 1.0, len(robot.joint_names)) * robot.velocity_limit * 0.005  # the limits' own
     verdict = safety.check(robot.half_sitting + step, None)
     moved = verdict.target - np.clip(robot.half_sitting, safety.soft_lower, safety.soft_upper)
     np.testing.assert_allclose(moved, step * 0.25, atol=1e-12)
     assert verdict.reasons == ("velocity_limit",)
+    # and from standstill the acceleration bound scales it as a whole too: the same direction
+    ramped = SafetyFilter(robot, 0.005, velocity_scale=0.25, uniform_velocity_clamp=True)
+    ramped.reset(posture=robot.half_sitting)
+    verdict = ramped.check(robot.half_sitting + step, None)
+    moved = verdict.target - np.clip(robot.half_sitting, ramped.soft_lower, ramped.soft_upper)
+    assert set(verdict.reasons) == {"velocity_limit", "acceleration_limit"}
+    np.testing.assert_allclose(moved / np.abs(moved).max(), step / np.abs(step).max(), atol=1e-9)
+    assert np.all(np.abs(moved) <= robot.acceleration_limit * 0.005 ** 2 + 1e-9)
 
 
 def test_an_imu_turns_the_tilt_trip_on(peers, robot):
@@ -286,3 +295,39 @@ def test_the_bridge_service_holds_a_silent_robot_says_why_and_still_stops(peers,
         peer.stop(by_itself=True)
     finally:
         hub.close()
+
+
+def test_a_flood_of_joint_states_does_not_let_the_robot_move_faster(peers, robot):
+    """Each JointState is a period: a robot (or a peer beside it) publishing ten times too fast
+    multiplied the velocity clamp's allowance on main. The clamp now counts wall time."""
+    peer = peers("rmw_zenoh", "--rate", "2000")
+    backend = _backend(robot, peer, "rmw_zenoh", velocity_clock="wall", velocity_scale=0.25)
+    chest = robot.joint_names.index("CHEST_Y")
+    with backend:
+        start = backend.read()
+        began, periods = time.monotonic(), 0
+        while time.monotonic() - began < 1.0:
+            state = backend.read()
+            target = state.joint_positions.copy()
+            target[chest] = robot.upper[chest]  # as far as it goes, every period
+            backend.write(target, state.seq)
+            backend.step()
+            periods += 1
+        elapsed = time.monotonic() - began
+        moved = backend.read().joint_positions[chest] - start.joint_positions[chest]
+    peer.stop()
+    allowed = 0.25 * robot.velocity_limit[chest] * elapsed
+    assert periods > 1.5 * elapsed / 0.005  # the states did come faster than the period
+    assert moved <= allowed * 1.1 + 0.25 * robot.velocity_limit[chest] * 0.005, (moved, allowed)
+
+
+def test_joint_states_without_rmw_zenohs_attachment_are_dropped(robot):
+    """On main they were taken (and counted): a peer beside the robot could feed the bridge."""
+    from types import SimpleNamespace
+
+    import zenoh
+
+    backend = Ros2Backend(robot, Ros2Config())
+    for attachment in (None, zenoh.ZBytes(b"short")):
+        backend._on_joint_state(SimpleNamespace(attachment=attachment, payload=zenoh.ZBytes(b"")))
+    assert backend._newest.missing_attachment == 2 and backend._newest.count == 0 and backend._newest.malformed == 0

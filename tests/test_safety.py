@@ -159,9 +159,10 @@ def test_with_hrp4_limits():
     f = SafetyFilter(robot, PERIOD)
     cmd = robot.upper + 1.0
     v = f.check(cmd, seq=0)
-    assert v.accepted and set(v.reasons) == {"position_limit", "velocity_limit"}
+    assert v.accepted and set(v.reasons) == {"position_limit", "velocity_limit", "acceleration_limit"}
     step = np.abs(v.target - robot.half_sitting)
     assert np.all(step <= robot.velocity_limit * PERIOD + 1e-12)
+    assert np.all(step <= robot.acceleration_limit * PERIOD ** 2 + 1e-9)  # from standstill
     assert np.all(v.target <= robot.upper) and np.all(v.target >= robot.lower)
 
 
@@ -363,3 +364,33 @@ def test_a_non_numeric_posture_is_a_value_error(toy):
     f = SafetyFilter(toy, PERIOD)
     with pytest.raises(ValueError):
         f.reset(posture=["x", 0.0, 0.0])
+
+
+def test_the_step_changes_at_most_by_the_acceleration_limit_per_period(toy):
+    """A command that would jump from standstill to full speed is ramped: each step changes by at
+    most a * dt^2 from the last applied one (clamped and counted); steps within it pass as sent,
+    and a hold brings the ramp back to standstill."""
+    robot = SimpleNamespace(**vars(toy), acceleration_limit=np.array([400.0, 400.0, 400.0]))  # 0.01 rad/period^2
+    f = SafetyFilter(robot, PERIOD)
+    v = f.check([0.05, 0.0, 0.0], seq=0)  # full speed at once
+    assert v.accepted and v.reasons == ("acceleration_limit",)
+    np.testing.assert_allclose(f.tick(), [0.01, 0.0, 0.0], atol=1e-8)
+    applied, step = 0.01, 0.01
+    for seq in range(1, 4):  # a ramp of 0.01 rad/period^2: as sent
+        step += 0.01
+        applied += step
+        v = f.check([applied, 0.0, 0.0], seq=seq)
+        assert v.reasons == () and f.tick()[0] == pytest.approx(applied)
+    v = f.check([applied - 0.04, 0.0, 0.0], seq=4)  # reversing at once: braked instead
+    assert v.reasons == ("acceleration_limit",)
+    assert f.tick()[0] == pytest.approx(applied + step - 0.01, abs=1e-8)
+    assert f.counts["acceleration_limit"] == 2
+    f.tick()  # no command: the target stands
+    v = f.check([f.hold_target[0] + 0.05, 0.0, 0.0], seq=5)
+    assert v.reasons == ("acceleration_limit",) and v.target[0] == pytest.approx(f.hold_target[0] + 0.01, abs=1e-8)
+
+
+def test_without_acceleration_limits_the_velocity_clamp_alone_bounds_a_step(toy):
+    robot = SimpleNamespace(**vars(toy), acceleration_limit=np.array([400.0, 400.0, 400.0]))
+    f = SafetyFilter(robot, PERIOD, acceleration_limit=False)
+    assert f.check([0.05, 0.0, 0.0], seq=0).reasons == ()

@@ -117,3 +117,70 @@ def test_a_seated_robot_is_watched_by_its_joints_not_by_soles_or_com_that_no_lon
     joints = standing.joint_positions.copy()
     joints[3] = robot.upper[3] + 0.06
     assert seated.observe(State(joints, slid.base_position, slid.base_quaternion_xyzw)).startswith("joint_beyond_limit")
+
+
+def _bowed(robot, standing, degrees: float) -> State:
+    """The base pitched ``degrees`` over ankles that keep the soles flat."""
+    joints = standing.joint_positions.copy()
+    for ankle in ("L_ANKLE_P", "R_ANKLE_P"):
+        joints[robot.joint_names.index(ankle)] -= np.radians(degrees)
+    return State(joints, standing.base_position, _about_y(degrees))
+
+
+def _com_outside_by(watch, state, metres: float) -> State:
+    """``state``, with the watch's support polygon moved along x so that the COM lies ``metres``
+    outside it (white box: the polygon is the soles' at the first state; moving the soles would
+    trip their slip first)."""
+    from motionmesh.support import signed_distance_to_polygon
+
+    q = watch.kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
+    com = watch.kin.center_of_mass(q)[:2]
+    polygon = watch._support.copy()
+    lo, hi = 0.0, 1.0  # shift ahead: the margin falls from inside to outside
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        if -signed_distance_to_polygon(com, polygon + [mid, 0.0]) < metres:
+            lo = mid
+        else:
+            hi = mid
+    watch._support = polygon + [(lo + hi) / 2, 0.0]
+    return state
+
+
+@pytest.mark.parametrize("trip", StateWatch.REASONS)
+def test_each_trip_fires_just_over_its_default_threshold_and_not_just_under(robot, standing, trip):
+    """Every threshold pinned at its default (TripLimits): 2 % under it nothing trips, 2 % over
+    it the trip fires. (A COM trip at ten times its limit, a sole-tilt trip at three, passed the
+    suite on main.)"""
+    limits = TripLimits()
+    threshold = getattr(limits, {"joint_beyond_limit": "joint_beyond_rad", "base_tilt": "tilt_deg",
+                                 "sole_tilt": "sole_tilt_deg", "sole_slip": "sole_slip_m",
+                                 "com_outside_support": "com_outside_m"}[trip])
+    for factor, fires in ((0.98, False), (1.02, True)):
+        # a made-up 35-degree bow swings the legs with the base: its soles and COM go far (those
+        # checks come after the base's tilt; relaxed here, they are not the subject)
+        others = {} if trip != "base_tilt" else {"com_outside_m": 10.0, "sole_slip_m": 10.0}
+        watch, safety = _watch(robot, **others)
+        watch.observe(standing)
+        value = threshold * factor
+        if trip == "joint_beyond_limit":
+            joints = standing.joint_positions.copy()
+            joints[5] = robot.upper[5] + value
+            state = State(joints, standing.base_position, standing.base_quaternion_xyzw)
+        elif trip == "base_tilt":
+            state = _bowed(robot, standing, value)
+        elif trip == "sole_tilt":  # the whole robot rocked about the soles' midpoint (the origin)
+            from scipy.spatial.transform import Rotation
+
+            rocked = Rotation.from_quat(_about_y(value)).apply(standing.base_position)
+            state = State(standing.joint_positions, rocked, _about_y(value))
+        elif trip == "sole_slip":
+            state = State(standing.joint_positions, standing.base_position + [value, 0.0, 0.0],
+                          standing.base_quaternion_xyzw)
+        else:
+            state = _com_outside_by(watch, standing, value)
+        reason = watch.observe(state)
+        if fires:
+            assert reason is not None and reason.startswith(trip) and safety.mode == STOPPED, (factor, reason)
+        else:
+            assert reason is None and safety.mode != STOPPED, (factor, reason)

@@ -27,7 +27,8 @@ def test_up_runs_a_full_box_motion_on_a_ros2_control_robot(mode, velocity_scale,
     # more than the default 0.1 s it looked silent and tripped the run (the silence trip has its
     # own test, tests/test_ros2_backend.py)
     config = tmp_path / "services.toml"
-    text = "[bridge.ros2]\nstate_timeout_s = 0.5\n"
+    # (and its lockstep clock runs faster than the wall's: the velocity clamp takes its stamps' time)
+    text = "[bridge.ros2]\nstate_timeout_s = 0.5\nvelocity_clock = \"stamps\"\n"
     if velocity_scale is not None:  # the default quarter speed in one mode, full speed in the other
         text += f"velocity_scale = {velocity_scale}\n"
     config.write_text(text)

@@ -624,7 +624,24 @@ def _attach_negative_values(argv: list[str], option: str = "--object-offset", sh
     return out
 
 
+def die_with_parent() -> None:
+    """A service ``up`` started (``MOTIONMESH_DIE_WITH`` names up's pid) gets SIGTERM when up dies,
+    even by SIGKILL (Linux's parent-death signal), and ends at once if up is gone already."""
+    parent = os.environ.pop("MOTIONMESH_DIE_WITH", None)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM))
+    if str(os.getppid()) != parent:  # up died before the signal was set
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        die_with_parent()
     parser = build_parser()
     args = parser.parse_args(_attach_negative_values(sys.argv[1:] if argv is None else list(argv)))
     warnings.showwarning = _one_line_warnings

@@ -9,8 +9,12 @@ The supervisor (this process):
    has it learn the scenario from generated demonstrations (or ``--demos``): a job on the wire;
 3. starts the robot bridge (PyBullet, the model's scene) and the controller, which gets the
    model from the learning service and starts the motion at robot time 0.5 s;
-4. restarts a service that dies (counted in ``summary.json``'s ``restarts``); a restarted
-   controller joins the motion at the robot's current time; the run goes on;
+4. restarts a service that dies (counted in ``summary.json``'s ``restarts``), after a backoff
+   that doubles with each restart of the last minute; a restarted controller joins the motion at
+   the robot's current time; the run goes on. A service restarted :data:`MAX_RESTARTS_PER_MINUTE`
+   times within a minute is a storm: up stops the robot (an estop) and ends the run, the reason
+   in ``summary.json``'s ``ended``. SIGTERM and SIGINT do the same. Each service runs in its own
+   process group and gets a parent-death signal, so up killed with SIGKILL takes them along;
 5. records the robot's states from the wire and, when the bridge's duration is over, writes
    ``DIR/summary.json``: the reproduction's metrics, the controller's and the bridge's counters,
    and whether the task succeeded; each service's log is in ``DIR/logs/``.
@@ -24,6 +28,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -41,6 +46,15 @@ from motionmesh.wire.session import DEFAULT_ENDPOINT, open_session
 TAIL_S = 1.0
 #: How long a stopping service gets before it is killed, s.
 STOP_GRACE_S = 5.0
+#: A service's first restart waits this long, each further one of the last minute twice as long
+#: (at most :data:`RESTART_BACKOFF_MAX_S`), s: a message that kills a service at once must not
+#: become a storm of restarts.
+RESTART_BACKOFF_S = 0.5
+RESTART_BACKOFF_MAX_S = 8.0
+#: Restarts of one service within a minute that end the run, the robot stopped.
+MAX_RESTARTS_PER_MINUTE = 5
+#: The environment variable that tells a service which process it must die with.
+DIE_WITH_PARENT_ENV = "MOTIONMESH_DIE_WITH"
 #: How long the recorder gets, stopped last: it writes what it has queued, which on a loaded
 #: machine can be most of the run (killed after 5 s, it left files without rerun's footer), s.
 RECORDER_GRACE_S = 120.0
@@ -170,6 +184,8 @@ class _Service:
     process: subprocess.Popen | None = None
     restarts: int = 0
     exits: list = field(default_factory=list)
+    restarted_at: list = field(default_factory=list)  # when, monotonic s
+    due: float | None = None  # when the dead service is started again (its backoff)
 
     def last_line(self) -> str:
         """The last line its log says (``""``: none yet)."""
@@ -189,6 +205,7 @@ class Supervisor:
         self.services: dict[str, _Service] = {}
         self.killed: list[str] = []  # the services stop_all had to kill
         self._stopping = False
+        self.storm: str | None = None  # why the run must end: a service restarted too often
 
     def say(self, text: str) -> None:
         if not self.settings.quiet:
@@ -201,22 +218,38 @@ class Supervisor:
 
     def _spawn(self, service: _Service) -> None:
         log = open(service.log, "ab")
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        # the service dies with up (motionmesh.app.cli sets the parent-death signal), and runs in
+        # its own process group: a terminal's Ctrl-C reaches up alone, which stops them in order
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", DIE_WITH_PARENT_ENV: str(os.getpid())}
         service.process = subprocess.Popen([sys.executable, "-m", "motionmesh", *service.argv], stdout=log,
-                                           stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+                                           stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                           start_new_session=True)
+        service.due = None
         log.close()
 
     def watch(self, keep_running: tuple[str, ...]) -> str | None:
-        """Restart the ``keep_running`` services that died; the name of another that exited."""
+        """Restart the ``keep_running`` services that died, each after its backoff; the name of
+        another that exited. Too many restarts of one within a minute set :attr:`storm`."""
+        now = time.monotonic()
         for name, service in self.services.items():
             code = service.process.poll()
             if code is None:
                 continue
             if name in keep_running and not self._stopping:
-                service.exits.append(code)
-                service.restarts += 1
-                self.say(f"{name} exited ({code}); restarting it (see {service.log})")
-                self._spawn(service)
+                if service.due is None:  # just found dead
+                    service.exits.append(code)
+                    service.restarted_at = [t for t in service.restarted_at if now - t < 60.0]
+                    if len(service.restarted_at) >= MAX_RESTARTS_PER_MINUTE:
+                        self.storm = (f"{name} died {len(service.restarted_at) + 1} times within a minute (exit "
+                                      f"{code}; see {service.log})")
+                        return name
+                    wait = min(RESTART_BACKOFF_S * 2 ** len(service.restarted_at), RESTART_BACKOFF_MAX_S)
+                    service.due = now + wait
+                    self.say(f"{name} exited ({code}); restarting it in {wait:g} s (see {service.log})")
+                if now >= service.due:
+                    service.restarts += 1
+                    service.restarted_at.append(now)
+                    self._spawn(service)
             else:
                 return name
         return None
@@ -247,11 +280,19 @@ class Supervisor:
             try:
                 process.wait(grace_s)
             except subprocess.TimeoutExpired:
-                process.kill()
+                self._kill_group(process)
                 process.wait()
                 self.killed.append(name)
                 self.say(f"{name} did not stop within {grace_s:g} s: killed (see {service.log})")
         return process.returncode
+
+    @staticmethod
+    def _kill_group(process: subprocess.Popen) -> None:
+        """SIGKILL the service's process group (its own: ``start_new_session``), the last resort."""
+        try:
+            os.killpg(process.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
 
     def stop_all(self) -> None:
         """Every service, the recorder last and with :data:`RECORDER_GRACE_S` to write."""
@@ -398,6 +439,10 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         wire = {name: ["--connect", settings.endpoint] for name in ZENOH_IDENTITIES}
     out.mkdir(parents=True, exist_ok=True)
     supervisor = Supervisor(settings, out)
+    ended_early = None  # why the run ended before the motion's end
+    handlers = {}  # SIGTERM and SIGINT stop the robot and the services in order, and write the summary
+    if threading.current_thread() is threading.main_thread():
+        handlers = {number: signal.signal(number, _interrupt) for number in (signal.SIGTERM, signal.SIGINT)}
     recorder = _Recorder(hub, settings.robot)
     try:
         store = out / "models"
@@ -450,32 +495,67 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
                            f"{' (DRY RUN: no command is sent)' if settings.dry_run else ''}")
         supervisor.say(f"running {duration:.1f} s of robot time ({'lockstep' if settings.lockstep else 'real time'}); "
                        f"logs in {out / 'logs'}")
-        while True:
-            ended = supervisor.watch(keep_running=("controller", "learning", "recorder"))
-            if ended == "bridge":
-                break
-            if on_watch is not None:
-                on_watch(supervisor, recorder)
-            time.sleep(0.1)
+        try:
+            while True:
+                ended = supervisor.watch(keep_running=("controller", "learning", "recorder"))
+                if supervisor.storm is not None:
+                    ended_early = f"restart storm: {supervisor.storm}"
+                    break
+                if ended == "bridge":
+                    break
+                if on_watch is not None:
+                    on_watch(supervisor, recorder)
+                time.sleep(0.1)
+        except _Interrupted as exc:
+            ended_early = f"stopped by {exc}"
         bridge = supervisor.services["bridge"]
-        if bridge.process.returncode != 0:
+        if ended_early is not None:
+            supervisor.say(f"{ended_early}: stopping the robot and the services")
+            _stop_the_robot(hub, robot.name, recorder)
+        elif bridge.process.returncode != 0:
             said = bridge.last_line()
             raise MotionMeshError(f"the robot bridge failed (exit {bridge.process.returncode}"
                                   f"{': ' + said if said else ''}): see {bridge.log}")
         # the telemetry counted the last state's tick (at once, if it has; a loaded machine's
         # lockstep run may take seconds)
         controller_gone = lambda: supervisor.services["controller"].process.poll() is not None  # noqa: E731
-        if not recorder.wait_for_last_tick(30.0 if settings.lockstep else 3.0, give_up=controller_gone):
+        if ended_early is None and not recorder.wait_for_last_tick(30.0 if settings.lockstep else 3.0,
+                                                                   give_up=controller_gone):
             supervisor.say("the controller's telemetry did not reach the last state: its counts in summary.json lag")
     finally:
         supervisor.stop_all()
         hub.close()
+        for number, handler in handlers.items():
+            signal.signal(number, handler)
     summary = _summary(model, settings, recorder, supervisor)
+    summary["ended"] = ended_early or "done"
     path = out / "summary.json"
     from motionmesh.atomic_file import write_atomic
 
     write_atomic(path, json.dumps(summary, indent=2, default=_jsonable) + "\n")
+    if ended_early is not None:
+        raise MotionMeshError(f"the run ended early, the robot stopped ({ended_early}): see {path}")
     return path
+
+
+class _Interrupted(MotionMeshError):
+    """SIGTERM or SIGINT reached up (while the robot runs: caught, the robot stopped, the summary
+    written; before: the services stopped, one line)."""
+
+
+def _interrupt(number, _frame) -> None:
+    raise _Interrupted(signal.Signals(number).name)
+
+
+def _stop_the_robot(hub, robot: str, recorder: "_Recorder", timeout_s: float = 2.0) -> None:
+    """Estop the robot from up's session, and wait (at most ``timeout_s``) for the bridge's status
+    to say it is stopped, before the services are stopped."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        hub.put(keys.robot_estop(robot), b"up")
+        if (recorder.bridge_status or {}).get("mode") == "stopped":
+            return
+        time.sleep(0.1)
 
 
 def _physics_flags(settings: UpSettings) -> list[str]:
@@ -579,7 +659,7 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
                                                      "commands_applied", "commands_rejected",
                                                      "missed", "late_commands", "overruns", "command_latency_ms",
                                                      "loop_lateness_ms", "loop_worst", "missed_seqs", "step_ms", "publish_ms", "mode",
-                                                     "tripped")},
+                                                     "tripped", "estops", "resets", "foreign_keys")},
                "restarts": {name: s.restarts for name, s in supervisor.services.items()},
                "killed_at_stop": list(supervisor.killed),
                "recordings": sorted(p.name for p in supervisor.out.glob("run*.rrd"))}

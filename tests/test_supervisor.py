@@ -1,0 +1,113 @@
+"""``up`` as a supervisor under faults (issue 24, part 8): restarts back off and a storm of them
+stops the robot and ends the run with its reason; SIGTERM stops the robot, the services in order
+and writes the summary; up killed with SIGKILL leaves no service running."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import motionmesh.app.up as up
+from motionmesh.errors import MotionMeshError
+from motionmesh.model_artifact import save_model
+from tests.test_services import _free_endpoint
+
+
+@pytest.fixture(scope="module")
+def model_file(box_model, tmp_path_factory):
+    return save_model(box_model, tmp_path_factory.mktemp("supervisor") / "box.mmm")
+
+
+def _services_of(up_pid: int) -> list[int]:
+    """The pids of the services up (process ``up_pid``) started: each carries its pid in its
+    environment (MOTIONMESH_DIE_WITH), which /proc shows as the process began."""
+    wanted = f"MOTIONMESH_DIE_WITH={up_pid}".encode()
+    pids = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            environ = (proc / "environ").read_bytes().split(b"\0")
+            state = (proc / "stat").read_text().split()[2]
+        except OSError:
+            continue
+        if wanted in environ and state != "Z":  # a zombie has ended (its parent reaps it)
+            pids.append(int(proc.name))
+    return pids
+
+
+def test_a_restart_storm_stops_the_robot_and_ends_the_run_with_its_reason(model_file, tmp_path, monkeypatch):
+    """A controller that dies as soon as it is up (as one hostile message could make it) was
+    restarted at once, without end, on main; now the restarts back off, and the fourth death
+    within a minute ends the run: the robot estopped, the reason in summary.json."""
+    monkeypatch.setattr(up, "RESTART_BACKOFF_S", 0.05)
+    monkeypatch.setattr(up, "MAX_RESTARTS_PER_MINUTE", 3)
+    deaths, spawned = [], []
+
+    def kill_the_controller(supervisor, recorder):
+        process = supervisor.services["controller"].process
+        if process.poll() is None and process.pid not in spawned:
+            spawned.append(process.pid)
+            process.send_signal(signal.SIGKILL)
+            deaths.append(time.monotonic())
+
+    out = tmp_path / "run"
+    settings = up.UpSettings(model=str(model_file), lockstep=True, duration_s=30.0, out=str(out),
+                             endpoint=_free_endpoint(), quiet=True)
+    with pytest.raises(MotionMeshError, match="the run ended early, the robot stopped .restart storm: controller "
+                                              "died 4 times within a minute"):
+        up.run_up(settings, on_watch=kill_the_controller)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"].startswith("restart storm: controller died 4 times") and summary["restarts"]["controller"] == 3
+    assert summary["bridge"]["estops"] >= 1 and summary["bridge"]["mode"] == "stopped"
+    gaps = [b - a for a, b in zip(deaths, deaths[1:])]
+    assert len(deaths) == 4 and gaps[1] > 0.1 - 0.05  # the second restart waited twice the first's backoff
+    assert not _services_of(os.getpid())
+
+
+def _up_process(model_file, out: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "motionmesh", "up", "--model", str(model_file), "--lockstep",
+                             "--duration", "60", "--out", str(out), "--endpoint", _free_endpoint(), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+
+
+def _until_running(process, out: Path, timeout_s: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    log = out / "logs" / "controller.log"
+    while not (log.exists() and "controller" in log.read_text(errors="replace")):
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, "up did not start its controller"
+        time.sleep(0.2)
+    time.sleep(2.0)  # the robot's clock runs
+
+
+def test_sigterm_stops_the_robot_then_the_services_and_writes_the_summary(model_file, tmp_path):
+    out = tmp_path / "run"
+    process = _up_process(model_file, out)
+    _until_running(process, out)
+    assert len(_services_of(process.pid)) == 4
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=180)
+    assert process.returncode == 2 and "the run ended early, the robot stopped (stopped by SIGTERM)" in err.decode()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] == "stopped by SIGTERM" and summary["bridge"]["mode"] == "stopped"
+    assert summary["recordings"] == ["run.rrd"] and not _services_of(process.pid)
+
+
+def test_up_killed_with_sigkill_takes_its_services_along(model_file, tmp_path):
+    """On main the services shared up's process group and had no parent-death signal: they ran on."""
+    out = tmp_path / "run"
+    process = _up_process(model_file, out)
+    _until_running(process, out)
+    assert len(_services_of(process.pid)) == 4
+    process.kill()
+    process.wait()
+    deadline = time.monotonic() + 30
+    while _services_of(process.pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _services_of(process.pid)
