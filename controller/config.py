@@ -57,6 +57,10 @@ class ControllerConfig:
         selection: with ``edges_fraction`` below 1, how they are chosen: ``simple`` (the largest
             weights) or ``spring`` (eq. 23-28; the default: the paper's better one, Fig. 7).
         ik: the gains, limits and the one tick budget (``[controller.ik]``, :class:`IKSettings`).
+        trusted_keys: the public keys (64 hex digits, or ``.pub`` files: ``motionmesh keys init``)
+            whose signatures the controller takes models from the wire by (:mod:`motionmesh.signing`);
+            none: it takes no model from the wire, only the file it is given (``--model``), which
+            the operator chose. ``up`` makes a key pair for its run and trusts it.
     """
 
     name: str = "main"
@@ -73,6 +77,7 @@ class ControllerConfig:
     edges_fraction: float = 1.0
     selection: str = "spring"
     ik: IKSettings = field(default_factory=IKSettings)
+    trusted_keys: tuple[str, ...] = ()
 
     def __post_init__(self):
         check_task_name(self.task, "the controller's task")

@@ -135,6 +135,9 @@ class ControllerService:
         #: do not decode) and errors caught on the tick, per exception class; each service loop
         #: goes on
         self.faults: collections.Counter = collections.Counter()
+        from motionmesh.signing import public_key
+
+        self._trusted = frozenset(public_key(spec) for spec in config.trusted_keys)  # a bad key: refused at once
         self._model_sub = None  # models from the learning service (None: a model file)
         self.priority: str | None = None  # the scheduling the tick's thread got (raise_priority)
         self._threads: list[threading.Thread] = []
@@ -260,28 +263,48 @@ class ControllerService:
             newest = record
         return bad_states, newest
 
-    def _take_model(self, key_expr, payload, key: str) -> None:
+    def _take_model(self, sample, key: str) -> None:
         """A model's sample or reply (a Zenoh thread): queued for the model thread if it is on our
         own key and no larger than a model may be, checked before its bytes are copied."""
-        if str(key_expr) != key:
+        if str(sample.key_expr) != key:
             self.faults["foreign_keys"] += 1
             return
-        if len(payload) > MAX_MODEL_BYTES:
+        if len(sample.payload) > MAX_MODEL_BYTES or (sample.attachment is not None and len(sample.attachment) > 65536):
             self.faults["models_oversize"] += 1
             return
-        self._models.append(payload.to_bytes())
+        attachment = None if sample.attachment is None else sample.attachment.to_bytes()
+        self._models.append((sample.payload.to_bytes(), attachment))
         self._model_ready.set()
 
     def _subscribe_models(self, session) -> None:
         key = keys.model(self.config.robot, self.config.task)
         self._model_key = key
-        self._model_sub = session.declare_subscriber(key, lambda s: self._take_model(s.key_expr, s.payload, key))
+        self._model_sub = session.declare_subscriber(key, lambda sample: self._take_model(sample, key))
         self._ask_for_model()
 
     def _ask_for_model(self) -> None:
         latest = keys.model_latest(self.config.robot, self.config.task)
         ask_for_newest_model(self._session, self.config.robot, self.config.task,
-                             lambda reply: self._take_model(reply.key_expr, reply.payload, latest), raw=True)
+                             lambda sample: self._take_model(sample, latest), raw=True)
+
+    def _check_signed(self, data: bytes, attachment: bytes | None) -> str:
+        """The model's id if a key this controller trusts signed it (its wire header's
+        ``signature``); else a :class:`MotionMeshError` saying why not."""
+        from motionmesh.signing import check_signature
+
+        model_id = artifact_id(data)
+        header = None
+        if attachment is not None:
+            try:
+                header = decode_json(attachment, "a model's header")
+            except WireError:
+                header = None
+        why = check_signature(model_id, (header or {}).get("signature"), self._trusted)
+        if why is not None:
+            self.faults["models_unsigned" if why == "unsigned" else "models_untrusted"] += 1
+            raise MotionMeshError(f"a model from the wire {why}: this controller takes models only signed by a key "
+                                  f"it trusts (--trusted-key)")
+        return model_id
 
     def _model_loop(self) -> None:
         offered, asked = False, time.monotonic()
@@ -295,11 +318,11 @@ class ControllerService:
             self._model_ready.clear()
             while self._models:
                 try:
-                    data = self._models.popleft()
+                    data, attachment = self._models.popleft()
                 except IndexError:
                     break
                 try:
-                    model_id = artifact_id(data)
+                    model_id = self._check_signed(data, attachment)
                     if model_id == self.core.model_id:
                         continue
                     with yielding_to_the_loop():  # tens of ms of Python: the ticks get the GIL back within 0.2 ms

@@ -68,9 +68,10 @@ class ModelStore:
                 entries.append({"version": int(match.group(1)), "file": file.name, "model_id": None, "created": None})
         return sorted((e for e in entries if (folder / e["file"]).is_file()), key=lambda e: e["version"])
 
-    def add(self, model: MeshModel) -> dict:
+    def add(self, model: MeshModel, signature: dict | None = None) -> dict:
         """Store ``model`` as the next version of its (robot, task); returns its index entry (the
-        same model twice is stored once)."""
+        same model twice is stored once). ``signature``: its detached signature
+        (:mod:`motionmesh.signing`), kept in the entry."""
         robot, task = model.robot, model.scenario
         entries = self.index(robot, task)
         for entry in entries:
@@ -83,6 +84,8 @@ class ModelStore:
         write_atomic(folder / name, model.to_bytes())
         entry = {"version": version, "file": name, "model_id": model.model_id,
                  "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+        if signature is not None:
+            entry["signature"] = signature
         write_atomic(folder / "index.json", json.dumps(entries + [entry], indent=1) + "\n")
         return entry
 

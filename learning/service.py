@@ -59,11 +59,15 @@ class LearningConfig:
         jobs_per_minute: jobs taken per minute at most, whoever sends them (a query carries no
             sender: per-user limits are the router's ACL); more are refused until the minute
             has passed.
+        sign_key: the private key (PEM, ``motionmesh keys init``) the service signs every model it
+            publishes and serves with (:mod:`motionmesh.signing`); "": unsigned, which a controller
+            takes from no one.
     """
 
     store: str = "models"
     demos_root: str = "."
     jobs_per_minute: int = 30
+    sign_key: str = ""
 
     def __post_init__(self):
         from motionmesh.errors import ConfigError
@@ -88,6 +92,9 @@ class LearningService:
         #: encodes nothing again
         self._latest: dict = {}
         self.faults: collections.Counter = collections.Counter()
+        from motionmesh.signing import load_signer
+
+        self.signer = load_signer(config.sign_key) if config.sign_key else None
         #: jobs refused when sent, by reason kind: ``malformed`` (our one-line error) or
         #: ``internal`` (anything else a hostile job raised: answered and counted, never raised
         #: into Zenoh's callback thread)
@@ -288,10 +295,17 @@ class LearningService:
         return learn([Path(p) for p in job["paths"]], scenario, job["robot"], settings, progress)
 
     def _header(self, model, version: int | None = None) -> dict:
+        """The model's wire header: its id, robot, task, version and, signed by this service's key
+        or by whoever signed it before (the store's index), its signature."""
+        entries = self.store.index(model.robot, model.scenario)
+        entry = next((e for e in entries if e.get("model_id") == model.model_id), {})
         if version is None:
-            entries = self.store.index(model.robot, model.scenario)
-            version = next((e["version"] for e in entries if e.get("model_id") == model.model_id), None)
-        return {"model_id": model.model_id, "robot": model.robot, "task": model.scenario, "version": version}
+            version = entry.get("version")
+        header = {"model_id": model.model_id, "robot": model.robot, "task": model.scenario, "version": version}
+        signature = self.signer.sign(model.model_id) if self.signer is not None else entry.get("signature")
+        if signature is not None:
+            header["signature"] = signature
+        return header
 
     def _publish_progress(self, job: str, **fields) -> None:
         try:

@@ -210,9 +210,9 @@ class SafetyFilter:
             step = limited - self._applied
             bound = self.max_step_change + ACCELERATION_SLACK_RAD
             change = step - self._last_step
-            if self.uniform_velocity_clamp:  # the change scaled as a whole: the step's direction kept
-                worst = float(np.max(np.abs(change) / bound))
-                ramped = self._applied + self._last_step + (change / worst if worst > 1.0 else change)
+            if self.uniform_velocity_clamp:  # the step scaled as a whole: its direction kept
+                scale = _scale_within(step, self._last_step, bound)
+                ramped = limited if scale >= 1.0 else self._applied + scale * step
             else:
                 ramped = self._applied + self._last_step + np.clip(change, -bound, bound)
             ramped = np.clip(ramped, self.soft_lower, self.soft_upper)  # a limit before a smooth stop
@@ -318,6 +318,18 @@ class SafetyFilter:
         level = logging.WARNING if self.counts[reason] == 1 else logging.DEBUG
         log.log(level, "%s command safety: %s%s (count %d)", self.robot.name, reason,
                 f" ({detail})" if detail else "", self.counts[reason])
+
+
+def _scale_within(step: np.ndarray, last: np.ndarray, bound: np.ndarray) -> float:
+    """The largest a in [0, 1] with |a * step - last| <= bound joint by joint (the step scaled as
+    a whole, so a chain through the floor keeps its soles together); where none is (a reversal
+    no scaling reaches within the bound), the one nearest to it."""
+    moving = step != 0
+    if not np.all(np.abs(last[~moving]) <= bound[~moving]):
+        return 0.0  # a joint the step holds still was moving faster than a period may brake
+    ends = np.stack([(last[moving] - bound[moving]) / step[moving], (last[moving] + bound[moving]) / step[moving]])
+    low, high = float(np.max(ends.min(axis=0), initial=0.0)), float(np.min(ends.max(axis=0), initial=1.0))
+    return min(max(high if high >= low else (low + high) / 2, 0.0), 1.0)
 
 
 @dataclass(frozen=True)

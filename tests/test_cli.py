@@ -122,7 +122,7 @@ def test_demonstrations_of_different_tasks(demos, tmp_path):
 
 
 def test_model_info_of_the_golden_file(capsys):
-    expected = golden_v1_summary()
+    expected = {**golden_v1_summary(), "signed_by": "none"}  # no .sig beside it
     assert main(["model", "info", str(GOLDEN_V1), "--json"]) == 0
     out, err = capsys.readouterr()
     assert json.loads(out) == expected and err == ""

@@ -123,13 +123,16 @@ def test_a_controller_up_before_the_learning_service_runs_its_model_once_it_come
     from learning.model_store import ModelStore
     from learning.service import LearningConfig, LearningService
 
+    from motionmesh.signing import generate_keys
+
     endpoint, _ = hub
     ModelStore(tmp_path / "store").add(box_model)
+    private, public = generate_keys(tmp_path / "keys")
     periods = 40
     bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=periods * 0.005, wait_for_controller_s=120),
                               connect=endpoint)
-    controller = ControllerService(ControllerConfig(start_at_s=0.0), connect=endpoint)
-    learning = LearningService(LearningConfig(store=str(tmp_path / "store")), connect=endpoint)
+    controller = ControllerService(ControllerConfig(start_at_s=0.0, trusted_keys=(str(public),)), connect=endpoint)
+    learning = LearningService(LearningConfig(store=str(tmp_path / "store"), sign_key=str(private)), connect=endpoint)
     status = {}
     bridge_thread, bridge_errors = _run(lambda: status.update(bridge.run()), "bridge")
     ctl_thread, ctl_errors = _run(controller.run, "controller")
@@ -183,17 +186,31 @@ def test_a_bridge_waiting_for_a_model_repeats_its_first_state_at_20_hz_not_as_fa
     assert 2 <= len(heard) <= 1.0 / WAIT_REPEAT_S + 2 and set(heard) == {0}
 
 
-def test_hostile_models_and_a_wildcard_put_leave_the_model_thread_taking_the_next_valid_model(box_model, hub):
+def test_hostile_models_and_a_wildcard_put_leave_the_model_thread_taking_the_next_valid_model(box_model, hub,
+                                                                                              tmp_path):
     """A model whose header nests past the recursion limit and one with a shape too big to exist,
     each re-sealed (a valid sha256), raised on main before anything checked them and ended the
-    controller's model thread for good; a model put on a wildcard key reached the subscriber.
-    Now each is refused and counted, and the valid model that follows is taken."""
+    controller's model thread for good; a model put on a wildcard key reached the subscriber; a
+    changed model re-sealed by anyone was swapped in. Now an unsigned model and one signed by a
+    key the controller does not trust are refused before they are decoded, the hostile ones (here
+    signed by the trusted key itself: a learning service gone bad) are refused by the decoder, each
+    counted, and the valid model that follows is taken."""
+    from motionmesh.model_artifact import artifact_id
+    from motionmesh.signing import generate_keys, load_signer
+    from motionmesh.wire import encode_json
     from tests.test_model_artifact import _resealed
 
     endpoint, session = hub
+    trusted = load_signer(generate_keys(tmp_path / "keys", "trusted")[0])
+    stranger = load_signer(generate_keys(tmp_path / "keys", "stranger")[0])
+
+    def signed(data, by=trusted):
+        return encode_json({"signature": by.sign(artifact_id(data))})
+
     bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=0.1, wait_for_controller_s=60),
                               connect=endpoint)
-    controller = ControllerService(ControllerConfig(start_at_s=0.0), connect=endpoint)
+    controller = ControllerService(ControllerConfig(start_at_s=0.0, trusted_keys=(trusted.public_hex,)),
+                                   connect=endpoint)
     status = {}
     bridge_thread, bridge_errors = _run(lambda: status.update(bridge.run()), "bridge")
     ctl_thread, ctl_errors = _run(controller.run, "controller")
@@ -206,12 +223,16 @@ def test_hostile_models_and_a_wildcard_put_leave_the_model_thread_taking_the_nex
         hostile = [_resealed("[" * 100_000 + "]" * 100_000),
                    _resealed('{"arrays": [["edges", "<i8", [4611686018427387904, 0]]]}')]
         for data in hostile:
-            session.put(key, data)
+            session.put(key, data, attachment=signed(data))
             time.sleep(0.5)
-        session.put("motionmesh/models/hrp4/*", box_model.to_bytes())  # matches our key, names no task
+        valid = box_model.to_bytes()
+        session.put("motionmesh/models/hrp4/*", valid, attachment=signed(valid))  # matches our key, names no task
+        session.put(key, valid)  # unsigned
+        time.sleep(0.5)
+        session.put(key, valid, attachment=signed(valid, by=stranger))
         time.sleep(1.0)
         assert controller.core.model is None
-        session.put(key, box_model.to_bytes())
+        session.put(key, valid, attachment=signed(valid))
         bridge_thread.join(60)
     finally:
         controller.stop()
@@ -221,4 +242,6 @@ def test_hostile_models_and_a_wildcard_put_leave_the_model_thread_taking_the_nex
         bridge.backend.shutdown()
     assert not bridge_errors and not ctl_errors, (bridge_errors, ctl_errors)
     assert controller.core.model_id == box_model.model_id and status["commands_applied"] == 20
-    assert controller.faults["models_refused"] == 2 and controller.faults["foreign_keys"] == 1
+    assert controller.faults["foreign_keys"] == 1
+    assert controller.faults["models_unsigned"] == 1 and controller.faults["models_untrusted"] == 1
+    assert controller.faults["models_refused"] == 4  # the two hostile ones, the unsigned, the stranger's

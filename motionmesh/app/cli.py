@@ -105,6 +105,9 @@ def _cmd_learn(args) -> int:
         raise MotionMeshError(f"--out {out} is a folder; give a file name such as {out / 'model.mmm'}")
     if not out.parent.exists():
         raise MotionMeshError(f"--out: folder {out.parent} does not exist")
+    from motionmesh.signing import load_signer, signature_file, write_signature
+
+    signer = load_signer(args.sign_key) if args.sign_key else None  # a bad key: before the learning
     progress = _progress_factory(not args.quiet)
     options = {"rate_hz": args.rate, "units": args.units, "up_axis": args.up_axis, "name_map": args.name_map}
     try:
@@ -112,17 +115,42 @@ def _cmd_learn(args) -> int:
                               import_options=options)
     finally:
         progress.close()
+    if signer is not None:
+        write_signature(out, signer.sign(model.model_id))
+    else:
+        signature_file(out).unlink(missing_ok=True)  # an old model's signature must not pass for this one's
     info = model.summary()
     print(f"wrote {out}: {info['n_points']} points, {info['n_edges']} edges ({info['n_edges_fixed']} fixed), "
           f"{info['n_frames']} frames, {info['n_states']} states, from {info['n_demonstrations']} demonstrations "
-          f"in {model.metadata['learn_seconds']:.1f} s")
+          f"in {model.metadata['learn_seconds']:.1f} s" + (f"; signed ({signature_file(out)})" if signer else ""))
+    return 0
+
+
+def _cmd_keys_init(args) -> int:
+    from motionmesh.signing import generate_keys
+
+    private, public = generate_keys(args.dir, args.name)
+    print(f"wrote {private} (private: the learning service's --sign-key, `learn --sign-key`; mode 0600) and "
+          f"{public} (public: a controller's --trusted-key)")
     return 0
 
 
 def _cmd_model_info(args) -> int:
     from motionmesh.model_artifact import load_model
 
-    info = load_model(Path(args.model)).summary()
+    from motionmesh.signing import read_signature, signature_file
+
+    model = load_model(Path(args.model))
+    info = model.summary()
+    signature = read_signature(args.model)
+    if signature is None:
+        info["signed_by"] = "none"  # no MODEL.sig beside it
+    else:
+        from motionmesh.signing import check_signature
+
+        signer = str(signature.get("signer", ""))
+        why = check_signature(model.model_id, signature, frozenset([signer]))
+        info["signed_by"] = signer if why is None else f"{signer or '?'}: NOT VALID, {why} ({signature_file(args.model)})"
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
@@ -426,6 +454,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "motion); auto chooses, among counts around that, the one whose model best predicts a "
                             "demonstration left out (model info shows the curve; about 6 s more for the box)")
     learn.add_argument("--config", default=None, help="learning settings TOML (default configs/learning.toml)")
+    learn.add_argument("--sign-key", default=None, metavar="FILE.key",
+                       help="sign the model with this private key (`motionmesh keys init`): its signature goes to "
+                            "MODEL.sig, which `learning-service --add MODEL` serves with it")
     learn.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_import_options(learn)
     learn.set_defaults(handler=_cmd_learn)
@@ -433,6 +464,17 @@ def build_parser() -> argparse.ArgumentParser:
     model = sub.add_parser("model", help="inspect model files")
     model_sub = model.add_subparsers(dest="model_command", metavar="ACTION", required=True,
                                      parser_class=_Parser)
+    keys_parser = sub.add_parser("keys", help="key pairs that sign models (the learning service) and that a "
+                                               "controller trusts")
+    keys_sub = keys_parser.add_subparsers(dest="keys_command", required=True, parser_class=_Parser)
+    keys_init = keys_sub.add_parser("init", help="make a key pair: DIR/NAME.key (private) and DIR/NAME.pub",
+                                    description="Make an ed25519 key pair: DIR/NAME.key (private, mode 0600) signs "
+                                                "models (`learning-service --sign-key`, `learn --sign-key`), "
+                                                "DIR/NAME.pub is what a controller trusts (`--trusted-key`). An "
+                                                "existing pair is never overwritten.")
+    keys_init.add_argument("dir", metavar="DIR")
+    keys_init.add_argument("--name", default="motionmesh", help="the files' name (default: motionmesh)")
+    keys_init.set_defaults(handler=_cmd_keys_init)
     minfo = model_sub.add_parser("info", help="summarise a model file")
     minfo.add_argument("model", metavar="MODEL")
     minfo.add_argument("--json", action="store_true", help="print JSON")

@@ -127,6 +127,7 @@ class Ros2Peer:
                                              if self.command_joints[i] not in config.drop_joints], dtype=int)
         self._dropping = False
         self.period_s = 1.0 / config.rate_hz
+        self._clock_ns: int | None = None  # the lockstep clock of the newest state, ns
         self.store = _typestore()
         self.stop_event = threading.Event()
         self._cond = threading.Condition()
@@ -193,7 +194,9 @@ class Ros2Peer:
 
     def _header(self, frame_id: str):
         types = self.store.types
-        now = time.time_ns()
+        # in lockstep the robot's own clock, a period per state (a simulated robot's sim time, as
+        # ROS's use_sim_time), else the wall's
+        now = self._clock_ns if self.config.lockstep and self._clock_ns is not None else time.time_ns()
         return types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=now // 10**9,
                                                                                         nanosec=now % 10**9),
                                             frame_id=frame_id)
@@ -284,6 +287,7 @@ class Ros2Peer:
             clock = PeriodicClock(self.period_s)
             velocities = np.zeros_like(self.q)
             sent = 0
+            started_ns = time.time_ns()
             while not self.stop_event.is_set():
                 if not config.lockstep:
                     clock.wait()
@@ -298,6 +302,7 @@ class Ros2Peer:
                 tilted = config.tilt_at_s is not None and since >= config.tilt_at_s
                 self._dropping = bool(config.drop_joints) and since >= config.drop_at_s
                 sent += 1  # one sample per publisher per period: rmw_zenoh's sequence numbers count them
+                self._clock_ns = started_ns + sent * int(round(self.period_s * 1e9))
                 for msgtype, publisher in publishers.items():
                     payload = {JOINT_STATE: lambda: self._joint_state(velocities), POSE_STAMPED: self._object_pose,
                                ODOMETRY: self._odometry,

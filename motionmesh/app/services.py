@@ -165,14 +165,15 @@ def cmd_controller(args) -> int:
     from controller.service import ControllerService
 
     config = controller_config(args, name=args.name, robot=args.robot, task=args.task, settle_s=args.settle,
-                               start_at_s=args.start_at)
+                               start_at_s=args.start_at, trusted_keys=tuple(args.trusted_key) or None)
     if not config.constraints:
         raise MotionMeshError(CONSTRAINTS_OFF_NEEDS_KINEMATIC)
     service = ControllerService(config, model_path=args.model, connect=args.connect, zenoh_config=args.zenoh_config,
                                 meta_timeout_s=args.wait)
     options = ", ".join(f"{k} {v}" for k, v in config.options().items() if v is not None)
-    print(f"controller {config.name}: {config.robot} / {config.task} ({options}), model "
-          f"{args.model or 'from the learning service'}", flush=True)
+    source = args.model or (f"from the learning service, signed by one of {len(config.trusted_keys)} trusted keys"
+                            if config.trusted_keys else "none from the wire: no --trusted-key (motionmesh keys init)")
+    print(f"controller {config.name}: {config.robot} / {config.task} ({options}), model {source}", flush=True)
     return serve(service, "controller")
 
 
@@ -191,12 +192,15 @@ def cmd_learning_service(args) -> int:
 
     from motionmesh.model_artifact import load_model
 
-    config = service_config(args, "learning", LearningConfig, store=args.store, demos_root=args.demos_root)
+    from motionmesh.signing import read_signature
+
+    config = service_config(args, "learning", LearningConfig, store=args.store, demos_root=args.demos_root,
+                            sign_key=args.sign_key)
     models = [(path, load_model(path)) for path in args.add]  # every file checked before the store changes
     service = LearningService(config, connect=args.connect, zenoh_config=args.zenoh_config)
     print(f"learning service: store {config.store}; jobs' demonstrations under {service.demos_root}", flush=True)
     for path, model in models:
-        entry = service.store.add(model)
+        entry = service.store.add(model, read_signature(path))  # a `learn --sign-key` file's signature with it
         print(f"learning service: {path} is {model.robot}/{model.scenario} version {entry['version']}", flush=True)
     return serve(service, "learning")
 
@@ -567,6 +571,9 @@ def add_parsers(sub, formatter) -> None:
     ctl.add_argument("--start-at", type=float, default=None, metavar="S",
                      help="start the motion at this robot time (default: on `motionmesh motion start`)")
     ctl.add_argument("--wait", type=float, default=30.0, metavar="S", help="how long to wait for the robot bridge")
+    ctl.add_argument("--trusted-key", action="append", default=[], metavar="HEX|FILE.pub",
+                     help="take models from the wire signed by this key (repeatable; `motionmesh keys init`): "
+                          "without one, only --model's file runs")
     method_options(ctl)
     wire_options(ctl)
     ctl.set_defaults(handler=cmd_controller)
@@ -577,6 +584,9 @@ def add_parsers(sub, formatter) -> None:
                            formatter_class=formatter)
     config_option(learn, "learning")
     learn.add_argument("--store", default=None, metavar="DIR", help="the model store's folder (default: models)")
+    learn.add_argument("--sign-key", default=None, metavar="FILE.key",
+                       help="sign every model published and served with this private key (`motionmesh keys "
+                            "init`): controllers take models only from signers they trust")
     learn.add_argument("--demos-root", default=None, metavar="DIR",
                        help="jobs' demonstrations must lie under this folder, and nothing else on this machine "
                             "is read or said to exist (default: the working directory)")

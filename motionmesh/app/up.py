@@ -438,6 +438,10 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         hub = open_session(connect="", listen=settings.endpoint)  # a taken port is a one-line error
         wire = {name: ["--connect", settings.endpoint] for name in ZENOH_IDENTITIES}
     out.mkdir(parents=True, exist_ok=True)
+    from motionmesh.signing import generate_keys
+
+    # the run's own key pair: its learning service signs the models, its controller trusts only them
+    private_key, public_key = generate_keys(out / "keys", f"up-{os.getpid()}-{time.time_ns()}")
     supervisor = Supervisor(settings, out)
     ended_early = None  # why the run ended before the motion's end
     handlers = {}  # SIGTERM and SIGINT stop the robot and the services in order, and write the summary
@@ -454,7 +458,8 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         demos = Path(settings.demos if settings.demos is not None else out / "demos").resolve()
         root = demos if settings.demos is None or demos.is_dir() else demos.parent  # the job's demonstrations only
         supervisor.start("learning", ["learning-service", "--store", str(store), "--robot", robot_arg,
-                                      "--demos-root", str(root), *configs["learning"], *wire["learning"]])
+                                      "--demos-root", str(root), "--sign-key", str(private_key),
+                                      *configs["learning"], *wire["learning"]])
         # answering before the others ask it for the newest model (a recorder that asked first
         # drew the mesh from 1.4 s on instead of 0.5 s)
         supervisor.wait_until_alive(hub, "learning", SERVICE_START_TIMEOUT_S)
@@ -486,7 +491,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
                                     *_backend_flags(settings),
                                     *configs["bridge"], *wire["bridge"]])
         supervisor.start("controller", ["controller", "--name", CONTROLLER_NAME, "--robot", robot_arg,
-                                        "--scenario", settings.scenario,
+                                        "--scenario", settings.scenario, "--trusted-key", str(public_key),
                                         "--start-at", f"{START_AT_S:g}", "--settle", f"{settings.settle:g}",
                                         *configs["controller"], *method_argv(settings.method),
                                         *wire["controller"]])
