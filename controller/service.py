@@ -23,7 +23,6 @@ import logging
 import math
 import threading
 import time
-import uuid
 
 import numpy as np
 
@@ -155,7 +154,7 @@ class ControllerService:
         session = open_session(self.connect, config_file=self.zenoh_config)
         self._session = session
         try:
-            self._token = session.liveliness().declare_token(keys.alive("controller", f"{config.name}-{uuid.uuid4().hex[:8]}"))
+            self._token = session.liveliness().declare_token(keys.alive("controller", f"{config.name}-{session.info.zid()}"))
             warm_up()  # numba's first call holds the GIL for tens of ms: not while ticking
             meta = wait_for_meta(session, config.robot, self.meta_timeout_s, self.stop_event)
             self.core.configure(meta)

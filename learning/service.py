@@ -108,7 +108,7 @@ class LearningService:
             declared = [session.declare_queryable(keys.learning_jobs(), self._on_job),
                         session.declare_queryable(keys.MODELS_LATEST_ALL, self._on_latest)]
             # after the queryables: alive means answering (``up`` starts the others then)
-            self._token = session.liveliness().declare_token(keys.alive("learning", uuid.uuid4().hex[:8]))
+            self._token = session.liveliness().declare_token(keys.alive("learning", str(session.info.zid())))
             worker = threading.Thread(target=self._work, daemon=True, name="learning-worker")
             worker.start()
             self.stop_event.wait()

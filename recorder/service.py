@@ -20,7 +20,6 @@ import functools
 import queue
 import threading
 import time
-import uuid
 
 import zenoh
 from dataclasses import dataclass
@@ -139,7 +138,7 @@ class RecorderService:
             self._model_answered.wait(FIRST_MODEL_WAIT_S)
             # after the subscribers and the model's answer: alive means listening, with the mesh
             # to draw (``up`` starts the robot's clock then)
-            self._token = session.liveliness().declare_token(keys.alive("recorder", uuid.uuid4().hex[:8]))
+            self._token = session.liveliness().declare_token(keys.alive("recorder", str(session.info.zid())))
             meta = wait_for_meta(session, robot, self.config.meta_timeout_s, self.stop_event)
             self.recording = RunRecording(self.out, self.robot, mesh_rate_hz=self.config.mesh_rate_hz,
                                           live_url=self.config.live_url)

@@ -26,7 +26,6 @@ from __future__ import annotations
 import collections
 import threading
 import time
-import uuid
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -343,7 +342,7 @@ class BridgeService:
         self.priority = raise_priority()  # before the session: Zenoh's threads inherit it
         session = open_session(self.connect, config_file=self.zenoh_config)
         try:
-            self._token = session.liveliness().declare_token(keys.alive("bridge", f"{robot}-{uuid.uuid4().hex[:8]}"))
+            self._token = session.liveliness().declare_token(keys.alive("bridge", f"{robot}-{session.info.zid()}"))
             import zenoh
 
             resets = session.declare_queryable(keys.robot_reset(robot), zenoh.handlers.RingChannel(RESETS_QUEUED))

@@ -1,7 +1,7 @@
-"""The opt-in access control (``configs/zenoh/acl/``): a router with user/password
-authentication under which only the controller may publish commands, only the learning service
-may publish or serve models, only the bridge may publish states; and a box run of the services
-under it, each service its own user, that a rogue session cannot steer."""
+"""Access control (``motionmesh acl init``): a router that denies by default, a user per
+service, allow rules on exact keys, fresh credentials; wildcard puts, rogue answers, tokens and
+resets refused; and a box run of the services under it, each service its own user, that a rogue
+session cannot steer."""
 
 import json
 import subprocess
@@ -13,26 +13,20 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from motionmesh.app.acl import USERS, write_acl
 from motionmesh.app.up import ZENOH_IDENTITIES, UpSettings, run_up
+from motionmesh.errors import ConfigError
 from motionmesh.model_artifact import save_model
 from motionmesh.wire import keys
 from tests.test_services import _free_endpoint
 
-ACL = Path(__file__).resolve().parents[1] / "configs" / "zenoh" / "acl"
-SHIPPED_ENDPOINT = "tcp/127.0.0.1:7447"
-
 
 @pytest.fixture()
 def acl(tmp_path):
-    """The shipped configs on a free port (copied: their endpoint replaced, the credentials'
-    path made absolute) and a router process on them: the folder."""
+    """``acl init`` on a free port and a router process on it: the folder."""
     endpoint = _free_endpoint()
     folder = tmp_path / "acl"
-    folder.mkdir()
-    for file in ACL.iterdir():
-        text = file.read_text().replace(SHIPPED_ENDPOINT, endpoint)
-        folder.joinpath(file.name).write_text(text.replace("configs/zenoh/acl/credentials.txt",
-                                                          str(folder / "credentials.txt")))
+    write_acl(folder, "hrp4", ("main",), ("box",), listen=endpoint)
     router = subprocess.Popen([sys.executable, "-m", "motionmesh", "router", "--zenoh-config", str(folder / "router.json5")],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = router.stdout.readline()
@@ -58,17 +52,31 @@ def _wait_for(condition, timeout_s: float = 30.0) -> None:
         time.sleep(0.02)
 
 
-def test_every_user_but_the_keys_owner_is_denied_it():
-    """The deny subjects list every user of the credentials but the owner (a user added to the
-    credentials and forgotten here would be allowed: the default is allow)."""
-    router = zenoh.Config.from_file(str(ACL / "router.json5"))
-    users = {line.split(":")[0] for line in (ACL / "credentials.txt").read_text().split()}
-    assert users == set(ZENOH_IDENTITIES) | {"operator"}
-    subjects = {s["id"]: set(s["usernames"]) for s in json.loads(router.get_json("access_control/subjects"))}
-    owners = {"all but the controller": "controller", "all but the learning service": "learning",
-              "all but the bridge": "bridge"}
-    assert {subject: users - members for subject, members in subjects.items()} == \
-        {subject: {owner} for subject, owner in owners.items()}
+def test_acl_init_writes_fresh_credentials_for_every_service_and_the_operator(tmp_path):
+    first, second = write_acl(tmp_path / "a", "hrp4"), write_acl(tmp_path / "b", "hrp4")
+    users = {line.split(":")[0] for line in first["credentials"].read_text().split()}
+    assert users == set(ZENOH_IDENTITIES) | {"operator"} == set(USERS)
+    assert first["credentials"].read_text() != second["credentials"].read_text()
+    assert all(oct(path.stat().st_mode & 0o777) == "0o600" for path in first.values())
+    router = zenoh.Config.from_file(str(first["router"]))
+    assert json.loads(router.get_json("access_control/default_permission")) == "deny"
+    with pytest.raises(ConfigError, match="exists"):
+        write_acl(tmp_path / "a", "hrp4")
+
+
+def test_the_shipped_placeholder_passwords_are_refused(tmp_path):
+    from motionmesh.wire.session import session_config
+
+    client = tmp_path / "operator.json5"
+    client.write_text('{mode: "client", transport: {auth: {usrpwd: {user: "operator", password: "operator-change-me"}}}}')
+    with pytest.raises(ConfigError, match="placeholder password.*acl init"):
+        session_config(config_file=client)
+    (tmp_path / "credentials.txt").write_text("operator:operator-change-me\n")
+    router = tmp_path / "router.json5"
+    router.write_text('{mode: "router", transport: {auth: {usrpwd: {user: "router", password: "x", '
+                      f'dictionary_file: "{tmp_path / "credentials.txt"}"}}}}}}}}')
+    with pytest.raises(ConfigError, match="credentials.txt holds a placeholder password"):
+        session_config(config_file=router)
 
 
 def test_only_the_controller_commands_and_only_the_learning_service_publishes_models(acl):
@@ -83,7 +91,9 @@ def test_only_the_controller_commands_and_only_the_learning_service_publishes_mo
                       for user in ("operator", "learning", "controller")}
         publishers.update({(user, "model"): sessions[user].declare_publisher(keys.model("hrp4", "box"))
                            for user in ("operator", "controller", "learning")})
-        _wait_for(lambda: all(publisher.matching_status.matching for publisher in publishers.values()))
+        _wait_for(lambda: publishers[("controller", "command")].matching_status.matching
+                  and publishers[("learning", "model")].matching_status.matching)
+        time.sleep(0.5)  # (the others' puts are denied at the router: their matching may never come)
         for (user, what), publisher in publishers.items():  # the owners' last
             publisher.put(f"{what} from {user}".encode())
         # a rogue queryable answering for the newest model is not heard either
@@ -149,3 +159,65 @@ def test_the_services_run_a_box_motion_under_access_control_that_a_rogue_cannot_
     assert summary["settings"]["model_id"] == box_model.model_id
     log = (tmp_path / "run" / "logs" / "controller.log").read_text()
     assert "model refused" not in log  # the rogue model never reached the controller to be refused
+
+
+@pytest.mark.parametrize("key", ["motionmesh/robot/hrp4/*", "motionmesh/**", "motionmesh/robot/*/estop",
+                                 "motionmesh/robot/**", "motionmesh/robot/hrp4/est$*"])
+def test_a_put_on_a_wildcard_or_prefix_reaches_no_service_whoever_sends_it(acl, key):
+    """On main a wildcard put by any user reached the bridge's command, estop and reset keys and
+    the controller's models: the deny rules fired only on keys wholly inside them. Now nothing is
+    allowed but exact keys."""
+    sessions = {user: _session(acl, user) for user in USERS}
+    # the listeners are sessions of their own (a session hears its own puts without the router)
+    listeners = {"bridge": _session(acl, "bridge"), "controller": _session(acl, "controller")}
+    sessions_and_listeners = [*sessions.values(), *listeners.values()]
+    try:
+        heard = {name: _heard(listeners["bridge"], k) for name, k in
+                 (("command", keys.robot_command("hrp4")), ("estop", keys.robot_estop("hrp4")))}
+        heard["model"] = _heard(listeners["controller"], keys.model("hrp4", "box"))
+        estop = sessions["operator"].declare_publisher(keys.robot_estop("hrp4"))
+        _wait_for(lambda: estop.matching_status.matching)
+        time.sleep(0.5)
+        for user, session in sessions.items():
+            session.put(key, f"wildcard from {user}".encode())
+        estop.put(b"the operator's own estop")
+        _wait_for(lambda: heard["estop"])
+        time.sleep(0.5)
+    finally:
+        for session in sessions_and_listeners:
+            session.close()
+    assert heard == {"command": [], "estop": [b"the operator's own estop"], "model": []}
+
+
+def test_only_the_bridge_answers_meta_and_reset_and_only_services_declare_their_tokens(acl):
+    """A rogue meta answer, a rogue bridge token and a reset by anyone but the operator: on main
+    any user could do each. Now the router lets none of them through."""
+    sessions = {user: _session(acl, user) for user in USERS}
+    try:
+        bridge, operator, recorder = sessions["bridge"], sessions["operator"], sessions["recorder"]
+        bridge.declare_queryable(keys.robot_meta("hrp4"), lambda q: q.reply(q.key_expr, b"the bridge's meta"))
+        bridge.declare_queryable(keys.robot_reset("hrp4"), lambda q: q.reply(q.key_expr, b"reset"))
+        operator.declare_queryable(keys.robot_meta("hrp4"), lambda q: q.reply(q.key_expr, b"forged meta"))
+        declared = [bridge.liveliness().declare_token(keys.alive("bridge", "hrp4-real")),  # (kept: a dropped
+                    operator.liveliness().declare_token(keys.alive("bridge", "hrp4-rogue")),  # token is undeclared)
+                    recorder.liveliness().declare_token(keys.alive("controller", "main-rogue"))]
+        time.sleep(1.0)
+
+        def answers(session, key):
+            return sorted(r.ok.payload.to_bytes() for r in session.get(key, timeout=1.0,
+                                                                       consolidation=zenoh.ConsolidationMode.NONE)
+                          if r.ok is not None)
+
+        def tokens(session):
+            return sorted(str(r.ok.key_expr) for r in session.liveliness().get(keys.ALIVE_ALL, timeout=1.0)
+                          if r.ok is not None)
+
+        metas = answers(sessions["controller"], keys.robot_meta("hrp4"))
+        resets = {user: answers(sessions[user], keys.robot_reset("hrp4")) for user in ("operator", "controller", "up")}
+        seen = tokens(sessions["up"])
+    finally:
+        for session in sessions.values():
+            session.close()
+    assert metas == [b"the bridge's meta"]
+    assert resets == {"operator": [b"reset"], "controller": [], "up": []}
+    assert seen == [keys.alive("bridge", "hrp4-real")] and len(declared) == 3

@@ -245,3 +245,48 @@ def test_hostile_models_and_a_wildcard_put_leave_the_model_thread_taking_the_nex
     assert controller.faults["foreign_keys"] == 1
     assert controller.faults["models_unsigned"] == 1 and controller.faults["models_untrusted"] == 1
     assert controller.faults["models_refused"] == 4  # the two hostile ones, the unsigned, the stranger's
+
+
+def test_a_forged_meta_or_model_answer_beside_the_real_one_is_passed_over(box_model, hub, tmp_path):
+    """A peer answering the bridge's meta query (a robot of other joints) and the learning
+    service's newest-model query beside the real services: on main the asker took the first
+    answer, perhaps the forger's (Zenoh merged them per key). Now only an answer from a session
+    holding the service's liveliness token counts."""
+    from learning.model_store import ModelStore
+    from learning.service import LearningConfig, LearningService
+    from motionmesh.wire import encode_json
+    from motionmesh.wire.queries import ask_for_newest_model, query_json, wait_for_meta
+
+    endpoint, session = hub
+    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=True, duration_s=30.0), connect=endpoint)
+    ModelStore(tmp_path / "store").add(box_model)
+    learning = LearningService(LearningConfig(store=str(tmp_path / "store")), connect=endpoint)
+    forger = open_session(connect=endpoint)
+    forged_meta = encode_json({**bridge.meta(), "joint_names": ["NOSE"]})
+    forger.declare_queryable(keys.robot_meta("hrp4"), lambda q: q.reply(q.key_expr, forged_meta))
+    forger.declare_queryable(keys.model_latest("hrp4", "box"), lambda q: q.reply(q.key_expr, b"forged"))
+    bridge_thread, bridge_errors = _run(bridge.run, "bridge")
+    learning_thread, learning_errors = _run(learning.run, "learning")
+    asker = open_session(connect=endpoint)
+    try:
+        stop = threading.Event()
+        for _ in range(5):  # whoever answers first, every time
+            meta = wait_for_meta(asker, "hrp4", 30.0, stop)
+            assert meta["joint_names"] == list(bridge.robot.joint_names)
+        assert query_json(asker, keys.robot_meta("hrp4"), service="learning") is None  # nobody of that service
+        heard = []
+        deadline = time.monotonic() + 20
+        while not heard and time.monotonic() < deadline:
+            ask_for_newest_model(asker, "hrp4", "box", heard.append)
+            time.sleep(1.0)
+        time.sleep(1.0)
+        assert heard and all(data == box_model.to_bytes() for data in heard)  # never the forger's b"forged"
+    finally:
+        for service in (bridge, learning):
+            service.stop()
+        bridge_thread.join(10)
+        learning_thread.join(10)
+        bridge.backend.shutdown()
+        asker.close()
+        forger.close()
+    assert not bridge_errors and not learning_errors, (bridge_errors, learning_errors)

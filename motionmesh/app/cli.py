@@ -602,7 +602,7 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--zenoh-config", default=None, metavar="FILE.json5|DIR",
                     help="meet through a Zenoh router instead of holding --endpoint: every service and up "
                          "itself open their sessions on this file (configs/zenoh/client.json5), or each on "
-                         "DIR/<name>.json5 (up, learning, recorder, bridge, controller: configs/zenoh/acl/, "
+                         "DIR/<name>.json5 (up, learning, recorder, bridge, controller: `motionmesh acl init DIR`, "
                          "one user each under access control)")
     up.add_argument("--quiet", action="store_true", help="no progress lines")
     up.add_argument("--live", nargs="?", const="spawn", default=None, metavar="URL",

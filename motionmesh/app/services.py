@@ -205,6 +205,17 @@ def cmd_learning_service(args) -> int:
     return serve(service, "learning")
 
 
+def cmd_acl_init(args) -> int:
+    from motionmesh.app.acl import write_acl
+
+    paths = write_acl(args.dir, args.robot, tuple(args.name or ["main"]), tuple(args.task or ["box"]), args.listen,
+                      args.connect_to, args.force)
+    print(f"wrote {paths['router']} (deny by default; `motionmesh router --zenoh-config {paths['router']}`), "
+          f"{paths['credentials']} and a client config per user ({', '.join(p.name for k, p in paths.items() if k not in ('router', 'credentials'))}; "
+          f"`up --zenoh-config {args.dir}`), each mode 0600")
+    return 0
+
+
 def cmd_router(args) -> int:
     from motionmesh.wire.session import Router
 
@@ -336,7 +347,8 @@ def cmd_reset(args) -> int:
 
     session = _session(args)
     try:
-        reply = query_json(session, keys.robot_reset(args.robot), {"action": "reset"}, timeout_s=args.wait)
+        reply = query_json(session, keys.robot_reset(args.robot), {"action": "reset"}, timeout_s=args.wait,
+                           service="bridge")
     except WireError as exc:
         reply = {"ok": False, "error": str(exc)}
     finally:
@@ -374,7 +386,8 @@ def request_motion(connect: str | None, action: str, name: str = "main", zenoh_c
     try:
         reply = None
         if _wait_for_token(session, keys.alive_of("controller", name), 5.0):
-            reply = query_json(session, keys.controller_control(name), {"action": action}, timeout_s=3.0)
+            reply = query_json(session, keys.controller_control(name), {"action": action}, timeout_s=3.0,
+                               service="controller")
     finally:
         session.close()
     if reply is None:
@@ -600,6 +613,27 @@ def add_parsers(sub, formatter) -> None:
     wire_options(learn)
     learn.set_defaults(handler=cmd_learning_service)
 
+    acl = sub.add_parser("acl", help="access control for a Zenoh router: deny by default, exact keys per user")
+    acl_sub = acl.add_subparsers(dest="acl_command", required=True, parser_class=type(acl))  # one-line errors
+    acl_init = acl_sub.add_parser(
+        "init", formatter_class=formatter, help="write a router config, fresh credentials and a client config per user",
+        description="Write DIR/router.json5 (a Zenoh router whose access control denies by default and allows each "
+                    "user its own exact keys: only the bridge publishes states and answers meta and reset, only the "
+                    "controller commands, only the learning service publishes and serves models, estop from the "
+                    "operator, the controller and up, reset and motion control from the operator), "
+                    "DIR/credentials.txt with fresh passwords, and DIR/<user>.json5 for bridge, controller, "
+                    "learning, recorder, up and operator (all mode 0600).")
+    acl_init.add_argument("dir", metavar="DIR")
+    robot_option(acl_init)
+    acl_init.add_argument("--name", action="append", metavar="CONTROLLER",
+                          help="a controller's name its keys are allowed for (repeatable; default: main)")
+    acl_init.add_argument("--task", action="append", metavar="TASK",
+                          help="a task whose models are allowed (repeatable; default: box)")
+    acl_init.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT", help="where the router listens")
+    acl_init.add_argument("--connect-to", default=None, metavar="ENDPOINT",
+                          help="where the clients reach it (default: --listen)")
+    acl_init.add_argument("--force", action="store_true", help="replace an existing config and its credentials")
+    acl_init.set_defaults(handler=cmd_acl_init)
     router = sub.add_parser("router", help="run a Zenoh router the services meet through (across machines)",
                             description="A Zenoh router in this process (for users without zenohd). Services reach "
                                         "it as clients, each with --zenoh-config configs/zenoh/client.json5 (its "

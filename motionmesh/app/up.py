@@ -357,13 +357,13 @@ class _Recorder:
 
 
 #: The processes of a run, each with its own Zenoh session (and, under access control, its own
-#: identity: ``configs/zenoh/acl/<name>.json5``).
+#: identity: ``DIR/<name>.json5`` of ``motionmesh acl init DIR``).
 ZENOH_IDENTITIES = ("up", "learning", "recorder", "bridge", "controller")
 
 
 def service_zenoh_configs(path: str) -> dict[str, str]:
     """The Zenoh config file of each process in :data:`ZENOH_IDENTITIES`: ``path`` for all, or,
-    for a folder, its ``<name>.json5`` each (``configs/zenoh/acl/``: one user per service); a
+    for a folder, its ``<name>.json5`` each (``motionmesh acl init``: one user per service); a
     missing or unreadable one is a one-line error before anything starts."""
     from motionmesh.wire.session import session_config
 
@@ -619,11 +619,12 @@ def _learn_on_the_wire(hub, supervisor: Supervisor, recorder: _Recorder, setting
     task = load_scenario(settings.scenario)
     if task.name not in shipped_scenarios():  # a task of the user's travels by content, not by path
         job["scenario_toml"] = task.source
+    from motionmesh.wire.queries import query_json
+
     reply = None
     deadline = time.monotonic() + 60.0
     while reply is None and time.monotonic() < deadline:  # the service may still be starting
-        replies = [r.ok for r in hub.get(keys.learning_jobs(), payload=encode_json(job), timeout=2.0) if r.ok is not None]
-        reply = decode_json(replies[0].payload.to_bytes()) if replies else None
+        reply = query_json(hub, keys.learning_jobs(), job, timeout_s=2.0, service="learning")
         if reply is None:
             supervisor.watch(keep_running=("learning",))
             time.sleep(0.3)

@@ -15,6 +15,9 @@ from pathlib import Path
 
 from motionmesh.errors import ConfigError
 
+#: The placeholder the first shipped passwords carried: a config or credentials file holding one
+#: is refused (``motionmesh acl init`` makes real ones).
+PLACEHOLDER_PASSWORD = "change-me"
 #: Where the running system's peers meet (``MOTIONMESH_ZENOH_ENDPOINT`` overrides it).
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
@@ -46,9 +49,12 @@ def session_config(connect: str | None = None, listen: str | None = LOOPBACK_ANY
         if not path.is_file():
             raise ConfigError(f"Zenoh config {path} does not exist")
         try:
-            return zenoh.Config.from_file(str(path))
-        except Exception as exc:  # zenoh raises its own error type with the parser's message
-            raise ConfigError(f"Zenoh config {path}: {exc}") from None
+            config = zenoh.Config.from_file(str(path))
+        except Exception as exc:  # zenoh raises its own error type with the parser's message, on lines
+            said = " ".join(line.strip() for line in str(exc).split(" at /")[0].splitlines() if line.strip())
+            raise ConfigError(f"Zenoh config {path}: {said[:300]}") from None
+        _refuse_placeholder(config, path)
+        return config
     connect = default_endpoint() if connect is None else connect
     config = zenoh.Config()
     config.insert_json5("mode", '"peer"')
@@ -57,6 +63,27 @@ def session_config(connect: str | None = None, listen: str | None = LOOPBACK_ANY
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "true")
     return config
+
+
+def _refuse_placeholder(config, path: Path) -> None:
+    """A config whose password, or whose credentials file, holds the placeholder is refused."""
+    try:
+        auth = json.loads(config.get_json("transport/auth/usrpwd"))
+    except Exception:  # no such section
+        return
+    if not isinstance(auth, dict):
+        return
+    texts = [(str(auth.get("password") or ""), str(path))]
+    dictionary = auth.get("dictionary_file")
+    if dictionary:
+        try:
+            texts.append((Path(dictionary).read_text(), str(dictionary)))
+        except OSError as exc:
+            raise ConfigError(f"Zenoh config {path}: its credentials file {dictionary} cannot be read ({exc.strerror})")
+    for text, where in texts:
+        if PLACEHOLDER_PASSWORD in text:
+            raise ConfigError(f"{where} holds a placeholder password ('...-{PLACEHOLDER_PASSWORD}'): make real "
+                              f"credentials with `motionmesh acl init DIR`")
 
 
 def open_session(connect: str | None = None, listen: str | None = LOOPBACK_ANY_PORT,
