@@ -138,6 +138,8 @@ class ControllerService:
 
         self._trusted = frozenset(public_key(spec) for spec in config.trusted_keys)  # a bad key: refused at once
         self._model_sub = None  # models from the learning service (None: a model file)
+        self._announced: tuple[str, float] | None = None  # (the newest announced model's id, when)
+        self._seen: set[str] = set()  # ids of the models received (taken or refused), the newest thousand
         self.priority: str | None = None  # the scheduling the tick's thread got (raise_priority)
         self._threads: list[threading.Thread] = []
         self.error: str | None = None
@@ -279,7 +281,24 @@ class ControllerService:
         key = keys.model(self.config.robot, self.config.task)
         self._model_key = key
         self._model_sub = session.declare_subscriber(key, lambda sample: self._take_model(sample, key))
+        self._announcements = session.declare_subscriber(keys.learning_progress(), self._on_progress)
         self._ask_for_model()
+
+    def _on_progress(self, sample) -> None:
+        """A learning job's progress: a ``done`` of our robot and task announces a model, which the
+        model thread asks for if it has not received it (a put lost on the way is asked for again)."""
+        if str(sample.key_expr) != keys.learning_progress() or len(sample.payload) > 4096:
+            return
+        try:
+            progress = decode_json(sample.payload.to_bytes(), "progress")
+        except WireError:
+            return
+        model_id = progress.get("model_id")
+        if (progress.get("state") == "done" and progress.get("robot") == self.config.robot
+                and progress.get("task") == self.config.task and isinstance(model_id, str) and len(model_id) == 64):
+            if self._announced is None or self._announced[0] != model_id:  # when it was first announced
+                self._announced = (model_id, time.monotonic())
+            self._model_ready.set()
 
     def _ask_for_model(self) -> None:
         latest = keys.model_latest(self.config.robot, self.config.task)
@@ -308,11 +327,17 @@ class ControllerService:
     def _model_loop(self) -> None:
         offered, asked = False, time.monotonic()
         while not self.stop_event.is_set():
+            announced = self._announced
+            # no model yet, or one announced that has not come: ask (again) for the newest
+            missing = announced is not None and announced[0] != self.core.model_id and announced[0] not in self._seen
+            if (self._model_sub is not None and (not offered or missing)
+                    and time.monotonic() - asked >= MODEL_ASK_PERIOD_S
+                    and (not missing or time.monotonic() - announced[1] >= MODEL_ASK_PERIOD_S)):
+                if missing:
+                    self.faults["models_asked_again"] += 1
+                self._ask_for_model()
+                asked = time.monotonic()
             if not self._model_ready.wait(0.2):
-                if (self._model_sub is not None and not offered
-                        and time.monotonic() - asked >= MODEL_ASK_PERIOD_S):
-                    self._ask_for_model()
-                    asked = time.monotonic()
                 continue
             self._model_ready.clear()
             while self._models:
@@ -321,6 +346,9 @@ class ControllerService:
                 except IndexError:
                     break
                 try:
+                    if len(self._seen) > 1000:  # a flood of distinct models: forget, do not grow
+                        self._seen.clear()
+                    self._seen.add(artifact_id(data))
                     model_id = self._check_signed(data, attachment)
                     if model_id == self.core.model_id:
                         continue

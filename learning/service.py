@@ -264,7 +264,9 @@ class LearningService:
                 self._session.put(keys.model(model.robot, model.scenario), model.to_bytes(),
                                   attachment=encode_json(self._header(model, entry["version"])),
                                   congestion_control=zenoh.CongestionControl.BLOCK)
-                self._publish_progress(job["job"], state="done", version=entry["version"], model_id=model.model_id)
+                # announced after the model: a controller that did not receive it asks for it by this
+                self._publish_progress(job["job"], state="done", version=entry["version"], model_id=model.model_id,
+                                       robot=model.robot, task=model.scenario)
             except MotionMeshError as exc:
                 self._publish_progress(job["job"], state="failed", error=str(exc))
             except Exception as exc:  # noqa: BLE001 - a job never kills the service

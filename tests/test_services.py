@@ -290,3 +290,48 @@ def test_a_forged_meta_or_model_answer_beside_the_real_one_is_passed_over(box_mo
         asker.close()
         forger.close()
     assert not bridge_errors and not learning_errors, (bridge_errors, learning_errors)
+
+
+def test_a_model_announced_but_lost_on_the_way_is_asked_for_again(box_model, hub, tmp_path):
+    """The learning service announces each model it published (its job's ``done``, with the id):
+    a controller running an older one that did not receive the new one (the put lost on a busy
+    link) asks for the newest again, and runs it. On main it never asked again once it had a model."""
+    from dataclasses import replace
+
+    from learning.model_store import ModelStore
+    from learning.service import LearningConfig, LearningService
+    from motionmesh.signing import generate_keys
+    from motionmesh.wire import encode_json
+
+    endpoint, session = hub
+    private, public = generate_keys(tmp_path / "keys")
+    store = ModelStore(tmp_path / "store")
+    store.add(box_model)
+    newer = replace(box_model, metadata={**box_model.metadata, "note": "learned again"})
+    learning = LearningService(LearningConfig(store=str(tmp_path / "store"), sign_key=str(private)), connect=endpoint)
+    bridge = simulated_bridge(box_model, BridgeConfig(), connect=endpoint)  # paced: ticks until stopped
+    controller = ControllerService(ControllerConfig(trusted_keys=(str(public),)), connect=endpoint)
+    threads = [_run(service.run, name) for service, name in ((learning, "learning"), (bridge, "bridge"),
+                                                               (controller, "controller"))]
+    try:
+        deadline = time.monotonic() + 30
+        while controller.core.model_id != box_model.model_id and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert controller.core.model_id == box_model.model_id
+        time.sleep(1.5)
+        store.add(newer)  # learned, but its put never reached the controller
+        announcer = session.declare_publisher(keys.learning_progress())
+        deadline = time.monotonic() + 20
+        while controller.core.model_id != newer.model_id and time.monotonic() < deadline:
+            announcer.put(encode_json({"job": "j", "state": "done", "model_id": newer.model_id,
+                                       "robot": "hrp4", "task": "box", "version": 2}))
+            time.sleep(0.5)
+    finally:
+        for service in (controller, bridge, learning):
+            service.stop()
+        for thread, _ in threads:
+            thread.join(10)
+        bridge.backend.shutdown()
+    assert all(not errors for _, errors in threads), [errors for _, errors in threads]
+    assert controller.core.model_id == newer.model_id, (controller.faults, controller.error)
+    assert controller.faults["models_asked_again"] >= 1

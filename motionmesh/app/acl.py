@@ -47,7 +47,7 @@ def _rules(robot: str, controllers: tuple[str, ...], tasks: tuple[str, ...]) -> 
         ("pub", [status], ["bridge"], ["recorder", "up", "operator", "controller"]),
         ("pub", [estop], ["operator", "controller", "up"], ["bridge"]),
         ("pub", models, ["learning"], ["controller", "recorder", "up"]),
-        ("pub", [keys.learning_progress()], ["learning"], ["up", "operator"]),
+        ("pub", [keys.learning_progress()], ["learning"], ["up", "operator", "controller"]),
         ("pub", telemetry, ["controller"], ["recorder", "up", "operator"]),
         ("query", [meta], ["bridge"], ["controller", "recorder", "up", "operator"]),
         ("query", [reset], ["bridge"], ["operator"]),

@@ -41,6 +41,8 @@ class _RobotPeer:
         if meta is not None:
             self._meta = session.declare_queryable(keys.robot_meta(ROBOT),
                                                    lambda q: q.reply(q.key_expr, encode_json(meta)))
+            # a bridge's token, as a bridge holds: a controller takes the meta only from its holder
+            self._token = session.liveliness().declare_token(keys.alive("bridge", f"{ROBOT}-{session.info.zid()}"))
 
     def _on_command(self, sample) -> None:
         data = sample.payload.to_bytes()

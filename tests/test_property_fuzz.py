@@ -1,0 +1,261 @@
+"""Property-based fuzzing (hypothesis) of every codec and service input (issue 24, part 9): the
+state and command codecs, JSON messages, model bytes, learning jobs, control requests, scenario
+and service config files, mocap files and ROS 2 CDR. Whatever comes, each is taken or refused
+with our error (a :class:`~motionmesh.errors.MotionMeshError`), never anything else; and no
+command the bridge's safety filter accepts moves a joint past its limits or faster than a period
+allows.
+
+``MOTIONMESH_FUZZ_EXAMPLES`` cases per property (default 1000, with a fixed seed: what CI runs);
+the issue's 10,000 once: ``MOTIONMESH_FUZZ_EXAMPLES=10000 pytest tests/test_property_fuzz.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from motionmesh.errors import MotionMeshError
+from motionmesh.wire import WireError, decode_command, decode_json, decode_state
+
+EXAMPLES = int(os.environ.get("MOTIONMESH_FUZZ_EXAMPLES", "1000"))
+FUZZ = settings(max_examples=EXAMPLES, derandomize=True, deadline=None, database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                       HealthCheck.function_scoped_fixture])
+GOLDEN = Path(__file__).resolve().parent / "data" / "golden" / "model_v1.mmm"
+
+json_values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=20),
+                           lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=10),
+                                                                                            children, max_size=5),
+                           max_leaves=20)
+
+
+def _state_bytes(n, m, flags, seq, time_s, values, version=1, magic=b"MMST", reserved=0) -> bytes:
+    header = struct.pack("<4sHHHHIQd", magic, version, n, m, flags, reserved, seq, time_s)
+    return header + struct.pack(f"<{len(values)}d", *values)
+
+
+@FUZZ
+@given(st.binary(max_size=600) | st.builds(
+    _state_bytes, st.integers(0, 40), st.integers(0, 3), st.integers(0, 0xFFFF), st.integers(0, 2**64 - 1),
+    st.floats(allow_nan=True, allow_infinity=True), st.lists(st.floats(), max_size=120),
+    version=st.sampled_from([1, 1, 1, 2]), reserved=st.sampled_from([0, 0, 0, 1])))
+def test_a_state_of_any_bytes_decodes_or_is_a_wire_error(data):
+    try:
+        state = decode_state(data)
+    except WireError:
+        return
+    assert len(state.joint_positions) == len(state.joint_velocities) and state.object_poses.shape[1] == 7
+
+
+@FUZZ
+@given(st.binary(max_size=400) | st.builds(
+    lambda n, flags, seq, model, values: struct.pack("<4sHHHHIQ16s", b"MMCM", 1, n, flags, 0, 0, seq, model)
+    + struct.pack(f"<{len(values)}d", *values),
+    st.integers(0, 40), st.integers(0, 3), st.integers(0, 2**64 - 1), st.binary(min_size=16, max_size=16),
+    st.lists(st.floats(), max_size=50)))
+def test_a_command_of_any_bytes_decodes_or_is_a_wire_error(data):
+    try:
+        command = decode_command(data)
+    except WireError:
+        return
+    assert command.joint_positions.ndim == 1
+
+
+@FUZZ
+@given(st.binary(max_size=300) | json_values.map(lambda v: json.dumps(v).encode())
+       | json_values.map(lambda v: json.dumps({"schema": 1, "x": v}).encode()))
+def test_a_json_message_of_any_bytes_decodes_to_an_object_or_is_a_wire_error(data):
+    try:
+        message = decode_json(data)
+    except WireError:
+        return
+    assert isinstance(message, dict)
+
+
+@pytest.fixture(scope="module")
+def golden() -> bytes:
+    return GOLDEN.read_bytes()
+
+
+@FUZZ
+@given(edits=st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), max_size=8), reseal=st.booleans(),
+       cut=st.none() | st.integers(0, 10**6))
+def test_model_bytes_of_any_edit_load_or_are_a_model_file_error(golden, edits, reseal, cut):
+    import hashlib
+
+    from motionmesh.errors import ModelFileError
+    from motionmesh.model_artifact import MeshModel
+
+    data = bytearray(golden)
+    for at, value in edits:
+        data[at % len(data)] = value
+    if cut is not None:
+        data = data[:cut % (len(data) + 1)]
+    if reseal and len(data) > 32:  # what anyone can do: the sha256 made valid again
+        data[-32:] = hashlib.sha256(bytes(data[:-32])).digest()
+    try:
+        MeshModel.from_bytes(bytes(data))
+    except ModelFileError:
+        pass
+
+
+@pytest.fixture(scope="module")
+def job_service(tmp_path_factory):
+    """The learning service's job path alone (no session, no store), its demos root a folder with one file."""
+    import collections
+
+    from learning.service import LearningConfig, LearningService
+
+    root = tmp_path_factory.mktemp("fuzz-demos")
+    (root / "a.bvh").write_text("")
+    service = LearningService.__new__(LearningService)
+    service.config, service.demos_root = LearningConfig(jobs_per_minute=10_000), root.resolve()
+    service.jobs_refused, service.faults, service._taken = collections.Counter(), collections.Counter(), \
+        collections.deque()
+    service._jobs = SimpleNamespace(put_nowait=lambda job: None)
+    service._publish_progress = lambda *a, **k: None
+    return service, root
+
+
+@FUZZ
+@given(job=st.fixed_dictionaries({}, optional={
+    "demos": st.none() | st.text(max_size=30) | st.just("{root}") | st.lists(st.text(max_size=10), max_size=3),
+    "scenario": st.sampled_from(["box", "clap", "x", "../.."]) | st.text(max_size=10),
+    "robot": st.sampled_from(["hrp4", "jvrc1"]) | st.text(max_size=10),
+    "scenario_toml": st.none() | st.text(max_size=200),
+    "settings": json_values}), raw=st.booleans(), junk=st.binary(max_size=50))
+def test_a_learning_job_of_any_content_is_answered_and_never_raises(job_service, job, raw, junk):
+    import zenoh
+
+    service, root = job_service
+    if isinstance(job.get("demos"), str):
+        job["demos"] = job["demos"].replace("{root}", str(root))
+    payload = junk if raw else json.dumps({"schema": 1, **job}).encode()
+    answers = []
+    service._on_job(SimpleNamespace(payload=zenoh.ZBytes(payload), key_expr="motionmesh/learning/jobs",
+                                    reply=lambda key, data: answers.append(json.loads(data))))
+    assert len(answers) == 1 and isinstance(answers[0]["ok"], bool)
+    assert answers[0]["ok"] or "\n" not in answers[0]["error"]
+
+
+@pytest.fixture(scope="module")
+def core(robot, box_model):
+    from controller.core import ControllerConfig, ControllerCore
+    from controller.solve_ik import lockstep_clock
+    from robot_bridge.scene import BOX_CORNER_OFFSETS
+
+    core = ControllerCore(ControllerConfig(), clock=lockstep_clock)
+    core.configure({"robot": robot.name, "joint_names": list(robot.joint_names),
+                    "objects": [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}]})
+    core.activate()
+    return core
+
+
+@FUZZ
+@given(st.binary(max_size=100) | json_values.map(lambda v: json.dumps({"schema": 1, "action": v}).encode())
+       | st.sampled_from(["start", "pause", "resume", "restart"]).map(
+           lambda a: json.dumps({"schema": 1, "action": a}).encode()))
+def test_a_control_request_of_any_bytes_is_answered(core, data):
+    from controller.service import ControllerService
+
+    service = ControllerService.__new__(ControllerService)
+    service.core, service.config = core, core.config
+    import collections
+
+    service.faults = collections.Counter()
+    replies = []
+    service._on_control(SimpleNamespace(key_expr="motionmesh/controller/main/control", payload=SimpleNamespace(
+        to_bytes=lambda: data), reply=lambda key, payload: replies.append(json.loads(payload))))
+    assert len(replies) == 1 and isinstance(replies[0]["ok"], bool)
+
+
+toml_like = st.text(alphabet=st.sampled_from(list("abcdefgnorstu_=[]{}\"'.,0123456789-\n #")), max_size=200)
+
+
+@FUZZ
+@given(st.text(max_size=200) | toml_like | toml_like.map(lambda t: 'robot_points = ["pelvis", "chest"]\n' + t))
+def test_a_scenario_file_of_any_text_loads_or_is_a_config_error(text):
+    from motionmesh.config import scenario_from_text
+
+    try:
+        scenario_from_text(text, "fuzzed.toml", "fuzzed")
+    except MotionMeshError as exc:
+        assert "\n" not in str(exc)
+
+
+@FUZZ
+@given(section=st.sampled_from(["bridge", "controller", "learning", "recorder"]), body=toml_like)
+def test_a_service_config_of_any_text_loads_or_is_a_config_error(tmp_path, section, body):
+    from motionmesh.app.up import check_services_config
+
+    path = tmp_path / "services.toml"
+    path.write_text(f"[{section}]\n{body}")
+    try:
+        check_services_config(str(path))
+    except MotionMeshError as exc:
+        assert "\n" not in str(exc)
+
+
+bvh_like = st.text(alphabet=st.sampled_from(list("HIERACHYROOTJOINTOFFSETCHANNELSMOTIONFrames:Time{}End Site\n\t -.0123456789XYZpositionrotation")),
+                   max_size=300)
+
+
+@FUZZ
+@given(kind=st.sampled_from(["bvh", "trc", "txt"]), text=bvh_like | st.text(max_size=200),
+       prefix=st.sampled_from(["", "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition "
+                               "Zrotation Xrotation Yrotation\n", "PathFileType\t4\t(X/Y/Z)\tx.trc\n",
+                               '{"Loop": "none", "Frames": [']))
+def test_a_mocap_file_of_any_text_loads_or_is_a_demonstration_error(tmp_path, kind, text, prefix):
+    from learning.demos.loader import load_demonstration
+
+    path = tmp_path / f"clip.{kind}"
+    path.write_text(prefix + text)
+    try:
+        load_demonstration(path)
+    except MotionMeshError as exc:
+        assert "\n" not in str(exc).strip()
+
+
+@FUZZ
+@given(st.binary(max_size=300))
+def test_ros2_cdr_of_any_bytes_decodes_or_is_a_ros2_wire_error(data):
+    from robot_bridge import ros2_wire
+
+    for decode in (ros2_wire.decode_joint_state, ros2_wire.decode_imu_orientation, ros2_wire.decode_odometry_pose,
+                   ros2_wire.decode_pose_stamped, ros2_wire.parse_rmw_attachment):
+        try:
+            decode(data)
+        except ros2_wire.Ros2WireError:
+            pass
+
+
+@pytest.fixture(scope="module")
+def safety(robot):
+    from robot_bridge.safety import SafetyFilter
+
+    return SafetyFilter(robot, 0.005)
+
+
+@FUZZ
+@given(data=st.data())
+def test_no_command_the_safety_filter_accepts_moves_a_joint_past_its_limits_or_its_speed(robot, safety, data):
+    n = len(robot.joint_names)
+    before = safety.hold_target
+    targets = data.draw(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=n - 1,
+                                 max_size=n + 1) | st.lists(st.floats(-10, 10), min_size=n, max_size=n))
+    seq = data.draw(st.none() | st.integers(-5, 10**6))
+    verdict = safety.check(targets, seq)
+    applied = safety.tick()
+    if verdict.accepted:
+        assert np.all(applied >= robot.lower) and np.all(applied <= robot.upper)
+        assert np.all(np.abs(applied - before) <= robot.velocity_limit * 0.005 + 1e-9)
+    else:
+        np.testing.assert_array_equal(applied, before)
