@@ -21,3 +21,8 @@ def test_the_loop_figure_runs_up_in_real_time_beside_a_bare_loop(clap_model):
     assert result["ticks_stepped"] > 300 and isinstance(result["bridge_missed"], int)  # the motion ran
     assert result["fell"] is False
     assert 0.5 < result["recording_mb"] < 20  # the run's run.rrd, measured before its folder went
+    # the soak's figures: each service's memory growth from the motion's start, and the counters
+    assert set(result["memory_growth_mb"]) == {"learning", "recorder", "bridge", "controller"}
+    assert all(abs(mb) < 500 for mb in result["memory_growth_mb"].values())  # MB, not bytes or pages
+    assert result["counters"]["bridge"]["states_sent"] == 1200 and result["counters"]["ended"] == "done"
+    assert result["counters"]["controller_faults"] == {}  # nothing refused in a clean run

@@ -6,6 +6,10 @@ so that both see the same machine load.
 Figures: the bridge's wake-up lateness p50 / p99 (``loop_lateness_ms``), its missed states
 (a state its command did not answer before the next boundary), the controller's missed ticks,
 and the bare loop's lateness. Goal: 0 missed, lateness p99 <= the bare loop's p99 + 0.1 ms.
+
+The soak: each service's resident memory from when the motion first runs (after its warm-up) to
+the end (``memory_growth_mb``; goal < 10 MB each over the 10 minutes), and every counter of the
+run's ``summary.json`` (``counters``: the bridge's, the controller's faults, the restarts).
 """
 
 from __future__ import annotations
@@ -40,8 +44,18 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
                               duration_s=duration_s, out=str(Path(tmp) / "run"), endpoint=endpoint, quiet=True)
         bare: dict = {}
         motions = {"started": 0, "restarted": 0}
+        memory: dict = {}  # service -> [pid, first RSS, last RSS] (MB)
 
         def watch(supervisor, recorder):
+            if recorder.states:
+                for name, service in supervisor.services.items():
+                    rss = _rss_mb(service.process.pid)
+                    if rss is not None:
+                        seen = memory.get(name)
+                        if seen is None or seen[0] != service.process.pid:  # first, or restarted: anew
+                            memory[name] = [service.process.pid, rss, rss]
+                        else:
+                            seen[2] = rss
             if "process" not in bare:  # the motion's system is up: the floor runs beside it from now
                 motions["started"] = 1
                 left = max(duration_s - (recorder.states[-1].time_s if recorder.states else 0.0) - 1.0, 1.0)
@@ -74,4 +88,18 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
             "ticks_stepped": sum((controller.get("outcomes") or {}).get(k, 0) for k in ("full", "primary")),
             "loop_worst": bridge.get("loop_worst"), "missed_seqs": bridge.get("missed_seqs"),
             "step_ms": bridge.get("step_ms"), "publish_ms": bridge.get("publish_ms"),
-            "tripped": bridge.get("tripped"), "fell": summary.get("fell"), "recording_mb": round(recording_mb, 1)}
+            "tripped": bridge.get("tripped"), "fell": summary.get("fell"), "recording_mb": round(recording_mb, 1),
+            "memory_growth_mb": {name: round(last - first, 1) for name, (_, first, last) in sorted(memory.items())},
+            "counters": {"bridge": bridge, "controller_faults": controller.get("faults"),
+                         "restarts": summary.get("restarts"), "ended": summary.get("ended")}}
+
+
+def _rss_mb(pid: int) -> float | None:
+    """A process's resident memory, MB (Linux's /proc), or None if it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except (OSError, ValueError):
+        return None
+    return None

@@ -35,10 +35,12 @@ GOALS = {
         lambda r: r["loop"]["loop_lateness_ms"]["p99"] <= r["loop"]["bare_loop_lateness_ms"]["p99"] + 0.1,
     "loop: its rerun recording <= 500 MB per 10 minutes":
         lambda r: r["loop"]["recording_mb"] * 600.0 / r["loop"]["duration_s"] <= 500.0,
+    "loop: every service's memory grows < 10 MB":
+        lambda r: all(mb < 10.0 for mb in r["loop"]["memory_growth_mb"].values()),
 }
 #: the goals of the 10-minute loop, which --quick skips
 LOOP_GOALS = ("loop: 0 missed states", "loop: lateness p99 <= the bare loop's p99 + 0.1 ms",
-              "loop: its rerun recording <= 500 MB per 10 minutes")
+              "loop: its rerun recording <= 500 MB per 10 minutes", "loop: every service's memory grows < 10 MB")
 
 
 def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
@@ -177,6 +179,8 @@ def format_table(results: dict) -> str:
                      f"p50 {bare['p50']:.3f}  p99 {bare['p99']:.3f}  max {bare['max']:.3f} ms")
         lines.append(f"    missed: bridge {loop['bridge_missed']} of {loop['states_sent']}, controller "
                      f"{loop['controller_missed']}; fell {loop['fell']}; recording {loop['recording_mb']:.0f} MB")
+        growth = ", ".join(f"{name} {mb:+.1f}" for name, mb in (loop.get("memory_growth_mb") or {}).items())
+        lines.append(f"    soak: memory growth from the motion's start (MB): {growth or 'not measured'}")
     lines.append("  goals:")
     lines += [f"    [{'met' if ok else 'NOT'}] {name}" for name, ok in results["goals"].items()]
     return "\n".join(lines)
