@@ -221,3 +221,37 @@ def test_only_the_bridge_answers_meta_and_reset_and_only_services_declare_their_
     assert metas == [b"the bridge's meta"]
     assert resets == {"operator": [b"reset"], "controller": [], "up": []}
     assert seen == [keys.alive("bridge", "hrp4-real")] and len(declared) == 3
+
+
+def test_acl_init_with_tls_runs_the_router_on_tls_and_clients_check_its_certificate(tmp_path):
+    """``acl init --tls``: the router listens on TLS with a certificate of the deployment's own
+    authority; a client of the folder reaches it and a put gets through; one that trusts another
+    authority cannot connect."""
+    port = _free_endpoint().rsplit(":", 1)[1]
+    folder = tmp_path / "acl"
+    paths = write_acl(folder, "hrp4", listen=f"tcp/localhost:{port}", tls=True)
+    assert {"ca", "certificate", "key"} <= set(paths) and oct(paths["key"].stat().st_mode & 0o777) == "0o600"
+    router = subprocess.Popen([sys.executable, "-m", "motionmesh", "router", "--zenoh-config", str(folder / "router.json5")],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = router.stdout.readline()
+    try:
+        assert line.startswith("router ") and f"tls/localhost:{port}" in line, router.stderr.read() if router.poll() else line
+        bridge, operator = _session(folder, "bridge"), _session(folder, "operator")
+        try:
+            estops = _heard(bridge, keys.robot_estop("hrp4"))
+            publisher = operator.declare_publisher(keys.robot_estop("hrp4"))
+            _wait_for(lambda: publisher.matching_status.matching)
+            publisher.put(b"estop over tls")
+            _wait_for(lambda: estops)
+        finally:
+            bridge.close()
+            operator.close()
+        assert estops == [b"estop over tls"]
+        other = write_acl(tmp_path / "other", "hrp4", listen=f"tcp/localhost:{port}", tls=True)  # another authority
+        config = json.loads((folder / "operator.json5").read_text().split("\n", 1)[1])
+        config["transport"]["link"]["tls"]["root_ca_certificate"] = str(other["ca"])
+        with pytest.raises(Exception, match="Unable to connect"):
+            zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+    finally:
+        router.send_signal(2)
+        router.wait(10)

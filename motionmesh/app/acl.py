@@ -104,17 +104,68 @@ def _write_private(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def write_certificates(folder: Path, host: str) -> dict[str, Path]:
+    """A certificate authority of this deployment's own and the router's certificate (for
+    ``host`` and the loopback), PEM, the keys mode 0600: ``ca.pem``, ``router.pem``,
+    ``router.key``. Ten years; made again with ``acl init --force``."""
+    import datetime
+    import ipaddress
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
+
+    now = datetime.datetime.now(datetime.timezone.utc)
+    ca_key, router_key = ec.generate_private_key(ec.SECP256R1()), ec.generate_private_key(ec.SECP256R1())
+    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "motionmesh deployment CA")])
+    ca = (x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name).public_key(ca_key.public_key())
+          .serial_number(x509.random_serial_number()).not_valid_before(now)
+          .not_valid_after(now + datetime.timedelta(days=3650))
+          .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+          .sign(ca_key, hashes.SHA256()))
+    names = {"localhost", host}
+    alternatives = []
+    for name in sorted(names):
+        try:
+            alternatives.append(x509.IPAddress(ipaddress.ip_address(name)))
+        except ValueError:
+            alternatives.append(x509.DNSName(name))
+    alternatives.append(x509.IPAddress(ipaddress.ip_address("127.0.0.1")))
+    router = (x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, host)]))
+              .issuer_name(ca_name).public_key(router_key.public_key()).serial_number(x509.random_serial_number())
+              .not_valid_before(now).not_valid_after(now + datetime.timedelta(days=3650))
+              .add_extension(x509.SubjectAlternativeName(list(dict.fromkeys(alternatives))), critical=False)
+              .sign(ca_key, hashes.SHA256()))
+    paths = {"ca": folder / "ca.pem", "certificate": folder / "router.pem", "key": folder / "router.key"}
+    _write_private(paths["ca"], ca.public_bytes(serialization.Encoding.PEM).decode())
+    _write_private(paths["certificate"], router.public_bytes(serialization.Encoding.PEM).decode())
+    _write_private(paths["key"], router_key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                                          serialization.NoEncryption()).decode())
+    return paths
+
+
 def write_acl(folder, robot: str, controllers: tuple[str, ...] = ("main",), tasks: tuple[str, ...] = ("box",),
-              listen: str = "tcp/127.0.0.1:7447", connect: str | None = None, force: bool = False) -> dict[str, Path]:
-    """The router's config, the credentials and a client config per user in ``folder``; their paths."""
+              listen: str = "tcp/127.0.0.1:7447", connect: str | None = None, force: bool = False,
+              tls: bool = False) -> dict[str, Path]:
+    """The router's config, the credentials and a client config per user in ``folder``; their
+    paths. ``tls``: the links are TLS (the endpoints ``tls/HOST:PORT``), with a certificate
+    authority and the router's certificate made here; clients check the router's name."""
     from motionmesh.config import check_task_name
 
     for name in (robot, *controllers, *tasks):
         check_task_name(name, "a robot's, controller's or task's name")
+    if tls:
+        protocol, _, address = listen.partition("/")
+        if protocol not in ("tcp", "tls") or ":" not in address:
+            raise ConfigError(f"--tls needs an endpoint PROTOCOL/HOST:PORT, got {listen!r}")
+        listen = f"tls/{address}"
+        connect = None if connect is None else "tls/" + connect.partition("/")[2]
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     if (folder / "router.json5").exists() and not force:
         raise ConfigError(f"{folder / 'router.json5'} exists: another folder, or --force to write new credentials")
+    certificates = write_certificates(folder, listen.partition("/")[2].rsplit(":", 1)[0]) if tls else {}
     passwords = {user: secrets.token_urlsafe(16) for user in [*USERS, "router"]}
     credentials = folder / "credentials.txt"
     _write_private(credentials, "".join(f"{user}:{passwords[user]}\n" for user in USERS))
@@ -127,7 +178,11 @@ def write_acl(folder, robot: str, controllers: tuple[str, ...] = ("main",), task
                                           "dictionary_file": str(credentials.resolve())}}},
         "access_control": access_control(robot, tuple(controllers), tuple(tasks)),
     }
-    paths = {"router": folder / "router.json5", "credentials": credentials}
+    if tls:
+        router["transport"]["link"] = {"tls": {"listen_private_key": str(certificates["key"].resolve()),
+                                               "listen_certificate": str(certificates["certificate"].resolve()),
+                                               "root_ca_certificate": str(certificates["ca"].resolve())}}
+    paths = {"router": folder / "router.json5", "credentials": credentials, **certificates}
     header = (f"// written by `motionmesh acl init` for robot {robot}, controllers {', '.join(controllers)}, "
               f"tasks {', '.join(tasks)}: deny by default\n")
     _write_private(paths["router"], header + json.dumps(router, indent=2) + "\n")
@@ -135,6 +190,9 @@ def write_acl(folder, robot: str, controllers: tuple[str, ...] = ("main",), task
         client = {"mode": "client", "connect": {"endpoints": [connect or listen]},
                   "scouting": {"multicast": {"enabled": False}},
                   "transport": {"auth": {"usrpwd": {"user": user, "password": passwords[user]}}}}
+        if tls:  # the router's certificate checked against this deployment's authority, and its name
+            client["transport"]["link"] = {"tls": {"root_ca_certificate": str(certificates["ca"].resolve()),
+                                                   "verify_name_on_connect": True}}
         paths[user] = folder / f"{user}.json5"
         _write_private(paths[user], f"// user {user} of {folder / 'router.json5'}\n" + json.dumps(client, indent=2) + "\n")
     return paths

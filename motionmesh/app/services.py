@@ -209,7 +209,7 @@ def cmd_acl_init(args) -> int:
     from motionmesh.app.acl import write_acl
 
     paths = write_acl(args.dir, args.robot, tuple(args.name or ["main"]), tuple(args.task or ["box"]), args.listen,
-                      args.connect_to, args.force)
+                      args.connect_to, args.force, tls=args.tls)
     print(f"wrote {paths['router']} (deny by default; `motionmesh router --zenoh-config {paths['router']}`), "
           f"{paths['credentials']} and a client config per user ({', '.join(p.name for k, p in paths.items() if k not in ('router', 'credentials'))}; "
           f"`up --zenoh-config {args.dir}`), each mode 0600")
@@ -633,6 +633,10 @@ def add_parsers(sub, formatter) -> None:
     acl_init.add_argument("--connect-to", default=None, metavar="ENDPOINT",
                           help="where the clients reach it (default: --listen)")
     acl_init.add_argument("--force", action="store_true", help="replace an existing config and its credentials")
+    acl_init.add_argument("--tls", action="store_true",
+                          help="TLS links: a certificate authority of the deployment's own and the router's "
+                               "certificate are made in DIR (ca.pem, router.pem, router.key); the endpoints become "
+                               "tls/HOST:PORT and clients check the router's name")
     acl_init.set_defaults(handler=cmd_acl_init)
     router = sub.add_parser("router", help="run a Zenoh router the services meet through (across machines)",
                             description="A Zenoh router in this process (for users without zenohd). Services reach "
