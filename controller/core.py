@@ -315,7 +315,7 @@ class ControllerCore:
 
     def fail_safe(self, state: StateMessage, reason: str) -> tuple[CommandMessage, TickRecord]:
         """The answer to ``state`` when its tick raised: hold the last target (or, before any, what
-        is measured, where it is finite), the motion paused, with ``reason``."""
+        is measured, finite or not), the motion paused, with ``reason``."""
         if self.phase == RUNNING:
             self.phase = PAUSED
         # before any target: what is measured, even if not finite (the bridge rejects a NaN command

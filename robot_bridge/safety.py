@@ -209,12 +209,11 @@ class SafetyFilter:
         if self.max_step_change is not None:
             step = limited - self._applied
             bound = self.max_step_change + ACCELERATION_SLACK_RAD
-            change = step - self._last_step
             if self.uniform_velocity_clamp:  # the step scaled as a whole: its direction kept
                 scale = _scale_within(step, self._last_step, bound)
                 ramped = limited if scale >= 1.0 else self._applied + scale * step
             else:
-                ramped = self._applied + self._last_step + np.clip(change, -bound, bound)
+                ramped = self._applied + self._last_step + np.clip(step - self._last_step, -bound, bound)
             ramped = np.clip(ramped, self.soft_lower, self.soft_upper)  # a limit before a smooth stop
             if np.any(ramped != limited):
                 reasons.append("acceleration_limit")

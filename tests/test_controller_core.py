@@ -159,11 +159,17 @@ def test_a_model_of_other_edges_waits_for_the_next_start(core, robot, box_model)
     assert command.model_id == other.model_id and record.frame == 0.0
 
 
-def test_a_controller_that_starts_late_joins_the_motion_at_the_robots_time(robot, box_model):
-    core = ControllerCore(ControllerConfig(settle_s=0.1, start_at_s=0.5), clock=lockstep_clock)
+def _core_with_model(robot, model, **config) -> ControllerCore:
+    """A configured, active core with ``model`` offered (``config``: ControllerConfig fields)."""
+    core = ControllerCore(ControllerConfig(**config), clock=lockstep_clock)
     core.configure(_meta(robot))
     core.activate()
-    core.offer(box_model)
+    core.offer(model)
+    return core
+
+
+def test_a_controller_that_starts_late_joins_the_motion_at_the_robots_time(robot, box_model):
+    core = _core_with_model(robot, box_model, settle_s=0.1, start_at_s=0.5)
     states = Robot(robot, box_model)
     states.seq = 200  # the robot's clock reads 1.0 s when this controller first sees it
     _, record = core.tick(states.state())
@@ -310,10 +316,7 @@ def test_a_stopped_robot_pauses_the_motion_and_resume_rejoins_from_the_measured_
 def test_no_motion_starts_on_its_own_while_the_robot_is_stopped(robot, box_model):
     from dataclasses import replace as with_
 
-    core = ControllerCore(ControllerConfig(settle_s=0.1, start_at_s=0.0), clock=lockstep_clock)
-    core.configure(_meta(robot))
-    core.activate()
-    core.offer(box_model)
+    core = _core_with_model(robot, box_model, settle_s=0.1, start_at_s=0.0)
     states = Robot(robot, box_model)
     for _ in range(5):
         _, record = core.tick(with_(states.state(), stopped=True))

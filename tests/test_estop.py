@@ -3,7 +3,6 @@ the operator's query, answered with the bridge's new mode; after it the robot ho
 motion goes on only on ``motion resume``, rejoined from the measured posture without a lurch;
 ``motionmesh estop`` and ``reset`` wait for the bridge's word."""
 
-import threading
 import time
 
 import numpy as np
@@ -17,6 +16,7 @@ from motionmesh.wire import decode_json, decode_state, keys
 from motionmesh.wire.queries import query_json
 from motionmesh.wire.session import free_endpoint, open_session
 from robot_bridge.service import BridgeConfig, BridgeService, ResetRequest, simulated_bridge
+from tests.test_services import _run
 
 
 @pytest.fixture()
@@ -69,20 +69,6 @@ def test_a_reset_whose_measured_posture_is_not_finite_is_refused_and_the_bridge_
     bridge._operator_requests()
     assert request.reply["ok"] is False and "cannot be held" in request.reply["error"]
     assert bridge.backend.safety.mode == "stopped"
-
-
-def _run(target, name):
-    errors = []
-
-    def guarded():
-        try:
-            target()
-        except BaseException as exc:  # surfaced by the test
-            errors.append(exc)
-
-    thread = threading.Thread(target=guarded, name=name, daemon=True)
-    thread.start()
-    return thread, errors
 
 
 def _until(condition, timeout_s=60.0):

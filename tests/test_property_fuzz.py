@@ -259,3 +259,16 @@ def test_no_command_the_safety_filter_accepts_moves_a_joint_past_its_limits_or_i
         assert np.all(np.abs(applied - before) <= robot.velocity_limit * 0.005 + 1e-9)
     else:
         np.testing.assert_array_equal(applied, before)
+
+
+@FUZZ
+@given(header=json_values, model_id=st.text(max_size=70) | st.just("ab" * 32))
+def test_a_models_wire_header_of_any_content_is_taken_or_refused_by_its_signature(header, model_id):
+    """The controller's signature check on what a peer put in a model's header: a reason or None,
+    never an exception, and None only for a trusted signer's valid signature (none here)."""
+    from motionmesh.signing import check_signature
+
+    signature = header.get("signature") if isinstance(header, dict) else header
+    trusted = frozenset(["00" * 32]) if not isinstance(signature, dict) else frozenset([str(signature.get("signer"))])
+    why = check_signature(model_id, signature, trusted)
+    assert isinstance(why, str)
