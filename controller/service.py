@@ -219,7 +219,12 @@ class ControllerService:
                 except Exception as exc:  # noqa: BLE001 - no state may end the loop: hold, say why
                     self.faults[f"tick: {type(exc).__name__}"] += 1
                     command, record = core.fail_safe(state, f"error: {type(exc).__name__}")
-                publish(encode_command(command))
+                try:
+                    publish(encode_command(command))
+                except Exception:  # noqa: BLE001 - the session closed under us (stopping), or a put refused
+                    if self.stop_event.is_set():
+                        break
+                    self.faults["command_put"] += 1
                 self.stats.note_states(last_seq, state.seq)
                 last_seq = state.seq
                 records.append(record)
