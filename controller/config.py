@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from controller.rejoin import REJOINS
 from controller.settings import IKSettings
 from motionmesh.errors import ConfigError
 from motionmesh.config import POSTURES, check_task_name
@@ -35,8 +36,8 @@ class ControllerConfig:
             (the paper starts on the first frame; a robot starts where it stands).
         start_at_s: the robot time (the states' ``time_s``) at which the motion starts, what
             ``up`` runs; None: wait for ``start`` on the control queryable. A controller that
-            first sees the robot after that time (restarted after a crash) joins the motion at
-            the robot's current time, from the measured posture.
+            first sees the robot after that time (restarted after a crash) joins the motion from
+            the measured posture, at the phase ``rejoin`` picks.
         speed: how fast the motion plays, its settle included (1: as demonstrated); None: at the
             bridge's ``velocity_scale`` (its meta; a robot's first runs are slow, the
             simulation's are not), so that its safety filter seldom has to cut a step.
@@ -56,6 +57,10 @@ class ControllerConfig:
         edges_fraction: the share of the mesh's edges kept (sec. II-E), in (0, 1]; 1 keeps all.
         selection: with ``edges_fraction`` below 1, how they are chosen: ``simple`` (the largest
             weights) or ``spring`` (eq. 23-28; the default: the paper's better one, Fig. 7).
+        rejoin: where a late join picks the motion up: ``matched`` (the default: the frame, up to
+            the clock's, whose learned mesh the measured scene matches best, :mod:`controller.rejoin`;
+            a robot held through a restart is where it stopped, not where the clock has got to)
+            or ``clock`` (the robot's current time: what a controller joining on time does anyway).
         ik: the gains, limits and the one tick budget (``[controller.ik]``, :class:`IKSettings`).
         trusted_keys: the public keys (64 hex digits, or ``.pub`` files: ``motionmesh keys init``)
             whose signatures the controller takes models from the wire by (:mod:`motionmesh.signing`);
@@ -76,6 +81,7 @@ class ControllerConfig:
     manipulability_scaling: str = "none"
     edges_fraction: float = 1.0
     selection: str = "spring"
+    rejoin: str = "matched"
     ik: IKSettings = field(default_factory=IKSettings)
     trusted_keys: tuple[str, ...] = ()
 
@@ -88,7 +94,7 @@ class ControllerConfig:
         if self.start_at_s is not None and not self.start_at_s >= 0:
             raise ConfigError(f"the controller's start_at_s must be >= 0, got {self.start_at_s}")
         for name, allowed in (("method", METHODS), ("posture", POSTURES), ("selection", SELECTIONS),
-                              ("manipulability_scaling", MANIPULABILITY_SCALINGS)):
+                              ("manipulability_scaling", MANIPULABILITY_SCALINGS), ("rejoin", REJOINS)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"the controller's {name} must be one of {', '.join(allowed)}, "
                                   f"got {getattr(self, name)!r}")

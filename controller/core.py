@@ -44,8 +44,10 @@ import numpy as np
 from controller.build import build_controller
 from controller.config import CONSTRAINTS_OFF_NEEDS_KINEMATIC, ControllerConfig
 from controller.object_points import ObjectPoints
+from controller.rejoin import rejoin_frame
 from controller.solve_ik import lockstep_clock
 from controller.whole_body import MeshIKController, settle_fraction
+from motionmesh.distance_mesh import edge_lengths
 from motionmesh.errors import MotionMeshError
 from motionmesh.lifecycle import LifecycleState, require
 from motionmesh.model_artifact import MeshModel
@@ -123,6 +125,10 @@ class ControllerCore:
         self.hold_reason = "no model"
         self.robot_stopped = False  # the newest state said the robot is stopped (estop or trip)
         self._rejoin = False  # the motion was paused by a stop: resume rejoins from the measured posture
+        #: a late join's phases, s of the motion past its settle: {"clock_s", "at_s"} (None: joined on time)
+        self.rejoined: dict | None = None
+        #: the robot time (the state's ``time_s``) at which the motion reached its last frame
+        self.done_at_s: float | None = None
         self.speed = 1.0  # the motion's playback rate (configure: the config's or the bridge's)
 
     @property
@@ -289,7 +295,7 @@ class ControllerCore:
             model = self.model
             frame = max(self._motion_time - self.config.settle_s, 0.0) * model.rate_hz
             if frame >= model.n_frames - 1:
-                frame, self.phase = float(model.n_frames - 1), DONE
+                frame, self.phase, self.done_at_s = float(model.n_frames - 1), DONE, time_s
             objects, free = self._object_points(state, frame)
             if self._starting:  # the start's tick only resets (its cost and a step's missed a period)
                 self._starting, reason = False, "starting"
@@ -353,7 +359,7 @@ class ControllerCore:
             action = None  # asked just before the stop came: refused now as it would be then
         if (action is None and start_at is not None and self.phase == IDLE and self.model is not None
                 and not self._started and not self.robot_stopped and state.time_s >= start_at):
-            action, joined = "start", (float(state.time_s) - start_at) * self.speed  # motion time
+            action, joined = "start", self._rejoin_time(state, (float(state.time_s) - start_at) * self.speed)
         if action in ("start", "restart"):
             if self._next is not None:
                 self._use(self._next)
@@ -365,6 +371,24 @@ class ControllerCore:
             self._start(state, self._motion_time)  # from the measured posture, ramped: no lurch
         elif action == "resume" and self.phase == PAUSED:
             self.phase = RUNNING
+
+    def _rejoin_time(self, state: StateMessage, clock_time: float) -> float:
+        """The motion time a late join starts at: the clock's (``clock_time``, s of motion time),
+        or, with ``rejoin = "matched"`` past the settle, the best-matching frame's up to it
+        (:mod:`controller.rejoin`). Said in :attr:`rejoined`."""
+        settle, model, controller = self.config.settle_s, self.model, self.controller
+        if self.config.rejoin != "matched" or clock_time <= settle:
+            return clock_time
+        kin = controller.kin
+        kin.update(kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions),
+                   jacobians=False)
+        points = kin.point_positions()
+        if controller.n_object_points:
+            points = np.vstack([points, ObjectPoints(self._object_local[0][1]).measured(state.object_poses[0])])
+        clock_frame = (clock_time - settle) * model.rate_hz
+        frame = rejoin_frame(edge_lengths(points, model.edges), model.prototype, controller.weights, clock_frame)
+        self.rejoined = {"clock_s": clock_time - settle, "at_s": frame / model.rate_hz}
+        return settle + frame / model.rate_hz
 
     def _use(self, pending: tuple) -> None:
         self.model, self.controller, self.model_id = pending

@@ -242,6 +242,7 @@ class ControllerService:
             running = self.core.controller
             message = {"controller": self.config.name, "phase": self.core.phase, "options": options,
                        "edges_in_cost": None if running is None else running.edges_in_cost,
+                       "rejoined": self.core.rejoined, "done_at_s": self.core.done_at_s,
                        **summary, **self.stats.counts(),
                        "bad_states": bad_states,
                        "faults": dict(self.faults),

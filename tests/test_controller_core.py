@@ -169,7 +169,7 @@ def _core_with_model(robot, model, **config) -> ControllerCore:
 
 
 def test_a_controller_that_starts_late_joins_the_motion_at_the_robots_time(robot, box_model):
-    core = _core_with_model(robot, box_model, settle_s=0.1, start_at_s=0.5)
+    core = _core_with_model(robot, box_model, settle_s=0.1, start_at_s=0.5, rejoin="clock")
     states = Robot(robot, box_model)
     states.seq = 200  # the robot's clock reads 1.0 s when this controller first sees it
     _, record = core.tick(states.state())

@@ -12,13 +12,22 @@ BOX_POINTS = [[x, y, z] for x in (-0.1, 0.1) for y in (-0.08, 0.08) for z in (-0
 TIMELINES = ("sim_time", "model_time")
 
 
-def read_recording(path) -> dict:
+def read_recording(path, truncated: bool = False) -> dict:
     """{entity path: {column name: values over all its chunks' rows, in time order}} (static and
-    temporal chunks alike), from ``rerun.chunk.RrdReader``."""
+    temporal chunks alike), from ``rerun.chunk.RrdReader``. ``truncated``: a file without rerun's
+    footer (its recorder killed), scanned whole."""
+    import warnings
+
     import rerun.chunk as chunk
 
     out: dict = {}
-    for piece in chunk.RrdReader(str(path)).store().stream():
+    if truncated:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="RRD file has no footer")
+            chunks = chunk.RrdReader(str(path)).stream().collect().stream()
+    else:
+        chunks = chunk.RrdReader(str(path)).store().stream()
+    for piece in chunks:
         batch = piece.to_record_batch()
         columns = out.setdefault(piece.entity_path, {})
         for name in batch.schema.names:

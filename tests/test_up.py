@@ -140,31 +140,6 @@ def _kill_once(service: str, after_states: int, killed: list):
     return watch
 
 
-def test_a_dead_controller_is_restarted_and_the_run_goes_on(model_file, tmp_path):
-    killed = []
-    kill_controller_once = _kill_once("controller", 300, killed)
-    settings = UpSettings(model=str(model_file), lockstep=True, duration_s=6.0, out=str(tmp_path / "run"),
-                          endpoint=_free_endpoint(), quiet=True)
-    summary = json.loads(run_up(settings, on_watch=kill_controller_once).read_text())
-    assert killed and summary["restarts"]["controller"] == 1
-    assert summary["bridge"]["states_sent"] == 1200 and summary["bridge"]["commands_rejected"] == 0
-    assert summary["task"]["object_dropped"] is False
-    # the robot stayed standing, on its feet, inside its support polygon and its limits
-    assert summary["fell"] is False and summary["com_margin_min"] > 0 and summary["feet_drift_max"] < 0.02
-    assert summary["self_collisions"] == 0
-    # the recording tells it: the controller lost and joining again, the holds while it was gone
-    from tests.test_recording import read_recording
-
-    recording = read_recording(tmp_path / "run" / "run.rrd")
-    events = [t[0] if isinstance(t, list) else t for t in recording["/events"]["TextLog:text"]]
-    lost = [k for k, e in enumerate(events) if e.startswith("controller/main-") and e.endswith(" lost")]
-    assert lost and any(e.startswith("controller/main-") and e.endswith(" joined") for e in events[lost[0]:]), events
-    assert any(e.startswith("controller runs model ") for e in events)
-    holds = np.asarray(recording["/controller/holds"]["Scalars:scalars"], dtype=float).ravel()
-    assert np.sum(np.diff(holds) < 0) == 1  # a running count per controller: it restarts once, with it
-    assert len(recording["/bridge/commands_rejected"]["Scalars:scalars"]) > 10
-
-
 def test_a_dead_learning_service_changes_nothing_for_the_running_motion(model_file, tmp_path):
     killed = []
     kill_learning_once = _kill_once("learning", 200, killed)

@@ -51,7 +51,10 @@ def test_up_runs_a_full_box_motion_on_a_ros2_control_robot(mode, velocity_scale,
     speed = 0.25 if velocity_scale is None else velocity_scale
     motion_s = (ROBOT_SETTLE_S + box_model.n_frames / box_model.rate_hz) / speed  # the robot's slow settle, then the frames
     bridge = summary["bridge"]
-    assert bridge["states_sent"] == round((START_AT_S + motion_s + TAIL_S) / 0.005)  # the whole motion and its tail
+    # the whole motion (done at its last frame) and its tail, when up ends the run
+    done_at = START_AT_S + (ROBOT_SETTLE_S + (box_model.n_frames - 1) / box_model.rate_hz) / speed
+    assert summary["motion_done_at_s"] == pytest.approx(done_at, abs=0.011) and summary["ended"] == "done"
+    assert done_at + TAIL_S <= bridge["states_sent"] * 0.005 <= done_at + TAIL_S + 1.0
     assert bridge["robot_side"]["mode"] == mode and bridge["tripped"] is None and bridge["commands_rejected"] == 0
     # every command the bridge sent reached the robot (rmw_zenoh's with the attachment it requires)
     assert seen["commands_received"] == bridge["robot_side"]["commands_sent"] >= bridge["states_sent"] - 2

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import math
 import os
 import signal
 import subprocess
@@ -44,6 +45,11 @@ from motionmesh.wire.session import DEFAULT_ENDPOINT, open_session
 
 #: Robot time after the motion's last frame before the run ends, s.
 TAIL_S = 1.0
+#: Robot time a run without ``--duration`` may go on past its plan while the motion is not done,
+#: s: a restarted controller rejoins where the robot is (``controller.rejoin``), so the motion
+#: ends later than planned by however long the restart took; past this the robot has stood held
+#: long enough and the run ends anyway.
+RESTART_ALLOWANCE_S = 20.0
 #: How long a stopping service gets before it is killed, s.
 STOP_GRACE_S = 5.0
 #: A service's first restart waits this long, each further one of the last minute twice as long
@@ -288,11 +294,13 @@ class Supervisor:
 
     @staticmethod
     def _kill_group(process: subprocess.Popen) -> None:
-        """SIGKILL the service's process group (its own: ``start_new_session``), the last resort."""
+        """SIGKILL the service's process group (its own: ``start_new_session``), the last resort,
+        and the process itself (one not leading a group of its own was missed, and waited for)."""
         try:
             os.killpg(process.pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError):
             pass
+        process.kill()
 
     def stop_all(self) -> None:
         """Every service, the recorder last and with :data:`RECORDER_GRACE_S` to write."""
@@ -316,6 +324,7 @@ class _Recorder:
         self._joints = len(load_robot(robot).joint_names)
         self.bridge_status: dict | None = None
         self.telemetry: dict | None = None
+        self.done_at_s: float | None = None  # the robot time the controller's motion was done at
         self.progress: list[dict] = []
         self._subs = [
             session.declare_subscriber(keys.robot_state(robot), self._on_state),
@@ -338,6 +347,14 @@ class _Recorder:
             return  # the bridge counts what it cannot read; so does the summary's bridge section
         if np.isfinite(command.joint_positions).all():
             self.commands[int(command.seq)] = command.joint_positions
+
+    def motion_over(self, tail_s: float) -> bool:
+        """Whether the robot's clock is ``tail_s`` past the robot time at which the controller's
+        telemetry says its motion reached the last frame (:attr:`done_at_s`, s)."""
+        done_at = (self.telemetry or {}).get("done_at_s")
+        if self.done_at_s is None and isinstance(done_at, (int, float)) and math.isfinite(done_at):
+            self.done_at_s = float(done_at)
+        return self.done_at_s is not None and bool(self.states) and self.states[-1].time_s >= self.done_at_s + tail_s
 
     def wait_for_last_tick(self, timeout_s: float, give_up=lambda: False) -> bool:
         """Wait until the controller's telemetry reports the tick of the last state recorded
@@ -444,6 +461,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
     private_key, public_key = generate_keys(out / "keys", f"up-{os.getpid()}-{time.time_ns()}")
     supervisor = Supervisor(settings, out)
     ended_early = None  # why the run ended before the motion's end
+    bridge_failed = None  # how the bridge failed, if it did
     handlers = {}  # SIGTERM and SIGINT stop the robot and the services in order, and write the summary
     if threading.current_thread() is threading.main_thread():
         handlers = {number: signal.signal(number, _interrupt) for number in (signal.SIGTERM, signal.SIGINT)}
@@ -471,9 +489,11 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         supervisor.say(f"model {model.model_id[:12]}: {model.n_frames / model.rate_hz:.1f} s of motion, "
                        f"{model.n_edges} edges")
         duration = settings.duration_s
-        if duration is None:
+        ends_when_done = duration is None  # at the motion's end (the controller's word), however late
+        if ends_when_done:
             speed = _playback_speed(settings)
-            duration = START_AT_S + (settings.settle + model.n_frames / model.rate_hz) / speed + TAIL_S
+            planned = START_AT_S + (settings.settle + model.n_frames / model.rate_hz) / speed + TAIL_S
+            duration = planned + RESTART_ALLOWANCE_S  # the bridge's own end: the motion never finished
         # first: it waits for the bridge's meta, and hears every state from the first on
         url = live_viewer(settings.live)
         live = ["--live", url] if url else []
@@ -498,8 +518,9 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         if settings.backend == "ros2":
             supervisor.say(f"on the ros2_control robot at {settings.ros2_connect or 'the [bridge.ros2] endpoint'}"
                            f"{' (DRY RUN: no command is sent)' if settings.dry_run else ''}")
-        supervisor.say(f"running {duration:.1f} s of robot time ({'lockstep' if settings.lockstep else 'real time'}); "
-                       f"logs in {out / 'logs'}")
+        length = (f"the motion ({planned:.1f} s of robot time; up to {RESTART_ALLOWANCE_S:g} s more if a restart "
+                  f"delays it)" if ends_when_done else f"{duration:.1f} s of robot time")
+        supervisor.say(f"running {length} ({'lockstep' if settings.lockstep else 'real time'}); logs in {out / 'logs'}")
         try:
             while True:
                 ended = supervisor.watch(keep_running=("controller", "learning", "recorder"))
@@ -507,6 +528,9 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
                     ended_early = f"restart storm: {supervisor.storm}"
                     break
                 if ended == "bridge":
+                    break
+                if ends_when_done and recorder.motion_over(TAIL_S):
+                    supervisor.stop("bridge")  # it publishes its final status, and exits 0
                     break
                 if on_watch is not None:
                     on_watch(supervisor, recorder)
@@ -517,14 +541,14 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         if ended_early is not None:
             supervisor.say(f"{ended_early}: stopping the robot and the services")
             _stop_the_robot(hub, robot.name, recorder)
-        elif bridge.process.returncode != 0:
+        elif bridge.process.returncode != 0:  # the run's record up to it still goes into summary.json
             said = bridge.last_line()
-            raise MotionMeshError(f"the robot bridge failed (exit {bridge.process.returncode}"
-                                  f"{': ' + said if said else ''}): see {bridge.log}")
+            bridge_failed = (f"the robot bridge failed (exit {bridge.process.returncode}"
+                             f"{': ' + said if said else ''}): see {bridge.log}")
         # the telemetry counted the last state's tick (at once, if it has; a loaded machine's
         # lockstep run may take seconds)
         controller_gone = lambda: supervisor.services["controller"].process.poll() is not None  # noqa: E731
-        if ended_early is None and not recorder.wait_for_last_tick(30.0 if settings.lockstep else 3.0,
+        if ended_early is None and bridge_failed is None and not recorder.wait_for_last_tick(30.0 if settings.lockstep else 3.0,
                                                                    give_up=controller_gone):
             supervisor.say("the controller's telemetry did not reach the last state: its counts in summary.json lag")
     finally:
@@ -533,11 +557,13 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
         for number, handler in handlers.items():
             signal.signal(number, handler)
     summary = _summary(model, settings, recorder, supervisor)
-    summary["ended"] = ended_early or "done"
+    summary["ended"] = ended_early or bridge_failed or "done"
     path = out / "summary.json"
     from motionmesh.atomic_file import write_atomic
 
     write_atomic(path, json.dumps(summary, indent=2, default=_jsonable) + "\n")
+    if bridge_failed is not None:
+        raise MotionMeshError(f"{bridge_failed} (summary: {path})")
     if ended_early is not None:
         raise MotionMeshError(f"the run ended early, the robot stopped ({ended_early}): see {path}")
     return path
@@ -660,12 +686,13 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
                             "controller": telemetry.get("options")},
                "controller": {k: telemetry.get(k) for k in ("ticks", "missed", "missed_at", "tick_ms_p50", "tick_ms_p99",
                                                              "tick_ms_max", "worst_tick", "holds", "outcomes",
-                                                             "edges_in_cost", "d_man", "faults")},
+                                                             "edges_in_cost", "d_man", "faults", "rejoined")},
                "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_received", "commands_malformed",
                                                      "commands_applied", "commands_rejected",
                                                      "missed", "late_commands", "overruns", "command_latency_ms",
                                                      "loop_lateness_ms", "loop_worst", "missed_seqs", "step_ms", "publish_ms", "mode",
                                                      "tripped", "estops", "resets", "foreign_keys")},
+               "motion_done_at_s": recorder.done_at_s,
                "restarts": {name: s.restarts for name, s in supervisor.services.items()},
                "killed_at_stop": list(supervisor.killed),
                "recordings": sorted(p.name for p in supervisor.out.glob("run*.rrd"))}
