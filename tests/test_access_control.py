@@ -255,3 +255,35 @@ def test_acl_init_with_tls_runs_the_router_on_tls_and_clients_check_its_certific
     finally:
         router.send_signal(2)
         router.wait(10)
+
+
+def test_a_client_flooding_jobs_is_held_to_its_own_rate_and_another_client_still_gets_through(acl, tmp_path):
+    """A query names no sender the learning service could trust; the router knows each link and
+    holds each client's job queries to JOBS_PER_CLIENT_PER_MINUTE: an operator's flood of ten
+    jobs gets one answer, and ``up``'s job, sent right after, is answered."""
+    from learning.service import LearningConfig, LearningService
+    from motionmesh.wire import decode_json, encode_json
+    from motionmesh.wire.queries import token_alive
+
+    service = LearningService(LearningConfig(store=str(tmp_path / "store"), demos_root=str(tmp_path)),
+                              zenoh_config=str(acl / "learning.json5"))
+    thread = threading.Thread(target=service.run, daemon=True)
+    thread.start()
+    operator, up = _session(acl, "operator"), _session(acl, "up")
+    try:
+        _wait_for(lambda: token_alive(operator, keys.alive_any("learning"), timeout_s=0.5))
+        job = encode_json({"demos": str(tmp_path / "none"), "scenario": "box"})  # refused: answered at once
+
+        def answers(session, count):
+            pending = [session.get(keys.learning_jobs(), payload=job, timeout=3.0) for _ in range(count)]
+            return [decode_json(reply.ok.payload.to_bytes()) for replies in pending for reply in replies if reply.ok]
+
+        flood = answers(operator, 10)
+        assert len(flood) == 1 and flood[0]["ok"] is False, flood
+        other = answers(up, 1)
+        assert len(other) == 1 and other[0]["ok"] is False, other
+    finally:
+        service.stop()
+        thread.join(10)
+        operator.close()
+        up.close()

@@ -7,6 +7,7 @@ one thing on one key. Per key, the user that publishes (or serves) it is allowed
 ``declare_subscriber`` (``query``) coming in and the samples (replies) going out to them. Nothing
 else passes: not a put on a wildcard or a prefix (it lies inside no allowed key), not a meta
 answered by anyone but the bridge, not a liveliness token of a service by another service's user.
+Each client's learning jobs are held to :data:`JOBS_PER_CLIENT_PER_MINUTE` by the router.
 Liveliness subscriptions and queries (``motionmesh/alive/**``) are wildcards by design, open to
 every user.
 
@@ -24,6 +25,13 @@ from pathlib import Path
 
 from motionmesh.errors import ConfigError
 from motionmesh.wire import keys
+
+#: Learning jobs one client session may send per minute, held by the router (its downsampling of
+#: each link's incoming queries on the jobs key): a query names no sender the service could
+#: trust, the router knows each link; one client's flood is dropped before it uses the learning
+#: service's own rate (``jobs_per_minute``), which the others share. A job learns for seconds
+#: to minutes: one in 5 s is plenty for a person or ``up``.
+JOBS_PER_CLIENT_PER_MINUTE = 12
 
 #: The users: one per service, ``up`` (the supervisor's own session) and the operator (a person's
 #: commands: status, estop, reset, motion, jobs).
@@ -177,6 +185,8 @@ def write_acl(folder, robot: str, controllers: tuple[str, ...] = ("main",), task
         "transport": {"auth": {"usrpwd": {"user": "router", "password": passwords["router"],
                                           "dictionary_file": str(credentials.resolve())}}},
         "access_control": access_control(robot, tuple(controllers), tuple(tasks)),
+        "downsampling": [{"id": "jobs per client", "flows": ["ingress"], "messages": ["query"],
+                          "rules": [{"key_expr": keys.learning_jobs(), "freq": JOBS_PER_CLIENT_PER_MINUTE / 60.0}]}],
     }
     if tls:
         router["transport"]["link"] = {"tls": {"listen_private_key": str(certificates["key"].resolve()),
