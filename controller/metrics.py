@@ -138,14 +138,18 @@ def joint_speed_curve(theta, dt: float) -> np.ndarray:
     return np.abs(np.diff(th, axis=0)).max(axis=1) / dt
 
 
-def peak_joint_speed(theta, dt: float) -> float:
-    """Largest joint speed over the whole trajectory, rad/s (0 for a single frame)."""
+def peak_joint_speed(theta, dt: float, adjacent=None) -> float:
+    """Largest joint speed over the whole trajectory, rad/s (0 for a single frame).
+    ``adjacent`` (T - 1,) bool: the steps between samples ``dt`` apart (the others, a gap in
+    what was heard, have no speed); None: every step."""
     curve = joint_speed_curve(theta, dt)
+    if adjacent is not None:
+        curve = curve[np.asarray(adjacent, dtype=bool)]
     return float(curve.max()) if curve.size else 0.0
 
 
 def limit_violations(theta, lower, upper, velocity_limit, dt: float, tol: float = 1e-9,
-                     position_tol: float | None = None) -> int:
+                     position_tol: float | None = None, adjacent=None) -> int:
     """Number of samples beyond the joint limits.
 
     Counts (frame, joint) entries with theta < lower - p or theta > upper + p (T x n position
@@ -153,7 +157,8 @@ def limit_violations(theta, lower, upper, velocity_limit, dt: float, tol: float 
     finite-difference speed exceeds velocity_limit + tol/dt ((T - 1) x n velocity samples).
     theta (T, n) rad; lower, upper (n,) rad; velocity_limit (n,) rad/s; dt s. A measured joint
     pressed by contact sits within the simulator's limit-constraint error past its limit:
-    ``position_tol`` leaves that out of the count.
+    ``position_tol`` leaves that out of the count. ``adjacent`` (T - 1,) bool: the steps whose
+    samples are ``dt`` apart (the others, a gap in what was heard, have no speed); None: all.
     """
     th = _as(theta, 2, "theta")
     lower, upper, vmax = (np.asarray(x, dtype=float) for x in (lower, upper, velocity_limit))
@@ -167,6 +172,8 @@ def limit_violations(theta, lower, upper, velocity_limit, dt: float, tol: float 
     if not dt > 0:
         raise ValueError(f"dt must be > 0, got {dt}")
     speed = np.abs(np.diff(th, axis=0)) / dt
+    if adjacent is not None:
+        speed = speed[np.asarray(adjacent, dtype=bool)]
     velocity = int(np.count_nonzero(speed > vmax + tol / dt))
     return position + velocity
 

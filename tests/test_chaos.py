@@ -175,3 +175,47 @@ def test_the_store_killed_while_writing_lists_only_complete_models(model_file, b
     entry = ModelStore(store).add(box_model)  # the store goes on from its newest complete version
     assert entry["version"] == versions + 1
     assert ModelStore(store).latest(box_model.robot, box_model.scenario).model_id == box_model.model_id
+
+
+def test_a_model_published_mid_motion_is_swapped_in_at_the_same_phase_and_the_box_still_carried(model_file, box_model,
+                                                                                               tmp_path):
+    """A new model of the same task and edges (the learning service's next version) put on the
+    wire mid-carry, signed by the run's key: the controller swaps it in at the tick's phase and
+    the motion goes on; an unsigned one put beside it is refused."""
+    from dataclasses import replace
+
+    from motionmesh.signing import load_signer
+    from motionmesh.wire import encode_json, keys
+    from motionmesh.wire.session import open_session
+
+    newer = replace(box_model, weights=box_model.weights * 0.9, metadata={**box_model.metadata, "note": "relearned"})
+    endpoint, out, sent = _free_endpoint(), tmp_path / "run", {}
+    session = open_session(connect=endpoint)
+
+    def publish(supervisor, recorder):
+        if not sent and recorder.states and recorder.states[-1].time_s > START_AT_S + SETTLE_S + 2.0:
+            signer = load_signer(next((out / "keys").glob("*.key")))
+            key, data = keys.model(box_model.robot, box_model.scenario), newer.to_bytes()
+            unsigned = replace(newer, metadata={**newer.metadata, "note": "forged"})
+            session.put(key, unsigned.to_bytes(), attachment=encode_json({"model_id": unsigned.model_id}))
+            session.put(key, data, attachment=encode_json({"model_id": newer.model_id, "robot": newer.robot,
+                                                           "task": newer.scenario, "version": 2,
+                                                           "signature": signer.sign(newer.model_id)}))
+            sent["at_s"] = recorder.states[-1].time_s
+
+    try:
+        summary = json.loads(run_up(UpSettings(model=str(model_file), lockstep=False, out=str(out), endpoint=endpoint,
+                                               quiet=True), on_watch=publish).read_text())
+    finally:
+        session.close()
+    assert sent and summary["ended"] == "done"
+    _robot_stood(summary)
+    task = summary["task"]
+    assert task["object_lifted_m"] > 0.1 and not task["object_dropped"] and task["object_final_error_m"] < 0.05, task
+    assert summary["controller"]["faults"].get("models_unsigned") == 1
+    from tests.test_recording import read_recording
+
+    events = [t[0] if isinstance(t, list) else t for t in read_recording(out / "run.rrd")["/events"]["TextLog:text"]]
+    assert f"controller runs model {newer.model_id[:12]} (was {box_model.model_id[:12]})" in events, events
+    # no hold from the swap on: every tick after it stepped
+    assert summary["controller"]["holds"].keys() <= {"no model", "not started", "starting", "done"}

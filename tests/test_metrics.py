@@ -73,6 +73,11 @@ def test_limit_violations():
     # velocity at dt = 0.01: steps 0.5 / 5 rad/s (ok), 119.5 (bad) / 0, -20 (bad) / -105 (bad)
     assert m.limit_violations(theta, lower, upper, vmax, 0.01) == 1 + 3
     assert m.limit_violations(theta[:1], lower, upper, vmax, 0.01) == 0
+    # a gap between samples 1 and 2 (states not heard) is no step: its two speeds leave the count
+    gap = np.array([True, False, True])
+    assert m.limit_violations(theta, lower, upper, vmax, 0.01, adjacent=gap) == 1 + 2
+    assert m.peak_joint_speed(theta, 0.01, adjacent=gap) == pytest.approx(105.0)
+    assert m.peak_joint_speed(theta, 0.01) == pytest.approx(119.5)
 
 
 def test_limit_violations_counts_each_kind_of_limit():

@@ -758,6 +758,8 @@ def _robot_metrics(robot_name: str, states, posture: str = "standing") -> dict:
     kin = RobotKinematics(robot, ())
     angles = np.array([s.joint_positions for s in states])
     dt = float(np.median(np.diff([s.time_s for s in states]))) or 0.005
+    # the states up heard: a gap (a link cut, a loaded machine) is no step of the robot's
+    adjacent = np.diff([int(s.seq) for s in states]) == 1
     q_all, com, soles, sole_normals, segments = [], [], [], [], []
     for state in states:
         q = kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
@@ -777,9 +779,10 @@ def _robot_metrics(robot_name: str, states, posture: str = "standing") -> dict:
            "sole_tilt_max_deg": sole_tilt_max_deg(np.array(sole_normals))}
     out["fell"] = fallen(heights, out["sole_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
     return {**out,
-            "peak_joint_speed": peak_joint_speed(angles, dt),
+            "peak_joint_speed": peak_joint_speed(angles, dt, adjacent),
             "limit_violations": limit_violations(angles, robot.lower, robot.upper, robot.velocity_limit, dt,
-                                                 position_tol=MEASURED_LIMIT_TOL_RAD),  # measured, as reproduce's
+                                                 position_tol=MEASURED_LIMIT_TOL_RAD,  # measured, as reproduce's
+                                                 adjacent=adjacent),
             "self_collisions": self_collisions(np.array(segments), radii, np.array(robot.collision_pairs))}
 
 
