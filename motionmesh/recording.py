@@ -135,7 +135,7 @@ class RunRecording:
         self._states: list = []
         self._newest_flushed: int | None = None  # the last flushed state's seq
         self._commands: dict[int, np.ndarray] = {}
-        self._times: dict[int, float] = {}  # seq -> time_s, for the commands answering them
+        self._newest_time = 0.0  # the newest state's time_s, s (an event's time once its state is flushed)
         self._last_mode: str | None = None
         self._last_reason: str | None = None
         self._last_model = ""
@@ -205,7 +205,7 @@ class RunRecording:
             raise ValueError(f"a state of {len(state.joint_positions)} joints and {len(state.object_poses)} objects, "
                              f"for {len(self.robot.joint_names)} and {len(self._objects)}")
         self._states.append(state)
-        self._times[int(state.seq)] = float(state.time_s)
+        self._newest_time = float(state.time_s)
         if len(self._states) >= self.flush_every + COMMAND_LAG:
             self.flush(keep=COMMAND_LAG)
 
@@ -264,7 +264,7 @@ class RunRecording:
         import rerun as rr
 
         if time_s is None:
-            time_s = self._states[-1].time_s if self._states else (max(self._times.values()) if self._times else 0.0)
+            time_s = self._states[-1].time_s if self._states else self._newest_time
         self.rec.set_time(TIMELINE, duration=float(time_s))
         self.rec.log("/events", rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO))
 
@@ -322,6 +322,10 @@ class RunRecording:
                 if self._log_mesh(state):
                     self._next_mesh_s = state.time_s + self.mesh_period_s
         self.states_recorded += n
+        # the ticks before the newest one at or before the next state drawn are never looked up again
+        # (kept, they grew by ten a second of the run)
+        oldest = self._states[0].time_s if self._states else states[-1].time_s
+        del self._ticks[:max(bisect.bisect_right(self._ticks, (float(oldest), np.inf)) - 1, 0)]
 
     def _configuration(self, state) -> np.ndarray:
         return self._kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)

@@ -184,6 +184,8 @@ def test_a_model_published_mid_motion_is_swapped_in_at_the_same_phase_and_the_bo
     the motion goes on; an unsigned one put beside it is refused."""
     from dataclasses import replace
 
+    import zenoh
+
     from motionmesh.signing import load_signer
     from motionmesh.wire import encode_json, keys
     from motionmesh.wire.session import open_session
@@ -197,10 +199,13 @@ def test_a_model_published_mid_motion_is_swapped_in_at_the_same_phase_and_the_bo
             signer = load_signer(next((out / "keys").glob("*.key")))
             key, data = keys.model(box_model.robot, box_model.scenario), newer.to_bytes()
             unsigned = replace(newer, metadata={**newer.metadata, "note": "forged"})
-            session.put(key, unsigned.to_bytes(), attachment=encode_json({"model_id": unsigned.model_id}))
+            block = zenoh.CongestionControl.BLOCK  # as the learning service puts a model: never dropped
+            session.put(key, unsigned.to_bytes(), attachment=encode_json({"model_id": unsigned.model_id}),
+                        congestion_control=block)
             session.put(key, data, attachment=encode_json({"model_id": newer.model_id, "robot": newer.robot,
                                                            "task": newer.scenario, "version": 2,
-                                                           "signature": signer.sign(newer.model_id)}))
+                                                           "signature": signer.sign(newer.model_id)}),
+                        congestion_control=block)
             sent["at_s"] = recorder.states[-1].time_s
 
     try:

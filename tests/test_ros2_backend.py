@@ -317,7 +317,8 @@ def test_a_flood_of_joint_states_does_not_let_the_robot_move_faster(peers, robot
         moved = backend.read().joint_positions[chest] - start.joint_positions[chest]
     peer.stop()
     allowed = 0.25 * robot.velocity_limit[chest] * elapsed
-    assert periods > 1.5 * elapsed / 0.005  # the states did come faster than the period
+    # the states did come faster than the period (2 kHz asked; a loaded machine gives less)
+    assert periods > 1.2 * elapsed / 0.005
     assert moved <= allowed * 1.1 + 0.25 * robot.velocity_limit[chest] * 0.005, (moved, allowed)
 
 

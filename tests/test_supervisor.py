@@ -110,4 +110,5 @@ def test_up_killed_with_sigkill_takes_its_services_along(model_file, tmp_path):
     deadline = time.monotonic() + 30
     while _services_of(process.pid) and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert not _services_of(process.pid)
+    left = {pid: Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")[:120] for pid in _services_of(process.pid)}
+    assert not left, (left, {p.name: p.read_text()[-400:] for p in (out / "logs").iterdir()})
