@@ -224,3 +224,54 @@ def test_a_model_published_mid_motion_is_swapped_in_at_the_same_phase_and_the_bo
     assert f"controller runs model {newer.model_id[:12]} (was {box_model.model_id[:12]})" in events, events
     # no hold from the swap on: every tick after it stepped
     assert summary["controller"]["holds"].keys() <= {"no model", "not started", "starting", "done"}
+
+
+def _router(endpoint: str) -> subprocess.Popen:
+    process = subprocess.Popen([sys.executable, "-m", "motionmesh", "router", "--listen", endpoint],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = process.stdout.readline()
+    assert line.startswith("router "), (line, process.stderr.read() if process.poll() is not None else "")
+    return process
+
+
+def test_the_zenoh_router_cut_mid_carry_and_back_leaves_the_robot_held_then_carrying_on(model_file, box_model, tmp_path):
+    """Every session a client of one router; the router killed with SIGKILL mid-carry and started
+    again a second later on its endpoint: the bridge holds the robot while no command comes,
+    every client joins the new router, and the motion goes on with the box. In
+    lockstep: through a router on two busy cores a real-time run misses about 8 % of its
+    states' commands whether cut or not (the real-time tail's issue), which made the outcome
+    the machine's load rather than the cut's."""
+    from tests.test_router import _client_config
+
+    endpoint = _free_endpoint()
+    router = [_router(endpoint)]
+    config = _client_config(tmp_path / "client.json5", endpoint)
+    cut = {}
+
+    def cut_and_reopen(supervisor, recorder):
+        if not cut and recorder.states and recorder.states[-1].time_s > START_AT_S + SETTLE_S + 2.0:
+            router[0].kill()
+            router[0].wait()
+            cut["at_s"] = recorder.states[-1].time_s
+            time.sleep(1.0)
+            router[0] = _router(endpoint)
+            cut["states_then"] = len(recorder.states)
+
+    try:
+        # 1.5 s of the carry after the cut: its whole motion through a router in lockstep is a minute
+        summary = json.loads(run_up(UpSettings(model=str(model_file), lockstep=True, out=str(tmp_path / "run"),
+                                               duration_s=START_AT_S + SETTLE_S + 3.5, quiet=True,
+                                               zenoh_config=str(config)),
+                                    on_watch=cut_and_reopen).read_text())
+    finally:
+        router[0].send_signal(signal.SIGINT)
+        router[0].wait(10)
+    assert cut and summary["ended"] == "done"
+    _robot_stood(summary)
+    assert summary["bridge"]["missed"] >= 1  # the state of the cut got no command: held until the link was back
+    task = summary["task"]
+    assert task["object_lifted_m"] > 0.1 and not task["object_dropped"], task
+    # every client came back: the bridge's states reached up again, answered, to the run's end
+    heard = summary["bridge"]["states_sent"]
+    assert heard == round((START_AT_S + SETTLE_S + 3.5) / 0.005) and summary["bridge"]["commands_applied"] >= heard - 5
+    assert summary["restarts"] == {"learning": 0, "recorder": 0, "bridge": 0, "controller": 0}
