@@ -45,6 +45,8 @@ from motionmesh.errors import MotionMeshError
 
 #: States buffered before their columns are sent (1 s at 200 Hz).
 FLUSH_EVERY = 1000
+#: How long a flush waits for rerun to write its columns to the file, s.
+FLUSH_WAIT_S = 30.0
 #: The newest states kept back at a flush: their commands come a period or two later.
 COMMAND_LAG = 10
 TIMELINE = "sim_time"
@@ -326,6 +328,10 @@ class RunRecording:
         # (kept, they grew by ten a second of the run)
         oldest = self._states[0].time_s if self._states else states[-1].time_s
         del self._ticks[:max(bisect.bisect_right(self._ticks, (float(oldest), np.inf)) - 1, 0)]
+        # until these columns are in the file: rerun's pipeline queues whatever the file cannot take
+        # yet, unbounded (a recorder short of CPU grew by 300 MB in 3 minutes); waiting here lets
+        # the recorder's own bounded inbox take the backlog instead, and count what it drops
+        self.rec.flush(timeout_sec=FLUSH_WAIT_S)
 
     def _configuration(self, state) -> np.ndarray:
         return self._kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)

@@ -7,7 +7,8 @@ Figures: the bridge's wake-up lateness p50 / p99 (``loop_lateness_ms``), its mis
 (a state its command did not answer before the next boundary), the controller's missed ticks,
 and the bare loop's lateness. Goal: 0 missed, lateness p99 <= the bare loop's p99 + 0.1 ms.
 
-The soak: each service's resident memory from when the motion first runs (after its warm-up) to
+The soak: each service's resident memory from :data:`WARM_UP_S` of robot time in (its model
+loaded, its code compiled, a motion run: each service's first ten seconds took 70 to 290 MB) to
 the end (``memory_growth_mb``; goal < 10 MB each over the 10 minutes), and every counter of the
 run's ``summary.json`` (``counters``: the bridge's, the controller's faults, the restarts).
 """
@@ -22,6 +23,8 @@ from pathlib import Path
 
 #: The hardware-in-the-loop run's length (the issue's figure: 10 minutes).
 DURATION_S = 600.0
+#: Robot time after which the soak's memory baseline is taken, s (a quarter of a shorter run).
+WARM_UP_S = 30.0
 
 _BARE_LOOP = ("import json, sys\nfrom motionmesh.realtime import bare_loop_lateness\n"
               "print(json.dumps(bare_loop_lateness(0.005, float(sys.argv[1]))))\n")
@@ -46,8 +49,10 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
         motions = {"started": 0, "restarted": 0}
         memory: dict = {}  # service -> [pid, first RSS, last RSS] (MB)
 
+        warm_up_s = min(WARM_UP_S, duration_s / 4)
+
         def watch(supervisor, recorder):
-            if recorder.states:
+            if recorder.states and recorder.states[-1].time_s >= warm_up_s:
                 for name, service in supervisor.services.items():
                     rss = _rss_mb(service.process.pid)
                     if rss is not None:
