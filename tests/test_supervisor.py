@@ -112,3 +112,29 @@ def test_up_killed_with_sigkill_takes_its_services_along(model_file, tmp_path):
         time.sleep(0.2)
     left = {pid: Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")[:120] for pid in _services_of(process.pid)}
     assert not left, (left, {p.name: p.read_text()[-400:] for p in (out / "logs").iterdir()})
+
+
+_STUCK = """
+import sys, time
+from motionmesh.app.services import serve
+class Stuck:  # its stop() does not stop its run(): a session blocked while closing
+    def run(self):
+        print("up", flush=True)
+        time.sleep(60)
+    def stop(self):
+        pass
+sys.exit(serve(Stuck(), "stuck", stop_deadline_s=1.0))
+"""
+
+
+def test_a_service_that_does_not_stop_when_asked_ends_itself_at_its_deadline():
+    """With its up gone (the parent-death signal) nobody would kill it: a learning service left
+    running after up's SIGKILL was found once. It ends itself, exit 3, and says so."""
+    process = subprocess.Popen([sys.executable, "-c", _STUCK], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert process.stdout.readline() == b"up\n"
+    asked = time.monotonic()
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=30)
+    assert process.returncode == 3 and time.monotonic() - asked < 10
+    assert b"stuck did not stop within 1 s of being asked: ending now" in err
+

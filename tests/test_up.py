@@ -144,17 +144,19 @@ def test_a_dead_learning_service_changes_nothing_for_the_running_motion(model_fi
     killed = []
     kill_learning_once = _kill_once("learning", 200, killed)
 
-    settings = UpSettings(model=str(model_file), lockstep=True, duration_s=3.0, out=str(tmp_path / "run"),
+    # long enough for the restart to come within the run: a lockstep robot outruns the wall clock
+    # (the kill, asked at 200 states, came at 503 once) and the restart waits out its backoff
+    settings = UpSettings(model=str(model_file), lockstep=True, duration_s=5.0, out=str(tmp_path / "run"),
                           endpoint=_free_endpoint(), quiet=True)
     summary = json.loads(run_up(settings, on_watch=kill_learning_once).read_text())
     assert killed and summary["restarts"] == {"learning": 1, "recorder": 0, "bridge": 0, "controller": 0}
-    assert summary["bridge"]["commands_applied"] == summary["bridge"]["states_sent"] == 600
+    assert summary["bridge"]["commands_applied"] == summary["bridge"]["states_sent"] == 1000
     controller = summary["controller"]
     # no hold once the motion started: every tick of the motion stepped (in full, or stage 1
     # alone where a loaded machine spent the tick's budget)
     assert controller["missed"] == 0 and set(controller["holds"]) <= {"no model", "not started", "starting"}
     outcomes = controller["outcomes"]
-    assert outcomes.get("full", 0) + outcomes.get("primary", 0) >= 2.5 * 200 - 5
+    assert outcomes.get("full", 0) + outcomes.get("primary", 0) >= 4.5 * 200 - 5
     assert summary["fell"] is False and summary["bridge"]["watchdog_holds"] == 0
 
 

@@ -72,9 +72,18 @@ def robot_argv(name: str) -> str:
     return name if name in KNOWN_ROBOTS else str(robot_folder(name))
 
 
-def serve(service, name: str) -> int:
+#: How long a service may take to stop once a signal asked it to, s; past it the process ends
+#: itself (exit 3). Its supervisor kills a slow service after its own grace, but a service whose
+#: ``up`` died (the parent-death signal) has no supervisor left: a learning service whose
+#: session blocked while closing ran on after ``up`` was killed. The recorder writes its queue
+#: when it stops, so it gets as long as ``up`` gives it.
+STOP_DEADLINE_S = 10.0
+RECORDER_STOP_DEADLINE_S = 120.0
+
+
+def serve(service, name: str, stop_deadline_s: float = STOP_DEADLINE_S) -> int:
     """Run ``service.run()`` until it returns or a signal asks it to stop; 0, or 2 with its
-    one-line error."""
+    one-line error. Stopping takes at most ``stop_deadline_s`` (then exit 3, said on stderr)."""
     errors: list[BaseException] = []
 
     def run():
@@ -87,6 +96,12 @@ def serve(service, name: str) -> int:
 
     def on_signal(signum, frame):
         service.stop()
+        if not deadline:
+            deadline.append(threading.Timer(stop_deadline_s, _end_now, args=(name, stop_deadline_s)))
+            deadline[0].daemon = True
+            deadline[0].start()
+
+    deadline: list = []
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     worker = threading.Thread(target=run, name=name, daemon=True)
@@ -100,6 +115,13 @@ def serve(service, name: str) -> int:
     if errors:
         raise errors[0]
     return 0
+
+
+def _end_now(name: str, after_s: float) -> None:
+    import os
+
+    os.write(2, f"motionmesh: {name} did not stop within {after_s:g} s of being asked: ending now\n".encode())
+    os._exit(3)
 
 
 def service_config(args, section: str, config_class, **flags):
@@ -184,7 +206,7 @@ def cmd_recorder(args) -> int:
                             task=args.task, live_url=args.live)
     service = RecorderService(args.out, config, connect=args.connect, zenoh_config=args.zenoh_config)
     print(f"recorder: {config.robot} to {service.out}, on {args.connect or 'the default endpoint'}", flush=True)
-    return serve(service, "recorder")
+    return serve(service, "recorder", RECORDER_STOP_DEADLINE_S)
 
 
 def cmd_learning_service(args) -> int:
