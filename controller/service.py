@@ -293,11 +293,15 @@ class ControllerService:
     def _on_progress(self, sample) -> None:
         """A learning job's progress: a ``done`` of our robot and task announces a model, which the
         model thread asks for if it has not received it (a put lost on the way is asked for again)."""
-        if str(sample.key_expr) != keys.learning_progress() or len(sample.payload) > 4096:
+        if str(sample.key_expr) != keys.learning_progress():
+            self.faults["foreign_keys"] += 1
             return
         try:
+            if len(sample.payload) > 4096:
+                raise WireError("a progress message larger than 4 KiB")
             progress = decode_json(sample.payload.to_bytes(), "progress")
         except WireError:
+            self.faults["progress_malformed"] += 1
             return
         model_id = progress.get("model_id")
         if (progress.get("state") == "done" and progress.get("robot") == self.config.robot

@@ -1,5 +1,6 @@
 """Property-based fuzzing (hypothesis) of every codec and service input (issue 24, part 9): the
-state and command codecs, JSON messages, model bytes, learning jobs, control requests, scenario
+state and command codecs, JSON messages, model bytes, learning jobs, control requests, learning
+progress and telemetry as the controller and ``up`` take them, scenario
 and service config files, mocap files and ROS 2 CDR. Whatever comes, each is taken or refused
 with our error (a :class:`~motionmesh.errors.MotionMeshError`), never anything else; and no
 command the bridge's safety filter accepts moves a joint past its limits or faster than a period
@@ -175,6 +176,54 @@ def test_a_control_request_of_any_bytes_is_answered(core, data):
     service._on_control(SimpleNamespace(key_expr="motionmesh/controller/main/control", payload=SimpleNamespace(
         to_bytes=lambda: data), reply=lambda key, payload: replies.append(json.loads(payload))))
     assert len(replies) == 1 and isinstance(replies[0]["ok"], bool)
+
+
+@FUZZ
+@given(st.binary(max_size=200) | json_values.map(lambda v: json.dumps(v).encode())
+       | st.fixed_dictionaries({"state": st.sampled_from(["done", "running", 3]), "robot": st.sampled_from(["hrp4", 1]),
+                                "task": st.sampled_from(["box", None]),
+                                "model_id": st.text(alphabet="0123456789abcdef", min_size=60, max_size=66) | json_values},
+                               optional={"x": json_values}).map(lambda v: json.dumps(v).encode()))
+def test_a_learning_progress_of_any_bytes_is_taken_or_dropped_and_counted(data):
+    """The controller's announcements (a ``done`` names the model to ask for): only a done of its
+    robot and task with a 64-digit id is taken; bytes that are no JSON object are counted."""
+    import collections
+
+    from controller.service import ControllerService
+    from motionmesh.wire import keys
+
+    service = ControllerService.__new__(ControllerService)
+    service.config = SimpleNamespace(robot="hrp4", task="box")
+    service.faults, service._announced = collections.Counter(), None
+    service._model_ready = SimpleNamespace(set=lambda: None)
+    import zenoh
+
+    service._on_progress(SimpleNamespace(key_expr=keys.learning_progress(), payload=zenoh.ZBytes(data)))
+    try:
+        message = decode_json(data)
+    except WireError:
+        assert service.faults["progress_malformed"] == 1 and service._announced is None
+        return
+    announced = (message.get("state") == "done" and message.get("robot") == "hrp4" and message.get("task") == "box"
+                 and isinstance(message.get("model_id"), str) and len(message["model_id"]) == 64)
+    assert (service._announced is not None) == announced and not service.faults
+
+
+@FUZZ
+@given(json_values | st.dictionaries(st.sampled_from(["done_at_s", "tick", "phase"]),
+                                     json_values | st.floats(allow_nan=True, allow_infinity=True), max_size=3))
+def test_a_telemetry_of_any_content_leaves_ups_end_of_run_a_finite_time_or_none(telemetry):
+    """``up`` ends a run at the telemetry's ``done_at_s`` plus its tail: whatever the telemetry
+    holds, the end is a finite robot time or not yet, never an error."""
+    from motionmesh.app.up import _Recorder
+
+    recorder = _Recorder.__new__(_Recorder)
+    recorder.telemetry, recorder.done_at_s = telemetry if isinstance(telemetry, dict) else None, None
+    recorder.states = [SimpleNamespace(time_s=5.0)]
+    over = recorder.motion_over(1.0)
+    assert isinstance(over, bool)
+    assert recorder.done_at_s is None or np.isfinite(recorder.done_at_s)
+    assert over == (recorder.done_at_s is not None and 5.0 >= recorder.done_at_s + 1.0)
 
 
 toml_like = st.text(alphabet=st.sampled_from(list("abcdefgnorstu_=[]{}\"'.,0123456789-\n #")), max_size=200)

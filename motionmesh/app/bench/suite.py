@@ -179,8 +179,10 @@ def format_table(results: dict) -> str:
                      f"p50 {bare['p50']:.3f}  p99 {bare['p99']:.3f}  max {bare['max']:.3f} ms")
         lines.append(f"    missed: bridge {loop['bridge_missed']} of {loop['states_sent']}, controller "
                      f"{loop['controller_missed']}; fell {loop['fell']}; recording {loop['recording_mb']:.0f} MB")
+        from motionmesh.app.bench.loop_bench import WARM_UP_S
+
         growth = ", ".join(f"{name} {mb:+.1f}" for name, mb in (loop.get("memory_growth_mb") or {}).items())
-        lines.append(f"    soak: memory growth from the motion's start (MB): {growth or 'not measured'}")
+        lines.append(f"    soak: memory growth from {WARM_UP_S:g} s in (MB): {growth or 'not measured'}")
     lines.append("  goals:")
     lines += [f"    [{'met' if ok else 'NOT'}] {name}" for name, ok in results["goals"].items()]
     return "\n".join(lines)
