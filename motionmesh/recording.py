@@ -2,13 +2,16 @@
 carries: the robot's states, the controller's commands and telemetry, the bridge's status.
 
 The recorder service (``recorder/``) feeds it from Zenoh; nothing here touches the wire, so a
-test, ``reproduce`` or a replay can feed it too. It buffers the 200 Hz series and sends them as
-columns (``send_columns``) every :attr:`RunRecording.flush_every` states.
+test, ``reproduce`` or a replay can feed it too. It buffers the 200 Hz series, the telemetry's
+and status's scalars and the mesh layers, and sends them as columns (``send_columns``) every
+:attr:`RunRecording.flush_every` states: one chunk per entity and flush, since rerun's file
+index holds a few hundred bytes per chunk until the file closes.
 
 What it holds, on the ``sim_time`` timeline (the states' ``time_s``):
 
 * ``/hrp4/...``: the robot from its URDF (rerun's URDF loader, static), moved by
-  ``/transforms/<joint>`` (each joint's transform, from rerun's ``UrdfJoint``) and
+  ``/transforms/joints`` (each joint's transform, from rerun's ``UrdfJoint``, a row per joint
+  naming its frames) and
   ``/transforms/base`` (the measured floating base: frame ``world`` to the URDF's root link);
 * ``/world/objects/<name>``: each object from the bridge's meta as a box in its measured pose;
 * ``/joints/<limb>/measured`` and ``/joints/<limb>/commanded``: rad, one scalar per joint of
@@ -56,6 +59,11 @@ MESH_RATE_HZ = 20.0
 MESH_RADIUS_M = 0.0012
 #: The robot's state rate, Hz (the wire's 5 ms period).
 STATE_RATE_HZ = 200.0
+
+
+def _rows(column, width: int) -> np.ndarray:
+    """(rows, width) float values of a rerun component column of one fixed-size vector per row."""
+    return np.asarray(column.flatten().flatten().to_numpy(zero_copy_only=False), dtype=float).reshape(-1, width)
 
 
 def recording_path(out) -> Path:
@@ -132,6 +140,9 @@ class RunRecording:
         self.root_link = self.tree.root_link().name
         by_name = {joint.name: joint for joint in self.tree.joints()}
         self._joints = [(k, by_name[name]) for k, name in enumerate(robot.joint_names) if name in by_name]
+        frames = [joint.compute_transform(0.0, clamp=False) for _, joint in self._joints]
+        self._joint_parent_frames = [f.parent_frame.as_arrow_array()[0].as_py() for f in frames]
+        self._joint_child_frames = [f.child_frame.as_arrow_array()[0].as_py() for f in frames]
 
         self._objects: list[str] = []
         self._states: list = []
@@ -149,6 +160,9 @@ class RunRecording:
         self._meshes: dict = {}  # model id -> (MeshColours, kinematics of its robot points)
         self._ticks: list[tuple[float, float, str, str]] = []  # (time_s, frame, phase, model id), in time order
         self.mesh_frames_recorded = 0
+        # the telemetry's and status's scalars, per entity: (times, rows), sent as columns at each
+        # flush (a row logged on its own is a chunk of its own: rerun's memory grew with their count)
+        self._scalars: dict[str, tuple[list[float], list]] = {}
 
     # -- static facts ---------------------------------------------------------------------
     def set_meta(self, meta: dict) -> None:
@@ -226,15 +240,16 @@ class RunRecording:
         if tick.get("frame") is not None:
             self.add_tick(float(tick["time_s"]), float(tick["frame"]), str(tick.get("phase", "")),
                           str(tick.get("model_id") or ""))
-        self.rec.set_time(TIMELINE, duration=float(tick["time_s"]))
+        time_s = float(tick["time_s"])
+        self.rec.set_time(TIMELINE, duration=time_s)
         if tick.get("c_cf") is not None:
-            self.rec.log("/controller/c_cf", rr.Scalars(float(tick["c_cf"])))
-        self.rec.log("/controller/tick_ms", rr.Scalars(float(tick.get("compute_ms", np.nan))))
+            self._add_scalar("/controller/c_cf", time_s, float(tick["c_cf"]))
+        self._add_scalar("/controller/tick_ms", time_s, float(tick.get("compute_ms", np.nan)))
         iterations = tick.get("iterations") or [0, 0]
-        self.rec.log("/controller/iterations", rr.Scalars([float(v) for v in iterations]))
+        self._add_scalar("/controller/iterations", time_s, [float(v) for v in iterations])
         holds = telemetry.get("holds")
         if isinstance(holds, dict):
-            self.rec.log("/controller/holds", rr.Scalars(float(sum(v for v in holds.values() if isinstance(v, int)))))
+            self._add_scalar("/controller/holds", time_s, float(sum(v for v in holds.values() if isinstance(v, int))))
         model_id = str(tick.get("model_id") or "")
         if model_id and model_id != self._last_model:
             self.rec.log("/events", rr.TextLog(f"controller runs model {model_id[:12]}"
@@ -252,8 +267,7 @@ class RunRecording:
         import rerun as rr
 
         if "commands_rejected" in status:
-            self.rec.set_time(TIMELINE, duration=float(status.get("time_s", 0.0)))
-            self.rec.log("/bridge/commands_rejected", rr.Scalars(float(status["commands_rejected"])))
+            self._add_scalar("/bridge/commands_rejected", float(status.get("time_s", 0.0)), float(status["commands_rejected"]))
         mode = f"{status.get('mode')}" + (f" (tripped: {status['tripped']})" if status.get("tripped") else "")
         if mode != self._last_mode:
             self.rec.set_time(TIMELINE, duration=float(status.get("time_s", 0.0)))
@@ -270,6 +284,25 @@ class RunRecording:
         self.rec.set_time(TIMELINE, duration=float(time_s))
         self.rec.log("/events", rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO))
 
+    def _add_scalar(self, entity: str, time_s: float, value) -> None:
+        times, rows = self._scalars.setdefault(entity, ([], []))
+        times.append(time_s)
+        rows.append(value)
+        if len(times) >= self.flush_every:  # telemetry without states: still bounded
+            self._flush_scalars()
+
+    def _flush_scalars(self) -> None:
+        """The buffered telemetry and status scalars, a column per entity."""
+        scalars, self._scalars = self._scalars, {}
+        for entity, (times, rows) in scalars.items():
+            try:
+                values = np.asarray(rows, dtype=float)
+            except ValueError:  # rows of different widths (iterations of another length): one by one
+                for time_s, row in zip(times, rows):
+                    self.add_series(entity, [time_s], np.atleast_2d(np.asarray(row, dtype=float)))
+                continue
+            self.add_series(entity, times, values)
+
     def add_series(self, entity: str, times_s, values) -> None:
         """A whole scalar series known at once (``times_s`` (T,) s, ``values`` (T,) or (T, k)),
         sent as one column: what ``reproduce`` has per frame, e.g. c_cf."""
@@ -283,6 +316,7 @@ class RunRecording:
         newest ``keep`` (their commands may still be on the way)."""
         import rerun as rr
 
+        self._flush_scalars()
         split = max(len(self._states) - keep, 0)
         states, self._states = self._states[:split], self._states[split:]
         if not states:
@@ -291,11 +325,7 @@ class RunRecording:
         times = np.array([s.time_s for s in states], dtype=float)
         index = [rr.TimeColumn(TIMELINE, duration=times)]
         joints = np.array([s.joint_positions for s in states], dtype=float)
-        for k, joint in self._joints:
-            # each row names its frames: the URDF's own static transforms (/tf_static) hold those
-            # frames already, and a second static entity for one frame is refused by the viewer
-            self.rec.send_columns(f"/transforms/{joint.name}", indexes=index,
-                                  columns=joint.compute_transform_columns(joints[:, k], clamp=False))
+        self._send_joint_transforms(times, joints)
         for path, columns in self._limbs.items():
             self.rec.send_columns(f"{path}/measured", indexes=index, columns=rr.Scalars.columns(scalars=joints[:, columns]))
         n = len(states)
@@ -319,10 +349,14 @@ class RunRecording:
         newest = int(states[-1].seq)
         self._commands = {seq: c for seq, c in self._commands.items() if seq > newest}  # unanswered ones go
         self._send_balance(states, index)
+        layers = []
         for state in states:
             if state.time_s >= self._next_mesh_s - 1e-9:
-                if self._log_mesh(state):
+                layer = self._mesh_layer(state)
+                if layer is not None:
+                    layers.append(layer)
                     self._next_mesh_s = state.time_s + self.mesh_period_s
+        self._send_mesh(layers)
         self.states_recorded += n
         # the ticks before the newest one at or before the next state drawn are never looked up again
         # (kept, they grew by ten a second of the run)
@@ -332,6 +366,28 @@ class RunRecording:
         # yet, unbounded (a recorder short of CPU grew by 300 MB in 3 minutes); waiting here lets
         # the recorder's own bounded inbox take the backlog instead, and count what it drops
         self.rec.flush(timeout_sec=FLUSH_WAIT_S)
+
+    def _send_joint_transforms(self, times: np.ndarray, joints: np.ndarray) -> None:
+        """Every joint's transform (rerun's ``UrdfJoint``) at each state, all on one entity,
+        ``/transforms/joints``, a row per joint and state, time-major: each row names its parent
+        and child frame, and the viewer resolves frames by name, whatever entity holds them (an
+        entity per joint was a chunk per joint and flush)."""
+        import rerun as rr
+
+        if not self._joints:
+            return
+        translations, quaternions = [], []
+        for k, joint in self._joints:
+            columns = {column.component_descriptor().component: column.as_arrow_array()
+                       for column in joint.compute_transform_columns(joints[:, k], clamp=False)}
+            translations.append(_rows(columns["Transform3D:translation"], 3))
+            quaternions.append(_rows(columns["Transform3D:quaternion"], 4))
+        n = len(times)
+        self.rec.send_columns("/transforms/joints", indexes=[rr.TimeColumn(TIMELINE, duration=np.repeat(times, len(self._joints)))],
+                              columns=rr.Transform3D.columns(
+                                  translation=np.stack(translations, axis=1).reshape(-1, 3),
+                                  quaternion=np.stack(quaternions, axis=1).reshape(-1, 4),
+                                  parent_frame=self._joint_parent_frames * n, child_frame=self._joint_child_frames * n))
 
     def _configuration(self, state) -> np.ndarray:
         return self._kin.configuration(state.base_position, state.base_quaternion_xyzw, state.joint_positions)
@@ -377,12 +433,13 @@ class RunRecording:
             frame = min(frame + (time_s - tick_time) * model.rate_hz, model.n_frames - 1)
         return frame, model_id
 
-    def _log_mesh(self, state) -> bool:
-        import rerun as rr
-
+    def _mesh_layer(self, state):
+        """(time_s, segments (E, 2, 3) f32, weight colours, error colours) of the model's mesh on
+        the measured scene of ``state`` at the controller's frame, or None (no model runs, or the
+        scene's objects are not the model's: nothing honest to draw)."""
         tick = self.tick_at(state.time_s)
         if tick is None:
-            return False
+            return None
         frame, model_id = tick
         colours, kin = self._meshes[model_id]
         kin.update(self._configuration(state), jacobians=False)
@@ -390,19 +447,31 @@ class RunRecording:
         for local, pose in zip(self._object_local, state.object_poses):
             points.append(recording_mesh.object_world_points(local, pose))
         points = np.concatenate(points)
-        model = colours.model
-        if len(points) != model.n_points:
-            return False  # the scene's objects are not the model's: nothing honest to draw
-        segments = recording_mesh.edge_segments(points, model.edges)
+        if len(points) != colours.model.n_points:
+            return None
+        segments = recording_mesh.edge_segments(points, colours.model.edges)
         lengths = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1)
-        segments = segments.astype(np.float32)  # the file's heavy part: rerun stores f32 anyway
-        self.rec.set_time(TIMELINE, duration=float(state.time_s))
-        self.rec.log("/world/mesh/weight", rr.LineStrips3D(segments, colors=colours.weight_colours(frame),
-                                                           radii=MESH_RADIUS_M))
-        self.rec.log("/world/mesh/error", rr.LineStrips3D(segments, colors=colours.error_colours(lengths, frame),
-                                                          radii=MESH_RADIUS_M))
-        self.mesh_frames_recorded += 1
-        return True
+        # the file's heavy part: rerun stores f32 anyway
+        return (float(state.time_s), segments.astype(np.float32), colours.weight_colours(frame),
+                colours.error_colours(lengths, frame))
+
+    def _send_mesh(self, layers) -> None:
+        """The mesh layers of one flush as columns, a row (all edges) per layer and kind: one
+        chunk each per flush (a layer logged on its own was a chunk, and each chunk costs rerun's
+        file index memory until the file closes)."""
+        import rerun as rr
+
+        if not layers:
+            return
+        index = [rr.TimeColumn(TIMELINE, duration=[layer[0] for layer in layers])]
+        lengths = [len(layer[1]) for layer in layers]
+        strips = np.concatenate([layer[1] for layer in layers])
+        radii = rr.LineStrips3D.columns(radii=np.full(len(layers), MESH_RADIUS_M, dtype=np.float32))
+        for entity, k in (("/world/mesh/weight", 2), ("/world/mesh/error", 3)):
+            colours = np.concatenate([layer[k] for layer in layers])
+            self.rec.send_columns(entity, indexes=index, columns=[
+                *rr.LineStrips3D.columns(strips=strips, colors=colours).partition(lengths=lengths), *radii])
+        self.mesh_frames_recorded += len(layers)
 
     def close(self) -> None:
         """Flush what is buffered and finish the file."""

@@ -15,7 +15,13 @@ closes the file, which rerun's reader then reads whole.
 
 from __future__ import annotations
 
-import collections
+import os
+
+# rerun's allocator (mimalloc) returns freed pages to the system at once rather than after a
+# delay: set before rerun loads, a long run's resident memory then tracks what is live
+os.environ.setdefault("MIMALLOC_PURGE_DELAY", "0")
+
+import collections  # noqa: E402
 import functools
 import queue
 import threading

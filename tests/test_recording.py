@@ -86,7 +86,14 @@ def test_a_run_is_recorded_as_columns_that_read_back_as_the_states_and_commands(
     assert names == [f"{n} measured" for n in leg]  # the right leg's six, in the robot's order
     measured = np.array(data["/joints/right_leg/measured"]["Scalars:scalars"])
     np.testing.assert_allclose(measured[:, leg.index("R_KNEE_P")], [s.joint_positions[knee] for s in states])
-    assert len(data["/transforms/R_KNEE_P"]["Transform3D:quaternion"]) == 300
+    # every joint's transform on one entity, a row per joint and state naming its frames: the
+    # knee's rows turn it by the measured angle about its axis (rerun's UrdfJoint)
+    transforms = data["/transforms/joints"]
+    child = np.ravel(transforms["Transform3D:child_frame"])
+    assert len(child) == 300 * len(set(child)) and "R_KNEE_P_LINK" in child
+    knee_quaternions = np.asarray(transforms["Transform3D:quaternion"], dtype=float).reshape(-1, 4)[child == "R_KNEE_P_LINK"]
+    angles = [s.joint_positions[knee] for s in states]
+    np.testing.assert_allclose(np.abs(knee_quaternions[:, 1]), np.abs(np.sin(np.asarray(angles) / 2)), atol=1e-6)
     base = np.array(data["/transforms/base"]["Transform3D:translation"]).reshape(-1, 3)
     np.testing.assert_allclose(base[:, 2], [s.base_position[2] for s in states])
     assert set(np.ravel(data["/transforms/base"]["Transform3D:child_frame"])) == {"WAIST_LINK"}
@@ -205,6 +212,50 @@ def test_the_mesh_layers_draw_every_edge_at_20_hz_once_the_controller_runs(box_m
     corner_edge = next(k for k, (i, j) in enumerate(box_model.edges)
                        if box_model.point_kinds[i] == box_model.point_kinds[j] == "object")
     assert np.linalg.norm(strips[corner_edge].mean(axis=0) - box) < 0.2  # a box edge sits on the box
+
+
+def test_the_run_series_reach_the_file_in_a_chunk_per_entity_and_flush(box_model, tmp_path, monkeypatch):
+    """rerun's file index holds each chunk until the file closes: the telemetry, the status and the
+    mesh layers go as columns with the states (on main each logged row was a chunk of its own
+    under rerun's batcher, 5 a second per entity: a long run's recorder grew by 5.7 MB a minute).
+    Here rerun's batcher makes every logged row a chunk, as it would if they came slowly."""
+    import collections
+
+    import rerun.chunk as chunk
+
+    from motionmesh.kinematics import RobotKinematics
+    from motionmesh.robots.registry import half_sitting_configuration, load_robot
+    from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
+
+    monkeypatch.setenv("RERUN_FLUSH_NUM_ROWS", "1")
+    robot = load_robot("hrp4")
+    kin = RobotKinematics(robot, ())
+    q = half_sitting_configuration(robot, kin.model)
+    centre, quat = box_pose_from_corners(box_model.object_trajectory[0], level=False)
+    path = tmp_path / "run.rrd"
+    recording = RunRecording(path, robot)
+    recording.set_meta({"objects": [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}]})
+    recording.set_model(box_model)
+    for seq in range(2400):  # 12 s: flushes at 1010 and 2010 states, and at the close
+        t = seq * 0.005
+        if seq % 20 == 0:
+            recording.add_telemetry({"tick": {"time_s": t, "frame": t * box_model.rate_hz, "phase": "running",
+                                              "model_id": box_model.model_id, "c_cf": 0.1, "compute_ms": 0.5,
+                                              "iterations": [2, 3]}, "holds": {"no model": 1}})
+            recording.add_status({"mode": "running", "time_s": t, "commands_rejected": seq // 100})
+        recording.add_state(StateMessage(seq, t, kin.joint_angles(q), np.zeros(kin.n_joints), q[:3], q[3:7],
+                                         np.concatenate([centre, quat])[None], False))
+    recording.close()
+    chunks = collections.Counter(piece.entity_path for piece in chunk.RrdReader(str(path)).stream())
+    for entity in ("/controller/c_cf", "/controller/tick_ms", "/controller/iterations", "/controller/holds",
+                   "/bridge/commands_rejected", "/world/mesh/weight", "/world/mesh/error", "/transforms/base",
+                   "/transforms/joints"):
+        assert chunks[entity] <= 3 + entity.startswith("/world/"), chunks  # and /world/...'s static frame
+    data = read_recording(path)
+    assert len(data["/controller/c_cf"]["sim_time"]) == 120 and len(data["/world/mesh/weight"]["sim_time"]) == 240
+    np.testing.assert_allclose(_scalars(data["/bridge/commands_rejected"]["Scalars:scalars"]), np.arange(0, 2400, 20) // 100)
+    assert np.asarray(data["/controller/iterations"]["Scalars:scalars"], dtype=float).reshape(-1, 2).tolist()[0] == [2, 3]
+    assert np.allclose(np.ravel(data["/world/mesh/error"]["LineStrips3D:radii"]), 0.0012)
 
 
 def test_the_com_and_its_support_polygon_are_recorded_per_state(mesh_recording):
@@ -333,6 +384,38 @@ def test_the_viewer_renders_the_mesh_once_the_controller_runs(mesh_recording, tm
         return int(np.sum(pixels.max(axis=2) - pixels.min(axis=2) > 0.3))
 
     assert coloured(running) > coloured(before) + 2000, (coloured(before), coloured(running))
+
+
+@pytest.mark.skipif(_vulkan_driver() is not None, reason=_vulkan_driver() or "")
+def test_the_viewer_poses_the_robot_by_its_measured_joints(robot, tmp_path):
+    """All joints' transforms ride on one entity, each row naming its frames: rendered headless,
+    the robot's arms are where the states put them (a shoulder raised from 1 s on moves
+    thousands of pixels of the 3D view; with the joints' rows left out, nothing there moves)."""
+    import matplotlib.image
+
+    from motionmesh.kinematics import RobotKinematics
+    from motionmesh.robots.registry import half_sitting_configuration
+    from tests.test_services import _free_endpoint
+
+    kin = RobotKinematics(robot, ())
+    q = half_sitting_configuration(robot, kin.model)
+    path = tmp_path / "run.rrd"
+    recording = RunRecording(path, robot)
+    for seq in range(400):
+        joints = kin.joint_angles(q).copy()
+        if seq >= 200:
+            joints[robot.joint_names.index("R_SHOULDER_P")] = -1.5
+            joints[robot.joint_names.index("L_SHOULDER_R")] = 1.2
+        recording.add_state(StateMessage(seq, seq * 0.005, joints, np.zeros(kin.n_joints), q[:3], q[3:7],
+                                         np.zeros((0, 7)), False))
+    recording.close()
+    images = {}
+    for t in (0.5, 1.5):
+        render(path, t, tmp_path / f"at_{t}.png", int(_free_endpoint().rsplit(":", 1)[1]))
+        images[t] = matplotlib.image.imread(tmp_path / f"at_{t}.png")[..., :3]
+    view = (slice(40, images[0.5].shape[0] // 2), slice(0, int(images[0.5].shape[1] * 0.58)))
+    moved = int(np.sum(np.abs(images[1.5][view] - images[0.5][view]).sum(axis=2) > 0.1))
+    assert moved > 3000, moved
 
 
 @pytest.mark.skipif(_vulkan_driver() is not None, reason=_vulkan_driver() or "")
