@@ -124,6 +124,12 @@ class RobotBackend(abc.ABC):
         """The backend's own counters for the bridge's status (a robot's link); none by default."""
         return {}
 
+    def put_objects_back(self) -> str | None:
+        """Put the scene's movable objects back where the scene placed them (a simulator's reset
+        between runs of a motion); None when done, else why not. A real robot's objects are put
+        back by hand, so by default: why not."""
+        return "this robot's objects are put back by hand"
+
     # -- lifecycle ------------------------------------------------------------------------
     def configure(self) -> None:
         """Connect to the hardware / create the simulation (unconfigured -> inactive)."""

@@ -264,6 +264,10 @@ class PyBulletBackend(RobotBackend):
         """Leave the estop (or a trip): hold the measured posture until the next valid command."""
         self.safety.reset(posture=self._measured_joints())
 
+    def put_objects_back(self) -> str | None:
+        """The box back where the scene placed it (:meth:`robot_bridge.scene.SceneInstance.put_objects_back`)."""
+        return self.scene_instance.put_objects_back()
+
     # -- helpers ----------------------------------------------------------------------------
     def object_corner_positions(self) -> np.ndarray:
         """(8, 3) box corners from the box's current pose, ``box_c{k}`` order, m."""

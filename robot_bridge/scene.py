@@ -819,6 +819,21 @@ class SceneInstance:
         """The scene's static boxes (:meth:`Scene.static_obstacles`)."""
         return self.scene.static_obstacles()
 
+    def put_objects_back(self) -> str | None:
+        """The box back at the scene's pose, at rest, any grasp released; None when done, else why
+        not (no box, or the robot touches it: it would be knocked or pulled)."""
+        if self.box_body is None:
+            return "the scene has no object"
+        if self.robot_touches_box():
+            return "the robot touches the box: it is put back only once the robot has let go"
+        cid = dict(physicsClientId=self.client_id)
+        if self.grasp is not None:
+            self.grasp.release()
+        p.resetBasePositionAndOrientation(self.box_body, list(self.scene.box_position),
+                                          list(self.scene.box_quaternion_xyzw), **cid)
+        p.resetBaseVelocity(self.box_body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], **cid)
+        return None
+
     def robot_touches_box(self) -> bool:
         """The robot is in contact with the box or holds it (after the last step)."""
         if self.box_body is None:

@@ -140,11 +140,25 @@ def state_message(state, object_names, stopped: bool = False) -> StateMessage:
                         state.base_position, state.base_quaternion_xyzw, poses, state.objects_held, stopped)
 
 
+def _reset_action(payload) -> str:
+    """The action a reset query asks for: its JSON payload's ``action`` (``"reset"`` by default,
+    and for any payload that is not a JSON object with a string ``action``)."""
+    import json
+
+    try:
+        request = json.loads(payload.to_bytes()[:4096]) if payload is not None else {}
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        return "reset"
+    action = request.get("action", "reset") if isinstance(request, dict) else "reset"
+    return action if isinstance(action, str) else "reset"
+
+
 class ResetRequest:
     """The operator's reset, answered by the bridge's loop at a period boundary (where the estop
     is taken too, so that an estop and a reset of one period are judged together)."""
 
-    def __init__(self):
+    def __init__(self, action: str = "reset"):
+        self.action = action  # "reset", or "objects": the scene's objects put back (a simulator's)
         self.done = threading.Event()
         self.reply: dict | None = None
         self.withdrawn = False  # its asker gave up waiting: the loop must not apply it
@@ -194,7 +208,7 @@ class BridgeService:
         self._resets: collections.deque = collections.deque()
         self.counts = {"states_sent": 0, "commands_received": 0, "commands_malformed": 0, "commands_applied": 0,
                        "commands_rejected": 0, "late_commands": 0, "missed": 0, "overruns": 0,
-                       "estops": 0, "resets": 0, "resets_refused": 0, "foreign_keys": 0}
+                       "estops": 0, "resets": 0, "resets_refused": 0, "objects_put_back": 0, "foreign_keys": 0}
         self._keys = {name: getattr(keys, f"robot_{name}")(robot.name)
                       for name in ("state", "command", "meta", "estop", "reset")}
 
@@ -278,7 +292,7 @@ class BridgeService:
             try:
                 if self._foreign(query.key_expr, "reset"):
                     continue
-                request = ResetRequest()
+                request = ResetRequest(_reset_action(query.payload))
                 with self._lock:
                     queued = len(self._resets) < RESETS_QUEUED
                     if queued:
@@ -312,9 +326,25 @@ class BridgeService:
             if request is not None and request.withdrawn:
                 request = None
         if request is not None:
-            reply = self._reset(estopped)
-            self.counts["resets" if reply["ok"] else "resets_refused"] += 1
+            if request.action == "objects":
+                reply = self._put_objects_back()
+                self.counts["objects_put_back" if reply["ok"] else "resets_refused"] += 1
+            elif request.action == "reset":
+                reply = self._reset(estopped)
+                self.counts["resets" if reply["ok"] else "resets_refused"] += 1
+            else:
+                reply = {"ok": False, "mode": self.backend.safety.mode,
+                         "error": f"no such reset: {request.action[:40]!r} (reset or objects)"}
+                self.counts["resets_refused"] += 1
             request.answer(reply)
+
+    def _put_objects_back(self) -> dict:
+        """The scene's objects back where it placed them, between runs of a motion (a simulator's
+        only, and only once the robot has let go); the robot's own mode is left as it is."""
+        why_not = self.backend.put_objects_back()
+        if why_not is not None:
+            return {"ok": False, "mode": self.backend.safety.mode, "error": why_not}
+        return {"ok": True, "mode": self.backend.safety.mode, "objects": "put back"}
 
     def _reset(self, estopped_now: bool) -> dict:
         """Leave a stop (estop or trip) or a hold: the robot then holds its measured posture until

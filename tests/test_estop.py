@@ -135,3 +135,65 @@ def test_a_reset_after_a_long_estop_holds_and_the_resumed_motion_does_not_lurch(
     speeds = np.array([np.abs(s.joint_velocities) / robot.velocity_limit for s in states if s.seq > reset_at])
     assert speeds.max() < 1.0, f"joint speed at {speeds.max():.2f} of its limit after the reset"
     assert core.phase in ("running", "done") and core.motion_time_s > 2.0  # the motion went on after resume
+
+
+def test_the_box_is_put_back_between_runs_of_a_motion_on_the_simulated_robot_only(box_model, kinematic_bridge,
+                                                                                   capsys):
+    """``motionmesh reset --objects`` (the reset query's ``"objects"`` action) over real Zenoh: the
+    simulated box, knocked 30 cm away and spinning, is back at the scene's pose and at rest, the
+    robot's mode as it was. Refused while the robot touches the box, and by a robot whose objects
+    are put back by hand. (A motion run again from where the last one left the box reached
+    further each time: the bench's soak tripped on its fifth run.)"""
+    import pybullet as p
+
+    from motionmesh.app.cli import main
+
+    endpoint = free_endpoint()
+    hub = open_session(connect="", listen=endpoint)
+    bridge = simulated_bridge(box_model, BridgeConfig(lockstep=False), connect=endpoint)
+    scene = bridge.backend.scene_instance
+    cid = dict(physicsClientId=scene.client_id)
+    home = np.array(p.getBasePositionAndOrientation(scene.box_body, **cid)[0])
+    p.resetBasePositionAndOrientation(scene.box_body, (home + [0.3, 0.0, 0.0]).tolist(), [0, 0, 0.38, 0.92], **cid)
+    p.resetBaseVelocity(scene.box_body, [0.0, 0.5, 0.0], [0.0, 0.0, 3.0], **cid)
+    thread, errors = _run(bridge.run, "bridge")
+    try:
+        _until(lambda: bridge._seq >= 20)
+        mode = bridge.backend.safety.mode
+        assert main(["reset", "--objects", "--connect", endpoint]) == 0
+        assert "objects are back where the scene placed them" in capsys.readouterr().out
+        assert bridge.counts["objects_put_back"] == 1  # answered once the loop had put it back
+        position, quaternion = (np.array(v) for v in p.getBasePositionAndOrientation(scene.box_body, **cid))
+        assert np.linalg.norm(position - home) < 0.01 and abs(abs(quaternion[3]) - 1.0) < 1e-3
+        assert np.linalg.norm(p.getBaseVelocity(scene.box_body, **cid)[1]) < 0.1  # at rest, not spinning
+        assert bridge.backend.safety.mode == mode
+        scene.robot_touches_box = lambda: True  # the robot's hands on it: putting it back would pull them
+        assert main(["reset", "--objects", "--connect", endpoint]) == 1
+        assert "the robot touches the box" in capsys.readouterr().err
+    finally:
+        bridge.stop()
+        thread.join(30)
+        hub.close()
+        bridge.backend.shutdown()
+    assert not errors, errors
+    request = ResetRequest("objects")  # a robot without a simulator's scene
+    kinematic_bridge._resets.append(request)
+    kinematic_bridge._operator_requests()
+    assert request.reply["ok"] is False and request.reply["error"] == "this robot's objects are put back by hand"
+    request = ResetRequest("teleport")  # no such reset: refused, not taken for a plain reset
+    kinematic_bridge._resets.append(request)
+    kinematic_bridge._operator_requests()
+    assert request.reply["ok"] is False and "no such reset" in request.reply["error"]
+    assert kinematic_bridge.counts["resets"] == 0 and kinematic_bridge.counts["resets_refused"] == 2
+
+
+@pytest.mark.parametrize("payload, action", [(None, "reset"), (b"", "reset"), (b"\xff\xfe", "reset"),
+                                             (b"[1, 2]", "reset"), (b'{"action": 5}', "reset"),
+                                             (b"[" * 100_000, "reset"), (b'{"action": "objects"}', "objects")])
+def test_a_reset_query_of_any_payload_asks_for_a_reset_or_its_action(payload, action):
+    from types import SimpleNamespace
+
+    from robot_bridge.service import _reset_action
+
+    query_payload = None if payload is None else SimpleNamespace(to_bytes=lambda: payload)
+    assert _reset_action(query_payload) == action

@@ -368,8 +368,9 @@ def cmd_reset(args) -> int:
     from motionmesh.wire.queries import query_json
 
     session = _session(args)
+    action = "objects" if args.objects else "reset"
     try:
-        reply = query_json(session, keys.robot_reset(args.robot), {"action": "reset"}, timeout_s=args.wait,
+        reply = query_json(session, keys.robot_reset(args.robot), {"action": action}, timeout_s=args.wait,
                            service="bridge")
     except WireError as exc:
         reply = {"ok": False, "error": str(exc)}
@@ -382,6 +383,10 @@ def cmd_reset(args) -> int:
     if not reply.get("ok"):
         print(f"motionmesh: error: {args.robot} refused the reset: {reply.get('error')}", file=sys.stderr)
         return 1
+    if action == "objects":
+        print(f"reset: {args.robot}'s objects are back where the scene placed them (the robot's mode: "
+              f"{reply.get('mode')}); `motionmesh motion restart` runs the motion again")
+        return 0
     print(f"reset: {args.robot} left its stop ({reply.get('cleared')}) and holds its measured posture; "
           f"`motionmesh motion resume` goes on with the motion")
     return 0
@@ -414,6 +419,23 @@ def request_motion(connect: str | None, action: str, name: str = "main", zenoh_c
         session.close()
     if reply is None:
         raise MotionMeshError(f"no controller {name!r} answered (is it running on this endpoint?)")
+    return reply
+
+
+def request_objects_back(connect: str | None, robot: str, zenoh_config=None) -> dict:
+    """Ask the bridge of ``robot`` to put its scene's objects back (``motionmesh reset
+    --objects``); its reply (``ok``, ``mode``, ``error``). Raises :class:`MotionMeshError` if no
+    bridge answers."""
+    from motionmesh.wire.queries import query_json
+    from motionmesh.wire.session import open_session
+
+    session = open_session(connect, config_file=zenoh_config)
+    try:
+        reply = query_json(session, keys.robot_reset(robot), {"action": "objects"}, timeout_s=3.0, service="bridge")
+    finally:
+        session.close()
+    if reply is None:
+        raise MotionMeshError(f"no bridge of {robot} answered (is it running on this endpoint?)")
     return reply
 
 
@@ -697,6 +719,10 @@ def add_parsers(sub, formatter) -> None:
         robot_option(parser)
         parser.add_argument("--wait", type=float, default=2.0, metavar="S",
                             help="how long to wait for the bridge's word")
+        if name == "reset":
+            parser.add_argument("--objects", action="store_true",
+                                help="instead: put the scene's objects back where it placed them, to run the motion "
+                                     "again (a simulated robot's only, once the robot has let go; its mode is kept)")
         wire_options(parser)
         parser.set_defaults(handler=handler)
     motion = sub.add_parser("motion", help="start, pause, resume or restart the controller's motion",

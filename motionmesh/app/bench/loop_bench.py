@@ -34,7 +34,7 @@ _BARE_LOOP = ("import json, sys\nfrom motionmesh.realtime import bare_loop_laten
 def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
     """Run ``up`` in real time for ``duration_s`` of robot time with ``model`` (restarting the
     motion each time it ends) and the bare loop beside it; the figures (module docstring)."""
-    from motionmesh.app.services import request_motion
+    from motionmesh.app.services import request_motion, request_objects_back
     from motionmesh.app.up import UpSettings, run_up
     from motionmesh.errors import MotionMeshError
     from motionmesh.model_artifact import save_model
@@ -46,7 +46,7 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
         settings = UpSettings(scenario=model.scenario, robot=model.robot, model=str(model_file),
                               duration_s=duration_s, out=str(Path(tmp) / "run"), endpoint=endpoint, quiet=True)
         bare: dict = {}
-        motions = {"started": 0, "restarted": 0}
+        motions = {"started": 0, "restarted": 0, "objects_back": 0}
         memory: dict = {}  # service -> [pid, first RSS, last RSS] (MB)
 
         warm_up_s = min(WARM_UP_S, duration_s / 4)
@@ -70,6 +70,9 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
             if telemetry.get("phase") == "done" and bare.get("restarting") != telemetry.get("ticks"):
                 bare["restarting"] = telemetry.get("ticks")
                 try:
+                    # the box back first: the motion run again from where the last one left it
+                    # reaches further each time (on main the fifth reached 48 cm out and tripped)
+                    motions["objects_back"] += bool(request_objects_back(endpoint, model.robot).get("ok"))
                     motions["restarted"] += bool(request_motion(endpoint, "restart").get("ok"))
                 except MotionMeshError:
                     pass  # a controller restarting: asked again at the next watch it reports done
@@ -89,7 +92,7 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
             "bridge_missed": bridge.get("missed"), "bridge_overruns": bridge.get("overruns"),
             "states_sent": bridge.get("states_sent"), "command_latency_ms": bridge.get("command_latency_ms"),
             "controller_missed": controller.get("missed"), "controller_tick_ms_p99": controller.get("tick_ms_p99"),
-            "motions": 1 + motions["restarted"] if motions["started"] else 0,
+            "motions": 1 + motions["restarted"] if motions["started"] else 0, "objects_put_back": motions["objects_back"],
             "ticks_stepped": sum((controller.get("outcomes") or {}).get(k, 0) for k in ("full", "primary")),
             "loop_worst": bridge.get("loop_worst"), "missed_seqs": bridge.get("missed_seqs"),
             "step_ms": bridge.get("step_ms"), "publish_ms": bridge.get("publish_ms"),
