@@ -96,7 +96,11 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
             "ticks_stepped": sum((controller.get("outcomes") or {}).get(k, 0) for k in ("full", "primary")),
             "loop_worst": bridge.get("loop_worst"), "missed_seqs": bridge.get("missed_seqs"),
             "step_ms": bridge.get("step_ms"), "publish_ms": bridge.get("publish_ms"),
-            "tripped": bridge.get("tripped"), "fell": summary.get("fell"), "recording_mb": round(recording_mb, 1),
+            "tripped": bridge.get("tripped"), "fell": summary.get("fell"),
+            # what up's after-the-fact fall test read, over all the motions of the run
+            "fall_measures": {k: summary.get(k) for k in ("feet_drift_max", "com_margin_min", "sole_tilt_max_deg",
+                                                          "base_tilt_max_deg")},
+            "recording_mb": round(recording_mb, 1),
             "memory_growth_mb": {name: round(last - first, 1) for name, (_, first, last) in sorted(memory.items())},
             "counters": {"bridge": bridge, "controller_faults": controller.get("faults"),
                          "restarts": summary.get("restarts"), "ended": summary.get("ended")}}

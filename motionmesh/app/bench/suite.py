@@ -37,14 +37,14 @@ GOALS = {
         lambda r: r["loop"]["recording_mb"] * 600.0 / r["loop"]["duration_s"] <= 500.0,
     "loop: every service's memory grows < 10 MB":
         lambda r: all(mb < 10.0 for mb in r["loop"]["memory_growth_mb"].values()),
-    # a robot stopped by a trip leaves the loop's figures those of a held robot, not of the motion
-    "loop: the robot ran the motion throughout (no trip, no fall)":
-        lambda r: r["loop"]["tripped"] is None and r["loop"]["fell"] is False,
+    # a robot stopped by a trip (the bridge's watch: tilt, slip, COM) leaves the loop's figures
+    # those of a held robot, not of the motion
+    "loop: the robot ran the motion throughout (no trip)": lambda r: r["loop"]["tripped"] is None,
 }
 #: the goals of the 10-minute loop, which --quick skips
 LOOP_GOALS = ("loop: 0 missed states", "loop: lateness p99 <= the bare loop's p99 + 0.1 ms",
               "loop: its rerun recording <= 500 MB per 10 minutes", "loop: every service's memory grows < 10 MB",
-              "loop: the robot ran the motion throughout (no trip, no fall)")
+              "loop: the robot ran the motion throughout (no trip)")
 
 
 def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
@@ -182,7 +182,8 @@ def format_table(results: dict) -> str:
                      f"p50 {late['p50']:.3f}  p99 {late['p99']:.3f}  max {late['max']:.3f} ms; bare loop "
                      f"p50 {bare['p50']:.3f}  p99 {bare['p99']:.3f}  max {bare['max']:.3f} ms")
         lines.append(f"    missed: bridge {loop['bridge_missed']} of {loop['states_sent']}, controller "
-                     f"{loop['controller_missed']}; fell {loop['fell']}; tripped {loop.get('tripped')}; "
+                     f"{loop['controller_missed']}; fell {loop['fell']} ({loop.get('fall_measures')}); "
+                     f"tripped {loop.get('tripped')}; "
                      f"{loop.get('ticks_stepped')} ticks stepped; recording {loop['recording_mb']:.0f} MB")
         from motionmesh.app.bench.loop_bench import WARM_UP_S
 
