@@ -679,6 +679,16 @@ def die_with_parent() -> None:
     ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM))
     if str(os.getppid()) != parent:  # up died before the signal was set
         os.kill(os.getpid(), signal.SIGTERM)
+        return
+    import threading
+    import time
+
+    def watch_parent():  # and should the signal go astray, up's pid no longer being the parent's
+        while str(os.getppid()) == parent:
+            time.sleep(1.0)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch_parent, name="parent-watch", daemon=True).start()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import signal
 import sys
 import threading
@@ -81,6 +82,11 @@ STOP_DEADLINE_S = 10.0
 RECORDER_STOP_DEADLINE_S = 120.0
 
 
+#: Seconds past a stop's deadline after which the kernel ends a service (SIGALRM, its default
+#: action) if its own deadline could not.
+KERNEL_BACKSTOP_S = 5
+
+
 def serve(service, name: str, stop_deadline_s: float = STOP_DEADLINE_S) -> int:
     """Run ``service.run()`` until it returns or a signal asks it to stop; 0, or 2 with its
     one-line error. Stopping takes at most ``stop_deadline_s`` (then exit 3, said on stderr)."""
@@ -95,11 +101,15 @@ def serve(service, name: str, stop_deadline_s: float = STOP_DEADLINE_S) -> int:
             service.stop()
 
     def on_signal(signum, frame):
-        service.stop()
-        if not deadline:
+        if not deadline:  # armed before stop(), which must not be able to keep it from being armed
             deadline.append(threading.Timer(stop_deadline_s, _end_now, args=(name, stop_deadline_s)))
             deadline[0].daemon = True
             deadline[0].start()
+            # and the kernel's own backstop, a few seconds on: it ends the process even if no
+            # Python thread can run any more (the timer needs the interpreter's lock)
+            signal.signal(signal.SIGALRM, signal.SIG_DFL)
+            signal.alarm(math.ceil(stop_deadline_s) + KERNEL_BACKSTOP_S)
+        service.stop()
 
     deadline: list = []
 
