@@ -1,5 +1,6 @@
 """``loop``: the robot bridge's 200 Hz loop in a hardware-in-the-loop ``up`` (real time, the
-three services, the box motion replayed for the whole run), beside a bare sleep loop on the
+three services, the box motion replayed for the whole run, the box put back where the scene
+placed it before each replay), beside a bare sleep loop on the
 same :class:`~motionmesh.realtime.PeriodicClock` running at the same time in its own process,
 so that both see the same machine load.
 
