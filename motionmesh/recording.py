@@ -61,6 +61,14 @@ MESH_RADIUS_M = 0.0012
 STATE_RATE_HZ = 200.0
 
 
+#: The largest robot time a recording holds, s (rerun keeps times as int64 nanoseconds).
+MAX_TIME_S = 1e9
+
+
+def _is_robot_time(time_s) -> bool:
+    return math.isfinite(time_s) and abs(time_s) <= MAX_TIME_S
+
+
 def _rows(column, width: int) -> np.ndarray:
     """(rows, width) float values of a rerun component column of one fixed-size vector per row."""
     return np.asarray(column.flatten().flatten().to_numpy(zero_copy_only=False), dtype=float).reshape(-1, width)
@@ -215,7 +223,7 @@ class RunRecording:
         time rerun cannot hold."""
         if self._states and state.seq <= self._states[-1].seq:
             return
-        if not 0 <= state.seq < 2**62 or not math.isfinite(state.time_s) or abs(state.time_s) > 1e9:
+        if not 0 <= state.seq < 2**62 or not _is_robot_time(state.time_s):
             raise ValueError(f"a state's seq {state.seq} or time {state.time_s} is no robot's")
         if len(state.joint_positions) != len(self.robot.joint_names) or len(state.object_poses) != len(self._objects):
             raise ValueError(f"a state of {len(state.joint_positions)} joints and {len(state.object_poses)} objects, "
@@ -285,6 +293,10 @@ class RunRecording:
         self.rec.log("/events", rr.TextLog(text, level=rr.TextLogLevel.WARN if warn else rr.TextLogLevel.INFO))
 
     def _add_scalar(self, entity: str, time_s: float, value) -> None:
+        """One row of a telemetry or status series, sent at the next flush; a ``ValueError`` now
+        for a time rerun cannot hold (buffered, it would lose the whole flush's column)."""
+        if not _is_robot_time(time_s):
+            raise ValueError(f"a {entity} row at {time_s} s is at no robot's time")
         times, rows = self._scalars.setdefault(entity, ([], []))
         times.append(time_s)
         rows.append(value)

@@ -1,6 +1,7 @@
 """Property-based fuzzing (hypothesis) of every codec and service input (issue 24, part 9): the
 state and command codecs, JSON messages, model bytes, learning jobs, control requests, learning
-progress and telemetry as the controller and ``up`` take them, scenario
+progress and telemetry as the controller and ``up`` take them, the bridge's status and the
+controller's telemetry as the recorder takes them, reset queries' payloads, scenario
 and service config files, mocap files and ROS 2 CDR. Whatever comes, each is taken or refused
 with our error (a :class:`~motionmesh.errors.MotionMeshError`), never anything else; and no
 command the bridge's safety filter accepts moves a joint past its limits or faster than a period
@@ -321,3 +322,62 @@ def test_a_models_wire_header_of_any_content_is_taken_or_refused_by_its_signatur
     trusted = frozenset(["00" * 32]) if not isinstance(signature, dict) else frozenset([str(signature.get("signer"))])
     why = check_signature(model_id, signature, trusted)
     assert isinstance(why, str)
+
+
+_RECORDER: dict = {}
+
+
+def _recorder(tmp_path_factory):
+    """One recorder service with its recording, for every case (a recording loads the URDF)."""
+    if "service" not in _RECORDER:
+        from motionmesh.recording import RunRecording
+        from motionmesh.robots.registry import load_robot
+        from recorder.service import RecorderService
+
+        service = RecorderService(tmp_path_factory.mktemp("fuzz_recorder") / "run.rrd")
+        service.recording = RunRecording(service.out, load_robot("hrp4"))
+        service.recording.set_meta({"objects": []})
+        _RECORDER["service"] = service
+    return _RECORDER["service"]
+
+
+hostile_times = st.floats(allow_nan=True, allow_infinity=True) | st.sampled_from([1e300, -1e12, 2e9])
+
+
+@FUZZ
+@given(kind=st.sampled_from(["status", "telemetry"]),
+       message=st.fixed_dictionaries({}, optional={
+           "mode": json_values, "tripped": json_values, "commands_rejected": json_values | hostile_times,
+           "time_s": json_values | hostile_times,
+           "tick": json_values | st.fixed_dictionaries({}, optional={
+               "time_s": json_values | hostile_times, "c_cf": json_values | hostile_times,
+               "compute_ms": json_values | hostile_times, "iterations": json_values, "frame": json_values,
+               "model_id": json_values, "outcome": json_values, "reason": json_values}),
+           "holds": json_values}))
+def test_a_status_or_telemetry_of_any_content_is_recorded_or_counted_and_buffers_no_unholdable_time(
+        kind, message, tmp_path_factory):
+    """The recorder buffers the telemetry's and status's scalars until its next flush: a row at a
+    time rerun cannot hold (NaN, 1e300 s) would lose that flush's whole column, so it is refused
+    as it comes, counted, and the recorder goes on."""
+    from motionmesh.recording import MAX_TIME_S
+
+    service = _recorder(tmp_path_factory)
+    bad = service.bad_messages
+    data = json.dumps({"schema": 1, **message}, allow_nan=True).encode()
+    service._take(kind, data)  # never raises: counted if it cannot be recorded
+    assert service.bad_messages - bad in (0, 1)
+    for times, rows in service.recording._scalars.values():
+        assert all(np.isfinite(t) and abs(t) <= MAX_TIME_S for t in times) and len(times) == len(rows)
+
+
+@FUZZ
+@given(st.none() | st.binary(max_size=300) | st.builds(lambda v: json.dumps({"action": v}).encode(), json_values))
+def test_a_reset_query_of_any_payload_asks_for_a_known_action_or_is_refused_by_name(payload):
+    """The bridge's reset queryable reads its action from the query's payload, whatever it holds."""
+    from robot_bridge.service import _reset_action
+
+    action = _reset_action(None if payload is None else SimpleNamespace(to_bytes=lambda: payload))
+    assert isinstance(action, str)
+    request = json.loads(payload) if payload and payload.startswith(b'{"action"') else None
+    if request is not None and isinstance(request["action"], str):
+        assert action == request["action"]
