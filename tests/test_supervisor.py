@@ -87,10 +87,14 @@ def _until_running(process, out: Path, timeout_s: float = 90.0) -> None:
 
 
 def test_sigterm_stops_the_robot_then_the_services_and_writes_the_summary(model_file, tmp_path):
+    """And a second SIGTERM while it stops (Ctrl-C twice, a supervisor's repeat) is ignored: on
+    main it raised again wherever it landed, breaking off the stop in order and the summary."""
     out = tmp_path / "run"
     process = _up_process(model_file, out)
     _until_running(process, out)
     assert len(_services_of(process.pid)) == 4
+    process.send_signal(signal.SIGTERM)
+    time.sleep(0.5)
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=180)
     assert process.returncode == 2 and "the run ended early, the robot stopped (stopped by SIGTERM)" in err.decode()
@@ -165,3 +169,33 @@ def test_a_service_that_does_not_stop_when_asked_ends_itself_at_its_deadline():
     assert process.returncode == 3 and time.monotonic() - asked < 10
     assert b"stuck did not stop within 1 s of being asked: ending now" in err
 
+
+
+_RESIGNALLED = """
+import os, signal, sys, threading
+from motionmesh.app.services import serve
+class Resignalled:  # a second SIGTERM lands while stop() holds its lock, as an Event's set() does
+    def __init__(self):
+        self.lock, self.stopped = threading.Lock(), threading.Event()
+    def run(self):
+        print("up", flush=True)
+        self.stopped.wait(60)
+    def stop(self):
+        with self.lock:
+            os.kill(os.getpid(), signal.SIGTERM)
+            self.stopped.set()
+sys.exit(serve(Resignalled(), "resignalled", stop_deadline_s=1.0))
+"""
+
+
+def test_a_service_signalled_again_while_it_stops_still_stops_at_once():
+    """Linux sends the parent-death signal again for each thread of a dying up: a controller was
+    found 9 minutes after up's SIGKILL, its main thread in a nested signal handler's stop(),
+    waiting for the Event lock its outer stop() held (and the kernel's backstop never armed).
+    On main this one hangs in stop() until its deadline ends it (exit 3); now it stops cleanly."""
+    process = subprocess.Popen([sys.executable, "-c", _RESIGNALLED], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert process.stdout.readline() == b"up\n"
+    asked = time.monotonic()
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=30)
+    assert process.returncode == 0 and time.monotonic() - asked < 3, (process.returncode, err[-400:])

@@ -87,6 +87,10 @@ RECORDER_STOP_DEADLINE_S = 120.0
 KERNEL_BACKSTOP_S = 5
 
 
+#: How often serve()'s main thread looks whether a signal asked the service to stop, s.
+SIGNAL_POLL_S = 0.1
+
+
 def serve(service, name: str, stop_deadline_s: float = STOP_DEADLINE_S) -> int:
     """Run ``service.run()`` until it returns or a signal asks it to stop; 0, or 2 with its
     one-line error. Stopping takes at most ``stop_deadline_s`` (then exit 3, said on stderr)."""
@@ -100,25 +104,32 @@ def serve(service, name: str, stop_deadline_s: float = STOP_DEADLINE_S) -> int:
         finally:
             service.stop()
 
+    asked: list[int] = []  # the signals that asked the service to stop
+
     def on_signal(signum, frame):
-        if not deadline:  # armed before stop(), which must not be able to keep it from being armed
-            deadline.append(threading.Timer(stop_deadline_s, _end_now, args=(name, stop_deadline_s)))
-            deadline[0].daemon = True
-            deadline[0].start()
-            # and the kernel's own backstop, a few seconds on: it ends the process even if no
-            # Python thread can run any more (the timer needs the interpreter's lock)
-            signal.signal(signal.SIGALRM, signal.SIG_DFL)
+        # Python runs this between any two bytecodes of the main thread, itself included: Linux
+        # sends the parent-death signal again for each thread of a dying parent, and a handler
+        # that called stop() re-entered it while its Event's lock was held, and hung for good (a
+        # controller found 9 minutes after up's SIGKILL). So no lock here: the kernel's backstop
+        # (armed first, so nothing below can keep it from being armed) and a note for the loop.
+        if not asked:
             signal.alarm(math.ceil(stop_deadline_s) + KERNEL_BACKSTOP_S)
-        service.stop()
+        asked.append(signum)
 
-    deadline: list = []
-
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)  # the backstop's action: end the process
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     worker = threading.Thread(target=run, name=name, daemon=True)
     worker.start()
+    stopping = False
     try:
         while worker.is_alive():
-            worker.join(0.2)
+            if asked and not stopping:
+                stopping = True
+                deadline = threading.Timer(stop_deadline_s, _end_now, args=(name, stop_deadline_s))
+                deadline.daemon = True
+                deadline.start()
+                service.stop()
+            worker.join(SIGNAL_POLL_S)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)

@@ -464,6 +464,7 @@ def run_up(settings: UpSettings, on_watch=None) -> Path:
     bridge_failed = None  # how the bridge failed, if it did
     handlers = {}  # SIGTERM and SIGINT stop the robot and the services in order, and write the summary
     if threading.current_thread() is threading.main_thread():
+        _interrupted.clear()
         handlers = {number: signal.signal(number, _interrupt) for number in (signal.SIGTERM, signal.SIGINT)}
     recorder = _Recorder(hub, settings.robot)
     try:
@@ -575,7 +576,15 @@ class _Interrupted(MotionMeshError):
 
 
 def _interrupt(number, _frame) -> None:
-    raise _Interrupted(signal.Signals(number).name)
+    """The first SIGTERM or SIGINT ends the run; later ones are ignored (Ctrl-C twice, or a
+    supervisor's repeat): raised again, one broke off the robot's stop and the services' stop
+    in order, wherever it landed."""
+    if not _interrupted:
+        _interrupted.append(number)
+        raise _Interrupted(signal.Signals(number).name)
+
+
+_interrupted: list[int] = []  # the signal that ended this run (up's handlers are its process's)
 
 
 def _stop_the_robot(hub, robot: str, recorder: "_Recorder", timeout_s: float = 2.0) -> None:
