@@ -58,25 +58,44 @@ def _store_intact(store, model) -> None:
     assert entries and all(load_model(store / model.robot / model.scenario / e["file"]) for e in entries)
 
 
-@pytest.mark.parametrize("kill_at_s, moment", [(2.0, "before the grasp"), (4.0, "mid-carry")])
-def test_the_controller_and_the_learning_service_killed_together_still_carry_the_box(model_file, box_model, tmp_path,
-                                                                                    kill_at_s, moment):
-    """On main, killed before the grasp, the restarted controller joined at the clock's phase (the
-    carry of a box it never grasped): the box was never lifted and ended 41 cm from its place. It
-    rejoins where the robot stopped now (``controller.rejoin``), and the run goes on until the
-    motion is done, past its plan."""
-    killed = {}
+def test_the_controller_and_the_learning_service_killed_together_still_carry_the_box(model_file, box_model, tmp_path):
+    """Killed together before the grasp, and again mid-carry once the box is up (one run, which
+    the second kill needs anyway: it comes only if the first restart carried the box). On main,
+    killed before the grasp, the restarted controller joined at the clock's phase (the carry of a
+    box it never grasped): the box was never lifted and ended 41 cm from its place. It rejoins
+    where the robot stopped now (``controller.rejoin``), and the run goes on until the motion is
+    done, past its plan."""
+    killed: list[dict] = []  # per kill: robot time, the controller killed, the motion's time it ran
+    start_z = []
+
+    def kill_twice(supervisor, recorder):
+        if not recorder.states:
+            return
+        state = recorder.states[-1]
+        start_z[:] = start_z or [recorder.states[0].object_poses[0][2]]
+        controller = supervisor.services["controller"].process
+        lifted = state.object_poses[0][2] > start_z[0] + 0.05
+        due = (not killed and state.time_s >= 2.0) or \
+            (len(killed) == 1 and lifted and controller.pid != killed[0]["pid"] and controller.poll() is None)
+        if due:
+            for name in ("controller", "learning"):
+                supervisor.services[name].process.send_signal(signal.SIGKILL)
+            frame = ((recorder.telemetry or {}).get("tick") or {}).get("frame")
+            killed.append({"at_s": state.time_s, "pid": controller.pid,
+                           "motion_s": None if frame is None else frame / box_model.rate_hz})
+
     out = tmp_path / "run"
     settings = UpSettings(model=str(model_file), lockstep=False, out=str(out), endpoint=_free_endpoint(), quiet=True)
-    summary = json.loads(run_up(settings, on_watch=_killer({kill_at_s: ["controller", "learning"]}, killed)).read_text())
-    assert set(killed) == {"controller", "learning"}, moment
-    assert summary["restarts"] == {"learning": 1, "recorder": 0, "bridge": 0, "controller": 1}
+    summary = json.loads(run_up(settings, on_watch=kill_twice).read_text())
+    assert len(killed) == 2, killed  # the second kill waits for the box to rise: the first restart carried it
+    assert summary["restarts"] == {"learning": 2, "recorder": 0, "bridge": 0, "controller": 2}
     _robot_stood(summary)
     task = summary["task"]
     assert task["object_lifted_m"] > 0.1 and not task["object_dropped"] and task["object_final_error_m"] < 0.05, task
-    # the restarted controller rejoined at about the phase the robot was held at, not the clock's
+    # the last restarted controller rejoined at about the phase the robot was held at (its
+    # telemetry's frame then, as the first restart put the motion behind the clock), not the clock's
     rejoined = summary["controller"]["rejoined"]
-    held_at = killed["controller"] - START_AT_S - SETTLE_S
+    held_at = killed[1]["motion_s"]
     assert rejoined["clock_s"] > held_at + 1.0 and abs(rejoined["at_s"] - held_at) < 0.6, (rejoined, held_at)
     planned_end = START_AT_S + SETTLE_S + (box_model.n_frames - 1) / box_model.rate_hz
     assert summary["ended"] == "done" and summary["motion_done_at_s"] > planned_end + 0.5
@@ -87,10 +106,12 @@ def test_the_controller_and_the_learning_service_killed_together_still_carry_the
     recording = read_recording(out / "run.rrd")
     events = [t[0] if isinstance(t, list) else t for t in recording["/events"]["TextLog:text"]]
     lost = [k for k, e in enumerate(events) if e.startswith("controller/main-") and e.endswith(" lost")]
-    assert lost and any(e.startswith("controller/main-") and e.endswith(" joined") for e in events[lost[0]:]), events
+    # lost at each kill and joined again after it (and lost once more as the run stops)
+    assert len(lost) >= 2 and all(any(e.startswith("controller/main-") and e.endswith(" joined") for e in events[k:])
+                                  for k in lost[:2]), events
     assert any(e.startswith("controller runs model ") for e in events)
     holds = np.asarray(recording["/controller/holds"]["Scalars:scalars"], dtype=float).ravel()
-    assert np.sum(np.diff(holds) < 0) == 1  # a running count per controller: it restarts once, with it
+    assert np.sum(np.diff(holds) < 0) == 2  # a running count per controller: it restarts twice, with it
     assert len(recording["/bridge/commands_rejected"]["Scalars:scalars"]) > 10
 
 

@@ -140,7 +140,7 @@ class Wedged:  # its stop() holds the interpreter's lock for a minute: no Python
         time.sleep(60)
     def stop(self):
         ctypes.PyDLL(None).sleep(60)
-sys.exit(serve(Wedged(), "wedged", stop_deadline_s=1.0))
+sys.exit(serve(Wedged(), "wedged", stop_deadline_s=1.0, backstop_s=1))
 """
 
 
@@ -148,14 +148,12 @@ def test_a_service_wedged_while_stopping_is_ended_by_the_kernel_past_its_deadlin
     """A controller left running 30 s after up's SIGKILL was found in CI. A stop() that holds the
     interpreter's lock kept the deadline's timer from ever running (on main it was armed after
     stop(), and needs the lock to run): the kernel's alarm ends it a few seconds past it."""
-    from motionmesh.app.services import KERNEL_BACKSTOP_S
-
     process = subprocess.Popen([sys.executable, "-c", _WEDGED], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     assert process.stdout.readline() == b"up\n"
     asked = time.monotonic()
     process.send_signal(signal.SIGTERM)
     process.communicate(timeout=30)
-    assert process.returncode == -signal.SIGALRM and time.monotonic() - asked < 1.0 + KERNEL_BACKSTOP_S + 3
+    assert process.returncode == -signal.SIGALRM and time.monotonic() - asked < 1.0 + 1 + 3
 
 
 def test_a_service_that_does_not_stop_when_asked_ends_itself_at_its_deadline():

@@ -91,9 +91,10 @@ KERNEL_BACKSTOP_S = 5
 SIGNAL_POLL_S = 0.1
 
 
-def serve(service, name: str, stop_deadline_s: float = STOP_DEADLINE_S) -> int:
+def serve(service, name: str, stop_deadline_s: float = STOP_DEADLINE_S, backstop_s: int = KERNEL_BACKSTOP_S) -> int:
     """Run ``service.run()`` until it returns or a signal asks it to stop; 0, or 2 with its
-    one-line error. Stopping takes at most ``stop_deadline_s`` (then exit 3, said on stderr)."""
+    one-line error. Stopping takes at most ``stop_deadline_s`` (then exit 3, said on stderr), or
+    if the process can no longer run Python, ``backstop_s`` more (the kernel's SIGALRM)."""
     errors: list[BaseException] = []
 
     def run():
@@ -113,7 +114,7 @@ def serve(service, name: str, stop_deadline_s: float = STOP_DEADLINE_S) -> int:
         # controller found 9 minutes after up's SIGKILL). So no lock here: the kernel's backstop
         # (armed first, so nothing below can keep it from being armed) and a note for the loop.
         if not asked:
-            signal.alarm(math.ceil(stop_deadline_s) + KERNEL_BACKSTOP_S)
+            signal.alarm(math.ceil(stop_deadline_s) + int(backstop_s))
         asked.append(signum)
 
     signal.signal(signal.SIGALRM, signal.SIG_DFL)  # the backstop's action: end the process
