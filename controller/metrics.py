@@ -298,8 +298,18 @@ def self_collisions(segments, radii, pairs, margin: float = 0.0) -> int:
     if len(pairs) == 0:
         return 0
     i, k = pairs[:, 0], pairs[:, 1]
-    dist = capsule_distance(seg[:, i, 0], seg[:, i, 1], radii[i], seg[:, k, 0], seg[:, k, 1], radii[k])
-    return int(np.count_nonzero((dist < -margin).any(axis=1)))
+    colliding = 0
+    # a block of frames at a time: all at once, a 10-minute run's 120,000 frames of HRP-4's pairs
+    # took 7 GB in temporaries at the end of up's soak
+    for start in range(0, len(seg), FRAMES_PER_BLOCK):
+        block = seg[start:start + FRAMES_PER_BLOCK]
+        dist = capsule_distance(block[:, i, 0], block[:, i, 1], radii[i], block[:, k, 0], block[:, k, 1], radii[k])
+        colliding += int(np.count_nonzero((dist < -margin).any(axis=1)))
+    return colliding
+
+
+#: Frames whose capsule pairs are measured at once by :func:`self_collisions` (a few MB each).
+FRAMES_PER_BLOCK = 1000
 
 
 # -- the URDF's real collision shapes (exact distances via coal) ------------------------------------

@@ -174,6 +174,18 @@ def test_self_collisions_counts_frames_of_checked_pairs_only():
     assert m.self_collisions(seg, radii, [(0, 2)]) == 2  # frames 2, 4
 
 
+def test_self_collisions_of_a_long_run_count_across_the_blocks_of_frames():
+    """A run longer than a block (a 10-minute up is 120,000 frames: measured whole, 7 GB of
+    temporaries): the frames at each block's edges and the last one all count."""
+    frames = 2 * m.FRAMES_PER_BLOCK + 1
+    seg = np.zeros((frames, 2, 2, 3))
+    seg[:, 0] = [[0, 0, 0], [1, 0, 0]]
+    seg[:, 1] = [[0, 0.5, 0], [1, 0.5, 0]]  # apart
+    hit = [m.FRAMES_PER_BLOCK - 1, m.FRAMES_PER_BLOCK, frames - 1]
+    seg[hit, 1] = [[0, 0.1, 0], [1, 0.1, 0]]  # 0.1 deep
+    assert m.self_collisions(seg, [0.1, 0.1], [(0, 1)]) == 3
+
+
 def test_clapped_hrp4_hands_count_the_clapped_frames():
     robot = load_robot("hrp4")
     kin = RobotKinematics(robot, ["l_hand"])
