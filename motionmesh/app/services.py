@@ -222,6 +222,9 @@ def cmd_controller(args) -> int:
 
 
 def cmd_recorder(args) -> int:
+    from motionmesh.memory import limit_malloc_arenas
+
+    limit_malloc_arenas()  # before its threads: a long recording's memory stays flat
     from recorder.service import RecorderConfig, RecorderService
 
     config = service_config(args, "recorder", RecorderConfig, robot=args.robot, controller=args.controller,
@@ -232,6 +235,9 @@ def cmd_recorder(args) -> int:
 
 
 def cmd_learning_service(args) -> int:
+    from motionmesh.memory import limit_malloc_arenas
+
+    limit_malloc_arenas()  # before its threads: a service up for hours stays flat
     from learning.service import LearningConfig, LearningService
 
     from motionmesh.model_artifact import load_model

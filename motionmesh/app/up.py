@@ -785,6 +785,7 @@ def _robot_metrics(robot_name: str, states, posture: str = "standing") -> dict:
     out = {"com_margin_min": None if seated else com_margin_min(np.array(com), support),
            "feet_drift_max": 0.0 if seated else feet_drift_max(np.array(soles)),
            "base_tilt_max_deg": float(base_tilt_deg(np.array(q_all)).max()),
+           "base_height_min_ratio": float(heights.min() / heights[0]),  # the fall test's "sank" below 0.6
            "sole_tilt_max_deg": sole_tilt_max_deg(np.array(sole_normals))}
     out["fell"] = fallen(heights, out["sole_tilt_max_deg"], out["com_margin_min"], out["feet_drift_max"])
     return {**out,

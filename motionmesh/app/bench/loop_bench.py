@@ -87,24 +87,40 @@ def loop(model, duration_s: float = DURATION_S, progress=None) -> dict:
         process = bare.get("process")
         floor = json.loads(process.communicate(timeout=duration_s + 60)[0]) if process is not None else None
     bridge, controller = summary["bridge"], summary["controller"]
+    n_motions = 1 + motions["restarted"] if motions["started"] else 0
+    measures = {k: summary.get(k) for k in ("feet_drift_max", "com_margin_min", "sole_tilt_max_deg", "base_tilt_max_deg",
+                                            "base_height_min_ratio")}
     return {"duration_s": duration_s, "loop_lateness_ms": bridge.get("loop_lateness_ms"),
             "bare_loop_lateness_ms": None if floor is None else floor["lateness_ms"],
             "bare_loop_priority": None if floor is None else floor["priority"],
             "bridge_missed": bridge.get("missed"), "bridge_overruns": bridge.get("overruns"),
             "states_sent": bridge.get("states_sent"), "command_latency_ms": bridge.get("command_latency_ms"),
             "controller_missed": controller.get("missed"), "controller_tick_ms_p99": controller.get("tick_ms_p99"),
-            "motions": 1 + motions["restarted"] if motions["started"] else 0, "objects_put_back": motions["objects_back"],
+            "motions": n_motions, "objects_put_back": motions["objects_back"],
             "ticks_stepped": sum((controller.get("outcomes") or {}).get(k, 0) for k in ("full", "primary")),
             "loop_worst": bridge.get("loop_worst"), "missed_seqs": bridge.get("missed_seqs"),
             "step_ms": bridge.get("step_ms"), "publish_ms": bridge.get("publish_ms"),
             "tripped": bridge.get("tripped"), "fell": summary.get("fell"),
             # what up's after-the-fact fall test read, over all the motions of the run
-            "fall_measures": {k: summary.get(k) for k in ("feet_drift_max", "com_margin_min", "sole_tilt_max_deg",
-                                                          "base_tilt_max_deg")},
+            "fall_measures": measures, "stood": _stood(measures, n_motions),
             "recording_mb": round(recording_mb, 1),
             "memory_growth_mb": {name: round(last - first, 1) for name, (_, first, last) in sorted(memory.items())},
             "counters": {"bridge": bridge, "controller_faults": controller.get("faults"),
                          "restarts": summary.get("restarts"), "ended": summary.get("ended")}}
+
+
+def _stood(measures: dict, motions: int) -> bool | None:
+    """up's fall test (:func:`motionmesh.app.reproduce.fallen`) with the feet's drift taken per
+    motion: it allows a motion 2 cm of slide from the first frame, and the loop's motions follow
+    on from each other (a 10-minute box loop crept 21 mm over 74 motions, 0.3 mm each, and up's
+    whole-run test said it fell). None without the measures."""
+    from motionmesh.app.reproduce import fallen
+
+    if measures.get("base_height_min_ratio") is None or measures.get("feet_drift_max") is None or not motions:
+        return None
+    # the test's heights as ratios of the first: it sank below 0.6 of [1.0, the lowest]
+    return not fallen([1.0, measures["base_height_min_ratio"]], measures["sole_tilt_max_deg"],
+                      measures["com_margin_min"], measures["feet_drift_max"] / motions)
 
 
 def _rss_mb(pid: int) -> float | None:

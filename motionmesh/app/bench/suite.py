@@ -40,11 +40,13 @@ GOALS = {
     # a robot stopped by a trip (the bridge's watch: tilt, slip, COM) leaves the loop's figures
     # those of a held robot, not of the motion
     "loop: the robot ran the motion throughout (no trip)": lambda r: r["loop"]["tripped"] is None,
+    "loop: the robot stood throughout (up's fall test, the feet's creep per motion)": lambda r: r["loop"]["stood"] is True,
 }
 #: the goals of the 10-minute loop, which --quick skips
 LOOP_GOALS = ("loop: 0 missed states", "loop: lateness p99 <= the bare loop's p99 + 0.1 ms",
               "loop: its rerun recording <= 500 MB per 10 minutes", "loop: every service's memory grows < 10 MB",
-              "loop: the robot ran the motion throughout (no trip)")
+              "loop: the robot ran the motion throughout (no trip)",
+              "loop: the robot stood throughout (up's fall test, the feet's creep per motion)")
 
 
 def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
@@ -135,6 +137,19 @@ def _machine() -> dict:
             "platform": platform.platform()}
 
 
+def _stood_line(loop: dict) -> str:
+    """How the robot stood over the loop's motions: its fall measures, the feet's creep per motion."""
+    m = loop.get("fall_measures") or {}
+    if m.get("feet_drift_max") is None:
+        return f"stood {loop.get('stood')}"
+    motions = max(loop.get("motions") or 1, 1)
+    margin = m.get("com_margin_min")
+    return (f"stood {loop.get('stood')} (feet crept {m['feet_drift_max'] * 1e3:.1f} mm over {motions} motions, "
+            f"{m['feet_drift_max'] * 1e3 / motions:.2f} mm each; sole tilt max {m['sole_tilt_max_deg']:.2f} deg, "
+            f"base tilt max {m['base_tilt_max_deg']:.1f} deg, COM margin min "
+            f"{'n/a' if margin is None else f'{margin * 100:.1f} cm'})")
+
+
 def format_table(results: dict) -> str:
     """The figures as a person reads them."""
     def ms(d):
@@ -182,7 +197,7 @@ def format_table(results: dict) -> str:
                      f"p50 {late['p50']:.3f}  p99 {late['p99']:.3f}  max {late['max']:.3f} ms; bare loop "
                      f"p50 {bare['p50']:.3f}  p99 {bare['p99']:.3f}  max {bare['max']:.3f} ms")
         lines.append(f"    missed: bridge {loop['bridge_missed']} of {loop['states_sent']}, controller "
-                     f"{loop['controller_missed']}; fell {loop['fell']} ({loop.get('fall_measures')}); "
+                     f"{loop['controller_missed']}; {_stood_line(loop)}; "
                      f"tripped {loop.get('tripped')}; "
                      f"{loop.get('ticks_stepped')} ticks stepped; recording {loop['recording_mb']:.0f} MB")
         from motionmesh.app.bench.loop_bench import WARM_UP_S
