@@ -29,6 +29,7 @@ import numpy as np
 from controller.config import ControllerConfig
 from controller.core import ControllerCore, TickRecord
 from controller.kernels import warm_up
+from controller.stage_times import StageTimes
 from motionmesh.errors import MotionMeshError
 from motionmesh.model_artifact import MAX_MODEL_BYTES, MeshModel, artifact_id, load_model
 from motionmesh.realtime import raise_priority, realtime_loop, yielding_to_the_loop
@@ -127,6 +128,8 @@ class ControllerService:
         self.meta_timeout_s = meta_timeout_s
         self.stop_event = threading.Event()
         self.records: collections.deque = collections.deque(maxlen=4096)
+        self.stamps: collections.deque = collections.deque(maxlen=4096)  # the tick thread's stage stamps
+        self.stage_times = StageTimes()
         self.stats = Statistics()
         self._models: collections.deque = collections.deque(maxlen=MODELS_QUEUED)
         self._model_ready = threading.Event()
@@ -198,12 +201,14 @@ class ControllerService:
     def _tick_loop(self) -> None:
         last_seq = None
         core, records, publish, expected = self.core, self.records, self._command.put, self._expected_joints
+        stamps, clock = self.stamps, time.perf_counter_ns
         with realtime_loop():  # on run()'s thread, whose priority was raised before the session
             while not self.stop_event.is_set():
                 try:
                     sample = self._states.recv()
                 except Exception:  # undeclared on stop, or the session closed
                     break
+                received = clock()
                 if str(sample.key_expr) != self._state_key:  # a wildcard's put: not our bridge's state
                     self.faults["foreign_keys"] += 1
                     continue
@@ -214,17 +219,22 @@ class ControllerService:
                     continue
                 if last_seq is not None and last_seq - RESTART_GAP < state.seq < last_seq:
                     continue  # an old state, overtaken (far older: a restarted bridge counting anew)
+                decoded = clock()
                 try:
                     command, record = core.tick(state)  # a repeated state is answered again (a bridge waiting)
                 except Exception as exc:  # noqa: BLE001 - no state may end the loop: hold, say why
                     self.faults[f"tick: {type(exc).__name__}"] += 1
                     command, record = core.fail_safe(state, f"error: {type(exc).__name__}")
+                ticked = clock()
+                payload = encode_command(command)
+                encoded = clock()
                 try:
-                    publish(encode_command(command))
+                    publish(payload)
                 except Exception:  # noqa: BLE001 - the session closed under us (stopping), or a put refused
                     if self.stop_event.is_set():
                         break
                     self.faults["command_put"] += 1
+                stamps.append((state.seq, received, decoded, ticked, encoded, clock()))
                 self.stats.note_states(last_seq, state.seq)
                 last_seq = state.seq
                 records.append(record)
@@ -235,10 +245,12 @@ class ControllerService:
         bad_states = 0
         options = self.config.options()
         newest, summary, summarised = None, self.stats.summary(), time.monotonic()
+        stages = {}
         while not self.stop_event.wait(period):
             bad_states, newest = self._collect_records(bad_states, newest)
             if time.monotonic() - summarised >= 1.0 / STATISTICS_HZ or self.stop_event.is_set():
                 summary, summarised = self.stats.summary(), time.monotonic()
+                stages = self.stage_times.summary()
             running = self.core.controller
             message = {"controller": self.config.name, "phase": self.core.phase, "options": options,
                        "edges_in_cost": None if running is None else running.edges_in_cost,
@@ -247,7 +259,9 @@ class ControllerService:
                        "bad_states": bad_states,
                        "faults": dict(self.faults),
                        "priority": self.priority,
-                       "error": self.error}
+                       "error": self.error,
+                       # where a state's time went in this process (controller/stage_times.py)
+                       "stages_ms": stages, "stamps": self.stage_times.take_newest()}
             if newest is not None:
                 message["tick"] = {"seq": newest.seq, "time_s": newest.time_s, "phase": newest.phase, "frame": newest.frame,
                                    "c_cf": None if newest.c_cf != newest.c_cf else newest.c_cf,
@@ -268,6 +282,8 @@ class ControllerService:
                 continue
             self.stats.add(record)
             newest = record
+        while self.stamps:
+            self.stage_times.add(self.stamps.popleft())
         return bad_states, newest
 
     def _take_model(self, sample, key: str) -> None:

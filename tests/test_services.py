@@ -69,6 +69,16 @@ def test_the_controller_answers_every_state_and_drives_the_simulated_robot(box_m
     moved = np.abs(bridge.backend.read().joint_positions - start).max()
     assert moved > 0.02  # the settle onto the model's first frame moved the arms
     assert telemetry and telemetry[-1]["ticks"] > 0 and telemetry[-1]["tick"]["model_id"] == box_model.model_id[:16]
+    # where each state's time went in the controller's process (issue 25): every answered state's
+    # stages counted, the tick's stage holding the core's own compute time
+    stages = controller.stage_times.summary()
+    assert set(stages) == {"decode", "tick", "encode", "put", "in_process"}
+    assert all(stage["n"] == stats["ticks"] for stage in stages.values())
+    assert stats["tick_ms_p50"] * 0.9 <= stages["tick"]["p50"] <= stages["in_process"]["p50"]
+    assert any(message.get("stages_ms") for message in telemetry)
+    stamped = [stamps for message in telemetry for stamps in message["stamps"]]
+    assert len(stamped) > periods / 2 and all(list(s[1:]) == sorted(s[1:]) for s in stamped)  # in stage order
+    assert all(0 <= s[0] < periods for s in stamped) and [s[0] for s in stamped] == sorted(s[0] for s in stamped)
     bridge.backend.shutdown()
 
 

@@ -695,7 +695,7 @@ def _summary(model, settings: UpSettings, recorder: _Recorder, supervisor: Super
                             "controller": telemetry.get("options")},
                "controller": {k: telemetry.get(k) for k in ("ticks", "missed", "missed_at", "tick_ms_p50", "tick_ms_p99",
                                                              "tick_ms_max", "worst_tick", "holds", "outcomes",
-                                                             "edges_in_cost", "d_man", "faults", "rejoined")},
+                                                             "edges_in_cost", "d_man", "faults", "rejoined", "stages_ms")},
                "bridge": {k: bridge.get(k) for k in ("states_sent", "commands_received", "commands_malformed",
                                                      "commands_applied", "commands_rejected",
                                                      "missed", "late_commands", "overruns", "command_latency_ms",
