@@ -123,6 +123,20 @@ def test_the_wire_benchmarks_round_trip_every_state_through_real_zenoh(box_model
     assert 0 < floor["p50"] <= floor["max"] and 0 < echo["p50"]
 
 
+def test_the_round_trip_through_the_controllers_own_process_is_split_into_its_legs(box_model, tmp_path):
+    """The controller run as ``up`` runs it, a state every 5 ms: each answered state's round trip
+    is the sum of its legs, from the peer's stamps and the controller's own (one clock)."""
+    from motionmesh.app.bench import wire_bench
+
+    result = wire_bench.controller_process(200, box_model, workdir=tmp_path, period_s=0.01)
+    legs = result["legs"]
+    assert set(legs) == set(wire_bench.LEGS) and result["joined"] > 100  # a loaded machine misses a few
+    assert result["states"] == 200 and result["roundtrip"]["n"] == 200 - result["unanswered"]
+    assert all(leg["n"] == result["joined"] and leg["p50"] > 0 for leg in legs.values())
+    assert result["tick"] == legs["tick"] and legs["tick"]["p50"] > legs["encode"]["p50"]  # the tick solves
+    assert sum(leg["p50"] for leg in legs.values()) == pytest.approx(result["roundtrip"]["p50"], rel=0.5)
+
+
 def test_the_recording_figure_writes_a_real_file_of_the_replayed_run(box_model):
     from motionmesh.app.bench import recording_bench
 

@@ -30,6 +30,10 @@ GOALS = {
     "learn_s <= 1.3 x hmmlearn_s (clap)":
         lambda r: r["learn"]["clap"]["learn_s"] <= 1.3 * r["learn"]["clap"]["hmmlearn_s"],
     "a box run's rerun recording <= 500 MB per 10 minutes": lambda r: r["recording"]["mb_per_10_min"] <= 500.0,
+    "wire: through the controller's own process, p99 <= its ticks' p99 + 0.5 ms": lambda r: (
+        r["controller_process"]["roundtrip"]["p99"] <= r["controller_process"]["tick"]["p99"] + 0.5),
+    "wire: through the controller's own process, max <= 4 ms":
+        lambda r: r["controller_process"]["roundtrip"]["max"] <= 4.0,
     "loop: 0 missed states": lambda r: r["loop"]["bridge_missed"] == 0 and r["loop"]["controller_missed"] == 0,
     "loop: lateness p99 <= the bare loop's p99 + 0.1 ms":
         lambda r: r["loop"]["loop_lateness_ms"]["p99"] <= r["loop"]["bare_loop_lateness_ms"]["p99"] + 0.1,
@@ -107,6 +111,8 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     results["zenoh_floor_ms"] = wire_bench.floor(round_trips)
     results["zenoh_roundtrip_ms"] = wire_bench.through_controller(round_trips)
     results["zenoh_full_roundtrip_ms"] = wire_bench.through_controller(round_trips, model)
+    say("the wire: through the controller in its own process, a state every 5 ms, leg by leg")
+    results["controller_process"] = wire_bench.controller_process(round_trips, model)
     say("physics")
     # the backend's physics (5 ms steps, 100 solver iterations) beside 1 kHz with the 20 that
     # carry the box in a lockstep up (robot_bridge.pybullet_backend.PHYSICS_STEP_S)
@@ -183,6 +189,12 @@ def format_table(results: dict) -> str:
         lines.append(f"  zenoh, state -> command  floor {ms(results['zenoh_floor_ms'])}")
         lines.append(f"    through the controller  {ms(results['zenoh_roundtrip_ms'])} (its compute left out)")
         lines.append(f"    with its tick           {ms(results['zenoh_full_roundtrip_ms'])}")
+    if "controller_process" in results:
+        process = results["controller_process"]
+        lines.append(f"    its own process, paced  {ms(process['roundtrip'])}; the same ticks {ms(process['tick'])}; "
+                     f"{process['unanswered']} of {process['states']} unanswered within 5 ms")
+        lines.append("      legs (p50 / p99 ms): " + ", ".join(f"{leg} {v['p50']:.3f} / {v['p99']:.3f}"
+                                                        for leg, v in process["legs"].items()))
     rtf = results["pybullet_rtf"]
     lines.append(f"  pybullet real-time factor: {rtf['period_5ms']:.1f} at 5 ms steps (the backend's), "
                  f"{rtf['period_1ms']:.1f} at 1 ms steps with 20 solver iterations")

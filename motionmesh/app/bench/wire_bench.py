@@ -164,3 +164,105 @@ def through_controller(count: int, model=None, workdir=None, timeout_s: float = 
         peer.close()
         robot_session.close()
         hub.close()
+
+
+#: The round trip's legs, each between two stamps of a state's way (the peer's send, the
+#: controller's stage stamps, the peer's receive of the command), all on CLOCK_MONOTONIC, which
+#: ``time.perf_counter_ns`` reads on Linux in every process alike.
+LEGS = ("zenoh_in", "decode", "tick", "encode", "put", "zenoh_out")
+
+
+def controller_process(count: int, model, workdir=None, period_s: float = 0.005, timeout_s: float = 60.0) -> dict:
+    """The round trip through the controller service run as ``motionmesh controller`` in its own
+    process (as ``up`` runs it) on ``model``, a state every ``period_s`` as the paced bridge sends
+    them: the round trip's percentiles, each leg's (:data:`LEGS`, from the controller's stage
+    stamps in its telemetry, joined with the peer's own by seq) and, beside them, the same
+    states' tick alone (``tick``). A state unanswered before the next is sent is ``unanswered``."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from motionmesh.kinematics import RobotKinematics
+    from motionmesh.model_artifact import save_model
+    from motionmesh.realtime import PeriodicClock, percentiles_ms
+    from motionmesh.robots.registry import half_sitting_configuration, load_robot
+    from motionmesh.wire import decode_json
+    from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
+
+    robot = load_robot(model.robot)
+    kin = RobotKinematics(robot, ())
+    q = half_sitting_configuration(robot, kin.model)
+    meta = {"robot": robot.name, "joint_names": list(robot.joint_names), "objects": []}
+    box = np.zeros((0, 7))
+    if model.object_trajectory is not None:
+        centre, quat = box_pose_from_corners(model.object_trajectory[0], level=False)
+        box = np.concatenate([centre, quat])[None]
+        meta["objects"] = [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}]
+    warm = 400  # the settle and the compiled loops' first calls, left out
+    states = [encode_state(StateMessage(seq, seq * period_s, kin.joint_angles(q), np.zeros(len(robot.joint_names)),
+                                        q[:3], q[3:7], box, False)) for seq in range(warm + count)]
+    model_path = save_model(model, Path(workdir or tempfile.mkdtemp()) / "bench-model.mmm")
+    endpoint = free_endpoint()
+    hub = open_session(connect="", listen=endpoint)
+    session = open_session(connect=endpoint)
+    sent, received, stamps = {}, {}, {}
+
+    def on_command(sample):
+        now = time.perf_counter_ns()
+        seq = int.from_bytes(sample.payload.to_bytes()[16:24], "little")  # the command's seq (docs/wire.md)
+        received.setdefault(seq, now)
+
+    def on_telemetry(sample):
+        try:
+            for row in decode_json(sample.payload.to_bytes(), "telemetry").get("stamps", []):
+                stamps[int(row[0])] = row
+        except Exception:  # noqa: BLE001 - the bench's own peer: a bad message is the controller's, not counted
+            pass
+
+    entities = [session.declare_subscriber(keys.robot_command(robot.name), on_command),
+                session.declare_subscriber(keys.controller_telemetry("bench"), on_telemetry),
+                session.declare_queryable(keys.robot_meta(robot.name), lambda query: query.reply(query.key_expr,
+                                                                                                  encode_json(meta)))]
+    token = session.liveliness().declare_token(keys.alive("bridge", f"{robot.name}-{session.info.zid()}"))
+    publisher = session.declare_publisher(keys.robot_state(robot.name), express=True)
+    process = subprocess.Popen([sys.executable, "-m", "motionmesh", "controller", "--name", "bench", "--robot", robot.name,
+                                "--scenario", model.scenario, "--model", str(model_path), "--start-at", "0",
+                                "--connect", endpoint], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while 0 not in received:  # up: it answers the first state
+            if process.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the controller did not answer: {process.stderr.read().decode()[-300:] if process.poll() is not None else 'timeout'}")
+            publisher.put(states[0])
+            time.sleep(0.05)
+        received.clear()
+        clock = PeriodicClock(period_s)
+        for seq, state in enumerate(states):
+            clock.wait()
+            sent[seq] = time.perf_counter_ns()
+            publisher.put(state)
+        time.sleep(0.5)  # the last commands and telemetry
+    finally:
+        process.terminate()
+        try:
+            process.wait(15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+        token.undeclare()
+        for entity in (*entities, publisher):
+            entity.undeclare()
+        session.close()
+        hub.close()
+    measured = range(warm, warm + count)
+    # answered within its period, as the paced bridge applies it at the next boundary
+    answered = [seq for seq in measured if seq in received and received[seq] - sent[seq] < period_s * 1e9]
+    joined = [seq for seq in answered if seq in stamps]
+    legs = {}
+    for leg, (start, end) in zip(LEGS, ((None, 1), (1, 2), (2, 3), (3, 4), (4, 5), (5, None))):
+        legs[leg] = percentiles_ms([((received[s] if end is None else stamps[s][end])
+                                     - (sent[s] if start is None else stamps[s][start])) * 1e-9 for s in joined])
+    return {"roundtrip": percentiles_ms([(received[s] - sent[s]) * 1e-9 for s in answered]),
+            "tick": legs["tick"], "legs": legs, "states": count, "unanswered": count - len(answered),
+            "joined": len(joined)}
