@@ -197,3 +197,22 @@ def test_a_service_signalled_again_while_it_stops_still_stops_at_once():
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=30)
     assert process.returncode == 0 and time.monotonic() - asked < 3, (process.returncode, err[-400:])
+
+
+def test_up_does_not_wait_for_a_state_it_missed_on_the_way():
+    """The router cut of the chaos test lost a state to up in about half the runs: up's end of run
+    waited for up to have heard as many states as the bridge sent, which never came, and a
+    lockstep run sat 30 s on it (on main this returns False after its timeout). It waits for
+    the last state and the controller's tick of it."""
+    from types import SimpleNamespace
+
+    recorder = up._Recorder.__new__(up._Recorder)
+    recorder.states = [SimpleNamespace(seq=seq) for seq in range(1000) if seq != 500]  # one lost at the cut
+    recorder.bridge_status = {"states_sent": 1000}
+    recorder.telemetry = {"tick": {"seq": 999}}
+    started = time.monotonic()
+    assert recorder.wait_for_last_tick(2.0) and time.monotonic() - started < 1.0
+    recorder.telemetry = {"tick": {"seq": 990}}  # the controller's telemetry behind: still waited for
+    assert not recorder.wait_for_last_tick(0.3)
+    recorder.telemetry, recorder.states = {"tick": {"seq": 999}}, recorder.states[:-1]  # the last state not heard yet
+    assert not recorder.wait_for_last_tick(0.3)

@@ -357,14 +357,17 @@ class _Recorder:
         return self.done_at_s is not None and bool(self.states) and self.states[-1].time_s >= self.done_at_s + tail_s
 
     def wait_for_last_tick(self, timeout_s: float, give_up=lambda: False) -> bool:
-        """Wait until the controller's telemetry reports the tick of the last state recorded
-        (its counts lag by up to a telemetry period); False if it did not within ``timeout_s``
-        or ``give_up()`` says it never will (the controller is gone)."""
+        """Wait until up has heard the bridge's last state (seq ``states_sent - 1``) and the
+        controller's telemetry reports its tick (its counts lag by up to a telemetry period);
+        False if it did not within ``timeout_s`` or ``give_up()`` says it never will (the
+        controller is gone). A state up missed on the way (a link cut) is not waited for: it
+        never comes (on main, a router cut that lost one kept a lockstep run waiting 30 s)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not give_up():
             tick = (self.telemetry or {}).get("tick") or {}
             sent = (self.bridge_status or {}).get("states_sent")
-            if self.states and tick.get("seq", -1) >= self.states[-1].seq and sent == len(self.states):
+            if self.states and sent is not None and self.states[-1].seq >= sent - 1 \
+                    and tick.get("seq", -1) >= self.states[-1].seq:
                 return True
             time.sleep(0.05)
         return False
