@@ -20,7 +20,8 @@ import time
 import numpy as np
 
 from motionmesh.realtime import percentiles_ms
-from motionmesh.wire import CommandMessage, StateMessage, encode_command, encode_json, encode_state, keys
+from motionmesh.wire import (CommandMessage, StateMessage, WireError, decode_command, encode_command, encode_json,
+                             encode_state, keys)
 from motionmesh.wire.session import free_endpoint, open_session
 
 ROBOT = "bench"
@@ -175,10 +176,9 @@ LEGS = ("zenoh_in", "decode", "tick", "encode", "put", "zenoh_out")
 def controller_process(count: int, model, workdir=None, period_s: float = 0.005, timeout_s: float = 60.0) -> dict:
     """The round trip through the controller service run as ``motionmesh controller`` in its own
     process (as ``up`` runs it) on ``model``, a state every ``period_s`` as the paced bridge sends
-    them: the round trip's percentiles, each leg's (:data:`LEGS`, from the controller's stage
+    them, each holding the newest command's joints (a kinematic robot): the round trip's percentiles, each leg's (:data:`LEGS`, from the controller's stage
     stamps in its telemetry, joined with the peer's own by seq) and, beside them, the same
     states' tick alone (``tick``). A state unanswered before the next is sent is ``unanswered``."""
-    import json
     import subprocess
     import sys
     import tempfile
@@ -201,8 +201,14 @@ def controller_process(count: int, model, workdir=None, period_s: float = 0.005,
         box = np.concatenate([centre, quat])[None]
         meta["objects"] = [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}]
     warm = 400  # the settle and the compiled loops' first calls, left out
-    states = [encode_state(StateMessage(seq, seq * period_s, kin.joint_angles(q), np.zeros(len(robot.joint_names)),
-                                        q[:3], q[3:7], box, False)) for seq in range(warm + count)]
+    n = len(robot.joint_names)
+    # a kinematic robot: each state holds the newest command's joints, as a position-controlled
+    # robot reaches them within a period (a robot left standing while the motion ran made every
+    # tick chase it: 1.96 ms p50 against 0.65 for the tick bench's, in one process)
+    joints = [kin.joint_angles(q)]
+
+    def state(seq: int) -> bytes:
+        return encode_state(StateMessage(seq, seq * period_s, joints[0], np.zeros(n), q[:3], q[3:7], box, False))
     model_path = save_model(model, Path(workdir or tempfile.mkdtemp()) / "bench-model.mmm")
     endpoint = free_endpoint()
     hub = open_session(connect="", listen=endpoint)
@@ -211,8 +217,13 @@ def controller_process(count: int, model, workdir=None, period_s: float = 0.005,
 
     def on_command(sample):
         now = time.perf_counter_ns()
-        seq = int.from_bytes(sample.payload.to_bytes()[16:24], "little")  # the command's seq (docs/wire.md)
+        data = sample.payload.to_bytes()
+        seq = int.from_bytes(data[16:24], "little")  # the command's seq (docs/wire.md)
         received.setdefault(seq, now)
+        try:
+            joints[0] = decode_command(data, n).joint_positions
+        except WireError:  # the bench's own controller: not expected
+            pass
 
     def on_telemetry(sample):
         try:
@@ -235,14 +246,15 @@ def controller_process(count: int, model, workdir=None, period_s: float = 0.005,
         while 0 not in received:  # up: it answers the first state
             if process.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"the controller did not answer: {process.stderr.read().decode()[-300:] if process.poll() is not None else 'timeout'}")
-            publisher.put(states[0])
+            publisher.put(state(0))
             time.sleep(0.05)
         received.clear()
         clock = PeriodicClock(period_s)
-        for seq, state in enumerate(states):
+        for seq in range(warm + count):
+            payload = state(seq)
             clock.wait()
             sent[seq] = time.perf_counter_ns()
-            publisher.put(state)
+            publisher.put(payload)
         time.sleep(0.5)  # the last commands and telemetry
     finally:
         process.terminate()
