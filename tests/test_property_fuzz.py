@@ -227,6 +227,24 @@ def test_a_telemetry_of_any_content_leaves_ups_end_of_run_a_finite_time_or_none(
     assert over == (recorder.done_at_s is not None and 5.0 >= recorder.done_at_s + 1.0)
 
 
+@FUZZ
+@given(st.dictionaries(st.sampled_from(["tick", "phase"]), json_values | st.dictionaries(
+           st.sampled_from(["seq", "time_s"]), json_values | st.integers(-2**70, 2**70), max_size=2), max_size=2),
+       st.dictionaries(st.sampled_from(["states_sent", "mode"]), json_values | st.integers(-2**70, 2**70), max_size=2))
+def test_a_telemetry_and_status_of_any_content_leave_ups_last_tick_wait_a_yes_or_no(telemetry, status):
+    """``up``'s end of run waits for the bridge's last state and the controller's tick of it: any
+    status or telemetry (a hostile peer's on an open loopback) gives a yes or a no, never an error."""
+    from motionmesh.app.up import _Recorder
+
+    recorder = _Recorder.__new__(_Recorder)
+    recorder.telemetry, recorder.bridge_status = telemetry, status
+    recorder.states = [SimpleNamespace(seq=seq) for seq in range(10)]
+    heard = recorder.last_tick_heard()
+    assert isinstance(heard, bool)
+    tick = telemetry.get("tick")
+    assert not heard or (isinstance(tick, dict) and tick["seq"] >= 9 and status["states_sent"] <= 10)
+
+
 toml_like = st.text(alphabet=st.sampled_from(list("abcdefgnorstu_=[]{}\"'.,0123456789-\n #")), max_size=200)
 
 

@@ -364,13 +364,20 @@ class _Recorder:
         never comes (on main, a router cut that lost one kept a lockstep run waiting 30 s)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not give_up():
-            tick = (self.telemetry or {}).get("tick") or {}
-            sent = (self.bridge_status or {}).get("states_sent")
-            if self.states and sent is not None and self.states[-1].seq >= sent - 1 \
-                    and tick.get("seq", -1) >= self.states[-1].seq:
+            if self.last_tick_heard():
                 return True
             time.sleep(0.05)
         return False
+
+    def last_tick_heard(self) -> bool:
+        """Up has heard the bridge's last state and the controller's tick of it (whatever the
+        status and telemetry hold: a field of another type is not yet)."""
+        tick = (self.telemetry or {}).get("tick")
+        seq = tick.get("seq") if isinstance(tick, dict) else None
+        sent = (self.bridge_status or {}).get("states_sent")
+        if not self.states or not all(isinstance(v, int) and not isinstance(v, bool) for v in (seq, sent)):
+            return False
+        return self.states[-1].seq >= sent - 1 and seq >= self.states[-1].seq
 
     def _keep(self, name: str, sample) -> None:
         setattr(self, name, decode_json(sample.payload.to_bytes()))

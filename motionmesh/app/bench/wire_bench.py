@@ -108,18 +108,11 @@ def floor(count: int, n_joints: int = 34, timeout_s: float = 1.0) -> dict:
             session.close()
 
 
-def through_controller(count: int, model=None, workdir=None, timeout_s: float = 1.0) -> dict:
-    """Through the controller service's loop; ``model`` None: its compute left out (a core
-    that answers each state with its measured posture), else the real tick on ``model``
-    (written to ``workdir`` for the service to load); ``timeout_s`` as in :func:`floor`."""
-    import tempfile
-    from pathlib import Path
-
-    from controller.config import ControllerConfig
-    from controller.core import ControllerCore, TickRecord
-    from controller.service import ControllerService
+def _standing_scene(model):
+    """(robot, kinematics, half-sitting configuration, the bridge's meta, object poses) of
+    ``model``'s robot standing at half-sitting, its box (if any) where the motion's first frame
+    puts it; HRP-4 without objects for no model."""
     from motionmesh.kinematics import RobotKinematics
-    from motionmesh.model_artifact import save_model
     from motionmesh.robots.registry import half_sitting_configuration, load_robot
     from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
 
@@ -132,6 +125,22 @@ def through_controller(count: int, model=None, workdir=None, timeout_s: float = 
         centre, quat = box_pose_from_corners(model.object_trajectory[0], level=False)
         box = np.concatenate([centre, quat])[None]
         meta["objects"] = [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}]
+    return robot, kin, q, meta, box
+
+
+def through_controller(count: int, model=None, workdir=None, timeout_s: float = 1.0) -> dict:
+    """Through the controller service's loop; ``model`` None: its compute left out (a core
+    that answers each state with its measured posture), else the real tick on ``model``
+    (written to ``workdir`` for the service to load); ``timeout_s`` as in :func:`floor`."""
+    import tempfile
+    from pathlib import Path
+
+    from controller.config import ControllerConfig
+    from controller.core import ControllerCore, TickRecord
+    from controller.service import ControllerService
+    from motionmesh.model_artifact import save_model
+
+    robot, kin, q, meta, box = _standing_scene(model)
 
     class EchoCore(ControllerCore):
         """The service's loop without the solve."""
@@ -176,30 +185,19 @@ LEGS = ("zenoh_in", "decode", "tick", "encode", "put", "zenoh_out")
 def controller_process(count: int, model, workdir=None, period_s: float = 0.005, timeout_s: float = 60.0) -> dict:
     """The round trip through the controller service run as ``motionmesh controller`` in its own
     process (as ``up`` runs it) on ``model``, a state every ``period_s`` as the paced bridge sends
-    them, each holding the newest command's joints (a kinematic robot): the round trip's percentiles, each leg's (:data:`LEGS`, from the controller's stage
-    stamps in its telemetry, joined with the peer's own by seq) and, beside them, the same
-    states' tick alone (``tick``). A state unanswered before the next is sent is ``unanswered``."""
+    them, each holding the newest command's joints (a kinematic robot): the round trip's
+    percentiles, each leg's (:data:`LEGS`, from the controller's stage stamps in its telemetry,
+    joined with the peer's own by seq) and, beside them, the same states' tick alone (``tick``). A state unanswered before the next is sent is ``unanswered``."""
     import subprocess
     import sys
     import tempfile
     from pathlib import Path
 
-    from motionmesh.kinematics import RobotKinematics
     from motionmesh.model_artifact import save_model
-    from motionmesh.realtime import PeriodicClock, percentiles_ms
-    from motionmesh.robots.registry import half_sitting_configuration, load_robot
+    from motionmesh.realtime import PeriodicClock
     from motionmesh.wire import decode_json
-    from robot_bridge.scene import BOX_CORNER_OFFSETS, box_pose_from_corners
 
-    robot = load_robot(model.robot)
-    kin = RobotKinematics(robot, ())
-    q = half_sitting_configuration(robot, kin.model)
-    meta = {"robot": robot.name, "joint_names": list(robot.joint_names), "objects": []}
-    box = np.zeros((0, 7))
-    if model.object_trajectory is not None:
-        centre, quat = box_pose_from_corners(model.object_trajectory[0], level=False)
-        box = np.concatenate([centre, quat])[None]
-        meta["objects"] = [{"name": "box", "points": BOX_CORNER_OFFSETS.tolist()}]
+    robot, kin, q, meta, box = _standing_scene(model)
     warm = 400  # the settle and the compiled loops' first calls, left out
     n = len(robot.joint_names)
     # a kinematic robot: each state holds the newest command's joints, as a position-controlled
@@ -209,6 +207,7 @@ def controller_process(count: int, model, workdir=None, period_s: float = 0.005,
 
     def state(seq: int) -> bytes:
         return encode_state(StateMessage(seq, seq * period_s, joints[0], np.zeros(n), q[:3], q[3:7], box, False))
+
     model_path = save_model(model, Path(workdir or tempfile.mkdtemp()) / "bench-model.mmm")
     endpoint = free_endpoint()
     hub = open_session(connect="", listen=endpoint)
